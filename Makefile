@@ -1,0 +1,35 @@
+# Quick start: `make demo` (the paper's experiments, with plots) and `make test`.
+# Both create .venv when it is missing and install the package into it.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: demo test test-fast bench sysdeps clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+# graphviz (diagram.svg) and chromium (the 3-D replay test) come from Debian's packages;
+# installed when missing and apt-get is usable, else the features report what is missing.
+sysdeps:
+	@bash tools/install_sysdeps.sh
+
+demo: $(STAMP) sysdeps
+	$(BIN)/drake-imp run scenarios/paper_fig2_3.yaml
+	@echo "results in results/paper_fig2_3/"
+
+test: $(STAMP) sysdeps
+	$(BIN)/python -m pytest -q -ra
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_closed_loop.py
+
+clean:
+	rm -rf results .pytest_cache

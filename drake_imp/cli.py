@@ -1,0 +1,189 @@
+"""Command line: ``drake-imp run SCENARIO.yaml [--out DIR] [--case NAME ...] [--duration T]``."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+import yaml
+
+from .scenario import Experiment, ScenarioError, load_experiment
+
+EXIT_USAGE = 2      # bad input: scenario, arguments
+EXIT_FAILED = 1     # the simulation diverged / could not run
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit status ``code``."""
+
+    def __init__(self, msg: str, code: int = EXIT_USAGE):
+        super().__init__(msg)
+        self.code = code
+
+
+# --------------------------------------------------------------------------- helpers
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def save_npz(path: Path, result) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    np.savez_compressed(tmp, t=result.t, **result.signals)
+    os.replace(tmp, path)
+
+
+class Progress:
+    """Simulated time of total and speed, on one refreshed line (a TTY) or a few lines."""
+
+    def __init__(self, label: str, quiet: bool = False, stream=None):
+        self.label, self.quiet = label, quiet
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._next_report = 0.25
+
+    def __call__(self, t: float, duration: float, wall: float) -> None:
+        if self.quiet:
+            return
+        frac = t / duration if duration > 0 else 1.0
+        speed = t / wall if wall > 0 else float("inf")
+        line = (f"  {self.label}: {t:7.2f} / {duration:.2f} s simulated "
+                f"({100 * frac:3.0f}%), {speed:5.1f}x real time")
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if frac >= 1.0 else ""))
+            self.stream.flush()
+        elif frac + 1e-9 >= self._next_report:
+            self.stream.write(line + "\n")
+            self.stream.flush()
+            self._next_report += 0.25
+
+
+def _select_cases(exp: Experiment, cases: Optional[Sequence[str]]) -> List[str]:
+    if not cases:
+        return list(exp.cases)
+    unknown = [c for c in cases if c not in exp.cases]
+    if unknown:
+        raise CliError(f"{exp.path}: no case named {', '.join(map(repr, unknown))} "
+                       f"(cases: {', '.join(exp.cases)})")
+    selected = list(dict.fromkeys(cases))
+    if exp.baseline not in selected:
+        selected.insert(0, exp.baseline)      # deviations need the baseline
+    return selected
+
+
+def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
+    cols = [("rms_error_m", "rms err [mm]", 1e3), ("max_error_m", "max err [mm]", 1e3),
+            ("rms_dev_m", "rms dev [mm]", 1e3), ("max_dev_m", "max dev [mm]", 1e3),
+            ("peak_torque_Nm", "peak tau [Nm]", 1.0),
+            ("chatter_Nm_per_step", "chatter [Nm/step]", 1.0),
+            ("dob_rms_error_mps2", "DOB err [m/s2]", 1.0), ("wall_s", "wall [s]", 1.0)]
+    width = max(len(c) for c in metrics) + 2
+    head = "case".ljust(width) + "".join(h.rjust(18) for _, h, _ in cols)
+    lines = [head, "-" * len(head)]
+    for case, mt in metrics.items():
+        cells = []
+        for key, _, scale in cols:
+            cells.append(f"{mt[key] * scale:18.4g}" if key in mt else "-".rjust(18))
+        lines.append(case.ljust(width) + "".join(cells))
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- commands
+def cmd_run(args) -> int:
+    from .metrics import case_metrics
+    from .plots import make_figures
+    from .simulate import SimulationDiverged, run_case
+
+    exp = load_experiment(args.scenario, duration=args.duration)
+    cases = _select_cases(exp, args.case)
+    out = Path(args.out) if args.out else Path("results") / exp.name
+    out.mkdir(parents=True, exist_ok=True)
+    # A stale metrics.json from an earlier run must not look like this run's result.
+    (out / "metrics.json").unlink(missing_ok=True)
+    raw = dict(exp.raw)
+    if args.duration is not None:
+        raw["duration"] = args.duration
+    raw["cases"] = {c: (exp.raw.get("cases") or {}).get(c) or {} for c in cases}
+    atomic_write_text(out / "scenario.yaml", yaml.safe_dump(raw, sort_keys=False))
+    if not args.quiet:
+        print(f"{exp.name}: {len(cases)} case(s), {exp.cases[cases[0]].duration:g} s each "
+              f"-> {out}/", file=sys.stderr)
+    results = {}
+    meshcat = None
+    for case in cases:
+        s = exp.cases[case]
+        progress = Progress(case, quiet=args.quiet)
+        if getattr(args, "meshcat", False):
+            from .viz import make_meshcat
+            meshcat = make_meshcat()
+        try:
+            r = run_case(s, case, progress=progress, meshcat=meshcat)
+        except SimulationDiverged as e:
+            raise CliError(str(e), EXIT_FAILED) from None
+        save_npz(out / f"{case}.npz", r)
+        if meshcat is not None:
+            from .viz import save_replay
+            save_replay(meshcat, r, out / f"{case}.html")
+        results[case] = r
+    metrics = {c: case_metrics(r, results.get(exp.baseline)) for c, r in results.items()}
+    first = exp.cases[cases[0]]
+    figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
+    from .viz import write_diagram_files
+    write_diagram_files(first, out)
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    print(format_table(metrics))
+    if not args.quiet:
+        print(f"wrote {out}/: metrics.json, {len(results)} .npz, "
+              f"{len(figures)} figures", file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="drake-imp", description=(
+        "Robust task-space impedance control (ISMC + DOB) on Drake: run scenario files."))
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="simulate every case of a scenario file")
+    r.add_argument("scenario", help="experiment YAML (see scenarios/)")
+    r.add_argument("--out", help="results folder (default results/<name>/)")
+    r.add_argument("--case", action="append", help="run only this case (repeatable); the "
+                   "baseline case is always added")
+    r.add_argument("--duration", type=float, help="override every case's duration [s]")
+    r.add_argument("--meshcat", action="store_true", help="record a 3-D replay <case>.html")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.set_defaults(func=cmd_run)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "duration", None) is not None and not (
+            np.isfinite(args.duration) and args.duration > 0):
+        print(f"drake-imp: error: --duration must be a positive number of seconds, got "
+              f"{args.duration}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        return args.func(args)
+    except ScenarioError as e:
+        print(f"drake-imp: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except CliError as e:
+        print(f"drake-imp: error: {e}", file=sys.stderr)
+        return e.code
+    except KeyboardInterrupt:
+        print("drake-imp: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,53 @@
+"""Metrics of a run, computed from Results only."""
+from __future__ import annotations
+
+from typing import Dict, Optional
+
+import numpy as np
+
+from .simulate import Result
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x ** 2))) if len(x) else 0.0
+
+
+def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, float]:
+    """Tracking, deviation-from-baseline, torque and DOB metrics of one case.
+
+    - rms_error_m / max_error_m: |x - x_d| (Euclidean, over the task axes) [m]
+    - rms_dev_m / max_dev_m: |x - x_baseline| over the common samples [m]
+    - peak_torque_Nm: max |tau| over joints and time
+    - chatter_Nm_per_step: mean |tau[k+1] - tau[k]| over steps and joints
+    - torque_tv_Nm_per_s: total variation sum |delta tau| over steps and joints, per second
+    - dob_rms_error_mps2 / dob_max_error_mps2: |d_hat - J A^-1 tau_dist| (true plant) [m/s^2]
+    """
+    err = np.linalg.norm(r["x"] - r["xd"], axis=1)
+    tau = r["tau"]
+    dtau = np.abs(np.diff(tau, axis=0))
+    duration = float(r.t[-1] - r.t[0]) if len(r.t) > 1 else 0.0
+    out: Dict[str, float] = {
+        "rms_error_m": _rms(err),
+        "max_error_m": float(err.max()),
+        "peak_torque_Nm": float(np.abs(tau).max()),
+        "chatter_Nm_per_step": float(dtau.mean()) if dtau.size else 0.0,
+        "torque_tv_Nm_per_s": float(dtau.sum() / duration) if duration > 0 else 0.0,
+        "wall_s": float(r.wall_s),
+        "realtime_factor": float(duration / r.wall_s) if r.wall_s > 0 else 0.0,
+    }
+    if baseline is not None:
+        k = min(len(r.t), len(baseline.t))
+        dev = np.linalg.norm(r["x"][:k] - baseline["x"][:k], axis=1)
+        out["rms_dev_m"] = _rms(dev)
+        out["max_dev_m"] = float(dev.max())
+    if "d_hat" in r:
+        derr = np.linalg.norm(r["d_hat"] - r["d_true"], axis=1)
+        out["dob_rms_error_mps2"] = _rms(derr)
+        out["dob_max_error_mps2"] = float(derr.max())
+        out["true_disturbance_rms_mps2"] = _rms(np.linalg.norm(r["d_true"], axis=1))
+    if "u_ismc" in r:
+        out["peak_u_ismc_mps2"] = float(np.linalg.norm(r["u_ismc"], axis=1).max())
+    for key, value in out.items():
+        if not np.isfinite(value):
+            raise ValueError(f"metric {key} of case {r.case!r} is not finite")
+    return out

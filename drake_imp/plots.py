@@ -1,0 +1,150 @@
+"""Figures in the style of the paper (matplotlib, Agg backend), from Results only."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .simulate import Result  # noqa: E402
+
+#: Paper colours: nominal green, PD impedance red, proposed blue.
+CASE_STYLE = {
+    "nominal": dict(color="tab:green", lw=2.2),
+    "impedance": dict(color="tab:red", lw=1.4),
+    "ismc": dict(color="tab:orange", lw=1.2, ls="--"),
+    "dob": dict(color="tab:purple", lw=1.2, ls="-."),
+    "proposed": dict(color="tab:blue", lw=1.2),
+}
+
+
+def _style(case: str, i: int) -> dict:
+    return CASE_STYLE.get(case, dict(color=f"C{(i + 4) % 10}", lw=1.2))
+
+
+def _save(fig, path: Path) -> Path:
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def plot_axes(results: Dict[str, Result], axes_names: Sequence[str], out_dir: Path,
+              prefix: str = "") -> List[Path]:
+    """One figure per task axis: reference and every case against time (paper Figs. 2-3)."""
+    paths = []
+    first = next(iter(results.values()))
+    for j, axis in enumerate(axes_names):
+        fig, ax = plt.subplots(figsize=(9, 4.2))
+        ax.plot(first.t, first["xd"][:, j], color="k", lw=1.0, ls=":", label="reference")
+        for i, (case, r) in enumerate(results.items()):
+            ax.plot(r.t, r["x"][:, j], label=case, **_style(case, i))
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(f"{axis} [m]")
+        ax.set_title(f"Time response of the {axis} axis")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        fig.tight_layout()
+        paths.append(_save(fig, out_dir / f"{prefix}axis_{axis}.png"))
+    return paths
+
+
+def plot_deviation(results: Dict[str, Result], baseline: str, out_dir: Path) -> Optional[Path]:
+    """|x - x_baseline| against time on a log scale, one line per non-baseline case."""
+    if baseline not in results or len(results) < 2:
+        return None
+    base = results[baseline]
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    for i, (case, r) in enumerate(results.items()):
+        if case == baseline:
+            continue
+        k = min(len(r.t), len(base.t))
+        dev = np.linalg.norm(r["x"][:k] - base["x"][:k], axis=1)
+        ax.semilogy(r.t[:k], np.maximum(dev, 1e-9), label=case, **_style(case, i))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"|x - x_{baseline}| [m]")
+    ax.set_title(f"End-effector deviation from the {baseline} case")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out_dir / "deviation.png")
+
+
+def plot_torques(results: Dict[str, Result], cases: Sequence[str], out_dir: Path,
+                 joints: Sequence[int] = (0, 3, 7)) -> Optional[Path]:
+    """Joint torques of the given cases, one row per case (paper Fig. 5)."""
+    cases = [c for c in cases if c in results]
+    if not cases:
+        return None
+    fig, axs = plt.subplots(len(cases), 1, figsize=(9, 2.8 * len(cases)), sharex=True,
+                            squeeze=False)
+    for ax, case in zip(axs[:, 0], cases):
+        r = results[case]
+        for j in joints:
+            if j < r["tau"].shape[1]:
+                ax.plot(r.t, r["tau"][:, j], lw=0.8, label=f"joint {j + 1}")
+        ax.set_ylabel("torque [N m]")
+        ax.set_title(f"Control torques: {case}")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axs[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    return _save(fig, out_dir / "torques.png")
+
+
+def plot_dob(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """DOB estimate d_hat against the true task-space disturbance J A^-1 tau_dist."""
+    cases = [c for c, r in results.items() if "d_hat" in r and np.any(r["d_true"])]
+    if not cases:
+        return None
+    r = results["proposed"] if "proposed" in cases else results[cases[0]]
+    m = r["d_hat"].shape[1]
+    fig, axs = plt.subplots(m, 1, figsize=(9, 2.8 * m), sharex=True, squeeze=False)
+    for j, ax in enumerate(axs[:, 0]):
+        ax.plot(r.t, r["d_true"][:, j], color="k", lw=1.6, label="true J A^-1 tau_dist")
+        ax.plot(r.t, r["d_hat"][:, j], color="tab:blue", lw=0.9, ls="--", label="DOB d_hat")
+        ax.set_ylabel(f"axis {j} [m/s^2]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axs[0, 0].set_title(f"Task-space disturbance and its DOB estimate ({r.case})")
+    axs[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    return _save(fig, out_dir / "dob_estimate.png")
+
+
+def plot_path(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """End-effector path in the x-y plane (first two task axes), like the paper's Fig. 4."""
+    first = next(iter(results.values()))
+    if first["x"].shape[1] < 2:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(first["xd"][:, 0], first["xd"][:, 1], color="k", ls=":", lw=1.0, label="reference")
+    for i, (case, r) in enumerate(results.items()):
+        ax.plot(r["x"][:, 0], r["x"][:, 1], label=case, **_style(case, i))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("End-effector path")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out_dir / "path.png")
+
+
+def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline: str,
+                 out_dir: Path) -> List[Path]:
+    """Every figure that applies to these results."""
+    paths = plot_axes(results, axes_names, out_dir)
+    for p in (plot_path(results, out_dir), plot_deviation(results, baseline, out_dir),
+              plot_torques(results, [c for c in ("impedance", "proposed") if c in results]
+                           or list(results)[:2], out_dir),
+              plot_dob(results, out_dir)):
+        if p is not None:
+            paths.append(p)
+    return paths

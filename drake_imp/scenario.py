@@ -1,0 +1,443 @@
+"""Scenario schema (typed dataclasses) and loading/validation of experiment YAML files.
+
+An experiment file is a base scenario plus named ``cases`` that override parts of it (merged key
+by key; ``null`` disables a part; lists replace) and a ``baseline`` case that deviations are
+measured against. Loading goes through pydrake's ``yaml_load_typed``; before that, every key is
+checked against the schema so that an error names the file and the key path, e.g.
+``paper.yaml: cases.proposed.controller.ismc.d_max: expected a number, got 'abc'``.
+"""
+
+import copy
+import dataclasses
+import math
+import re
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
+
+from .models import MODELS_DIR, octagon_configuration
+
+AXES = ("x", "y", "z")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is invalid; the message names the file and the key path."""
+
+
+# --------------------------------------------------------------------------- schema
+@dataclass
+class RobotConfig:
+    urdf: str = "models/planar_8link.urdf"   # relative to the scenario file, or the repo
+    end_effector_frame: str = "ee"
+    gravity: List[float] = field(default_factory=lambda: [0.0, -9.81, 0.0])   # m/s^2
+    initial_positions: Optional[list[float]] = None    # rad; default: the octagon (n links)
+    initial_velocities: Optional[list[float]] = None   # rad/s; default zeros
+
+
+@dataclass
+class ModelConfig:
+    """The controller's model of the robot, as a perturbation of the URDF."""
+    mass_scale: List[float] = field(default_factory=lambda: [1.0])  # scalar or one per link
+    payload_mass: float = 0.0       # kg, a point mass the model believes sits at the end effector
+
+
+@dataclass
+class ImpedanceConfig:
+    stiffness: List[float] = field(default_factory=lambda: [400.0])  # K [1/s^2], scalar or per axis
+    damping: List[float] = field(default_factory=lambda: [40.0])     # B [1/s], scalar or per axis
+
+
+@dataclass
+class NullspaceConfig:
+    """Posture PD in acceleration units, projected by N^T: tau0 = A(-Kp (q - q_post) - Kd q')."""
+    stiffness: float = 400.0        # Kp [1/s^2]
+    damping: float = 40.0           # Kd [1/s]
+    posture: Optional[list[float]] = None          # rad; default: the initial positions
+    dob_time_constant: Optional[float] = None      # s; joint-space DOB through N^T (None: off)
+
+
+@dataclass
+class DobConfig:
+    time_constant: float = 0.005    # tau of Q(s) = 1/(tau s + 1)^order [s]
+    order: int = 2
+
+
+@dataclass
+class IsmcConfig:
+    d_max: float = 92.0             # m/s^2
+    boundary_layer: float = 0.0     # phi [m/s]; 0 = pure unit-vector control
+
+
+@dataclass
+class ControllerConfig:
+    period: float = 0.001           # s
+    task_axes: List[str] = field(default_factory=lambda: ["x", "y"])
+    model: ModelConfig = field(default_factory=ModelConfig)
+    impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
+    nullspace: Optional[NullspaceConfig] = field(default_factory=NullspaceConfig)
+    dob: Optional[DobConfig] = None
+    ismc: Optional[IsmcConfig] = None
+
+
+@dataclass
+class ReferenceConfig:
+    type: str = "lissajous"         # lissajous | setpoint
+    amplitude: List[float] = field(default_factory=lambda: [2.5, 2.5])         # m
+    angular_frequency: List[float] = field(default_factory=lambda: [0.2, 0.37])  # rad/s
+    phase: List[float] = field(default_factory=lambda: [0.0])                  # rad
+    center: List[float] = field(default_factory=lambda: [0.0])                 # m
+    position: List[float] = field(default_factory=lambda: [0.0])               # m (setpoint)
+
+
+@dataclass
+class DisturbanceConfig:
+    type: str = "sinusoid"          # sinusoid | step; joint torques at every joint
+    amplitude: List[float] = field(default_factory=lambda: [0.0])  # N m, scalar or per joint
+    angular_frequency: float = 1.0  # rad/s
+    phase: float = 0.0              # rad
+    value: List[float] = field(default_factory=lambda: [0.0])      # N m (step)
+    start: float = 0.0              # s (step)
+
+
+def _default_plant_config() -> MultibodyPlantConfig:
+    return MultibodyPlantConfig(time_step=0.001, use_sampled_output_ports=False)
+
+
+def _default_simulator_config() -> SimulatorConfig:
+    return SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.001)
+
+
+@dataclass
+class Scenario:
+    name: str = "scenario"
+    duration: float = 10.0          # s
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    plant_config: MultibodyPlantConfig = field(default_factory=_default_plant_config)
+    simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    disturbance: Optional[DisturbanceConfig] = None
+
+
+@dataclass
+class Experiment:
+    """A base scenario and its named cases (each a full, merged Scenario)."""
+    name: str
+    path: Optional[Path]
+    cases: Dict[str, Scenario]
+    baseline: str
+    raw: Dict[str, Any]             # the file's data, for writing "scenario as run"
+
+    @property
+    def base_dir(self) -> Path:
+        return self.path.parent if self.path else Path.cwd()
+
+
+# --------------------------------------------------------------------------- key checking
+def _fields(schema) -> Dict[str, Any]:
+    if dataclasses.is_dataclass(schema):
+        return typing.get_type_hints(schema)
+    return {f.name: f.type for f in schema.__fields__}
+
+
+def _is_config(tp) -> bool:
+    return dataclasses.is_dataclass(tp) or hasattr(tp, "__fields__")
+
+
+def _describe(value) -> str:
+    return repr(value) if not isinstance(value, (dict, list)) else type(value).__name__
+
+
+_FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
+def _as_number(data) -> Optional[float]:
+    """A YAML number as float, or None. Also takes '1e9'-style strings: PyYAML (YAML 1.1)
+    reads an exponent without a sign or dot as a string."""
+    if isinstance(data, bool):
+        return None
+    if isinstance(data, (int, float)):
+        return float(data)
+    if isinstance(data, str) and _FLOAT_RE.match(data.strip()):
+        return float(data)
+    return None
+
+
+def _check(data, tp, path: str, err) -> Any:
+    """Check ``data`` against type ``tp``; return it normalised (scalars -> 1-element lists for
+    list-of-number fields). ``err(path, msg)`` raises."""
+    origin = typing.get_origin(tp)
+    if origin is typing.Union:
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if data is None:
+            return None
+        return _check(data, args[0], path, err)
+    if data is None:
+        err(path, "may not be null here")
+    if _is_config(tp):
+        if not isinstance(data, dict):
+            err(path, f"expected a mapping of fields, got {_describe(data)}")
+        fields = _fields(tp)
+        out = {}
+        for key, value in data.items():
+            sub = f"{path}.{key}" if path else str(key)
+            if key not in fields:
+                err(sub, f"unknown key (known: {', '.join(fields)})")
+            out[key] = _check(value, fields[key], sub, err)
+        return out
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        if not isinstance(data, list):
+            if item is float and _as_number(data) is not None:
+                data = [data]
+            else:
+                err(path, f"expected a list, got {_describe(data)}")
+        return [_check(v, item, f"{path}[{i}]", err) for i, v in enumerate(data)]
+    if tp is float:
+        number = _as_number(data)
+        if number is None:
+            err(path, f"expected a number, got {_describe(data)}")
+        return number
+    if tp is int:
+        if isinstance(data, bool) or not isinstance(data, int):
+            err(path, f"expected an integer, got {_describe(data)}")
+        return data
+    if tp is bool:
+        if not isinstance(data, bool):
+            err(path, f"expected true or false, got {_describe(data)}")
+        return data
+    if tp is str:
+        if not isinstance(data, str):
+            err(path, f"expected a string, got {_describe(data)}")
+        return data
+    return data
+
+
+def _merge(base: Any, override: Any) -> Any:
+    """Key-by-key merge of mappings; ``None`` and non-mappings replace."""
+    if isinstance(base, dict) and isinstance(override, dict):
+        out = copy.deepcopy(base)
+        for k, v in override.items():
+            out[k] = _merge(base.get(k), v) if k in base else copy.deepcopy(v)
+        return out
+    return copy.deepcopy(override)
+
+
+# --------------------------------------------------------------------------- loading
+def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = None,
+                    duration: Optional[float] = None) -> Experiment:
+    """Load and validate an experiment file (or YAML ``text``); raise ScenarioError."""
+    label = str(path) if path is not None else "<scenario>"
+
+    def err(key: str, msg: str):
+        raise ScenarioError(f"{label}: {key}: {msg}" if key else f"{label}: {msg}")
+
+    try:
+        if text is None:
+            text = Path(path).read_text()
+        raw = yaml.safe_load(text)
+    except FileNotFoundError:
+        err("", "no such file")
+    except (OSError, UnicodeDecodeError) as e:
+        err("", f"cannot read: {e}")
+    except yaml.YAMLError as e:
+        err("", "not valid YAML: " + " ".join(str(e).split()))
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        err("", f"expected a mapping at the top level, got {_describe(raw)}")
+
+    base = {k: v for k, v in raw.items() if k not in ("cases", "baseline")}
+    cases_raw = raw.get("cases") or {}
+    if not isinstance(cases_raw, dict):
+        err("cases", f"expected a mapping of case names to overrides, got {_describe(cases_raw)}")
+    if not cases_raw:
+        cases_raw = {"main": {}}
+    _check(base, Scenario, "", err)
+    cases: Dict[str, Scenario] = {}
+    for case_name, override in cases_raw.items():
+        override = override or {}
+        prefix = f"cases.{case_name}"
+        if not isinstance(override, dict):
+            err(prefix, f"expected a mapping of overrides, got {_describe(override)}")
+        _check(override, Scenario, prefix, err)
+        merged = _check(_merge(base, override), Scenario, prefix, err)
+        if duration is not None:
+            merged["duration"] = float(duration)
+        try:
+            scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(merged),
+                                       defaults=Scenario())
+        except Exception as e:  # noqa: BLE001 - re-raised with the file named
+            err(prefix, " ".join(str(e).split()))
+
+        def case_err(key: str, msg: str, _o=override, _p=prefix):
+            err(f"{_p}.{key}" if _has_path(_o, key) else key, msg)
+
+        _validate(scenario, case_err, Path(path).parent if path else Path.cwd())
+        cases[str(case_name)] = scenario
+    baseline = raw.get("baseline", next(iter(cases)))
+    if baseline not in cases:
+        err("baseline", f"no case named {baseline!r} (cases: {', '.join(cases)})")
+    name = next(iter(cases.values())).name if "name" in raw else (
+        Path(path).stem if path else "scenario")
+    return Experiment(name=name, path=Path(path) if path else None, cases=cases,
+                      baseline=str(baseline), raw=raw)
+
+
+def resolve_urdf(urdf: str, base_dir: Path) -> Path:
+    """A URDF path relative to the scenario file's folder, the working directory or the repo."""
+    p = Path(urdf)
+    candidates = [p] if p.is_absolute() else [base_dir / p, Path.cwd() / p,
+                                              MODELS_DIR.parent / p, MODELS_DIR / p]
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    raise FileNotFoundError(urdf)
+
+
+def _has_path(data: Any, key: str) -> bool:
+    for part in key.split("."):
+        if not isinstance(data, dict) or part not in data:
+            return False
+        data = data[part]
+    return True
+
+
+def _validate(s: Scenario, bad, base_dir: Path) -> None:
+    """Semantic checks that the schema cannot express; ``bad(key, msg)`` raises. Loads the
+    URDF once."""
+    from .robot import load_model_info  # local import: robot needs Drake's parser
+
+    def finite(x) -> bool:
+        return all(math.isfinite(v) for v in (x if isinstance(x, list) else [x]))
+
+    if not (finite(s.duration) and s.duration > 0):
+        bad("duration", f"must be a positive number of seconds, got {s.duration}")
+    c = s.controller
+    if not (finite(c.period) and c.period > 0):
+        bad("controller.period", f"must be positive, got {c.period}")
+    axes = c.task_axes
+    if not axes or len(set(axes)) != len(axes) or any(a not in AXES for a in axes):
+        bad("controller.task_axes", f"must be distinct axes out of x, y, z, got {axes}")
+    m = len(axes)
+
+    def per_axis(key: str, values: List[float], nonneg=True, positive=False):
+        if len(values) not in (1, m):
+            bad(key, f"needs 1 or {m} values (one per task axis), got {len(values)}")
+        if not finite(values):
+            bad(key, f"must be finite, got {values}")
+        if positive and min(values) <= 0:
+            bad(key, f"must be positive, got {values}")
+        if nonneg and min(values) < 0:
+            bad(key, f"must not be negative, got {values}")
+
+    per_axis("controller.impedance.stiffness", c.impedance.stiffness)
+    per_axis("controller.impedance.damping", c.impedance.damping)
+    if c.nullspace is not None:
+        for k in ("stiffness", "damping"):
+            v = getattr(c.nullspace, k)
+            if not (finite(v) and v >= 0):
+                bad(f"controller.nullspace.{k}", f"must be finite and not negative, got {v}")
+        tc = c.nullspace.dob_time_constant
+        if tc is not None and not (finite(tc) and tc > 0):
+            bad("controller.nullspace.dob_time_constant", f"must be positive, got {tc}")
+    if c.dob is not None:
+        if not (finite(c.dob.time_constant) and c.dob.time_constant > 0):
+            bad("controller.dob.time_constant", f"must be positive, got {c.dob.time_constant}")
+        if c.dob.order < 2:
+            bad("controller.dob.order", f"must be >= 2 so that s^2 Q(s) is proper, got "
+                f"{c.dob.order}")
+    if c.ismc is not None:
+        for k in ("d_max", "boundary_layer"):
+            v = getattr(c.ismc, k)
+            if not (finite(v) and v >= 0):
+                bad(f"controller.ismc.{k}", f"must be finite and not negative, got {v}")
+    if not (finite(c.model.payload_mass) and c.model.payload_mass >= 0):
+        bad("controller.model.payload_mass", f"must not be negative, got {c.model.payload_mass}")
+
+    ts = s.plant_config.time_step
+    if not (finite(ts) and ts >= 0):
+        bad("plant_config.time_step", f"must be >= 0 (0 = continuous), got {ts}")
+    if ts > 0:
+        ratio = c.period / ts
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            bad("controller.period", f"must be an integer multiple of plant_config.time_step "
+                f"({ts}), got {c.period}")
+    else:
+        if s.simulator_config.integration_scheme not in GetIntegrationSchemes():
+            bad("simulator_config.integration_scheme",
+                f"unknown {s.simulator_config.integration_scheme!r} (known: "
+                f"{', '.join(GetIntegrationSchemes())})")
+        if not s.simulator_config.max_step_size > 0:
+            bad("simulator_config.max_step_size", "must be positive")
+
+    # Robot: URDF, end effector, initial state.
+    try:
+        urdf = resolve_urdf(s.robot.urdf, base_dir)
+    except FileNotFoundError:
+        bad("robot.urdf", f"file not found: {s.robot.urdf}")
+    try:
+        info = load_model_info(urdf)
+    except Exception as e:  # noqa: BLE001 - Drake's parser raises RuntimeError
+        bad("robot.urdf", f"cannot parse {s.robot.urdf}: " + " ".join(str(e).split())[:300])
+    s.robot.urdf = str(urdf)
+    n = info.num_velocities
+    if s.robot.end_effector_frame not in info.frames:
+        bad("robot.end_effector_frame", f"no frame {s.robot.end_effector_frame!r} in "
+            f"{urdf.name} (frames: "
+            f"{', '.join(f for f in info.frames if not f.endswith('_parent'))})")
+    if len(s.robot.gravity) != 3 or not finite(s.robot.gravity):
+        bad("robot.gravity", f"needs 3 finite values, got {s.robot.gravity}")
+    if s.robot.initial_positions is None:
+        s.robot.initial_positions = [float(v) for v in octagon_configuration(n)]
+    for key, vec in (("robot.initial_positions", s.robot.initial_positions),
+                     ("robot.initial_velocities", s.robot.initial_velocities),
+                     ("controller.nullspace.posture",
+                      c.nullspace.posture if c.nullspace else None)):
+        if vec is not None and (len(vec) != n or not finite(vec)):
+            bad(key, f"needs {n} finite values (one per joint of {urdf.name}), got {len(vec)}")
+    if len(c.model.mass_scale) not in (1, info.num_bodies) or not finite(c.model.mass_scale) \
+            or min(c.model.mass_scale) <= 0:
+        bad("controller.model.mass_scale", f"needs 1 or {info.num_bodies} positive values")
+
+    r = s.reference
+    if r.type == "lissajous":
+        for k in ("amplitude", "angular_frequency", "phase", "center"):
+            per_axis(f"reference.{k}", getattr(r, k), nonneg=False)
+    elif r.type == "setpoint":
+        per_axis("reference.position", r.position, nonneg=False)
+    else:
+        bad("reference.type", f"unknown {r.type!r} (known: lissajous, setpoint)")
+
+    d = s.disturbance
+    if d is not None:
+        def per_joint(key, values):
+            if len(values) not in (1, n) or not finite(values):
+                bad(key, f"needs 1 or {n} finite values (one per joint), got {values}")
+        if d.type == "sinusoid":
+            per_joint("disturbance.amplitude", d.amplitude)
+            if not (finite(d.angular_frequency) and finite(d.phase)):
+                bad("disturbance.angular_frequency", "must be finite")
+        elif d.type == "step":
+            per_joint("disturbance.value", d.value)
+            if not finite(d.start):
+                bad("disturbance.start", "must be finite")
+        else:
+            bad("disturbance.type", f"unknown {d.type!r} (known: sinusoid, step)")
+
+
+def broadcast(values: List[float], size: int) -> List[float]:
+    """A validated 1-or-size list as a list of ``size`` floats."""
+    return [float(values[0])] * size if len(values) == 1 else [float(v) for v in values]
+
+
+def scenario_to_yaml(s: Scenario) -> str:
+    """The scenario as run, in the same schema."""
+    from pydrake.common.yaml import yaml_dump_typed
+    return yaml_dump_typed(s)

@@ -1,0 +1,112 @@
+"""Run one scenario case with Drake's Simulator and collect its loggers into a Result."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Dict, Optional
+
+import numpy as np
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+from .diagram import ClosedLoop, build_diagram
+from .scenario import Scenario
+
+#: A joint speed above this [rad/s] (or any non-finite state) counts as divergence.
+MAX_JOINT_SPEED = 1e3
+
+
+class SimulationDiverged(RuntimeError):
+    """The closed loop blew up; the message names the case and the simulated time."""
+
+
+@dataclass
+class Result:
+    """Arrays keyed by signal name, each (N, k), sampled at the controller period at ``t``."""
+    case: str
+    t: np.ndarray
+    signals: Dict[str, np.ndarray]
+    wall_s: float = 0.0
+    meta: Dict[str, object] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.t if key == "t" else self.signals[key]
+
+    def __contains__(self, key: str) -> bool:
+        return key == "t" or key in self.signals
+
+
+ProgressFn = Callable[[float, float, float], None]   # (t, duration, wall seconds)
+
+
+def _check_state(loop: ClosedLoop, context, case: str) -> None:
+    plant_ctx = loop.plant.GetMyContextFromRoot(context)
+    x = loop.plant.GetPositionsAndVelocities(plant_ctx)
+    n = loop.n
+    if not np.all(np.isfinite(x)) or np.max(np.abs(x[n:])) > MAX_JOINT_SPEED:
+        raise SimulationDiverged(
+            f"case {case!r} diverged at t = {context.get_time():.3f} s "
+            f"(max |q'| = {np.nanmax(np.abs(x[n:])):.3g} rad/s)")
+
+
+def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = None,
+             chunks: int = 100, meshcat=None) -> Result:
+    """Simulate ``s`` for ``s.duration`` seconds; raise SimulationDiverged on blow-up."""
+    loop = build_diagram(s, meshcat=meshcat)
+    simulator = Simulator(loop.diagram)
+    ApplySimulatorConfig(s.simulator_config, simulator)
+    context = simulator.get_mutable_context()
+    context.SetTime(0.0)
+    plant_ctx = loop.plant.GetMyMutableContextFromRoot(context)
+    loop.plant.SetPositions(plant_ctx, np.asarray(s.robot.initial_positions, dtype=float))
+    if s.robot.initial_velocities is not None:
+        loop.plant.SetVelocities(plant_ctx, np.asarray(s.robot.initial_velocities, dtype=float))
+    wall0 = time.perf_counter()
+    try:
+        simulator.Initialize()
+        for k in range(1, chunks + 1):
+            simulator.AdvanceTo(s.duration * k / chunks)
+            _check_state(loop, context, case)
+            if progress is not None:
+                progress(context.get_time(), s.duration, time.perf_counter() - wall0)
+    except SimulationDiverged:
+        raise
+    except RuntimeError as e:
+        raise SimulationDiverged(f"case {case!r} failed at t = {context.get_time():.3f} s: "
+                                 + " ".join(str(e).split())[:300]) from None
+    wall = time.perf_counter() - wall0
+    signals: Dict[str, np.ndarray] = {}
+    t = None
+    for name, sig in loop.signals.items():
+        log = sig.logger.FindLog(context)
+        data = log.data()[sig.start:sig.stop, :].T.copy()
+        if t is None:
+            t = log.sample_times().copy()
+        signals[name] = data
+    signals["d_true"] = true_task_disturbance(loop, signals)
+    for name, arr in signals.items():
+        if not np.all(np.isfinite(arr)):
+            raise SimulationDiverged(f"case {case!r}: non-finite values in logged {name!r}")
+    return Result(case=case, t=t, signals=signals, wall_s=wall,
+                  meta={"n": loop.n, "m": loop.m, "period": s.controller.period})
+
+
+def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> np.ndarray:
+    """J A^-1 tau_dist [m/s^2] from the *simulated* plant (ground truth for the DOB): the
+    task acceleration that the injected joint torque causes."""
+    plant = loop.plant
+    ctx = plant.CreateDefaultContext()
+    axes = loop.systems["task_model"]._rows
+    frame = loop.systems["task_model"]._frame.name()
+    ee = plant.GetFrameByName(frame)
+    world = plant.world_frame()
+    q, tau_d = signals["q"], signals["tau_dist"]
+    out = np.zeros((len(q), loop.m))
+    if not np.any(tau_d):
+        return out
+    for k in range(len(q)):
+        plant.SetPositions(ctx, q[k])
+        J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kV, ee,
+                                                    np.zeros(3), world, world)[axes, :]
+        out[k] = J @ np.linalg.solve(plant.CalcMassMatrix(ctx), tau_d[k])
+    return out

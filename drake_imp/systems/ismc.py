@@ -1,0 +1,63 @@
+"""Integral sliding mode control with the impedance as sliding dynamics (paper Eqs. 14-21).
+
+e_z = [e; e'], s = e_z + z, z' = -A_z e_z, z(0) = -e_z(0)  =>  s(0) = 0 (no reaching phase).
+u_ismc = -d_max s2 / max(|s2|, phi), s2 = B_z^T s (the velocity half) [m/s^2].
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+from ..control_math import error_state_matrix, ismc_control
+
+
+class IntegralSlidingMode(LeafSystem):
+    """Inputs ``task_state`` (2m) and ``reference`` (3m); outputs ``sliding_variable`` (m: s2
+    [m/s]) and ``u_ismc`` (m) [m/s^2].
+
+    z is integrated by the trapezoidal rule at the controller period T. The discrete state is
+    w = z[k-1] - (T/2) A_z e_z[k-1], so that z[k] = w - (T/2) A_z e_z[k] uses the error at the
+    current tick; the update is w <- w - T A_z e_z[k]. The initialization event sets
+    w = -(I - (T/2) A_z) e_z(0), which makes s(0) = e_z(0) + z(0) = 0 exactly.
+    """
+
+    def __init__(self, stiffness, damping, d_max: float, boundary_layer: float = 0.0,
+                 period: float = 0.001):
+        super().__init__()
+        K = np.asarray(stiffness, dtype=float)
+        B = np.asarray(damping, dtype=float)
+        m = self.m = len(K)
+        self.T, self.d_max, self.phi = float(period), float(d_max), float(boundary_layer)
+        self.A = error_state_matrix(K, B)
+        self._half = np.eye(2 * m) - 0.5 * self.T * self.A      # I - (T/2) A_z
+        self._state = self.DeclareVectorInputPort("task_state", 2 * m)
+        self._ref = self.DeclareVectorInputPort("reference", 3 * m)
+        self.DeclareDiscreteState(2 * m)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self._s = self.DeclareVectorOutputPort("sliding_variable", m, self._calc_s)
+        self.DeclareVectorOutputPort("u_ismc", m, self._calc_u)
+
+    def error_state(self, context: Context) -> np.ndarray:
+        m = self.m
+        xs = self._state.Eval(context)
+        r = self._ref.Eval(context)
+        return np.concatenate([xs[:m] - r[:m], xs[m:] - r[m:2 * m]])
+
+    def full_sliding_variable(self, context: Context) -> np.ndarray:
+        """s = e_z + z (2m)."""
+        w = context.get_discrete_state(0).get_value()
+        return self._half @ self.error_state(context) + w
+
+    def _calc_s(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self.full_sliding_variable(context)[self.m:])
+
+    def _calc_u(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(ismc_control(self._s.Eval(context), self.d_max, self.phi))
+
+    def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
+        discrete_state.set_value(0, -self._half @ self.error_state(context))
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        w = context.get_discrete_state(0).get_value()
+        discrete_state.set_value(0, w - self.T * (self.A @ self.error_state(context)))

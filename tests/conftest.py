@@ -1,0 +1,21 @@
+"""Shared helpers: scenarios written inline, as a user would write them."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_imp.scenario import load_experiment
+
+REPO = Path(__file__).resolve().parent.parent
+OCTAGON = [-7 * np.pi / 8] + [np.pi / 4] * 7
+
+
+def scenario(text: str = "", case: str | None = None, **kw):
+    """The Scenario of ``case`` (the first when None) of an inline experiment."""
+    exp = load_experiment(text=text or "{}", **kw)
+    return exp.cases[case or next(iter(exp.cases))]
+
+
+@pytest.fixture
+def repo() -> Path:
+    return REPO

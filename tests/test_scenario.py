@@ -1,0 +1,171 @@
+"""Scenario files: every listed bad input gives a one-line error naming file and key path."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_imp.cli import main
+from drake_imp.scenario import ScenarioError, load_experiment
+
+from conftest import REPO
+
+BAD = [
+    ("controller: {bogus: 1}", "controller.bogus: unknown key"),
+    ("controller: {ismc: {d_max: abc}}", "controller.ismc.d_max: expected a number"),
+    ("duration: [1, 2]", "duration: expected a number"),
+    ("robot: {urdf: no/such.urdf}", "robot.urdf: file not found"),
+    ("robot: {urdf: BROKEN}", "robot.urdf: cannot parse"),
+    ("robot: {end_effector_frame: tip}", "robot.end_effector_frame: no frame 'tip'"),
+    ("robot: {initial_positions: [0.1, 0.2]}", "robot.initial_positions: needs 8"),
+    ("controller: {impedance: {stiffness: .nan}}", "controller.impedance.stiffness: must be "
+                                                  "finite"),
+    ("controller: {impedance: {damping: -40}}", "controller.impedance.damping: must not be "
+                                               "negative"),
+    ("controller: {ismc: {d_max: -1}}", "controller.ismc.d_max: must be finite and not negative"),
+    ("controller: {nullspace: {stiffness: .inf}}", "controller.nullspace.stiffness"),
+    ("controller: {period: 0}", "controller.period: must be positive"),
+    ("controller: {period: -0.001}", "controller.period: must be positive"),
+    ("duration: 0", "duration: must be a positive"),
+    ("duration: -3", "duration: must be a positive"),
+    ("baseline: nope\ncases: {a: {}}", "baseline: no case named 'nope'"),
+    ("cases: {a: {controller: {dob: {order: 1}}}}", "cases.a.controller.dob.order: must be >= 2"),
+    ("cases: {a: {reference: {type: circle}}}", "cases.a.reference.type: unknown 'circle'"),
+    ("disturbance: {amplitude: [1, 2, 3]}", "disturbance.amplitude: needs 1 or 8"),
+    ("controller: {task_axes: [x, q]}", "controller.task_axes"),
+    ("reference: {amplitude: [1, 2, 3]}", "reference.amplitude: needs 1 or 2"),
+    ("name: [", "not valid YAML"),
+]
+
+
+@pytest.fixture
+def broken_urdf(tmp_path):
+    p = tmp_path / "broken.urdf"
+    p.write_text("<robot name='x'><link name='a'></robot>")
+    return p
+
+
+@pytest.mark.parametrize("text,expected", BAD)
+def test_bad_input_names_the_key(tmp_path, broken_urdf, text, expected):
+    f = tmp_path / "exp.yaml"
+    f.write_text(text.replace("BROKEN", str(broken_urdf)))
+    with pytest.raises(ScenarioError) as info:
+        load_experiment(f)
+    msg = str(info.value)
+    assert msg.startswith(f"{f}: ")
+    assert expected in msg
+    assert "\n" not in msg
+
+
+def test_case_override_errors_name_the_case(tmp_path):
+    f = tmp_path / "exp.yaml"
+    f.write_text("cases:\n  good: {}\n  bad: {controller: {ismc: {d_max: .nan}}}\n")
+    with pytest.raises(ScenarioError, match=r"cases\.bad\.controller\.ismc\.d_max"):
+        load_experiment(f)
+
+
+def test_cases_merge_key_by_key_and_null_disables(tmp_path):
+    f = tmp_path / "exp.yaml"
+    f.write_text("controller: {dob: {time_constant: 0.004}, ismc: {d_max: 50}}\n"
+                 "disturbance: {amplitude: 100}\n"
+                 "cases:\n  a: {}\n  b: {controller: {dob: {order: 3}, ismc: null}}\n"
+                 "  c: {disturbance: null}\n")
+    exp = load_experiment(f)
+    a, b, c = exp.cases["a"], exp.cases["b"], exp.cases["c"]
+    assert a.controller.dob.time_constant == 0.004 and a.controller.ismc.d_max == 50
+    assert b.controller.dob.time_constant == 0.004 and b.controller.dob.order == 3
+    assert b.controller.ismc is None
+    assert c.disturbance is None and a.disturbance.amplitude == [100.0]
+    assert exp.baseline == "a"
+    # Drake's own config dataclasses, with our default of unsampled plant outputs.
+    assert a.plant_config.time_step == 0.001 and not a.plant_config.use_sampled_output_ports
+
+
+def _cli(args, capsys):
+    code = main(args)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize("text,expected", [
+    ("controller: {bogus: 1}", "controller.bogus: unknown key"),
+    ("robot: {initial_positions: [0.1]}", "robot.initial_positions"),
+    ("baseline: nope", "baseline: no case named"),
+])
+def test_cli_reports_bad_scenarios_with_status_2(tmp_path, capsys, text, expected):
+    f = tmp_path / "exp.yaml"
+    f.write_text(text)
+    code, out, err = _cli(["run", str(f), "--out", str(tmp_path / "out"), "--quiet"], capsys)
+    assert code == 2
+    assert expected in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out" / "metrics.json").exists()
+
+
+def test_cli_unknown_case_and_bad_duration(tmp_path, capsys):
+    f = tmp_path / "exp.yaml"
+    f.write_text("duration: 0.01\ncases: {a: {}}\n")
+    code, _, err = _cli(["run", str(f), "--case", "zz", "--quiet"], capsys)
+    assert code == 2 and "no case named 'zz'" in err
+    code, _, err = _cli(["run", str(f), "--duration", "-1", "--quiet"], capsys)
+    assert code == 2 and "--duration" in err
+
+
+def test_cli_missing_file_through_the_console_script(tmp_path):
+    exe = Path(sys.executable).with_name("drake-imp")
+    proc = subprocess.run([str(exe), "run", str(tmp_path / "missing.yaml")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "missing.yaml: no such file" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_diverging_run_exits_1_and_leaves_no_metrics(tmp_path, capsys):
+    """A controller that cannot hold the arm (no gravity compensation possible: a hugely wrong
+    model) must stop with a message naming the case and the time, and write no metrics."""
+    f = tmp_path / "exp.yaml"
+    f.write_text("duration: 5.0\ncontroller: {impedance: {stiffness: 1.0e9, damping: 0}}\n"
+                 "cases: {wild: {}}\n")
+    code, _, err = _cli(["run", str(f), "--out", str(tmp_path / "out"), "--quiet"], capsys)
+    assert code == 1
+    assert "case 'wild'" in err and "t = " in err and "Traceback" not in err
+    assert not (tmp_path / "out" / "metrics.json").exists()
+
+
+def test_cli_run_writes_the_results_contract(tmp_path, capsys):
+    f = tmp_path / "exp.yaml"
+    f.write_text("name: tiny\nduration: 0.2\ndisturbance: {amplitude: 50}\n"
+                 "baseline: nominal\ncases:\n  nominal: {disturbance: null}\n  pd: {}\n")
+    out = tmp_path / "res"
+    code, stdout, _ = _cli(["run", str(f), "--out", str(out), "--quiet"], capsys)
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == {"nominal", "pd"}
+    for key in ("rms_error_m", "max_error_m", "rms_dev_m", "max_dev_m", "peak_torque_Nm",
+                "chatter_Nm_per_step", "wall_s"):
+        assert np.isfinite(metrics["pd"][key])
+    assert metrics["nominal"]["max_dev_m"] == 0.0
+    assert metrics["pd"]["max_dev_m"] > 0.0
+    data = np.load(out / "pd.npz")
+    n_samples = len(data["t"])
+    assert n_samples == 201                     # t = 0, 1 ms, ..., 0.2 s
+    for key, width in (("x", 2), ("xd", 2), ("q", 8), ("v", 8), ("tau", 8), ("tau_dist", 8),
+                       ("u_nom", 2), ("u", 2)):
+        assert data[key].shape == (n_samples, width)
+    np.testing.assert_allclose(data["tau_dist"][:, 0], 50 * np.sin(data["t"]), atol=1e-9)
+    assert (out / "axis_x.png").stat().st_size > 0 and (out / "axis_y.png").stat().st_size > 0
+    assert (out / "scenario.yaml").exists() and (out / "diagram.dot").exists()
+    assert "pd" in stdout and "nominal" in stdout
+
+
+def test_every_scenario_file_smoke_runs(tmp_path, capsys):
+    files = sorted((REPO / "scenarios").glob("*.yaml"))
+    assert files
+    for f in files:
+        code, _, err = _cli(["run", str(f), "--duration", "0.05", "--out",
+                             str(tmp_path / f.stem), "--quiet"], capsys)
+        assert code == 0, err
+        metrics = json.loads((tmp_path / f.stem / "metrics.json").read_text())
+        assert set(metrics) == set(load_experiment(f).cases)
