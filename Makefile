@@ -20,7 +20,8 @@ sysdeps:
 
 demo: $(STAMP) sysdeps
 	$(BIN)/drake-imp run scenarios/paper_fig2_3.yaml
-	@echo "results in results/paper_fig2_3/"
+	$(BIN)/drake-imp run scenarios/paper_fig4.yaml
+	@echo "results in results/paper_fig2_3/ and results/paper_fig4/"
 
 test: $(STAMP) sysdeps
 	$(BIN)/python -m pytest -q -ra

@@ -86,11 +86,15 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
             ("rms_dev_m", "rms dev [mm]", 1e3), ("max_dev_m", "max dev [mm]", 1e3),
             ("peak_torque_Nm", "peak tau [Nm]", 1.0),
             ("chatter_Nm_per_step", "chatter [Nm/step]", 1.0),
+            ("net_chatter_Nm_per_step", "net chatter", 1.0),
             ("dob_rms_error_mps2", "DOB err [m/s2]", 1.0), ("wall_s", "wall [s]", 1.0)]
     width = max(len(c) for c in metrics) + 2
     head = "case".ljust(width) + "".join(h.rjust(18) for _, h, _ in cols)
     lines = [head, "-" * len(head)]
     for case, mt in metrics.items():
+        if mt.get("diverged"):
+            lines.append(case.ljust(width) + "  DIVERGED: " + mt["message"])
+            continue
         cells = []
         for key, _, scale in cols:
             cells.append(f"{mt[key] * scale:18.4g}" if key in mt else "-".rjust(18))
@@ -119,6 +123,7 @@ def cmd_run(args) -> int:
         print(f"{exp.name}: {len(cases)} case(s), {exp.cases[cases[0]].duration:g} s each "
               f"-> {out}/", file=sys.stderr)
     results = {}
+    diverged: Dict[str, str] = {}
     meshcat = None
     for case in cases:
         s = exp.cases[case]
@@ -129,13 +134,23 @@ def cmd_run(args) -> int:
         try:
             r = run_case(s, case, progress=progress, meshcat=meshcat)
         except SimulationDiverged as e:
-            raise CliError(str(e), EXIT_FAILED) from None
+            # Keep going with the other cases; this one gets no numbers, only the reason.
+            diverged[case] = str(e)
+            print(f"drake-imp: warning: {e}", file=sys.stderr)
+            (out / f"{case}.npz").unlink(missing_ok=True)
+            continue
         save_npz(out / f"{case}.npz", r)
         if meshcat is not None:
             from .viz import save_replay
             save_replay(meshcat, r, out / f"{case}.html")
         results[case] = r
-    metrics = {c: case_metrics(r, results.get(exp.baseline)) for c, r in results.items()}
+    if not results:
+        raise CliError("every case diverged: " + "; ".join(diverged.values()), EXIT_FAILED)
+    metrics: Dict[str, dict] = {c: case_metrics(r, results.get(exp.baseline))
+                                for c, r in results.items()}
+    for case, why in diverged.items():
+        metrics[case] = {"diverged": True, "message": why}
+    metrics = {c: metrics[c] for c in cases}
     first = exp.cases[cases[0]]
     figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
     from .viz import write_diagram_files
@@ -145,6 +160,46 @@ def cmd_run(args) -> int:
     if not args.quiet:
         print(f"wrote {out}/: metrics.json, {len(results)} .npz, "
               f"{len(figures)} figures", file=sys.stderr)
+    if diverged:
+        print(f"drake-imp: error: {len(diverged)} case(s) diverged: {', '.join(diverged)}",
+              file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def cmd_dmax_study(args) -> int:
+    from .study import dmax_study
+
+    exp = load_experiment(args.scenario, duration=args.duration)
+    case = args.case or ("proposed" if "proposed" in exp.cases else None)
+    if case not in exp.cases:
+        raise CliError(f"{exp.path}: no case named {case!r} (cases: {', '.join(exp.cases)}); "
+                       "pick one with --case")
+    if not (np.isfinite(args.threshold) and args.threshold > 0):
+        raise CliError(f"--threshold must be a positive number of metres, got {args.threshold}")
+    log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    try:
+        study = dmax_study(exp.cases[case], exp.cases[exp.baseline], args.threshold, log=log,
+                           boundary_layer_periods=None if args.keep_boundary_layer else 1.0)
+    except ValueError as e:
+        raise CliError(f"{exp.path}: case {case!r}: {e}") from None
+    except RuntimeError as e:
+        raise CliError(str(e), EXIT_FAILED) from None
+    duration = exp.cases[case].duration
+    print(f"d_max study: {exp.name}/{case} vs {exp.baseline}, {duration:g} s, max deviation "
+          f"< {args.threshold * 1e3:g} mm")
+    print(f"  smallest d_max without DOB: {study.without_dob.d_max:10.3f} m/s^2 "
+          f"(max dev {study.without_dob.max_dev_m * 1e3:.4f} mm)")
+    print(f"  smallest d_max with DOB:    {study.with_dob.d_max:10.3f} m/s^2 "
+          f"(max dev {study.with_dob.max_dev_m * 1e3:.4f} mm)")
+    print(f"  reduction by the DOB:       {100 * study.reduction:9.1f} %  (paper: about 70 %)")
+    if args.json:
+        atomic_write_text(Path(args.json), json.dumps({
+            "scenario": str(exp.path), "case": case, "duration_s": duration,
+            "threshold_m": args.threshold, "d_max_without_dob": study.without_dob.d_max,
+            "d_max_with_dob": study.with_dob.d_max, "reduction": study.reduction,
+            "evaluations": {"with_dob": study.with_dob.evaluations,
+                            "without_dob": study.without_dob.evaluations}}, indent=2) + "\n")
     return 0
 
 
@@ -161,6 +216,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--meshcat", action="store_true", help="record a 3-D replay <case>.html")
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.set_defaults(func=cmd_run)
+    d = sub.add_parser("dmax-study", help="bisect the smallest ISMC gain with and without "
+                       "the DOB")
+    d.add_argument("scenario")
+    d.add_argument("--case", help="case with DOB + ISMC (default: proposed)")
+    d.add_argument("--threshold", type=float, default=0.01,
+                   help="max deviation from the baseline case [m] (default 0.01)")
+    d.add_argument("--duration", type=float, help="override the duration [s]")
+    d.add_argument("--keep-boundary-layer", action="store_true", help="use the case's own "
+                   "boundary layer instead of phi = d_max * period")
+    d.add_argument("--json", help="also write the study to this JSON file")
+    d.add_argument("--quiet", action="store_true")
+    d.set_defaults(func=cmd_dmax_study)
     return p
 
 

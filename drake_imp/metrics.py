@@ -20,18 +20,23 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, floa
     - peak_torque_Nm: max |tau| over joints and time
     - chatter_Nm_per_step: mean |tau[k+1] - tau[k]| over steps and joints
     - torque_tv_Nm_per_s: total variation sum |delta tau| over steps and joints, per second
+    - net_chatter_Nm_per_step: mean |delta (tau + tau_dist)|: the torque variation beyond
+      cancelling the disturbance (a controller that rejects 500 sin t must vary its torque by
+      500 T 2/pi = 0.32 N m per step on average just to cancel it)
     - dob_rms_error_mps2 / dob_max_error_mps2: |d_hat - J A^-1 tau_dist| (true plant) [m/s^2]
     """
     err = np.linalg.norm(r["x"] - r["xd"], axis=1)
     tau = r["tau"]
     dtau = np.abs(np.diff(tau, axis=0))
     duration = float(r.t[-1] - r.t[0]) if len(r.t) > 1 else 0.0
+    dnet = np.abs(np.diff(tau + r["tau_dist"], axis=0))
     out: Dict[str, float] = {
         "rms_error_m": _rms(err),
         "max_error_m": float(err.max()),
         "peak_torque_Nm": float(np.abs(tau).max()),
         "chatter_Nm_per_step": float(dtau.mean()) if dtau.size else 0.0,
         "torque_tv_Nm_per_s": float(dtau.sum() / duration) if duration > 0 else 0.0,
+        "net_chatter_Nm_per_step": float(dnet.mean()) if dnet.size else 0.0,
         "wall_s": float(r.wall_s),
         "realtime_factor": float(duration / r.wall_s) if r.wall_s > 0 else 0.0,
     }

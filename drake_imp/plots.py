@@ -20,7 +20,11 @@ CASE_STYLE = {
     "ismc": dict(color="tab:orange", lw=1.2, ls="--"),
     "dob": dict(color="tab:purple", lw=1.2, ls="-."),
     "proposed": dict(color="tab:blue", lw=1.2),
+    "proposed_bl": dict(color="tab:cyan", lw=1.0, ls="--"),
 }
+
+#: The cases the paper's Figs. 2-3 overlay (when present).
+PAPER_CASES = ("nominal", "impedance", "proposed")
 
 
 def _style(case: str, i: int) -> dict:
@@ -140,7 +144,8 @@ def plot_path(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
 def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline: str,
                  out_dir: Path) -> List[Path]:
     """Every figure that applies to these results."""
-    paths = plot_axes(results, axes_names, out_dir)
+    paper = {c: results[c] for c in PAPER_CASES if c in results}
+    paths = plot_axes(paper if len(paper) >= 2 else results, axes_names, out_dir)
     for p in (plot_path(results, out_dir), plot_deviation(results, baseline, out_dir),
               plot_torques(results, [c for c in ("impedance", "proposed") if c in results]
                            or list(results)[:2], out_dir),

@@ -1,4 +1,4 @@
-# The paper's Figs. 2-3: Lissajous tracking under 500 sin(t) N m at all eight joints.
+# The paper's Figs. 2-3: Lissajous tracking under 500 sin(t) N m at all eight joints, cases (a)-(e).
 name: paper_fig2_3
 duration: 40.0                       # s
 robot:
@@ -15,10 +15,23 @@ controller:
   task_axes: [x, y]
   model: {mass_scale: 1.0}
   impedance: {stiffness: 400.0, damping: 40.0}   # K, B: omega_n = 20 rad/s, critically damped
-  nullspace: {stiffness: 400.0, damping: 40.0}
+  # Posture PD through N^T, plus a joint-space DOB through N^T (PAPER.md: needed at 500 N m).
+  nullspace: {stiffness: 400.0, damping: 40.0, dob_time_constant: 0.005}
+  dob: {time_constant: 0.005, order: 2}          # task-space DOB, Q = 1/(tau s + 1)^2
+  ismc: {d_max: 92.0, boundary_layer: 0.0}       # m/s^2; phi = 0: unit-vector control
 reference: {type: lissajous, amplitude: [2.5, 2.5], angular_frequency: [0.2, 0.37]}
 disturbance: {type: sinusoid, amplitude: 500.0, angular_frequency: 1.0}   # N m, every joint
 baseline: nominal
 cases:
-  nominal:   {disturbance: null}
-  impedance: {}
+  # (a) PD impedance, no disturbance: the response every robust case should keep.
+  nominal:   {disturbance: null, controller: {dob: null, ismc: null, nullspace: {dob_time_constant: null}}}
+  # (b) plain PD impedance under the disturbance (no observer anywhere).
+  impedance: {controller: {dob: null, ismc: null, nullspace: {dob_time_constant: null}}}
+  # (c) ISMC alone: its gain must cover the whole task-space disturbance.
+  ismc:      {controller: {dob: null, ismc: {d_max: 3000.0}}}
+  # (d) task-space DOB alone.
+  dob:       {controller: {ismc: null}}
+  # (e) proposed: DOB + ISMC, the paper's unit-vector control (chatters, as in Fig. 5).
+  proposed:  {}
+  # (e') proposed with a boundary layer phi = 0.1 m/s (> d_max T: no discrete-time chattering).
+  proposed_bl: {controller: {ismc: {boundary_layer: 0.1}}}

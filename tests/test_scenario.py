@@ -123,15 +123,30 @@ def test_cli_missing_file_through_the_console_script(tmp_path):
 
 
 def test_diverging_run_exits_1_and_leaves_no_metrics(tmp_path, capsys):
-    """A controller that cannot hold the arm (no gravity compensation possible: a hugely wrong
-    model) must stop with a message naming the case and the time, and write no metrics."""
+    """A controller whose gains are far beyond what 1 kHz sampling can hold blows up: the run
+    stops with a message naming the case and the time and writes no metrics.json."""
     f = tmp_path / "exp.yaml"
-    f.write_text("duration: 5.0\ncontroller: {impedance: {stiffness: 1.0e9, damping: 0}}\n"
+    f.write_text("duration: 5.0\ncontroller: {impedance: {stiffness: 1e9, damping: 0}}\n"
                  "cases: {wild: {}}\n")
     code, _, err = _cli(["run", str(f), "--out", str(tmp_path / "out"), "--quiet"], capsys)
     assert code == 1
     assert "case 'wild'" in err and "t = " in err and "Traceback" not in err
     assert not (tmp_path / "out" / "metrics.json").exists()
+
+
+def test_one_diverging_case_does_not_hide_the_others(tmp_path, capsys):
+    f = tmp_path / "exp.yaml"
+    f.write_text("duration: 0.3\nbaseline: fine\ncases:\n  fine: {}\n"
+                 "  wild: {controller: {impedance: {stiffness: 1e9, damping: 0}}}\n")
+    out = tmp_path / "out"
+    code, stdout, err = _cli(["run", str(f), "--out", str(out), "--quiet"], capsys)
+    assert code == 1 and "case 'wild'" in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["wild"]["diverged"] is True
+    assert "rms_error_m" not in metrics["wild"]        # no numbers that look valid
+    assert np.isfinite(metrics["fine"]["rms_error_m"])
+    assert (out / "fine.npz").exists() and not (out / "wild.npz").exists()
+    assert "DIVERGED" in stdout
 
 
 def test_cli_run_writes_the_results_contract(tmp_path, capsys):

@@ -15,10 +15,14 @@ class IntegralSlidingMode(LeafSystem):
     """Inputs ``task_state`` (2m) and ``reference`` (3m); outputs ``sliding_variable`` (m: s2
     [m/s]) and ``u_ismc`` (m) [m/s^2].
 
-    z is integrated by the trapezoidal rule at the controller period T. The discrete state is
-    w = z[k-1] - (T/2) A_z e_z[k-1], so that z[k] = w - (T/2) A_z e_z[k] uses the error at the
-    current tick; the update is w <- w - T A_z e_z[k]. The initialization event sets
-    w = -(I - (T/2) A_z) e_z(0), which makes s(0) = e_z(0) + z(0) = 0 exactly.
+    Discrete state z (2m), z(0) = -e_z(0) set by an initialization event, so s(0) = 0 exactly.
+    z is integrated by the rectangle rule at the controller period T, z[k+1] = z[k] - T A_z
+    e_z[k]. With that rule the velocity half obeys
+        s2[k+1] - s2[k] = T (mean error acceleration over the step - u_nom[k]),
+    so s2 stays exactly 0 when the loop moves like the undisturbed *digital* impedance loop
+    (a discrete-time ISMC). A trapezoidal z would pull the loop toward the continuous ideal
+    instead, i.e. away from the digital nominal by its own sampling error (0.75 mm on the
+    paper's Lissajous at 1 kHz, measured).
     """
 
     def __init__(self, stiffness, damping, d_max: float, boundary_layer: float = 0.0,
@@ -29,7 +33,6 @@ class IntegralSlidingMode(LeafSystem):
         m = self.m = len(K)
         self.T, self.d_max, self.phi = float(period), float(d_max), float(boundary_layer)
         self.A = error_state_matrix(K, B)
-        self._half = np.eye(2 * m) - 0.5 * self.T * self.A      # I - (T/2) A_z
         self._state = self.DeclareVectorInputPort("task_state", 2 * m)
         self._ref = self.DeclareVectorInputPort("reference", 3 * m)
         self.DeclareDiscreteState(2 * m)
@@ -39,6 +42,7 @@ class IntegralSlidingMode(LeafSystem):
         self.DeclareVectorOutputPort("u_ismc", m, self._calc_u)
 
     def error_state(self, context: Context) -> np.ndarray:
+        """e_z = [x - x_d; x' - x_d']."""
         m = self.m
         xs = self._state.Eval(context)
         r = self._ref.Eval(context)
@@ -46,8 +50,7 @@ class IntegralSlidingMode(LeafSystem):
 
     def full_sliding_variable(self, context: Context) -> np.ndarray:
         """s = e_z + z (2m)."""
-        w = context.get_discrete_state(0).get_value()
-        return self._half @ self.error_state(context) + w
+        return self.error_state(context) + context.get_discrete_state(0).get_value()
 
     def _calc_s(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.full_sliding_variable(context)[self.m:])
@@ -56,8 +59,8 @@ class IntegralSlidingMode(LeafSystem):
         output.SetFromVector(ismc_control(self._s.Eval(context), self.d_max, self.phi))
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
-        discrete_state.set_value(0, -self._half @ self.error_state(context))
+        discrete_state.set_value(0, -self.error_state(context))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        w = context.get_discrete_state(0).get_value()
-        discrete_state.set_value(0, w - self.T * (self.A @ self.error_state(context)))
+        z = context.get_discrete_state(0).get_value()
+        discrete_state.set_value(0, z - self.T * (self.A @ self.error_state(context)))

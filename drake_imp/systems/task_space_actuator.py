@@ -1,7 +1,7 @@
 """Task-space actuator: commanded task acceleration u -> joint torques (with null space).
 
 tau = J^T Lambda (u - J'q') + C(q,q') q' + g(q) + N^T tau_0,
-tau_0 = A (-Kp wrap(q - q_post) - Kd q') - d_hat_q,
+tau_0 = A (-Kp sat(q - q_post) - Kd q') - d_hat_q,   sat: clip to +-pi,
 
 every model term from the controller's model (the ``task_dynamics`` input). The posture PD is in
 acceleration units (mass-weighted by A), so its discrete-time stability does not depend on the
@@ -21,10 +21,15 @@ from ..control_math import DiscreteQFilter, operational_space_torque
 from .task_state import TaskDynamics
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles to (-pi, pi]: the posture error of a revolute joint, so that a link that has
-    spun k turns is not unwound k times."""
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+#: The posture error is saturated at this magnitude [rad] (see posture_error).
+POSTURE_ERROR_LIMIT = np.pi
+
+
+def posture_error(q: np.ndarray, q_post: np.ndarray) -> np.ndarray:
+    """q - q_post saturated at +-pi: continuous (no flip, unlike wrapping to (-pi, pi], which
+    reverses the restoring torque of a joint pushed past pi and makes it spin a full turn), and
+    a link that has been spun k turns by a disturbance is not pulled back with k turns' force."""
+    return np.clip(q - q_post, -POSTURE_ERROR_LIMIT, POSTURE_ERROR_LIMIT)
 
 
 class TaskSpaceActuator(LeafSystem):
@@ -98,7 +103,7 @@ class TaskSpaceActuator(LeafSystem):
         u = self._u.Eval(context)
         tau0 = None
         if self._posture is not None:
-            tau0 = d.M @ (-self._kp * wrap_angle(d.q - self._posture) - self._kd * d.v)
+            tau0 = d.M @ (-self._kp * posture_error(d.q, self._posture) - self._kd * d.v)
             if self._q is not None:
                 tau0 = tau0 - self._filter(context, d)[-1]
         output.SetFromVector(operational_space_torque(d.J, d.terms, u, d.Jdot_v, d.bias, tau0))
