@@ -142,7 +142,7 @@ def cmd_run(args) -> int:
         save_npz(out / f"{case}.npz", r)
         if meshcat is not None:
             from .viz import save_replay
-            save_replay(meshcat, r, out / f"{case}.html")
+            save_replay(meshcat, r, out / f"{case}.html", s.controller.task_axes)
         results[case] = r
     if not results:
         raise CliError("every case diverged: " + "; ".join(diverged.values()), EXIT_FAILED)
@@ -203,6 +203,45 @@ def cmd_dmax_study(args) -> int:
     return 0
 
 
+def _one_case(args):
+    exp = load_experiment(args.scenario)
+    case = args.case or exp.baseline
+    if case not in exp.cases:
+        raise CliError(f"{exp.path}: no case named {case!r} (cases: {', '.join(exp.cases)})")
+    return exp, case
+
+
+def cmd_graph(args) -> int:
+    from .viz import GraphvizMissing, diagram_dot, render_dot
+
+    exp, case = _one_case(args)
+    out = Path(args.output or f"{exp.name}_{case}.svg")
+    fmt = out.suffix.lstrip(".").lower()
+    if fmt not in ("svg", "png", "dot"):
+        raise CliError(f"-o {out}: the file must end in .svg, .png or .dot")
+    text = diagram_dot(exp.cases[case], max_depth=args.depth)
+    try:
+        data = text.encode() if fmt == "dot" else render_dot(text, fmt)
+    except GraphvizMissing as e:
+        raise CliError(str(e), EXIT_FAILED) from None
+    atomic_write_bytes(out, data)
+    print(f"wrote {out} (diagram of {exp.name}/{case})")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from .diagram import build_diagram
+    from .inspection import describe_diagram, format_description
+
+    exp, case = _one_case(args)
+    loop = build_diagram(exp.cases[case])
+    periods = {sig.logger.get_name(): exp.cases[case].controller.period
+               for sig in loop.signals.values()}
+    desc = describe_diagram(loop.diagram, periods)
+    print(json.dumps(desc, indent=2) if args.json else format_description(desc))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="drake-imp", description=(
         "Robust task-space impedance control (ISMC + DOB) on Drake: run scenario files."))
@@ -216,6 +255,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--meshcat", action="store_true", help="record a 3-D replay <case>.html")
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.set_defaults(func=cmd_run)
+    g = sub.add_parser("graph", help="draw the closed-loop Diagram with graphviz")
+    g.add_argument("scenario")
+    g.add_argument("--case", help="case to draw (default: the baseline)")
+    g.add_argument("-o", "--output", help="FILE.svg, FILE.png or FILE.dot")
+    g.add_argument("--depth", type=int, default=1, help="levels of nested diagrams to expand")
+    g.set_defaults(func=cmd_graph)
+    i = sub.add_parser("inspect", help="list systems, ports, state, events and connections")
+    i.add_argument("scenario")
+    i.add_argument("--case", help="case to inspect (default: the baseline)")
+    i.add_argument("--json", action="store_true", help="machine-readable output")
+    i.set_defaults(func=cmd_inspect)
     d = sub.add_parser("dmax-study", help="bisect the smallest ISMC gain with and without "
                        "the DOB")
     d.add_argument("scenario")

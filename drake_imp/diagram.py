@@ -135,7 +135,7 @@ def build_diagram(s: Scenario, meshcat=None) -> ClosedLoop:
 
     if meshcat is not None:
         from .viz import add_visualizer
-        add_visualizer(b, scene_graph, meshcat)
+        sys["meshcat_visualizer"] = add_visualizer(b, scene_graph, meshcat)
 
     # Loggers, all sampled at the controller period.
     signals: Dict[str, LoggedSignal] = {}

@@ -145,7 +145,8 @@ def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline
                  out_dir: Path) -> List[Path]:
     """Every figure that applies to these results."""
     paper = {c: results[c] for c in PAPER_CASES if c in results}
-    paths = plot_axes(paper if len(paper) >= 2 else results, axes_names, out_dir)
+    overlay = results if len(results) <= 4 or len(paper) < 2 else paper
+    paths = plot_axes(overlay, axes_names, out_dir)
     for p in (plot_path(results, out_dir), plot_deviation(results, baseline, out_dir),
               plot_torques(results, [c for c in ("impedance", "proposed") if c in results]
                            or list(results)[:2], out_dir),

@@ -61,6 +61,9 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
     loop.plant.SetPositions(plant_ctx, np.asarray(s.robot.initial_positions, dtype=float))
     if s.robot.initial_velocities is not None:
         loop.plant.SetVelocities(plant_ctx, np.asarray(s.robot.initial_velocities, dtype=float))
+    visualizer = loop.systems.get("meshcat_visualizer")
+    if visualizer is not None:
+        visualizer.StartRecording()
     wall0 = time.perf_counter()
     try:
         simulator.Initialize()
@@ -75,6 +78,9 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
         raise SimulationDiverged(f"case {case!r} failed at t = {context.get_time():.3f} s: "
                                  + " ".join(str(e).split())[:300]) from None
     wall = time.perf_counter() - wall0
+    if visualizer is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
     signals: Dict[str, np.ndarray] = {}
     t = None
     for name, sig in loop.signals.items():

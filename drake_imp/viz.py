@@ -49,3 +49,41 @@ def _atomic(path: Path, data: bytes) -> Path:
     tmp.write_bytes(data)
     os.replace(tmp, path)
     return path
+
+
+# --------------------------------------------------------------------------- Meshcat replay
+_AXIS = {"x": 0, "y": 1, "z": 2}
+
+
+def make_meshcat():
+    """A Meshcat server on localhost (used only to record and export the replay)."""
+    from pydrake.geometry import Meshcat
+    return Meshcat()
+
+
+def add_visualizer(builder, scene_graph, meshcat, publish_period: float = 1.0 / 60.0):
+    """Drake's MeshcatVisualizer on the plant's illustration geometry."""
+    from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+    params = MeshcatVisualizerParams(publish_period=publish_period)
+    vis = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+    vis.set_name("meshcat_visualizer")
+    return vis
+
+
+def save_replay(meshcat, result, path: Path, task_axes=("x", "y")) -> Path:
+    """Draw the reference path and the end-effector trace, then write Meshcat's
+    self-contained static HTML (the recorded animation) to ``path``."""
+    import numpy as np
+    from pydrake.geometry import Rgba
+
+    def to_3d(xy):
+        pts = np.zeros((3, len(xy)))
+        for j, axis in enumerate(task_axes):
+            pts[_AXIS[axis]] = xy[:, j]
+        return np.asfortranarray(pts[:, ::10])
+
+    # The arm moves in the x-y plane: look down on it from +z.
+    meshcat.SetCameraPose(np.array([0.0, -0.5, 11.0]), np.array([0.0, 0.0, 0.0]))
+    meshcat.SetLine("/drake_imp/reference", to_3d(result["xd"]), 2.0, Rgba(0.1, 0.1, 0.1, 1))
+    meshcat.SetLine("/drake_imp/end_effector", to_3d(result["x"]), 2.0, Rgba(0.1, 0.4, 0.9, 1))
+    return _atomic(path, meshcat.StaticHtml().encode())

@@ -1,0 +1,81 @@
+"""Describe a Diagram from Drake's own API: systems, ports, state, periodic events, wiring."""
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional
+
+from pydrake.systems.framework import Diagram, PortDataType
+
+
+def _ports(ports) -> List[Dict[str, Any]]:
+    """name, kind and size (None for abstract-valued ports) of each port."""
+    out = []
+    for p in ports:
+        vector = p.get_data_type() == PortDataType.kVectorValued
+        out.append({"name": p.get_name(), "kind": "vector" if vector else "abstract",
+                    "size": int(p.size()) if vector else None})
+    return out
+
+
+def describe_diagram(diagram: Diagram,
+                     publish_periods: Optional[Dict[str, float]] = None) -> Dict[str, Any]:
+    """Every subsystem with its input/output ports (name, size), state sizes, periodic discrete
+    update (Drake's GetUniquePeriodicDiscreteUpdateAttribute), and the diagram's connections
+    (Diagram.connection_map). ``publish_periods``: periodic publish events known to the
+    builder (the loggers), by system name; Drake's Python API does not list them."""
+    publish_periods = publish_periods or {}
+    systems = []
+    for sys in diagram.GetSystems():
+        ctx = sys.CreateDefaultContext()
+        discrete = [int(ctx.get_discrete_state(i).size())
+                    for i in range(ctx.num_discrete_state_groups())]
+        events = []
+        attr = sys.GetUniquePeriodicDiscreteUpdateAttribute()
+        if attr is not None:
+            events.append({"type": "discrete_update", "period_s": attr.period_sec(),
+                           "offset_s": attr.offset_sec()})
+        if sys.get_name() in publish_periods:
+            events.append({"type": "publish", "period_s": publish_periods[sys.get_name()],
+                           "offset_s": 0.0})
+        systems.append({
+            "name": sys.get_name(),
+            "type": type(sys).__name__,
+            "inputs": _ports(sys.get_input_port(i) for i in range(sys.num_input_ports())),
+            "outputs": _ports(sys.get_output_port(i) for i in range(sys.num_output_ports())),
+            "continuous_states": int(ctx.num_continuous_states()),
+            "discrete_state_groups": discrete,
+            "abstract_states": int(ctx.num_abstract_states()),
+            "periodic_events": events,
+        })
+    connections = []
+    for (dst, in_index), (src, out_index) in diagram.connection_map().items():
+        connections.append({
+            "from": f"{src.get_name()}.{src.get_output_port(out_index).get_name()}",
+            "to": f"{dst.get_name()}.{dst.get_input_port(in_index).get_name()}",
+        })
+    connections.sort(key=lambda c: (c["from"], c["to"]))
+    return {"name": diagram.get_name(), "systems": systems, "connections": connections}
+
+
+def format_description(d: Dict[str, Any]) -> str:
+    """Human-readable text of describe_diagram's result."""
+    lines = [f"Diagram {d['name']!r}: {len(d['systems'])} systems, "
+             f"{len(d['connections'])} connections", ""]
+    for s in d["systems"]:
+        state = []
+        if s["continuous_states"]:
+            state.append(f"continuous {s['continuous_states']}")
+        if s["discrete_state_groups"]:
+            state.append("discrete " + "+".join(map(str, s["discrete_state_groups"])))
+        if s["abstract_states"]:
+            state.append(f"abstract {s['abstract_states']}")
+        lines.append(f"{s['name']}  [{s['type']}]  state: {', '.join(state) or 'none'}")
+        for e in s["periodic_events"]:
+            lines.append(f"    event  periodic {e['type']} every {e['period_s'] * 1e3:g} ms "
+                         f"(offset {e['offset_s'] * 1e3:g} ms)")
+        for p in s["inputs"]:
+            lines.append(f"    in   {p['name']:<36} {p['size'] if p['size'] is not None else 'abstract'}")
+        for p in s["outputs"]:
+            lines.append(f"    out  {p['name']:<36} {p['size'] if p['size'] is not None else 'abstract'}")
+    lines += ["", "connections:"]
+    lines += [f"    {c['from']}  ->  {c['to']}" for c in d["connections"]]
+    return "\n".join(lines)
