@@ -6,6 +6,7 @@ accelerations (u, u_nom, u_ismc, d_hat, d_max) in m/s^2, torques in N m.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from math import factorial
 
 import numpy as np
@@ -17,34 +18,64 @@ class TaskSpaceTerms:
 
     Lambda = (J A^-1 J^T)^-1            task-space inertia [kg]
     Jbar   = A^-1 J^T Lambda            dynamically consistent generalized inverse
-    NT     = I - J^T Jbar^T             null-space projector for joint torques
+    N^T    = I - J^T Jbar^T             null-space projector for joint torques
     """
     Lambda: np.ndarray
     Jbar: np.ndarray
-    NT: np.ndarray
+    J: np.ndarray
+
+    @property
+    def NT(self) -> np.ndarray:
+        return np.eye(self.J.shape[1]) - self.J.T @ self.Jbar.T
+
+    def project_null(self, tau0: np.ndarray) -> np.ndarray:
+        """N^T tau0 = tau0 - J^T (Jbar^T tau0), without forming N^T."""
+        return tau0 - self.J.T @ (self.Jbar.T @ tau0)
+
+
+def spd_inverse(G: np.ndarray, max_condition: float = 1e4) -> np.ndarray:
+    """Inverse of a small SPD matrix G = V diag(w) V^T, eigenvalues below w_max / max_condition
+    raised to that floor (singularity-robust). Closed form for 1 x 1 and 2 x 2."""
+    m = G.shape[0]
+    if m == 1:
+        return np.array([[1.0 / max(G[0, 0], 1e-300)]])
+    if m == 2:
+        a, b, d = float(G[0, 0]), float(0.5 * (G[0, 1] + G[1, 0])), float(G[1, 1])
+        half_tr = 0.5 * (a + d)
+        root = ((0.5 * (a - d)) ** 2 + b * b) ** 0.5
+        w_max, w_min = half_tr + root, half_tr - root
+        if w_min >= w_max / max_condition:
+            det = a * d - b * b
+            return np.array([[d / det, -b / det], [-b / det, a / det]])
+    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    w = np.maximum(w, w[-1] / max_condition)
+    return (V / w) @ V.T
 
 
 def task_space_terms(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4
                      ) -> TaskSpaceTerms:
-    """Lambda, Jbar and N^T from the joint inertia M (n x n, SPD) and task Jacobian J (m x n).
+    """Lambda and Jbar from the joint inertia M (n x n, SPD) and task Jacobian J (m x n).
 
-    Uses a Cholesky factor of M (never an explicit inverse of M). Near a kinematic singularity
-    J M^-1 J^T = V diag(w) V^T loses rank and Lambda = V diag(1/w) V^T blows up; eigenvalues
-    below w_max / ``max_condition`` are raised to that floor (a singularity-robust Lambda).
-    Away from singularities (cond < max_condition) the result is exact.
+    One LU solve X = M^-1 J^T (never an explicit inverse of M); Lambda = (J X)^-1 by
+    ``spd_inverse``: near a kinematic singularity, where J M^-1 J^T loses rank and Lambda would
+    blow up, eigenvalues below w_max / ``max_condition`` are raised to that floor. Away from
+    singularities the result is exact.
     """
+    X = np.linalg.solve(M, J.T)
+    Lambda = spd_inverse(J @ X, max_condition)
+    return TaskSpaceTerms(Lambda=Lambda, Jbar=X @ Lambda, J=J)
+
+
+def task_space_terms_reference(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4
+                               ) -> TaskSpaceTerms:
+    """The straightforward computation (Cholesky of M, eigen-decomposition of J M^-1 J^T),
+    kept to pin that the fast path computes the same thing."""
     L = np.linalg.cholesky(M)
-    X = np.linalg.solve(L, J.T)                  # L^-1 J^T   (n x m)
-    G = X.T @ X                                  # J M^-1 J^T (m x m)
-    w, V = np.linalg.eigh(G)
-    w_floor = w[-1] / max_condition
-    if w[0] < w_floor:
-        w = np.maximum(w, w_floor)
+    X = np.linalg.solve(L, J.T)
+    w, V = np.linalg.eigh(X.T @ X)
+    w = np.maximum(w, w[-1] / max_condition)
     Lambda = (V / w) @ V.T
-    Minv_JT = np.linalg.solve(L.T, X)            # M^-1 J^T
-    Jbar = Minv_JT @ Lambda
-    NT = np.eye(M.shape[0]) - J.T @ Jbar.T
-    return TaskSpaceTerms(Lambda=Lambda, Jbar=Jbar, NT=NT)
+    return TaskSpaceTerms(Lambda=Lambda, Jbar=np.linalg.solve(L.T, X) @ Lambda, J=J)
 
 
 def operational_space_torque(J: np.ndarray, terms: TaskSpaceTerms, u: np.ndarray,
@@ -57,8 +88,15 @@ def operational_space_torque(J: np.ndarray, terms: TaskSpaceTerms, u: np.ndarray
     """
     tau = J.T @ (terms.Lambda @ (u - Jdot_v)) + bias
     if tau_null is not None:
-        tau = tau + terms.NT @ tau_null
+        tau = tau + terms.project_null(tau_null)
     return tau
+
+
+def impedance_gain_matrix(K: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """D with u_nom = D [x; x'; x_d; x_d'; x_d''] (the impedance law as one linear map)."""
+    m = len(K)
+    I = np.eye(m)
+    return np.hstack([-np.diag(K), -np.diag(B), np.diag(K), np.diag(B), I])
 
 
 def impedance_command(x: np.ndarray, xdot: np.ndarray, xd: np.ndarray, xd_dot: np.ndarray,
@@ -72,7 +110,7 @@ def ismc_control(s2: np.ndarray, d_max: float, boundary_layer: float = 0.0) -> n
 
     |.| is the Euclidean norm; with phi = 0 the result is 0 when s2 = 0.
     """
-    norm = float(np.linalg.norm(s2))
+    norm = math.sqrt(float(s2 @ s2))
     denom = max(norm, boundary_layer)
     if denom == 0.0:
         return np.zeros_like(s2)
@@ -121,11 +159,32 @@ class DiscreteQFilter:
 
     def step(self, xi: np.ndarray, a: np.ndarray) -> np.ndarray:
         """One update for a vector signal: xi has shape (r, k), a shape (k,)."""
-        return self.Phi @ xi + np.outer(self.Gamma, a)
+        return self.Phi @ xi + self.Gamma[:, None] * a
 
     @staticmethod
     def output(xi: np.ndarray) -> np.ndarray:
         return xi[-1]
+
+    def observer_matrices(self, m: int):
+        """The DOB of an m-axis double integrator as one linear discrete system.
+
+        State x = [xi (r m, row-major); v_prev (m); u_prev (m)], a = (v - v_prev)/T - u_prev:
+            x[k+1] = Ad x[k] + Bv v[k] + Bu u[k],   d_hat[k] = Cd x[k] + Dd v[k],
+        where d_hat[k] is the last row of xi after the step with a[k] (no feedthrough from u).
+        Returns (Ad, Bv, Bu, Cd, Dd).
+        """
+        r, T = self.order, self.period
+        I = np.eye(m)
+        KPhi = np.kron(self.Phi, I)                      # (r m, r m)
+        KGam = np.kron(self.Gamma[:, None], I)           # (r m, m)
+        row = np.hstack([KPhi, -KGam / T, -KGam])        # xi_new = row @ x + (KGam / T) v
+        nx = r * m + 2 * m
+        Ad = np.zeros((nx, nx))
+        Ad[:r * m] = row
+        Bv = np.vstack([KGam / T, I, np.zeros((m, m))])
+        Bu = np.vstack([np.zeros((r * m + m, m)), I])
+        sel = slice((r - 1) * m, r * m)
+        return Ad, Bv, Bu, row[sel], (KGam / T)[sel]
 
     def frequency_response(self, omega: np.ndarray) -> np.ndarray:
         """Discrete transfer function a -> output at z = exp(j omega T)."""

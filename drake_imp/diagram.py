@@ -4,6 +4,7 @@
     task_model ─task_state─►           ├─ u_sum ─u─► task_space_actuator ─tau─► plant
     ismc (z) ───────────────u_ismc────►┤    │                                    ▲
     dob (Q filter) ◄──x', u──────────-d_hat─┘          disturbance ─tau_dist─────┘
+    joint_dob (Q filter) ◄── A, C q' + g, tau ──► d_hat_q ──► task_space_actuator (via N^T)
 
 Digital control: every controller system runs at ``controller.period``. With a discrete plant
 whose step equals the period, the torque is a direct function of the sampled state and the
@@ -25,13 +26,14 @@ from pydrake.systems.primitives import (Adder, ConstantVectorSource, Gain, LogVe
 
 from .robot import add_simulated_plant, make_controller_model
 from .scenario import Scenario, broadcast
-from .systems.disturbance import DisturbanceSource
-from .systems.dob import DisturbanceObserver
-from .systems.impedance import ImpedanceLaw
+from .systems.disturbance import DisturbanceSource, make_sine_disturbance
+from .systems.dob import DisturbanceObserver, make_disturbance_observer
+from .systems.impedance import ImpedanceLaw, make_impedance_gain
 from .systems.ismc import IntegralSlidingMode
-from .systems.reference import ReferenceTrajectory
+from .systems.joint_dob import JointDisturbanceObserver
+from .systems.reference import ReferenceTrajectory, make_reference_source
 from .systems.task_space_actuator import TaskSpaceActuator
-from .systems.task_state import TaskSpaceModel
+from .systems.task_state import TaskSpaceModel, axis_rows
 
 
 @dataclass
@@ -51,17 +53,45 @@ class ClosedLoop:
     m: int = 0
 
 
-def make_reference(s: Scenario, m: int) -> ReferenceTrajectory:
+IMPLEMENTATIONS = ("fast", "reference")
+
+
+def initial_task_velocity(model, model_ctx, frame: str, task_axes, s: Scenario) -> np.ndarray:
+    """x'(0) = J(q0) v0 through the controller's model (for state that C++ systems cannot set
+    in an initialization event)."""
+    from pydrake.multibody.tree import JacobianWrtVariable
+    n = model.num_velocities()
+    v0 = np.zeros(n) if s.robot.initial_velocities is None else np.asarray(
+        s.robot.initial_velocities, dtype=float)
+    ctx = model_ctx.Clone()
+    model.SetPositions(ctx, np.asarray(s.robot.initial_positions, dtype=float))
+    J = model.CalcJacobianTranslationalVelocity(
+        ctx, JacobianWrtVariable.kV, model.GetFrameByName(frame), np.zeros(3),
+        model.world_frame(), model.world_frame())
+    return J[axis_rows(task_axes)] @ v0
+
+
+def make_reference(s: Scenario, m: int, fast: bool = True) -> System:
     r = s.reference
     if r.type == "setpoint":
-        return ReferenceTrajectory.setpoint(broadcast(r.position, m))
-    return ReferenceTrajectory(broadcast(r.amplitude, m), broadcast(r.angular_frequency, m),
-                               broadcast(r.phase, m), broadcast(r.center, m))
+        args = (np.zeros(m), np.zeros(m), np.zeros(m), broadcast(r.position, m))
+    else:
+        args = (broadcast(r.amplitude, m), broadcast(r.angular_frequency, m),
+                broadcast(r.phase, m), broadcast(r.center, m))
+    return make_reference_source(*args) if fast else ReferenceTrajectory(*args)
 
 
-def build_diagram(s: Scenario, meshcat=None) -> ClosedLoop:
+def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> ClosedLoop:
     """Wire the scenario's closed loop. ``s.robot.urdf`` must be resolved (load_experiment
-    does that). ``meshcat``: optional pydrake Meshcat to attach a visualizer to."""
+    does that). ``meshcat``: optional pydrake Meshcat to attach a visualizer to.
+
+    ``implementation``: "fast" builds the linear parts (reference, impedance law, sinusoidal
+    disturbance) from Drake's C++ primitives and uses the closed-form Lambda; "reference" uses
+    the Python LeafSystems and the Cholesky/eigen Lambda, the straightforward computation
+    that a test pins the fast path against."""
+    if implementation not in IMPLEMENTATIONS:
+        raise ValueError(f"implementation must be one of {IMPLEMENTATIONS}")
+    fast = implementation == "fast"
     b = DiagramBuilder()
     c = s.controller
     T = c.period
@@ -79,12 +109,12 @@ def build_diagram(s: Scenario, meshcat=None) -> ClosedLoop:
         return system
 
     task = add("task_model", TaskSpaceModel(model, model_ctx, s.robot.end_effector_frame,
-                                            c.task_axes))
+                                            c.task_axes, reference_math=not fast))
     b.Connect(plant.get_state_output_port(), task.get_input_port(0))
-    ref = add("reference", make_reference(s, m))
+    ref = add("reference", make_reference(s, m, fast))
     K = broadcast(c.impedance.stiffness, m)
     B = broadcast(c.impedance.damping, m)
-    imp = add("impedance_law", ImpedanceLaw(K, B))
+    imp = add("impedance_law", make_impedance_gain(K, B) if fast else ImpedanceLaw(K, B))
     b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
     b.Connect(ref.get_output_port(), imp.GetInputPort("reference"))
 
@@ -97,7 +127,12 @@ def build_diagram(s: Scenario, meshcat=None) -> ClosedLoop:
         terms.append(ismc.GetOutputPort("u_ismc"))
     dob = None
     if c.dob is not None:
-        dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T))
+        if fast:
+            dob = add("dob", make_disturbance_observer(
+                m, c.dob.time_constant, c.dob.order, T, initial_velocity=initial_task_velocity(
+                    model, model_ctx, s.robot.end_effector_frame, c.task_axes, s)))
+        else:
+            dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T))
         neg = add("negate_d_hat", Gain(-1.0, m))
         b.Connect(task.GetOutputPort("task_velocity"), dob.GetInputPort("task_velocity"))
         b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
@@ -109,13 +144,19 @@ def build_diagram(s: Scenario, meshcat=None) -> ClosedLoop:
         b.Connect(usum.get_output_port(), dob.GetInputPort("u_applied"))
 
     ns = c.nullspace
+    joint_dob = ns is not None and ns.dob_time_constant is not None
     act = add("task_space_actuator", TaskSpaceActuator(
         n, m, posture=None if ns is None else (ns.posture or s.robot.initial_positions),
         stiffness=0.0 if ns is None else ns.stiffness, damping=0.0 if ns is None else ns.damping,
-        period=T, dob_time_constant=None if ns is None else ns.dob_time_constant,
-        ))
+        joint_dob=joint_dob))
     b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
     b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
+    if joint_dob:
+        jdob = add("joint_dob", JointDisturbanceObserver(n, ns.dob_time_constant, 2, T))
+        b.Connect(task.GetOutputPort("task_dynamics"), jdob.GetInputPort("task_dynamics"))
+        b.Connect(act.GetOutputPort("joint_torque"), jdob.GetInputPort("joint_torque"))
+        b.Connect(jdob.GetOutputPort("joint_disturbance_estimate"),
+                  act.GetInputPort("joint_disturbance_estimate"))
     ts = s.plant_config.time_step
     if ts > 0 and abs(ts - T) <= 1e-12 * T:
         b.Connect(act.get_output_port(0), plant.get_actuation_input_port())
@@ -127,6 +168,9 @@ def build_diagram(s: Scenario, meshcat=None) -> ClosedLoop:
     d = s.disturbance
     if d is None:
         dist = add("disturbance", ConstantVectorSource(np.zeros(n)))
+    elif fast and d.type == "sinusoid":
+        dist = add("disturbance", make_sine_disturbance(n, broadcast(d.amplitude, n),
+                                                        d.angular_frequency, d.phase))
     else:
         dist = add("disturbance", DisturbanceSource(
             n, d.type, amplitude=broadcast(d.amplitude, n), angular_frequency=d.angular_frequency,

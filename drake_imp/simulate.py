@@ -50,9 +50,9 @@ def _check_state(loop: ClosedLoop, context, case: str) -> None:
 
 
 def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = None,
-             chunks: int = 100, meshcat=None) -> Result:
+             chunks: int = 100, meshcat=None, implementation: str = "fast") -> Result:
     """Simulate ``s`` for ``s.duration`` seconds; raise SimulationDiverged on blow-up."""
-    loop = build_diagram(s, meshcat=meshcat)
+    loop = build_diagram(s, meshcat=meshcat, implementation=implementation)
     simulator = Simulator(loop.diagram)
     ApplySimulatorConfig(s.simulator_config, simulator)
     context = simulator.get_mutable_context()
@@ -102,9 +102,9 @@ def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> n
     task acceleration that the injected joint torque causes."""
     plant = loop.plant
     ctx = plant.CreateDefaultContext()
-    axes = loop.systems["task_model"]._rows
-    frame = loop.systems["task_model"]._frame.name()
-    ee = plant.GetFrameByName(frame)
+    task_model = loop.systems["task_model"]
+    axes = task_model.rows
+    ee = plant.GetFrameByName(task_model.end_effector_frame)
     world = plant.world_frame()
     q, tau_d = signals["q"], signals["tau_dist"]
     out = np.zeros((len(q), loop.m))

@@ -10,7 +10,7 @@ from drake_imp.control_math import DiscreteQFilter, ismc_control
 from drake_imp.scenario import load_experiment
 from drake_imp.simulate import run_case
 from drake_imp.study import dmax_study
-from drake_imp.systems.dob import DisturbanceObserver
+from drake_imp.systems.dob import DisturbanceObserver, make_disturbance_observer
 from drake_imp.systems.ismc import IntegralSlidingMode
 
 from conftest import REPO, scenario
@@ -47,7 +47,12 @@ def test_q_filter_is_the_exact_zoh_discretisation(order, tau):
     assert dc == pytest.approx(1.0, abs=1e-12)
 
 
-def double_integrator_harness(d_source, tau=0.005, duration=0.2, u_amp=(0.3, -0.2)):
+DOBS = {"python": lambda tau: DisturbanceObserver(2, tau, 2, T),
+        "drake_primitives": lambda tau: make_disturbance_observer(2, tau, 2, T)}
+
+
+def double_integrator_harness(d_source, tau=0.005, duration=0.2, u_amp=(0.3, -0.2),
+                              dob_kind="python"):
     """Continuous x'' = u + d (2 axes), u a 1 kHz zero-order-held sinusoid; the DOB reads the
     velocity and the applied u. Returns (t, d_hat, d)."""
     b = DiagramBuilder()
@@ -60,7 +65,7 @@ def double_integrator_harness(d_source, tau=0.005, duration=0.2, u_amp=(0.3, -0.
     zoh = b.AddSystem(ZeroOrderHold(T, m))
     add = b.AddSystem(Adder(2, m))
     dist = b.AddSystem(d_source)
-    dob = b.AddSystem(DisturbanceObserver(m, tau, 2, T))
+    dob = b.AddSystem(DOBS[dob_kind](tau))
     b.Connect(u_src.get_output_port(0), zoh.get_input_port())
     b.Connect(zoh.get_output_port(), add.get_input_port(0))
     b.Connect(dist.get_output_port(0), add.get_input_port(1))
@@ -79,24 +84,27 @@ def double_integrator_harness(d_source, tau=0.005, duration=0.2, u_amp=(0.3, -0.
     return lh.sample_times(), lh.data().T, ld.data().T
 
 
-def test_dob_converges_to_a_known_constant_disturbance():
+@pytest.mark.parametrize("kind", sorted(DOBS))
+def test_dob_converges_to_a_known_constant_disturbance(kind):
     tau = 0.005
     d = np.array([3.0, -1.5])
-    t, d_hat, _ = double_integrator_harness(ConstantVectorSource(d), tau)
+    t, d_hat, _ = double_integrator_harness(ConstantVectorSource(d), tau, dob_kind=kind)
     after = t >= 10 * tau
     assert np.all(np.abs(d_hat[after] - d) <= 0.01 * np.abs(d))
     assert np.abs(d_hat[0]).max() == 0.0          # no information at t = 0
 
 
+@pytest.mark.parametrize("kind", sorted(DOBS))
 @pytest.mark.parametrize("omega", [5.0, 30.0, 100.0])
-def test_dob_frequency_response_matches_q(omega):
+def test_dob_frequency_response_matches_q(omega, kind):
     """d = sin(w t): d_hat's gain and phase vs d match Q(jw) = 1/(jw tau + 1)^2 with no extra
     sampling delay: the acceleration averaged over the last step lags by T/2, but the exact
     ZOH filter step treats that average as the input over that same step, which cancels it
     (measured: phase error < 1e-3 rad up to 100 rad/s)."""
     tau = 0.005
     src = Sine(np.ones(2), np.full(2, omega), np.zeros(2), 2)
-    t, d_hat, d = double_integrator_harness(src, tau, duration=0.2 + 6 * np.pi / omega)
+    t, d_hat, d = double_integrator_harness(src, tau, duration=0.2 + 6 * np.pi / omega,
+                                            dob_kind=kind)
     keep = t >= 0.15
     basis = np.stack([np.sin(omega * t[keep]), np.cos(omega * t[keep])], 1)
     coef, *_ = np.linalg.lstsq(basis, d_hat[keep, 0], rcond=None)

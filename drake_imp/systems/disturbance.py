@@ -38,3 +38,10 @@ class DisturbanceSource(LeafSystem):
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.torque(context.get_time()))
+
+
+def make_sine_disturbance(n: int, amplitude, angular_frequency: float, phase: float):
+    """A sin(w t + phi) at every joint from Drake's C++ ``Sine`` (output port 0)."""
+    from pydrake.systems.primitives import Sine
+    amp = np.broadcast_to(np.asarray(amplitude, dtype=float), (n,)).copy()
+    return Sine(amp, np.full(n, float(angular_frequency)), np.full(n, float(phase)))

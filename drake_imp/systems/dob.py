@@ -17,10 +17,10 @@ class DisturbanceObserver(LeafSystem):
     """Inputs ``task_velocity`` (m) [m/s] and ``u_applied`` (m) [m/s^2, the total command,
     -d_hat included]; output ``disturbance_estimate`` (m) [m/s^2].
 
-    Discrete state [xi (r m), v_prev (m), u_prev (m)], updated every ``period``. The output is
-    computed from that state and the *current* task velocity, so it uses the acceleration up
-    to the present tick; it does not depend on ``u_applied`` (no algebraic loop through
-    u = ... - d_hat).
+    Discrete state [xi (r m), v_prev (m), u_prev (m)], updated every ``period`` by the linear
+    map of DiscreteQFilter.observer_matrices. The output is computed from that state and the
+    *current* task velocity, so it uses the acceleration up to the present tick; it does not
+    depend on ``u_applied`` (no algebraic loop through u = ... - d_hat).
     """
 
     def __init__(self, m: int, time_constant: float, order: int = 2, period: float = 0.001):
@@ -29,6 +29,7 @@ class DisturbanceObserver(LeafSystem):
             raise ValueError("the DOB needs a Q filter of relative degree >= 2")
         self.m, self.T = m, float(period)
         self.q_filter = DiscreteQFilter.design(time_constant, order, period)
+        self._Ad, self._Bv, self._Bu, self._Cd, self._Dd = self.q_filter.observer_matrices(m)
         self._nx = order * m
         self._v = self.DeclareVectorInputPort("task_velocity", m)
         self._u = self.DeclareVectorInputPort("u_applied", m)
@@ -38,22 +39,53 @@ class DisturbanceObserver(LeafSystem):
         self.DeclareVectorOutputPort("disturbance_estimate", m, self._calc,
                                      prerequisites_of_calc={self._v.ticket(), self.xd_ticket()})
 
-    def _filtered(self, context: Context) -> np.ndarray:
-        x = context.get_discrete_state(0).get_value()
-        m, nx = self.m, self._nx
-        xi = x[:nx].reshape(self.q_filter.order, m)
-        a = (self._v.Eval(context) - x[nx:nx + m]) / self.T - x[nx + m:]
-        return self.q_filter.step(xi, a)
-
     def _calc(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._filtered(context)[-1])
+        x = context.get_discrete_state(0).get_value()
+        output.SetFromVector(self._Cd @ x + self._Dd @ self._v.Eval(context))
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = np.zeros(self._nx + 2 * self.m)
-        x[self._nx:self._nx + self.m] = self._v.Eval(context)
+        x[self._nx:self._nx + self.m] = self._v.Eval(context)   # no acceleration seen yet
         discrete_state.set_value(0, x)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        xi = self._filtered(context)
-        discrete_state.set_value(0, np.concatenate(
-            [xi.ravel(), self._v.Eval(context), self._u.Eval(context)]))
+        x = context.get_discrete_state(0).get_value()
+        discrete_state.set_value(0, self._Ad @ x + self._Bv @ self._v.Eval(context)
+                                 + self._Bu @ self._u.Eval(context))
+
+
+def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
+                              period: float = 0.001, initial_velocity=None,
+                              name: str = "dob"):
+    """The same observer as DisturbanceObserver from Drake's C++ primitives (no Python per
+    tick): a discrete LinearSystem holds [xi; v_prev; u_prev] and steps it with Ad, [Bv Bu];
+    a MatrixGain on [state; x'] gives d_hat = Cd x + Dd x'. Same ports: inputs
+    ``task_velocity``, ``u_applied``; output ``disturbance_estimate``; no feedthrough from
+    u_applied. A LinearSystem has no initialization event, so v_prev(0) is configured here
+    from ``initial_velocity`` (the task velocity at t = 0; default 0)."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LinearSystem, MatrixGain, Multiplexer
+
+    q = DiscreteQFilter.design(time_constant, order, period)
+    Ad, Bv, Bu, Cd, Dd = q.observer_matrices(m)
+    nx = Ad.shape[0]
+    b = DiagramBuilder()
+    inputs = b.AddSystem(Multiplexer([m, m]))
+    state = b.AddSystem(LinearSystem(Ad, np.hstack([Bv, Bu]), np.eye(nx), np.zeros((nx, 2 * m)),
+                                     period))
+    x0 = np.zeros(nx)
+    if initial_velocity is not None:
+        x0[order * m:order * m + m] = initial_velocity
+    state.configure_default_state(x0)
+    stack = b.AddSystem(Multiplexer([nx, m]))
+    out = b.AddSystem(MatrixGain(np.hstack([Cd, Dd])))
+    b.Connect(inputs.get_output_port(), state.get_input_port())
+    b.Connect(state.get_output_port(), stack.get_input_port(0))
+    b.Connect(stack.get_output_port(), out.get_input_port())
+    b.ExportInput(inputs.get_input_port(0), "task_velocity")
+    b.ConnectInput("task_velocity", stack.get_input_port(1))
+    b.ExportInput(inputs.get_input_port(1), "u_applied")
+    b.ExportOutput(out.get_output_port(), "disturbance_estimate")
+    diagram = b.Build()
+    diagram.set_name(name)
+    return diagram

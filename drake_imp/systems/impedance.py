@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
-from ..control_math import impedance_command
+from ..control_math import impedance_command, impedance_gain_matrix
 
 
 class ImpedanceLaw(LeafSystem):
@@ -26,3 +26,25 @@ class ImpedanceLaw(LeafSystem):
         r = self._ref.Eval(context)
         output.SetFromVector(impedance_command(xs[:m], xs[m:], r[:m], r[m:2 * m], r[2 * m:],
                                                self.K, self.B))
+
+
+def make_impedance_gain(stiffness, damping, name: str = "impedance_law"):
+    """The impedance law as Drake C++ primitives (no Python per tick): a Multiplexer stacks
+    [task_state; reference] and a MatrixGain applies impedance_gain_matrix(K, B). Same ports
+    as ImpedanceLaw: inputs ``task_state``, ``reference``; output ``u_nominal``."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import MatrixGain, Multiplexer
+
+    K = np.asarray(stiffness, dtype=float)
+    B = np.asarray(damping, dtype=float)
+    m = len(K)
+    b = DiagramBuilder()
+    mux = b.AddSystem(Multiplexer([2 * m, 3 * m]))
+    gain = b.AddSystem(MatrixGain(impedance_gain_matrix(K, B)))
+    b.Connect(mux.get_output_port(), gain.get_input_port())
+    b.ExportInput(mux.get_input_port(0), "task_state")
+    b.ExportInput(mux.get_input_port(1), "reference")
+    b.ExportOutput(gain.get_output_port(), "u_nominal")
+    diagram = b.Build()
+    diagram.set_name(name)
+    return diagram

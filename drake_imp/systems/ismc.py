@@ -33,6 +33,11 @@ class IntegralSlidingMode(LeafSystem):
         m = self.m = len(K)
         self.T, self.d_max, self.phi = float(period), float(d_max), float(boundary_layer)
         self.A = error_state_matrix(K, B)
+        self._TA = self.T * self.A
+        I = np.eye(m)
+        Z = np.zeros((m, m))
+        # e_z = Es [x; x'] - Er [x_d; x_d'; x_d'']
+        self._Er = np.block([[I, Z, Z], [Z, I, Z]])
         self._state = self.DeclareVectorInputPort("task_state", 2 * m)
         self._ref = self.DeclareVectorInputPort("reference", 3 * m)
         self.DeclareDiscreteState(2 * m)
@@ -43,10 +48,7 @@ class IntegralSlidingMode(LeafSystem):
 
     def error_state(self, context: Context) -> np.ndarray:
         """e_z = [x - x_d; x' - x_d']."""
-        m = self.m
-        xs = self._state.Eval(context)
-        r = self._ref.Eval(context)
-        return np.concatenate([xs[:m] - r[:m], xs[m:] - r[m:2 * m]])
+        return self._state.Eval(context) - self._Er @ self._ref.Eval(context)
 
     def full_sliding_variable(self, context: Context) -> np.ndarray:
         """s = e_z + z (2m)."""
@@ -63,4 +65,4 @@ class IntegralSlidingMode(LeafSystem):
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         z = context.get_discrete_state(0).get_value()
-        discrete_state.set_value(0, z - self.T * (self.A @ self.error_state(context)))
+        discrete_state.set_value(0, z - self._TA @ self.error_state(context))

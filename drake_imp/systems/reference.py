@@ -40,3 +40,34 @@ class ReferenceTrajectory(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         xd, vd, ad = lissajous(context.get_time(), self._A, self._w, self._phi, self._c)
         output.SetFromVector(np.concatenate([xd, vd, ad]))
+
+
+def make_reference_source(amplitude, angular_frequency, phase, center, name: str = "reference"):
+    """The same output as ReferenceTrajectory, built from Drake's C++ primitives (no Python per
+    tick): Sine gives A sin(w t + phi) and its two derivatives; an Adder adds the centre; a
+    Multiplexer stacks [x_d; x_d'; x_d''] on the exported port ``reference``."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Adder, ConstantVectorSource, Multiplexer, Sine
+
+    A = np.asarray(amplitude, dtype=float)
+    c = np.asarray(center, dtype=float)
+    m = len(c)
+    b = DiagramBuilder()
+    if not np.any(A):
+        src = b.AddSystem(ConstantVectorSource(np.concatenate([c, np.zeros(2 * m)])))
+        b.ExportOutput(src.get_output_port(), "reference")
+    else:
+        sine = b.AddSystem(Sine(A, np.asarray(angular_frequency, dtype=float),
+                                np.asarray(phase, dtype=float)))
+        offset = b.AddSystem(ConstantVectorSource(c))
+        add = b.AddSystem(Adder(2, m))
+        mux = b.AddSystem(Multiplexer([m, m, m]))
+        b.Connect(sine.get_output_port(0), add.get_input_port(0))
+        b.Connect(offset.get_output_port(), add.get_input_port(1))
+        b.Connect(add.get_output_port(), mux.get_input_port(0))
+        b.Connect(sine.get_output_port(1), mux.get_input_port(1))
+        b.Connect(sine.get_output_port(2), mux.get_input_port(2))
+        b.ExportOutput(mux.get_output_port(), "reference")
+    diagram = b.Build()
+    diagram.set_name(name)
+    return diagram

@@ -1,0 +1,115 @@
+"""Closed loop vs plant alone: wall time per simulated second, ratio, controller cost per tick.
+
+    python benchmarks/bench_closed_loop.py [--duration 2] [--repeats 5] [--links 4 8 16 32]
+
+In one process: for each arm (the paper's 8-link arm, and generated planar arms of 4, 16 and 32
+links), time (a) the proposed controller (DOB + ISMC + null-space DOB, 500 sin t at every joint,
+1 ms discrete plant, 1 kHz control, loggers as in a normal run) and (b) the same plant stepped
+alone with zero torque, for the same simulated duration; repeat and quote medians. Writes
+benchmarks/results.json (not committed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from drake_imp.diagram import build_diagram  # noqa: E402
+from drake_imp.models import octagon_configuration, planar_arm_urdf  # noqa: E402
+from drake_imp.robot import add_simulated_plant  # noqa: E402
+from drake_imp.scenario import load_experiment  # noqa: E402
+
+
+def scenario_for(links: int, tmp: Path):
+    exp = load_experiment(REPO / "scenarios/paper_fig2_3.yaml")
+    s = exp.cases["proposed"]
+    if links != 8:
+        urdf = tmp / f"planar_{links}link.urdf"
+        # Same total reach (8 m) and mass (8 kg) as the paper's arm.
+        urdf.write_text(planar_arm_urdf([8.0 / links] * links, [8.0 / links] * links))
+        s.robot.urdf = str(urdf)
+        s.robot.initial_positions = [float(v) for v in octagon_configuration(links)]
+        s.controller.nullspace.posture = None
+        # Same per-link angular acceleration as 500 N m gives the 1 m, 1 kg links.
+        s.disturbance.amplitude = [500.0 * (8.0 / links) ** 3]
+    return s
+
+
+def time_closed_loop(s, duration: float) -> float:
+    loop = build_diagram(s)
+    sim = Simulator(loop.diagram)
+    ctx = sim.get_mutable_context()
+    loop.plant.SetPositions(loop.plant.GetMyMutableContextFromRoot(ctx),
+                            np.asarray(s.robot.initial_positions))
+    sim.Initialize()
+    t0 = time.perf_counter()
+    sim.AdvanceTo(duration)
+    return (time.perf_counter() - t0) / duration
+
+
+def time_plant_alone(s, duration: float) -> float:
+    b = DiagramBuilder()
+    plant, _ = add_simulated_plant(b, s.robot.urdf, s.robot.gravity, s.plant_config)
+    zero = b.AddSystem(ConstantVectorSource(np.zeros(plant.num_actuators())))
+    b.Connect(zero.get_output_port(), plant.get_actuation_input_port())
+    sim = Simulator(b.Build())
+    ctx = sim.get_mutable_context()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), np.asarray(s.robot.initial_positions))
+    sim.Initialize()
+    t0 = time.perf_counter()
+    sim.AdvanceTo(duration)
+    return (time.perf_counter() - t0) / duration
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--links", type=int, nargs="+", default=[8, 4, 16, 32])
+    p.add_argument("--json", default=str(REPO / "benchmarks" / "results.json"))
+    a = p.parse_args(argv)
+    rows = []
+    print(f"closed loop (proposed, 500 sin t) vs plant alone, {a.duration:g} s simulated, "
+          f"median of {a.repeats}")
+    print(f"{'links':>5} {'plant [s/s]':>12} {'closed [s/s]':>13} {'ratio':>7} "
+          f"{'ctrl [us/tick]':>15} {'realtime x':>11}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for links in a.links:
+            s = scenario_for(links, Path(tmp))
+            ticks = a.duration / s.controller.period
+            time_closed_loop(s, 0.05)                    # warm up (imports, first calls)
+            plant, closed = [], []
+            for _ in range(a.repeats):                   # interleaved: same machine state
+                plant.append(time_plant_alone(s, a.duration))
+                closed.append(time_closed_loop(s, a.duration))
+            mp, mc = statistics.median(plant), statistics.median(closed)
+            row = {"links": links, "plant_s_per_s": mp, "closed_s_per_s": mc,
+                   "ratio": mc / mp,
+                   "controller_us_per_tick": (mc - mp) * a.duration / ticks * 1e6,
+                   "realtime_factor": 1.0 / mc,
+                   "plant_runs": plant, "closed_runs": closed}
+            rows.append(row)
+            print(f"{links:>5} {mp:12.4f} {mc:13.4f} {mc / mp:7.2f} "
+                  f"{row['controller_us_per_tick']:15.1f} {1.0 / mc:11.1f}")
+    out = {"machine": platform.platform(), "python": platform.python_version(),
+           "duration_s": a.duration, "repeats": a.repeats, "rows": rows}
+    Path(a.json).write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
