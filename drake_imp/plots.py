@@ -46,9 +46,10 @@ def plot_axes(results: Dict[str, Result], axes_names: Sequence[str], out_dir: Pa
     first = next(iter(results.values()))
     for j, axis in enumerate(axes_names):
         fig, ax = plt.subplots(figsize=(9, 4.2))
-        ax.plot(first.t, first["xd"][:, j], color="k", lw=1.0, ls=":", label="reference")
         for i, (case, r) in enumerate(results.items()):
             ax.plot(r.t, r["x"][:, j], label=case, **_style(case, i))
+        ax.plot(first.t, first["xd"][:, j], color="k", lw=1.0, ls=":", label="reference",
+                zorder=5)
         ax.set_xlabel("time [s]")
         ax.set_ylabel(f"{axis} [m]")
         ax.set_title(f"Time response of the {axis} axis")
@@ -102,20 +103,26 @@ def plot_torques(results: Dict[str, Result], cases: Sequence[str], out_dir: Path
     return _save(fig, out_dir / "torques.png")
 
 
-def plot_dob(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
-    """DOB estimate d_hat against the true task-space disturbance J A^-1 tau_dist."""
+def plot_dob(results: Dict[str, Result], out_dir: Path,
+             axes_names: Sequence[str] = ("x", "y", "z")) -> Optional[Path]:
+    """DOB estimate d_hat against the true task-space disturbance J A^-1 tau_dist, and the
+    residual |d_hat - d| that the ISMC has to cover."""
     cases = [c for c, r in results.items() if "d_hat" in r and np.any(r["d_true"])]
     if not cases:
         return None
     r = results["proposed"] if "proposed" in cases else results[cases[0]]
     m = r["d_hat"].shape[1]
-    fig, axs = plt.subplots(m, 1, figsize=(9, 2.8 * m), sharex=True, squeeze=False)
-    for j, ax in enumerate(axs[:, 0]):
+    fig, axs = plt.subplots(m + 1, 1, figsize=(9, 2.6 * (m + 1)), sharex=True, squeeze=False)
+    for j, ax in enumerate(axs[:m, 0]):
         ax.plot(r.t, r["d_true"][:, j], color="k", lw=1.6, label="true J A^-1 tau_dist")
         ax.plot(r.t, r["d_hat"][:, j], color="tab:blue", lw=0.9, ls="--", label="DOB d_hat")
-        ax.set_ylabel(f"axis {j} [m/s^2]")
+        ax.set_ylabel(f"d_{axes_names[j]} [m/s^2]")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
+    ax = axs[m, 0]
+    ax.plot(r.t, np.linalg.norm(r["d_hat"] - r["d_true"], axis=1), color="tab:red", lw=0.8)
+    ax.set_ylabel("|d_hat - d| [m/s^2]")
+    ax.grid(alpha=0.3)
     axs[0, 0].set_title(f"Task-space disturbance and its DOB estimate ({r.case})")
     axs[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
@@ -148,9 +155,9 @@ def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline
     overlay = results if len(results) <= 4 or len(paper) < 2 else paper
     paths = plot_axes(overlay, axes_names, out_dir)
     for p in (plot_path(results, out_dir), plot_deviation(results, baseline, out_dir),
-              plot_torques(results, [c for c in ("impedance", "proposed") if c in results]
-                           or list(results)[:2], out_dir),
-              plot_dob(results, out_dir)):
+              plot_torques(results, [c for c in ("impedance", "proposed", "proposed_bl")
+                                     if c in results] or list(results)[:2], out_dir),
+              plot_dob(results, out_dir, axes_names)):
         if p is not None:
             paths.append(p)
     return paths
