@@ -193,6 +193,20 @@ def test_dob_estimates_the_true_task_disturbance_in_the_loop():
     assert np.sqrt(np.mean(err ** 2)) < 0.02 * np.sqrt(np.mean(size ** 2))
 
 
+def test_proposed_controller_recovers_the_exact_model_response_under_model_error():
+    """30% heavier model links and a phantom 1 kg payload, no disturbance: PD impedance
+    deviates by over 10 mm from the exact-model response, DOB + ISMC by under 2 mm."""
+    exp = load_experiment(REPO / "scenarios/model_error.yaml", duration=8.0)
+    exact = run_case(exp.cases["exact_model"], "exact_model")
+    devs = {}
+    for case in ("impedance", "proposed"):
+        r = run_case(exp.cases[case], case)
+        devs[case] = np.linalg.norm(r["x"] - exact["x"], axis=1)
+    assert devs["impedance"].max() > 10e-3
+    assert devs["proposed"].max() < 2e-3
+    assert np.sqrt(np.mean(devs["proposed"] ** 2)) < 0.3e-3
+
+
 @pytest.mark.slow
 def test_proposed_controller_keeps_the_nominal_response_on_the_paper_experiment():
     """Figs. 2-3: 40 s Lissajous, 500 sin t at all joints; DOB + ISMC with d_max <= 100."""
