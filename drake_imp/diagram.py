@@ -34,6 +34,7 @@ from .systems.joint_dob import JointDisturbanceObserver
 from .systems.reference import ReferenceTrajectory, make_reference_source
 from .systems.task_space_actuator import TaskSpaceActuator
 from .systems.task_state import TaskSpaceModel, axis_rows
+from .systems.tracking_error import make_tracking_error
 
 
 @dataclass
@@ -121,9 +122,11 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
     terms = [imp.GetOutputPort("u_nominal")]
     ismc = None
     if c.ismc is not None:
+        err = add("tracking_error", make_tracking_error(m))
+        b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
+        b.Connect(ref.get_output_port(), err.GetInputPort("reference"))
         ismc = add("ismc", IntegralSlidingMode(K, B, c.ismc.d_max, c.ismc.boundary_layer, T))
-        b.Connect(task.GetOutputPort("task_state"), ismc.GetInputPort("task_state"))
-        b.Connect(ref.get_output_port(), ismc.GetInputPort("reference"))
+        b.Connect(err.GetOutputPort("error_state"), ismc.GetInputPort("error_state"))
         terms.append(ismc.GetOutputPort("u_ismc"))
     dob = None
     if c.dob is not None:
@@ -181,7 +184,8 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
         from .viz import add_visualizer
         sys["meshcat_visualizer"] = add_visualizer(b, scene_graph, meshcat)
 
-    # Loggers, all sampled at the controller period.
+    # Loggers, all sampled at the controller period. (One logger on a Multiplexer of all the
+    # ports measured no faster.)
     signals: Dict[str, LoggedSignal] = {}
 
     def log(port, names_and_slices, name):

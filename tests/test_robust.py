@@ -12,6 +12,7 @@ from drake_imp.simulate import run_case
 from drake_imp.study import dmax_study
 from drake_imp.systems.dob import DisturbanceObserver, make_disturbance_observer
 from drake_imp.systems.ismc import IntegralSlidingMode
+from drake_imp.systems.tracking_error import make_tracking_error
 
 from conftest import REPO, scenario
 
@@ -123,13 +124,20 @@ def test_ismc_control_law():
     np.testing.assert_allclose(ismc_control(s, 10.0, boundary_layer=1.0), [-6.0, -8.0])
 
 
+def test_tracking_error_system():
+    err = make_tracking_error(2)
+    ctx = err.CreateDefaultContext()
+    err.GetInputPort("task_state").FixValue(ctx, [0.3, -0.2, 1.5, 0.7])
+    err.GetInputPort("reference").FixValue(ctx, [0.1, 0.1, -0.5, 0.2, 9.0, 9.0])
+    np.testing.assert_allclose(err.GetOutputPort("error_state").Eval(ctx), [0.2, -0.3, 2.0, 0.5])
+
+
 def test_sliding_variable_starts_exactly_at_zero():
     """FixValue a nonzero initial error; after the initialization event s(0) = 0 exactly,
     and z = -e_z(0)."""
     ismc = IntegralSlidingMode([400.0, 400.0], [40.0, 40.0], d_max=50.0, period=T)
     ctx = ismc.CreateDefaultContext()
-    ismc.GetInputPort("task_state").FixValue(ctx, [0.3, -0.2, 1.5, 0.7])
-    ismc.GetInputPort("reference").FixValue(ctx, [0.1, 0.1, -0.5, 0.2, 0.0, 0.0])
+    ismc.GetInputPort("error_state").FixValue(ctx, [0.2, -0.3, 2.0, 0.5])
     s_before = ismc.GetOutputPort("sliding_variable").Eval(ctx).copy()
     ismc.ExecuteInitializationEvents(ctx)
     np.testing.assert_array_equal(ismc.GetOutputPort("sliding_variable").Eval(ctx), [0.0, 0.0])
@@ -143,8 +151,7 @@ def test_sliding_variable_update_is_the_integral_of_the_error_dynamics():
     """One tick: z[k+1] = z[k] - T A_z e_z[k], checked with CalcForcedDiscreteVariableUpdate."""
     ismc = IntegralSlidingMode([400.0, 100.0], [40.0, 20.0], d_max=50.0, period=T)
     ctx = ismc.CreateDefaultContext()
-    ismc.GetInputPort("task_state").FixValue(ctx, [0.3, -0.2, 1.5, 0.7])
-    ismc.GetInputPort("reference").FixValue(ctx, [0.1, 0.1, -0.5, 0.2, 0.0, 0.0])
+    ismc.GetInputPort("error_state").FixValue(ctx, [0.2, -0.3, 2.0, 0.5])
     z = np.array([0.01, 0.02, -0.03, 0.04])
     ctx.SetDiscreteState(0, z)
     e = np.array([0.2, -0.3, 2.0, 0.5])

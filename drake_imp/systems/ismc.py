@@ -12,8 +12,8 @@ from ..control_math import error_state_matrix, ismc_control
 
 
 class IntegralSlidingMode(LeafSystem):
-    """Inputs ``task_state`` (2m) and ``reference`` (3m); outputs ``sliding_variable`` (m: s2
-    [m/s]) and ``u_ismc`` (m) [m/s^2].
+    """Input ``error_state`` (2m: e_z = [x - x_d; x' - x_d'], see tracking_error); outputs
+    ``sliding_variable`` (m: s2 [m/s]) and ``u_ismc`` (m) [m/s^2].
 
     Discrete state z (2m), z(0) = -e_z(0) set by an initialization event, so s(0) = 0 exactly.
     z is integrated by the rectangle rule at the controller period T, z[k+1] = z[k] - T A_z
@@ -34,25 +34,16 @@ class IntegralSlidingMode(LeafSystem):
         self.T, self.d_max, self.phi = float(period), float(d_max), float(boundary_layer)
         self.A = error_state_matrix(K, B)
         self._TA = self.T * self.A
-        I = np.eye(m)
-        Z = np.zeros((m, m))
-        # e_z = Es [x; x'] - Er [x_d; x_d'; x_d'']
-        self._Er = np.block([[I, Z, Z], [Z, I, Z]])
-        self._state = self.DeclareVectorInputPort("task_state", 2 * m)
-        self._ref = self.DeclareVectorInputPort("reference", 3 * m)
+        self._e = self.DeclareVectorInputPort("error_state", 2 * m)
         self.DeclareDiscreteState(2 * m)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self._s = self.DeclareVectorOutputPort("sliding_variable", m, self._calc_s)
         self.DeclareVectorOutputPort("u_ismc", m, self._calc_u)
 
-    def error_state(self, context: Context) -> np.ndarray:
-        """e_z = [x - x_d; x' - x_d']."""
-        return self._state.Eval(context) - self._Er @ self._ref.Eval(context)
-
     def full_sliding_variable(self, context: Context) -> np.ndarray:
         """s = e_z + z (2m)."""
-        return self.error_state(context) + context.get_discrete_state(0).get_value()
+        return self._e.Eval(context) + context.get_discrete_state(0).get_value()
 
     def _calc_s(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.full_sliding_variable(context)[self.m:])
@@ -61,8 +52,8 @@ class IntegralSlidingMode(LeafSystem):
         output.SetFromVector(ismc_control(self._s.Eval(context), self.d_max, self.phi))
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
-        discrete_state.set_value(0, -self.error_state(context))
+        discrete_state.set_value(0, -self._e.Eval(context))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         z = context.get_discrete_state(0).get_value()
-        discrete_state.set_value(0, z - self._TA @ self.error_state(context))
+        discrete_state.set_value(0, z - self._TA @ self._e.Eval(context))
