@@ -161,10 +161,6 @@ class DiscreteQFilter:
         """One update for a vector signal: xi has shape (r, k), a shape (k,)."""
         return self.Phi @ xi + self.Gamma[:, None] * a
 
-    @staticmethod
-    def output(xi: np.ndarray) -> np.ndarray:
-        return xi[-1]
-
     def observer_matrices(self, m: int):
         """The DOB of an m-axis double integrator as one linear discrete system.
 
@@ -185,13 +181,3 @@ class DiscreteQFilter:
         Bu = np.vstack([np.zeros((r * m + m, m)), I])
         sel = slice((r - 1) * m, r * m)
         return Ad, Bv, Bu, row[sel], (KGam / T)[sel]
-
-    def frequency_response(self, omega: np.ndarray) -> np.ndarray:
-        """Discrete transfer function a -> output at z = exp(j omega T)."""
-        out = []
-        r = self.order
-        for w in np.atleast_1d(omega):
-            z = np.exp(1j * w * self.period)
-            x = np.linalg.solve(z * np.eye(r) - self.Phi, self.Gamma.astype(complex))
-            out.append(x[-1])
-        return np.array(out)

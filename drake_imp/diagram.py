@@ -21,8 +21,8 @@ from typing import Dict, Optional
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, System
-from pydrake.systems.primitives import (Adder, ConstantVectorSource, Gain, LogVectorOutput,
-                                        VectorLogSink, ZeroOrderHold)
+from pydrake.systems.primitives import (Adder, ConstantVectorSource, Demultiplexer, Gain,
+                                        LogVectorOutput, VectorLogSink, ZeroOrderHold)
 
 from .robot import add_simulated_plant, make_controller_model
 from .scenario import Scenario, broadcast
@@ -137,7 +137,13 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
         else:
             dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T))
         neg = add("negate_d_hat", Gain(-1.0, m))
-        b.Connect(task.GetOutputPort("task_velocity"), dob.GetInputPort("task_velocity"))
+        if fast:    # x' sliced out of task_state in C++ (one Python callback less per tick)
+            split = add("task_state_split", Demultiplexer([m, m]))
+            b.Connect(task.GetOutputPort("task_state"), split.get_input_port())
+            velocity = split.get_output_port(1)
+        else:
+            velocity = task.GetOutputPort("task_velocity")
+        b.Connect(velocity, dob.GetInputPort("task_velocity"))
         b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
         terms.append(neg.get_output_port())
     usum = add("u_sum", Adder(len(terms), m))

@@ -134,10 +134,6 @@ class Experiment:
     baseline: str
     raw: Dict[str, Any]             # the file's data, for writing "scenario as run"
 
-    @property
-    def base_dir(self) -> Path:
-        return self.path.parent if self.path else Path.cwd()
-
 
 # --------------------------------------------------------------------------- key checking
 def _fields(schema) -> Dict[str, Any]:
@@ -435,9 +431,3 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
 def broadcast(values: List[float], size: int) -> List[float]:
     """A validated 1-or-size list as a list of ``size`` floats."""
     return [float(values[0])] * size if len(values) == 1 else [float(v) for v in values]
-
-
-def scenario_to_yaml(s: Scenario) -> str:
-    """The scenario as run, in the same schema."""
-    from pydrake.common.yaml import yaml_dump_typed
-    return yaml_dump_typed(s)

@@ -16,10 +16,8 @@ def lissajous(t: float, amplitude: np.ndarray, omega: np.ndarray, phase: np.ndar
 
 
 class ReferenceTrajectory(LeafSystem):
-    """Output ``reference`` (3m) = [x_d; x_d'; x_d''] at the context time.
-
-    A setpoint is a Lissajous curve with zero amplitude centred at the setpoint.
-    """
+    """Output ``reference`` (3m) = [x_d; x_d'; x_d''] at the context time (a setpoint is the
+    curve with zero amplitude centred at the setpoint)."""
 
     def __init__(self, amplitude, angular_frequency, phase, center):
         super().__init__()
@@ -30,12 +28,6 @@ class ReferenceTrajectory(LeafSystem):
         self.m = len(self._c)
         self.DeclareVectorOutputPort("reference", 3 * self.m, self._calc,
                                      prerequisites_of_calc={self.time_ticket()})
-
-    @classmethod
-    def setpoint(cls, position) -> "ReferenceTrajectory":
-        p = np.asarray(position, dtype=float)
-        z = np.zeros_like(p)
-        return cls(z, z, z, p)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         xd, vd, ad = lissajous(context.get_time(), self._A, self._w, self._phi, self._c)
