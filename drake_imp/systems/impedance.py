@@ -5,6 +5,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from ..control_math import impedance_command, impedance_gain_matrix
+from .linear_map import make_state_reference_gain
 
 
 class ImpedanceLaw(LeafSystem):
@@ -29,22 +30,9 @@ class ImpedanceLaw(LeafSystem):
 
 
 def make_impedance_gain(stiffness, damping, name: str = "impedance_law"):
-    """The impedance law as Drake C++ primitives (no Python per tick): a Multiplexer stacks
-    [task_state; reference] and a MatrixGain applies impedance_gain_matrix(K, B). Same ports
-    as ImpedanceLaw: inputs ``task_state``, ``reference``; output ``u_nominal``."""
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import MatrixGain, Multiplexer
-
+    """The impedance law as Drake C++ primitives (no Python per tick): the MatrixGain
+    impedance_gain_matrix(K, B) on [task_state; reference]. Same ports as ImpedanceLaw:
+    inputs ``task_state``, ``reference``; output ``u_nominal``."""
     K = np.asarray(stiffness, dtype=float)
-    B = np.asarray(damping, dtype=float)
-    m = len(K)
-    b = DiagramBuilder()
-    mux = b.AddSystem(Multiplexer([2 * m, 3 * m]))
-    gain = b.AddSystem(MatrixGain(impedance_gain_matrix(K, B)))
-    b.Connect(mux.get_output_port(), gain.get_input_port())
-    b.ExportInput(mux.get_input_port(0), "task_state")
-    b.ExportInput(mux.get_input_port(1), "reference")
-    b.ExportOutput(gain.get_output_port(), "u_nominal")
-    diagram = b.Build()
-    diagram.set_name(name)
-    return diagram
+    return make_state_reference_gain(impedance_gain_matrix(K, np.asarray(damping, dtype=float)),
+                                     len(K), "u_nominal", name)

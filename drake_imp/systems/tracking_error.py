@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .linear_map import make_state_reference_gain
+
 
 def tracking_error_matrix(m: int) -> np.ndarray:
     """E with e_z = E [x; x'; x_d; x_d'; x_d'']."""
@@ -11,18 +13,6 @@ def tracking_error_matrix(m: int) -> np.ndarray:
 
 
 def make_tracking_error(m: int, name: str = "tracking_error"):
-    """Inputs ``task_state`` (2m), ``reference`` (3m); output ``error_state`` (2m). A
-    Multiplexer and a MatrixGain (C++, no Python per tick)."""
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import MatrixGain, Multiplexer
-
-    b = DiagramBuilder()
-    mux = b.AddSystem(Multiplexer([2 * m, 3 * m]))
-    gain = b.AddSystem(MatrixGain(tracking_error_matrix(m)))
-    b.Connect(mux.get_output_port(), gain.get_input_port())
-    b.ExportInput(mux.get_input_port(0), "task_state")
-    b.ExportInput(mux.get_input_port(1), "reference")
-    b.ExportOutput(gain.get_output_port(), "error_state")
-    diagram = b.Build()
-    diagram.set_name(name)
-    return diagram
+    """Inputs ``task_state`` (2m), ``reference`` (3m); output ``error_state`` (2m) (C++, no
+    Python per tick)."""
+    return make_state_reference_gain(tracking_error_matrix(m), m, "error_state", name)
