@@ -92,6 +92,21 @@ def operational_space_torque(J: np.ndarray, terms: TaskSpaceTerms, u: np.ndarray
     return tau
 
 
+def operational_space_acceleration(terms: TaskSpaceTerms, u: np.ndarray, Jdot_v: np.ndarray,
+                                   a_null: np.ndarray | None = None) -> np.ndarray:
+    """Commanded joint acceleration q''_cmd = Jbar (u - J'q') + (I - Jbar J) a_null [rad/s^2].
+
+    The torque tau = A q''_cmd + C q' + g equals the textbook
+    J^T Lambda (u - J'q') + C q' + g + N^T A a_null (operational_space_torque), because
+    A Jbar = J^T Lambda and A (I - Jbar J) = N^T A; and A^-1 (tau - C q' - g) = q''_cmd, which
+    the joint DOB compares with the measured acceleration.
+    """
+    qdd = terms.Jbar @ (u - Jdot_v)
+    if a_null is not None:
+        qdd = qdd + a_null - terms.Jbar @ (terms.J @ a_null)
+    return qdd
+
+
 def impedance_gain_matrix(K: np.ndarray, B: np.ndarray) -> np.ndarray:
     """D with u_nom = D [x; x'; x_d; x_d'; x_d''] (the impedance law as one linear map)."""
     m = len(K)

@@ -4,7 +4,7 @@
     task_model ─task_state─►           ├─ u_sum ─u─► task_space_actuator ─tau─► plant
     ismc (z) ───────────────u_ismc────►┤    │                                    ▲
     dob (Q filter) ◄──x', u──────────-d_hat─┘          disturbance ─tau_dist─────┘
-    joint_dob (Q filter) ◄── A, C q' + g, tau ──► d_hat_q ──► task_space_actuator (via N^T)
+    joint_dob (Q filter) ◄── q', q''_cmd ──► d_hat_q ──► task_space_actuator (via N^T)
 
 Digital control: every controller system runs at ``controller.period``. With a discrete plant
 whose step equals the period, the torque is a direct function of the sampled state and the
@@ -27,10 +27,9 @@ from pydrake.systems.primitives import (Adder, ConstantVectorSource, Demultiplex
 from .robot import add_simulated_plant, make_controller_model
 from .scenario import Scenario, broadcast
 from .systems.disturbance import DisturbanceSource, make_sine_disturbance
-from .systems.dob import DisturbanceObserver, make_disturbance_observer
+from .systems.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
 from .systems.impedance import ImpedanceLaw, make_impedance_gain
 from .systems.ismc import IntegralSlidingMode
-from .systems.joint_dob import JointDisturbanceObserver
 from .systems.reference import ReferenceTrajectory, make_reference_source
 from .systems.task_space_actuator import TaskSpaceActuator
 from .systems.task_state import TaskSpaceModel, axis_rows
@@ -160,12 +159,20 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
         joint_dob=joint_dob))
     b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
     b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
+    jdob = None
     if joint_dob:
-        jdob = add("joint_dob", JointDisturbanceObserver(n, ns.dob_time_constant, 2, T))
-        b.Connect(task.GetOutputPort("task_dynamics"), jdob.GetInputPort("task_dynamics"))
-        b.Connect(act.GetOutputPort("joint_torque"), jdob.GetInputPort("joint_torque"))
-        b.Connect(jdob.GetOutputPort("joint_disturbance_estimate"),
-                  act.GetInputPort("joint_disturbance_estimate"))
+        joint_v = add("plant_state_split", Demultiplexer([n, n]))
+        b.Connect(plant.get_state_output_port(), joint_v.get_input_port())
+        v0 = (np.zeros(n) if s.robot.initial_velocities is None
+              else np.asarray(s.robot.initial_velocities, dtype=float))
+        jdob = add("joint_dob", make_disturbance_observer(
+            n, ns.dob_time_constant, 2, T, initial_velocity=v0, ports=JOINT_PORTS) if fast
+            else DisturbanceObserver(n, ns.dob_time_constant, 2, T, ports=JOINT_PORTS))
+        b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
+        b.Connect(act.GetOutputPort("joint_acceleration_command"),
+                  jdob.GetInputPort("joint_acceleration_command"))
+        b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
+                  act.GetInputPort("joint_acceleration_disturbance_estimate"))
     ts = s.plant_config.time_step
     if ts > 0 and abs(ts - T) <= 1e-12 * T:
         b.Connect(act.get_output_port(0), plant.get_actuation_input_port())
@@ -209,6 +216,9 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
     log(usum.get_output_port(), {"u": (0, m)}, "u")
     if dob is not None:
         log(dob.GetOutputPort("disturbance_estimate"), {"d_hat": (0, m)}, "d_hat")
+    if jdob is not None:
+        log(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"), {"d_hat_q": (0, n)},
+            "d_hat_q")
     if ismc is not None:
         log(ismc.GetOutputPort("sliding_variable"), {"s": (0, m)}, "s")
         log(ismc.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")

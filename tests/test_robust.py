@@ -6,7 +6,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import (Adder, ConstantVectorSource, LinearSystem,
                                         LogVectorOutput, Sine, ZeroOrderHold)
 
-from drake_imp.control_math import DiscreteQFilter, ismc_control
+from drake_imp.control_math import (DiscreteQFilter, ismc_control, operational_space_acceleration,
+                                    operational_space_torque, task_space_terms_reference)
+from drake_imp.robot import make_controller_model
 from drake_imp.scenario import load_experiment
 from drake_imp.simulate import run_case
 from drake_imp.study import dmax_study
@@ -212,6 +214,40 @@ def test_proposed_controller_recovers_the_exact_model_response_under_model_error
     assert devs["impedance"].max() > 10e-3
     assert devs["proposed"].max() < 2e-3
     assert np.sqrt(np.mean(devs["proposed"] ** 2)) < 0.3e-3
+
+
+def test_joint_dob_estimates_the_injected_joint_acceleration():
+    """In the loop, d_hat_q converges to A^-1 tau_dist of the true plant (rad/s^2)."""
+    s = scenario("duration: 1.0\ndisturbance: {amplitude: 100.0}\n"
+                 "controller: {nullspace: {dob_time_constant: 0.005}}\n")
+    r = run_case(s)
+    plant, ctx = make_controller_model(s.robot.urdf, s.robot.gravity)   # exact, = the plant
+    keep = np.flatnonzero(r.t > 0.05)[::10]
+    err, size = [], []
+    for k in keep:
+        plant.SetPositions(ctx, r["q"][k])
+        truth = np.linalg.solve(plant.CalcMassMatrix(ctx), r["tau_dist"][k])
+        err.append(np.linalg.norm(r["d_hat_q"][k] - truth))
+        size.append(np.linalg.norm(truth))
+    assert np.max(size) > 100.0
+    assert np.sqrt(np.mean(np.square(err))) < 0.02 * np.sqrt(np.mean(np.square(size)))
+
+
+def test_operational_space_acceleration_gives_the_textbook_torque():
+    """A q''_cmd + C q' + g = J^T Lambda (u - J'q') + C q' + g + N^T A a_null, and the
+    null-space part does not reach the task: J q''_cmd = u - J'q'."""
+    rng = np.random.default_rng(4)
+    R = rng.normal(size=(8, 8))
+    M = R @ R.T + np.eye(8)
+    J = rng.normal(size=(2, 8))
+    u, Jdv, a0, bias = rng.normal(size=2), rng.normal(size=2), rng.normal(size=8), \
+        rng.normal(size=8)
+    terms = task_space_terms_reference(M, J)
+    qdd = operational_space_acceleration(terms, u, Jdv, a0)
+    np.testing.assert_allclose(M @ qdd + bias,
+                               operational_space_torque(J, terms, u, Jdv, bias, M @ a0),
+                               atol=1e-9)
+    np.testing.assert_allclose(J @ qdd, u - Jdv, atol=1e-10)
 
 
 @pytest.mark.slow

@@ -13,9 +13,17 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 from ..control_math import DiscreteQFilter
 
 
+#: Port names of the task-space DOB: (velocity input, applied-command input, estimate output).
+PORTS = ("task_velocity", "u_applied", "disturbance_estimate")
+#: The same observer on the joints (PAPER.md, null space): x = q, u = q''_cmd, d in rad/s^2.
+JOINT_PORTS = ("joint_velocity", "joint_acceleration_command",
+               "joint_acceleration_disturbance_estimate")
+
+
 class DisturbanceObserver(LeafSystem):
     """Inputs ``task_velocity`` (m) [m/s] and ``u_applied`` (m) [m/s^2, the total command,
-    -d_hat included]; output ``disturbance_estimate`` (m) [m/s^2].
+    -d_hat included]; output ``disturbance_estimate`` (m) [m/s^2]. With ``ports=JOINT_PORTS``
+    the same observer on the joint double integrators q'' = q''_cmd + d (rad, rad/s^2).
 
     Discrete state [xi (r m), v_prev (m), u_prev (m)], updated every ``period`` by the linear
     map of DiscreteQFilter.observer_matrices. The output is computed from that state and the
@@ -23,7 +31,8 @@ class DisturbanceObserver(LeafSystem):
     depend on ``u_applied`` (no algebraic loop through u = ... - d_hat).
     """
 
-    def __init__(self, m: int, time_constant: float, order: int = 2, period: float = 0.001):
+    def __init__(self, m: int, time_constant: float, order: int = 2, period: float = 0.001,
+                 ports: "tuple[str, str, str]" = PORTS):
         super().__init__()
         if order < 2:
             raise ValueError("the DOB needs a Q filter of relative degree >= 2")
@@ -31,12 +40,13 @@ class DisturbanceObserver(LeafSystem):
         self.q_filter = DiscreteQFilter.design(time_constant, order, period)
         self._Ad, self._Bv, self._Bu, self._Cd, self._Dd = self.q_filter.observer_matrices(m)
         self._nx = order * m
-        self._v = self.DeclareVectorInputPort("task_velocity", m)
-        self._u = self.DeclareVectorInputPort("u_applied", m)
+        velocity, command, estimate = ports
+        self._v = self.DeclareVectorInputPort(velocity, m)
+        self._u = self.DeclareVectorInputPort(command, m)
         self.DeclareDiscreteState(self._nx + 2 * m)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("disturbance_estimate", m, self._calc,
+        self.DeclareVectorOutputPort(estimate, m, self._calc,
                                      prerequisites_of_calc={self._v.ticket(), self.xd_ticket()})
 
     def _calc(self, context: Context, output: BasicVector) -> None:
@@ -56,7 +66,7 @@ class DisturbanceObserver(LeafSystem):
 
 def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
                               period: float = 0.001, initial_velocity=None,
-                              name: str = "dob"):
+                              name: str = "dob", ports: "tuple[str, str, str]" = PORTS):
     """The same observer as DisturbanceObserver from Drake's C++ primitives (no Python per
     tick): a discrete LinearSystem holds [xi; v_prev; u_prev] and steps it with Ad, [Bv Bu];
     a MatrixGain on [state; x'] gives d_hat = Cd x + Dd x'. Same ports: inputs
@@ -82,10 +92,11 @@ def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
     b.Connect(inputs.get_output_port(), state.get_input_port())
     b.Connect(state.get_output_port(), stack.get_input_port(0))
     b.Connect(stack.get_output_port(), out.get_input_port())
-    b.ExportInput(inputs.get_input_port(0), "task_velocity")
-    b.ConnectInput("task_velocity", stack.get_input_port(1))
-    b.ExportInput(inputs.get_input_port(1), "u_applied")
-    b.ExportOutput(out.get_output_port(), "disturbance_estimate")
+    velocity, command, estimate = ports
+    b.ExportInput(inputs.get_input_port(0), velocity)
+    b.ConnectInput(velocity, stack.get_input_port(1))
+    b.ExportInput(inputs.get_input_port(1), command)
+    b.ExportOutput(out.get_output_port(), estimate)
     diagram = b.Build()
     diagram.set_name(name)
     return diagram

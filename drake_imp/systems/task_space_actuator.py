@@ -1,13 +1,14 @@
 """Task-space actuator: commanded task acceleration u -> joint torques (with null space).
 
-tau = J^T Lambda (u - J'q') + C(q,q') q' + g(q) + N^T tau_0,
-tau_0 = A (-Kp sat(q - q_post) - Kd q') - d_hat_q,   sat: clip to +-pi,
+q''_cmd = Jbar (u - J'q') + (I - Jbar J) a_0,   a_0 = -Kp sat(q - q_post) - Kd q' - d_hat_q,
+tau = A q''_cmd + C(q,q') q' + g(q)
+    = J^T Lambda (u - J'q') + C q' + g + N^T A a_0        (sat: clip to +-pi)
 
 every model term from the controller's model (the ``task_dynamics`` input). The posture PD is in
 acceleration units (mass-weighted by A), so its discrete-time stability does not depend on the
-smallest eigenvalue of A. ``d_hat_q`` is the optional joint-space disturbance estimate
-(JointDisturbanceObserver), applied only through N^T so that (with an exact model,
-J A^-1 N^T = 0) it leaves the task-space response to the task-space DOB and ISMC.
+smallest eigenvalue of A. ``d_hat_q`` [rad/s^2] is the optional joint-space DOB estimate, acting
+only through the null space, so that (with an exact model, J A^-1 N^T = 0) it leaves the
+task-space response to the task-space DOB and ISMC.
 """
 from __future__ import annotations
 
@@ -15,9 +16,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, Context, LeafSystem
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, ValueProducer
 
-from ..control_math import operational_space_torque
+from ..control_math import operational_space_acceleration
 from .task_state import TaskDynamics
 
 #: The posture error is saturated at this magnitude [rad] (see posture_error).
@@ -34,8 +35,9 @@ def posture_error(q: np.ndarray, q_post: np.ndarray) -> np.ndarray:
 
 class TaskSpaceActuator(LeafSystem):
     """Inputs ``task_dynamics`` (abstract TaskDynamics), ``u_command`` (m) [m/s^2] and, when
-    ``joint_dob`` is set, ``joint_disturbance_estimate`` (n) [N m]; output ``joint_torque``
-    (n) [N m]. Stateless, direct feedthrough: the torque at a controller tick uses the state
+    ``joint_dob`` is set, ``joint_acceleration_disturbance_estimate`` (n) [rad/s^2]. Outputs
+    ``joint_torque`` (n) [N m] and ``joint_acceleration_command`` (n) [rad/s^2, q''_cmd, for the
+    joint DOB]. Stateless, direct feedthrough: the torque at a controller tick uses the state
     sampled at that tick (the zero-order hold is the plant's step or a ZeroOrderHold).
     """
 
@@ -48,17 +50,33 @@ class TaskSpaceActuator(LeafSystem):
         self._dyn = self.DeclareAbstractInputPort("task_dynamics",
                                                   AbstractValue.Make(TaskDynamics()))
         self._u = self.DeclareVectorInputPort("u_command", m)
-        self._dhat = (self.DeclareVectorInputPort("joint_disturbance_estimate", n)
+        self._dhat = (self.DeclareVectorInputPort("joint_acceleration_disturbance_estimate", n)
                       if joint_dob else None)
-        self.DeclareVectorOutputPort("joint_torque", n, self._calc)
+        # q''_cmd is computed once per tick and shared by both outputs.
+        self._qdd = self.DeclareCacheEntry(
+            description="joint_acceleration_command",
+            value_producer=ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(n)),
+                                         calc=self._calc_qdd),
+            prerequisites_of_calc={self.all_input_ports_ticket()})
+        deps = {self._qdd.ticket()}
+        self.DeclareVectorOutputPort("joint_torque", n, self._calc_tau, prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("joint_acceleration_command", n, self._calc_qdd_port,
+                                     prerequisites_of_calc=deps)
 
-    def _calc(self, context: Context, output: BasicVector) -> None:
+    def _calc_qdd(self, context: Context, value: AbstractValue) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
-        tau0 = None
+        a0 = None
         if self._posture is not None:
-            tau0 = d.M @ (-self._kp * posture_error(d.q, self._posture) - self._kd * d.v)
+            a0 = -self._kp * posture_error(d.q, self._posture) - self._kd * d.v
         if self._dhat is not None:
             dhat = self._dhat.Eval(context)
-            tau0 = -dhat if tau0 is None else tau0 - dhat
-        output.SetFromVector(operational_space_torque(d.J, d.terms, self._u.Eval(context),
-                                                      d.Jdot_v, d.bias, tau0))
+            a0 = -dhat if a0 is None else a0 - dhat
+        value.set_value(operational_space_acceleration(d.terms, self._u.Eval(context),
+                                                       d.Jdot_v, a0))
+
+    def _calc_tau(self, context: Context, output: BasicVector) -> None:
+        d: TaskDynamics = self._dyn.Eval(context)
+        output.SetFromVector(d.M @ self._qdd.Eval(context) + d.bias)
+
+    def _calc_qdd_port(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._qdd.Eval(context))
