@@ -75,7 +75,9 @@ def find_min_dmax(s: Scenario, baseline: Result, threshold: float, label: str,
     stalled = 0
     while dev(hi) >= threshold:
         best = min(e[1] for e in evals[:-1]) if len(evals) > 1 else float("inf")
-        stalled = stalled + 1 if evals[-1][1] > 0.99 * best else 0
+        # A floor: close to the threshold, and doubling the gain no longer helps.
+        near = best < 10 * threshold
+        stalled = stalled + 1 if near and evals[-1][1] > 0.99 * best else 0
         hi *= 2.0
         if hi > d_limit or stalled >= 3:
             floor_d, floor_dev = min(evals, key=lambda e: e[1])
