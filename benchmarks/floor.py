@@ -25,7 +25,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from drake_imp.control_math import operational_space_torque  # noqa: E402
+from drake_imp.control_math import operational_space_acceleration  # noqa: E402
 from drake_imp.robot import add_simulated_plant, make_controller_model  # noqa: E402
 from drake_imp.systems.task_state import compute_task_dynamics  # noqa: E402
 
@@ -52,8 +52,9 @@ class Probe(LeafSystem):
         if self.level == 1:
             out.SetFromVector(d.bias)
             return
-        out.SetFromVector(operational_space_torque(d.J, d.terms, np.zeros(2), d.Jdot_v, d.bias,
-                                                   d.M @ (-400.0 * (d.q - Q0) - 40.0 * d.v)))
+        qdd = operational_space_acceleration(d.terms, np.zeros(2), d.Jdot_v,
+                                             -400.0 * (d.q - Q0) - 40.0 * d.v)
+        out.SetFromVector(d.M @ qdd + d.bias)
 
 
 def run(level, duration=2.0) -> float:
