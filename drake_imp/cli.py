@@ -125,12 +125,15 @@ def cmd_run(args) -> int:
     results = {}
     diverged: Dict[str, str] = {}
     meshcat = None
+    if getattr(args, "meshcat", False):
+        from .viz import make_meshcat
+        meshcat = make_meshcat()        # one local server for the run, cleared per case
     for case in cases:
         s = exp.cases[case]
         progress = Progress(case, quiet=args.quiet)
-        if getattr(args, "meshcat", False):
-            from .viz import make_meshcat
-            meshcat = make_meshcat()
+        if meshcat is not None:
+            meshcat.Delete()
+            meshcat.DeleteAddedControls()
         try:
             r = run_case(s, case, progress=progress, meshcat=meshcat)
         except SimulationDiverged as e:
@@ -154,7 +157,9 @@ def cmd_run(args) -> int:
     first = exp.cases[cases[0]]
     figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
     from .viz import write_diagram_files
-    write_diagram_files(first, out)
+    if write_diagram_files(first, out) is None and not args.quiet:
+        print("note: diagram.svg skipped (graphviz 'dot' is not installed: apt-get install "
+              "graphviz); diagram.dot written", file=sys.stderr)
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     print(format_table(metrics))
     if not args.quiet:

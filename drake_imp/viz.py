@@ -71,10 +71,11 @@ def add_visualizer(builder, scene_graph, meshcat, publish_period: float = 1.0 / 
 
 
 def save_replay(meshcat, result, path: Path, task_axes=("x", "y")) -> Path:
-    """Draw the reference path and the end-effector trace, then write Meshcat's
-    self-contained static HTML (the recorded animation) to ``path``."""
+    """Draw the reference path (and its final point as a green ball) and the end-effector
+    trace, then write Meshcat's self-contained static HTML (the recorded animation)."""
     import numpy as np
-    from pydrake.geometry import Rgba
+    from pydrake.geometry import Rgba, Sphere
+    from pydrake.math import RigidTransform
 
     def to_3d(xy):
         pts = np.zeros((3, len(xy)))
@@ -85,5 +86,8 @@ def save_replay(meshcat, result, path: Path, task_axes=("x", "y")) -> Path:
     # The arm moves in the x-y plane: look down on it from +z.
     meshcat.SetCameraPose(np.array([0.0, -0.5, 11.0]), np.array([0.0, 0.0, 0.0]))
     meshcat.SetLine("/drake_imp/reference", to_3d(result["xd"]), 2.0, Rgba(0.1, 0.1, 0.1, 1))
+    goal = to_3d(result["xd"][-1:])[:, 0]
+    meshcat.SetObject("/drake_imp/goal", Sphere(0.1), Rgba(0.1, 0.7, 0.2, 1))
+    meshcat.SetTransform("/drake_imp/goal", RigidTransform(goal))
     meshcat.SetLine("/drake_imp/end_effector", to_3d(result["x"]), 2.0, Rgba(0.1, 0.4, 0.9, 1))
     return _atomic(path, meshcat.StaticHtml().encode())

@@ -16,7 +16,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, Context, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from ..control_math import operational_space_acceleration
 from .task_state import TaskDynamics
@@ -52,18 +52,11 @@ class TaskSpaceActuator(LeafSystem):
         self._u = self.DeclareVectorInputPort("u_command", m)
         self._dhat = (self.DeclareVectorInputPort("joint_acceleration_disturbance_estimate", n)
                       if joint_dob else None)
-        # q''_cmd is computed once per tick and shared by both outputs.
-        self._qdd = self.DeclareCacheEntry(
-            description="joint_acceleration_command",
-            value_producer=ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(n)),
-                                         calc=self._calc_qdd),
-            prerequisites_of_calc={self.all_input_ports_ticket()})
-        deps = {self._qdd.ticket()}
-        self.DeclareVectorOutputPort("joint_torque", n, self._calc_tau, prerequisites_of_calc=deps)
-        self.DeclareVectorOutputPort("joint_acceleration_command", n, self._calc_qdd_port,
-                                     prerequisites_of_calc=deps)
+        # q''_cmd is an output port (cached by Drake); the torque port reads it.
+        self.DeclareVectorOutputPort("joint_torque", n, self._calc_tau)
+        self._qdd = self.DeclareVectorOutputPort("joint_acceleration_command", n, self._calc_qdd)
 
-    def _calc_qdd(self, context: Context, value: AbstractValue) -> None:
+    def _calc_qdd(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
         a0 = None
         if self._posture is not None:
@@ -71,12 +64,9 @@ class TaskSpaceActuator(LeafSystem):
         if self._dhat is not None:
             dhat = self._dhat.Eval(context)
             a0 = -dhat if a0 is None else a0 - dhat
-        value.set_value(operational_space_acceleration(d.terms, self._u.Eval(context),
-                                                       d.Jdot_v, a0))
+        output.SetFromVector(operational_space_acceleration(d.terms, self._u.Eval(context),
+                                                            d.Jdot_v, a0))
 
     def _calc_tau(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
         output.SetFromVector(d.M @ self._qdd.Eval(context) + d.bias)
-
-    def _calc_qdd_port(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._qdd.Eval(context))
