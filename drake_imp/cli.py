@@ -250,6 +250,8 @@ def cmd_inspect(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="drake-imp", description=(
         "Robust task-space impedance control (ISMC + DOB) on Drake: run scenario files."))
+    from . import __version__
+    p.add_argument("--version", action="version", version=f"drake-imp {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="simulate every case of a scenario file")
     r.add_argument("scenario", help="experiment YAML (see scenarios/)")

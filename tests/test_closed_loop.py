@@ -109,3 +109,24 @@ def test_diagram_has_the_designed_systems_and_ports():
     # No algebraic loop: d_hat does not depend on the command it corrects.
     assert not dob.HasDirectFeedthrough(dob.GetInputPort("u_applied").get_index(),
                                         dob.GetOutputPort("disturbance_estimate").get_index())
+
+
+@pytest.mark.parametrize("plant", [
+    # continuous plant, ZeroOrderHold on the torque
+    "plant_config: {time_step: 0.0}\n"
+    "simulator_config: {integration_scheme: runge_kutta3, max_step_size: 0.0005, accuracy: 1.0e-6}",
+    # plant stepping twice per controller tick (ZeroOrderHold, one plant step of delay)
+    "plant_config: {time_step: 0.0005}",
+])
+def test_proposed_controller_on_other_plant_discretisations(plant):
+    """DOB + ISMC + joint DOB also reject 300 sin t with a continuous plant and with a plant
+    that steps faster than the controller."""
+    text = f"duration: 2.0\n{plant}\n"
+    robust = ("disturbance: {amplitude: 300.0}\ncontroller: {dob: {}, ismc: {d_max: 60, "
+              "boundary_layer: 0.1}, nullspace: {dob_time_constant: 0.005}}\n")
+    nominal = run_case(scenario(text))
+    r = run_case(scenario(text + robust))
+    plain = run_case(scenario(text + "disturbance: {amplitude: 300.0}\n"))
+    dev = np.linalg.norm(r["x"] - nominal["x"], axis=1)
+    assert dev.max() < 1e-3, f"max dev {dev.max():.2e} m"      # measured 0.34-0.37 mm
+    assert np.linalg.norm(plain["x"] - nominal["x"], axis=1).max() > 0.5
