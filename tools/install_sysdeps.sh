@@ -11,9 +11,14 @@ command -v chromium >/dev/null 2>&1 || need+=(chromium)
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
   echo "installing Debian packages: ${need[*]}"
   export DEBIAN_FRONTEND=noninteractive
-  (apt-get update -qq && apt-get install -y -qq --no-install-recommends "${need[@]}") \
-    >/tmp/drake_imp_sysdeps.log 2>&1 \
-    || echo "warning: apt-get install ${need[*]} failed (see /tmp/drake_imp_sysdeps.log)"
+  for attempt in 1 2 3; do
+    if (apt-get update -qq && apt-get install -y -qq --no-install-recommends "${need[@]}") \
+        >/tmp/drake_imp_sysdeps.log 2>&1; then
+      exit 0
+    fi
+    echo "apt-get attempt $attempt failed; retrying" && sleep 5
+  done
+  echo "warning: apt-get install ${need[*]} failed (see /tmp/drake_imp_sysdeps.log)"
 else
   echo "note: missing ${need[*]} (install with: sudo apt-get install ${need[*]})"
 fi
