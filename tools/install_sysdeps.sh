@@ -12,7 +12,7 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
   echo "installing Debian packages: ${need[*]}"
   export DEBIAN_FRONTEND=noninteractive
   for attempt in 1 2 3; do
-    if (apt-get update -qq && apt-get install -y -qq --no-install-recommends "${need[@]}") \
+    if (apt-get update -qq && apt-get install -y -qq "${need[@]}") \
         >/tmp/drake_imp_sysdeps.log 2>&1; then
       exit 0
     fi
