@@ -67,7 +67,8 @@ def time_plant_alone(s, duration: float) -> float:
     b.Connect(zero.get_output_port(), plant.get_actuation_input_port())
     sim = Simulator(b.Build())
     ctx = sim.get_mutable_context()
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), np.asarray(s.robot.initial_positions))
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx),
+                       np.asarray(s.robot.initial_positions))
     sim.Initialize()
     t0 = time.perf_counter()
     sim.AdvanceTo(duration)

@@ -16,8 +16,7 @@ controller, the ZeroOrderHold adds one plant step of delay (documented limitatio
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Dict, Optional
+from typing import Dict
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, System

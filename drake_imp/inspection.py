@@ -72,10 +72,10 @@ def format_description(d: Dict[str, Any]) -> str:
         for e in s["periodic_events"]:
             lines.append(f"    event  periodic {e['type']} every {e['period_s'] * 1e3:g} ms "
                          f"(offset {e['offset_s'] * 1e3:g} ms)")
-        for p in s["inputs"]:
-            lines.append(f"    in   {p['name']:<36} {p['size'] if p['size'] is not None else 'abstract'}")
-        for p in s["outputs"]:
-            lines.append(f"    out  {p['name']:<36} {p['size'] if p['size'] is not None else 'abstract'}")
+        for tag, ports in (("in ", s["inputs"]), ("out", s["outputs"])):
+            for p in ports:
+                size = p["size"] if p["size"] is not None else "abstract"
+                lines.append(f"    {tag}  {p['name']:<36} {size}")
     lines += ["", "connections:"]
     lines += [f"    {c['from']}  ->  {c['to']}" for c in d["connections"]]
     return "\n".join(lines)

@@ -6,7 +6,7 @@ from drake_imp.diagram import build_diagram
 from drake_imp.robot import make_controller_model
 from drake_imp.simulate import run_case
 
-from conftest import REPO, scenario
+from conftest import scenario
 
 OMEGA = 20.0   # sqrt(K) for K = 400, B = 40 (critically damped)
 

@@ -1,7 +1,6 @@
 """The controller's model against an independent planar-chain computation (numpy, no Drake)."""
 import numpy as np
 import pytest
-from pydrake.common.value import AbstractValue
 
 from drake_imp.models import paper_arm_urdf, planar_arm_urdf, octagon_configuration
 from drake_imp.robot import make_controller_model
