@@ -90,3 +90,13 @@ def make_controller_model(urdf: str | Path, gravity: Sequence[float],
         else:
             body.SetMass(context, mass)
     return plant, context
+
+
+def min_inertia_eigenvalue(urdf, gravity, mass_scale, payload_mass, end_effector_frame,
+                           q) -> float:
+    """Smallest eigenvalue of the controller model's A(q) [kg m^2] (discrete-time stability of
+    joint-space damping: Kd T / A_min < 2)."""
+    plant, ctx = make_controller_model(urdf, gravity, mass_scale, payload_mass,
+                                       end_effector_frame)
+    plant.SetPositions(ctx, np.asarray(q, dtype=float))
+    return float(np.linalg.eigvalsh(plant.CalcMassMatrix(ctx))[0])

@@ -55,9 +55,9 @@ class ImpedanceConfig:
 
 @dataclass
 class NullspaceConfig:
-    """Posture PD in acceleration units, projected by N^T: tau0 = A(-Kp (q - q_post) - Kd q')."""
-    stiffness: float = 400.0        # Kp [1/s^2]
-    damping: float = 40.0           # Kd [1/s]
+    """Posture PD projected by N^T: tau0 = -Kp (q - q_post) - Kd q' (PAPER.md)."""
+    stiffness: float = 100.0        # Kp [N m/rad]
+    damping: float = 20.0           # Kd [N m s/rad]; Kd T / A_min must stay below 2
     posture: Optional[list[float]] = None          # rad; default: the initial positions
     dob_time_constant: Optional[float] = None      # s; joint-space DOB through N^T (None: off)
 
@@ -401,6 +401,17 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
     if len(c.model.mass_scale) not in (1, info.num_bodies) or not finite(c.model.mass_scale) \
             or min(c.model.mass_scale) <= 0:
         bad("controller.model.mass_scale", f"needs 1 or {info.num_bodies} positive values")
+    if c.nullspace is not None and c.nullspace.damping > 0:
+        from .robot import min_inertia_eigenvalue
+        a_min = min_inertia_eigenvalue(urdf, s.robot.gravity, c.model.mass_scale,
+                                       c.model.payload_mass, s.robot.end_effector_frame,
+                                       s.robot.initial_positions)
+        ratio = c.nullspace.damping * c.period / a_min
+        if ratio >= 2.0:
+            bad("controller.nullspace.damping",
+                f"Kd T / A_min = {c.nullspace.damping:g} x {c.period:g} / {a_min:.3g} = "
+                f"{ratio:.2f} >= 2: the posture loop is unstable at this period (PAPER.md); "
+                f"lower it below {2.0 * a_min / c.period:.3g} N m s/rad")
 
     r = s.reference
     if r.type == "lissajous":

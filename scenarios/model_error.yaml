@@ -13,7 +13,7 @@ controller:
   task_axes: [x, y]
   model: {mass_scale: 1.3, payload_mass: 1.0}
   impedance: {stiffness: 400.0, damping: 40.0}
-  nullspace: {stiffness: 400.0, damping: 40.0, dob_time_constant: 0.005}
+  nullspace: {stiffness: 100.0, damping: 20.0, dob_time_constant: 0.005}
   dob: {time_constant: 0.005}
   # Boundary layer phi = 0.1 m/s, > 3 d_max T: with a 30% model gain error and the DOB in the
   # loop, phi = d_max T (deadbeat) limit-cycles (chatter 169 N m/step, measured); 0.1 does not.

@@ -13,7 +13,7 @@ controller:
   period: 0.001
   task_axes: [x, y]
   impedance: {stiffness: 400.0, damping: 40.0}
-  nullspace: {stiffness: 400.0, damping: 40.0, dob_time_constant: 0.005}
+  nullspace: {stiffness: 100.0, damping: 20.0, dob_time_constant: 0.005}
   dob: {time_constant: 0.005}
   ismc: {d_max: 25.0}
 reference: {type: setpoint, position: [2.5, 2.5]}

@@ -2,6 +2,7 @@
 import json
 import os
 import shutil
+import signal
 import subprocess
 import xml.etree.ElementTree as ET
 
@@ -97,6 +98,32 @@ def test_progress_is_shown_and_quiet_silences_it(tmp_path, capsys):
     assert "simulated" not in capsys.readouterr().err
 
 
+def headless_screenshot(html, shot, tmp_path, attempts: int = 3, timeout_s: float = 60.0) -> str:
+    """Screenshot ``html`` with headless Chromium; returns its log. Each attempt runs in its
+    own process group with a fresh profile and is killed as a group on time-out (a hung
+    renderer otherwise keeps the pipes open); output goes to a file, not a pipe."""
+    log_text = ""
+    for attempt in range(attempts):
+        log = tmp_path / f"chromium_{attempt}.log"
+        with open(log, "w") as out:
+            proc = subprocess.Popen(
+                ["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--no-first-run", "--disable-sync", "--disable-dev-shm-usage",
+                 f"--user-data-dir={tmp_path / f'profile_{attempt}'}", "--window-size=800,600",
+                 "--virtual-time-budget=3000", f"--screenshot={shot}", html.as_uri()],
+                stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+            try:
+                proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        log_text += log.read_text(errors="replace")
+        if shot.exists() and shot.stat().st_size > 0:
+            break
+    return log_text
+
+
 def test_meshcat_replay_renders_in_headless_chromium(tmp_path, capsys):
     require("chromium")
     out = tmp_path / "r"
@@ -105,13 +132,8 @@ def test_meshcat_replay_renders_in_headless_chromium(tmp_path, capsys):
     html = out / "proposed.html"
     assert html.stat().st_size > 10_000
     shot = tmp_path / "shot.png"
-    proc = subprocess.run(
-        ["chromium", "--headless", "--no-sandbox", "--disable-gpu",
-         "--disable-background-networking", "--disable-component-update", "--no-first-run",
-         "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,600",
-         "--virtual-time-budget=5000", f"--screenshot={shot}", html.as_uri()],
-        capture_output=True, text=True, timeout=120)
-    assert shot.exists(), proc.stderr[-2000:]
+    log = headless_screenshot(html, shot, tmp_path)
+    assert shot.exists(), log[-2000:]
     img = mpimg.imread(shot)[..., :3]
     assert img.shape[:2] == (600, 800)
     # Not blank: many distinct colours and real contrast (the arm, the joints, the grid).

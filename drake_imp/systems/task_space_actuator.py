@@ -1,14 +1,16 @@
 """Task-space actuator: commanded task acceleration u -> joint torques (with null space).
 
-q''_cmd = Jbar (u - J'q') + (I - Jbar J) a_0,   a_0 = -Kp sat(q - q_post) - Kd q' - d_hat_q,
+tau_0 = -Kp sat(q - q_post) - Kd q'  [N m]           (posture PD, PAPER.md; sat: clip to +-pi)
+a_0 = A^-1 tau_0 - d_hat_q                            [rad/s^2]
+q''_cmd = Jbar (u - J'q') + (I - Jbar J) a_0
 tau = A q''_cmd + C(q,q') q' + g(q)
-    = J^T Lambda (u - J'q') + C q' + g + N^T A a_0        (sat: clip to +-pi)
+    = J^T Lambda (u - J'q') + C q' + g + N^T (tau_0 - A d_hat_q)
 
-every model term from the controller's model (the ``task_dynamics`` input). The posture PD is in
-acceleration units (mass-weighted by A), so its discrete-time stability does not depend on the
-smallest eigenvalue of A. ``d_hat_q`` [rad/s^2] is the optional joint-space DOB estimate, acting
-only through the null space, so that (with an exact model, J A^-1 N^T = 0) it leaves the
-task-space response to the task-space DOB and ISMC.
+every model term from the controller's model (the ``task_dynamics`` input). ``d_hat_q`` is the
+optional joint-space DOB estimate, acting only through the null space, so that (with an exact
+model, J A^-1 N^T = 0) it leaves the task-space response to the task-space DOB and ISMC.
+Discrete-time stability of the posture PD needs Kd T / A_min < 2 (PAPER.md; checked when the
+scenario is loaded).
 """
 from __future__ import annotations
 
@@ -34,7 +36,9 @@ def posture_error(q: np.ndarray, q_post: np.ndarray) -> np.ndarray:
 
 
 class TaskSpaceActuator(LeafSystem):
-    """Inputs ``task_dynamics`` (abstract TaskDynamics), ``u_command`` (m) [m/s^2] and, when
+    """Posture gains: ``stiffness`` Kp [N m/rad], ``damping`` Kd [N m s/rad].
+
+    Inputs ``task_dynamics`` (abstract TaskDynamics), ``u_command`` (m) [m/s^2] and, when
     ``joint_dob`` is set, ``joint_acceleration_disturbance_estimate`` (n) [rad/s^2]. Outputs
     ``joint_torque`` (n) [N m] and ``joint_acceleration_command`` (n) [rad/s^2, q''_cmd, for the
     joint DOB]. Stateless, direct feedthrough: the torque at a controller tick uses the state
@@ -60,7 +64,8 @@ class TaskSpaceActuator(LeafSystem):
         d: TaskDynamics = self._dyn.Eval(context)
         a0 = None
         if self._posture is not None:
-            a0 = -self._kp * posture_error(d.q, self._posture) - self._kd * d.v
+            tau0 = -self._kp * posture_error(d.q, self._posture) - self._kd * d.v
+            a0 = np.linalg.solve(d.M, tau0)
         if self._dhat is not None:
             dhat = self._dhat.Eval(context)
             a0 = -dhat if a0 is None else a0 - dhat
