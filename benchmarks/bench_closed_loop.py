@@ -43,8 +43,13 @@ def scenario_for(links: int, tmp: Path):
         s.robot.urdf = str(urdf)
         s.robot.initial_positions = [float(v) for v in octagon_configuration(links)]
         s.controller.nullspace.posture = None
-        # Same per-link angular acceleration as 500 N m gives the 1 m, 1 kg links.
-        s.disturbance.amplitude = [500.0 * (8.0 / links) ** 3]
+        # Link inertia scales as m L^2 ~ (8/n)^3: scale the disturbance (same per-link angular
+        # acceleration as 500 N m on the 1 m, 1 kg links) and the joint-torque posture gains
+        # (same Kd T / A_min, PAPER.md's stability criterion).
+        scale = (8.0 / links) ** 3
+        s.disturbance.amplitude = [500.0 * scale]
+        s.controller.nullspace.stiffness *= scale
+        s.controller.nullspace.damping *= scale
     return s
 
 
