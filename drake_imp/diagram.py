@@ -31,7 +31,7 @@ from .systems.impedance import ImpedanceLaw, make_impedance_gain
 from .systems.ismc import IntegralSlidingMode
 from .systems.reference import ReferenceTrajectory, make_reference_source
 from .systems.task_space_actuator import TaskSpaceActuator
-from .systems.task_state import TaskSpaceModel, axis_rows
+from .systems.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
 from .systems.tracking_error import make_tracking_error
 
 
@@ -58,16 +58,12 @@ IMPLEMENTATIONS = ("fast", "reference")
 def initial_task_velocity(model, model_ctx, frame: str, task_axes, s: Scenario) -> np.ndarray:
     """x'(0) = J(q0) v0 through the controller's model (for state that C++ systems cannot set
     in an initialization event)."""
-    from pydrake.multibody.tree import JacobianWrtVariable
     n = model.num_velocities()
     v0 = np.zeros(n) if s.robot.initial_velocities is None else np.asarray(
         s.robot.initial_velocities, dtype=float)
-    ctx = model_ctx.Clone()
-    model.SetPositions(ctx, np.asarray(s.robot.initial_positions, dtype=float))
-    J = model.CalcJacobianTranslationalVelocity(
-        ctx, JacobianWrtVariable.kV, model.GetFrameByName(frame), np.zeros(3),
-        model.world_frame(), model.world_frame())
-    return J[axis_rows(task_axes)] @ v0
+    state = np.concatenate([np.asarray(s.robot.initial_positions, dtype=float), v0])
+    return compute_task_dynamics(model, model_ctx.Clone(), model.GetFrameByName(frame),
+                                 axis_rows(task_axes), state).xdot
 
 
 def make_reference(s: Scenario, m: int, fast: bool = True) -> System:

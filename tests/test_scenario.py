@@ -124,24 +124,29 @@ def test_cli_missing_file_through_the_console_script(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+def _run_text(tmp_path, text, capsys):
+    """Write an experiment file, ``drake-imp run`` it; (status, stdout, stderr, out dir)."""
+    f = tmp_path / "exp.yaml"
+    f.write_text(text)
+    out = tmp_path / "out"
+    code, stdout, err = _cli(["run", str(f), "--out", str(out), "--quiet"], capsys)
+    return code, stdout, err, out
+
+
 def test_diverging_run_exits_1_and_leaves_no_metrics(tmp_path, capsys):
     """A controller whose gains are far beyond what 1 kHz sampling can hold blows up: the run
     stops with a message naming the case and the time and writes no metrics.json."""
-    f = tmp_path / "exp.yaml"
-    f.write_text("duration: 5.0\ncontroller: {impedance: {stiffness: 1e9, damping: 0}}\n"
-                 "cases: {wild: {}}\n")
-    code, _, err = _cli(["run", str(f), "--out", str(tmp_path / "out"), "--quiet"], capsys)
+    code, _, err, _ = _run_text(tmp_path, "duration: 5.0\ncontroller: {impedance: {stiffness: "
+                                "1e9, damping: 0}}\ncases: {wild: {}}\n", capsys)
     assert code == 1
     assert "case 'wild'" in err and "t = " in err and "Traceback" not in err
     assert not (tmp_path / "out" / "metrics.json").exists()
 
 
 def test_one_diverging_case_does_not_hide_the_others(tmp_path, capsys):
-    f = tmp_path / "exp.yaml"
-    f.write_text("duration: 0.3\nbaseline: fine\ncases:\n  fine: {}\n"
-                 "  wild: {controller: {impedance: {stiffness: 1e9, damping: 0}}}\n")
-    out = tmp_path / "out"
-    code, stdout, err = _cli(["run", str(f), "--out", str(out), "--quiet"], capsys)
+    code, stdout, err, out = _run_text(
+        tmp_path, "duration: 0.3\nbaseline: fine\ncases:\n  fine: {}\n"
+        "  wild: {controller: {impedance: {stiffness: 1e9, damping: 0}}}\n", capsys)
     assert code == 1 and "case 'wild'" in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["wild"]["diverged"] is True
@@ -152,11 +157,9 @@ def test_one_diverging_case_does_not_hide_the_others(tmp_path, capsys):
 
 
 def test_cli_run_writes_the_results_contract(tmp_path, capsys):
-    f = tmp_path / "exp.yaml"
-    f.write_text("name: tiny\nduration: 0.2\ndisturbance: {amplitude: 50}\n"
-                 "baseline: nominal\ncases:\n  nominal: {disturbance: null}\n  pd: {}\n")
-    out = tmp_path / "res"
-    code, stdout, _ = _cli(["run", str(f), "--out", str(out), "--quiet"], capsys)
+    code, stdout, _, out = _run_text(
+        tmp_path, "name: tiny\nduration: 0.2\ndisturbance: {amplitude: 50}\n"
+        "baseline: nominal\ncases:\n  nominal: {disturbance: null}\n  pd: {}\n", capsys)
     assert code == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) == {"nominal", "pd"}
