@@ -2,14 +2,13 @@
 import json
 import os
 import shutil
-import signal
-import subprocess
 import xml.etree.ElementTree as ET
 
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
+from drake_imp.browser import screenshot
 from drake_imp.cli import main
 from drake_imp.diagram import build_diagram
 from drake_imp.scenario import load_experiment
@@ -98,32 +97,6 @@ def test_progress_is_shown_and_quiet_silences_it(tmp_path, capsys):
     assert "simulated" not in capsys.readouterr().err
 
 
-def headless_screenshot(html, shot, tmp_path, attempts: int = 3, timeout_s: float = 60.0) -> str:
-    """Screenshot ``html`` with headless Chromium; returns its log. Each attempt runs in its
-    own process group with a fresh profile and is killed as a group on time-out (a hung
-    renderer otherwise keeps the pipes open); output goes to a file, not a pipe."""
-    log_text = ""
-    for attempt in range(attempts):
-        log = tmp_path / f"chromium_{attempt}.log"
-        with open(log, "w") as out:
-            proc = subprocess.Popen(
-                ["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--disable-background-networking", "--disable-component-update",
-                 "--no-first-run", "--disable-sync", "--disable-dev-shm-usage",
-                 f"--user-data-dir={tmp_path / f'profile_{attempt}'}", "--window-size=800,600",
-                 "--virtual-time-budget=3000", f"--screenshot={shot}", html.as_uri()],
-                stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
-            try:
-                proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-        log_text += log.read_text(errors="replace")
-        if shot.exists() and shot.stat().st_size > 0:
-            break
-    return log_text
-
-
 def test_meshcat_replay_renders_in_headless_chromium(tmp_path, capsys):
     require("chromium")
     out = tmp_path / "r"
@@ -131,11 +104,16 @@ def test_meshcat_replay_renders_in_headless_chromium(tmp_path, capsys):
                  "--out", str(out), "--quiet"]) == 0
     html = out / "proposed.html"
     assert html.stat().st_size > 10_000
-    shot = tmp_path / "shot.png"
-    log = headless_screenshot(html, shot, tmp_path)
-    assert shot.exists(), log[-2000:]
-    img = mpimg.imread(shot)[..., :3]
+    shot = screenshot(html.as_uri(), log_path=tmp_path / "chromium.log")
+    for a in shot.attempts:
+        print(f"browser attempt {a.seconds:.2f} s: {a.outcome}")
+    assert all(a.seconds <= 15.0 for a in shot.attempts), shot.attempts
+    (tmp_path / "shot.png").write_bytes(shot.png)
+    img = mpimg.imread(tmp_path / "shot.png")[..., :3]
     assert img.shape[:2] == (600, 800)
-    # Not blank: many distinct colours and real contrast (the arm, the joints, the grid).
+    # Not blank: many distinct colours and real contrast (the arm, the joints, the grid) ...
     assert img.std() > 0.05
     assert len(np.unique((img * 255).astype(np.uint8).reshape(-1, 3), axis=0)) > 200
+    # ... and the arm itself: the URDF's orange joint spheres (rgba 0.9 0.5 0.1) are drawn.
+    orange = (img[..., 0] > 0.8) & (img[..., 1] > 0.4) & (img[..., 1] < 0.8) & (img[..., 2] < 0.45)
+    assert orange.sum() >= 30, f"{orange.sum()} joint-coloured pixels"
