@@ -123,10 +123,11 @@ def cmd_run(args) -> int:
               f"-> {out}/", file=sys.stderr)
     results = {}
     diverged: Dict[str, str] = {}
-    meshcat = None
+    meshcat, add_ons = None, []
     if getattr(args, "meshcat", False):
-        from .viz import make_meshcat
+        from .viz import make_meshcat, visualizer_add_on
         meshcat = make_meshcat()        # one local server for the run, cleared per case
+        add_ons.append(visualizer_add_on(meshcat))
     for case in cases:
         s = exp.cases[case]
         progress = Progress(case, quiet=args.quiet)
@@ -134,7 +135,7 @@ def cmd_run(args) -> int:
             meshcat.Delete()
             meshcat.DeleteAddedControls()
         try:
-            r = run_case(s, case, progress=progress, meshcat=meshcat)
+            r = run_case(s, case, progress=progress, add_ons=add_ons)
         except SimulationDiverged as e:
             # Keep going with the other cases; this one gets no numbers, only the reason.
             diverged[case] = str(e)
@@ -265,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("scenario")
     g.add_argument("--case", help="case to draw (default: the baseline)")
     g.add_argument("-o", "--output", help="FILE.svg, FILE.png or FILE.dot")
-    g.add_argument("--depth", type=int, default=1, help="levels of nested diagrams to expand")
+    g.add_argument("--depth", type=int, default=2, help="levels of nested diagrams to expand "
+                   "(default 2: the controller with its blocks inside)")
     g.set_defaults(func=cmd_graph)
     i = sub.add_parser("inspect", help="list systems, ports, state, events and connections")
     i.add_argument("scenario")

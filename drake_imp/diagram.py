@@ -1,38 +1,36 @@
 """build_diagram(scenario) -> the wired closed loop and handles to its loggers.
 
-    reference ─► impedance_law ─u_nom─►┐
-    task_model ─task_state─►           ├─ u_sum ─u─► task_space_actuator ─tau─► plant
-    ismc (z) ───────────────u_ismc────►┤    │                                    ▲
-    dob (Q filter) ◄──x', u──────────-d_hat─┘          disturbance ─tau_dist─────┘
-    joint_dob (Q filter) ◄── q', q''_cmd ──► d_hat_q ──► task_space_actuator (via N^T)
+A thin assembly around the controller component:
 
-Digital control: every controller system runs at ``controller.period``. With a discrete plant
-whose step equals the period, the torque is a direct function of the sampled state and the
-plant holds it over its step (exact zero-order hold, no extra delay). With a continuous plant
-(``time_step: 0``) a ZeroOrderHold samples the torque at each tick, again without delay (the
-continuous state does not jump at the tick). With a discrete plant stepping *faster* than the
-controller, the ZeroOrderHold adds one plant step of delay (documented limitation).
+    reference ──────────────────────────► controller.reference
+    plant.state ────────────────────────► controller.estimated_state
+    controller.joint_torque ─(ZOH if needed)─► plant.actuation
+    disturbance ────────────────────────► plant.applied_generalized_force
+    loggers on the controller's outputs, the plant state and the disturbance
+    add-ons (e.g. a Meshcat visualizer) passed in by the caller
+
+Digital control: with a discrete plant whose step equals the controller period, the torque is
+a direct function of the sampled state and the plant holds it over its step (exact zero-order
+hold, no extra delay). With a continuous plant (``time_step: 0``) a ZeroOrderHold samples the
+torque at each tick, again without delay (the continuous state does not jump at the tick).
+With a discrete plant stepping *faster* than the controller, the ZeroOrderHold adds one plant
+step of delay (documented limitation).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict
+from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, System
-from pydrake.systems.primitives import (Adder, ConstantVectorSource, Demultiplexer, Gain,
-                                        LogVectorOutput, VectorLogSink, ZeroOrderHold)
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink, \
+    ZeroOrderHold
 
-from .robot import add_simulated_plant, make_controller_model
+from .controller import IMPLEMENTATIONS, RobustImpedanceController
+from .robot import add_simulated_plant, make_model_plant
 from .scenario import Scenario, broadcast
 from .systems.disturbance import DisturbanceSource, make_sine_disturbance
-from .systems.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
-from .systems.impedance import ImpedanceLaw, make_impedance_gain
-from .systems.ismc import IntegralSlidingMode
-from .systems.reference import ReferenceTrajectory, make_reference_source
-from .systems.task_space_actuator import TaskSpaceActuator
-from .systems.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
-from .systems.tracking_error import make_tracking_error
+from .systems.reference import lissajous_reference, setpoint_reference
 
 
 @dataclass
@@ -47,38 +45,39 @@ class ClosedLoop:
     diagram: Diagram
     plant: System
     systems: Dict[str, System]
+    controller: Optional[RobustImpedanceController] = None
     signals: Dict[str, LoggedSignal] = field(default_factory=dict)
     n: int = 0
     m: int = 0
 
 
-IMPLEMENTATIONS = ("fast", "reference")
-
-
-def initial_task_velocity(model, model_ctx, frame: str, task_axes, s: Scenario) -> np.ndarray:
-    """x'(0) = J(q0) v0 through the controller's model (for state that C++ systems cannot set
-    in an initialization event)."""
-    n = model.num_velocities()
-    v0 = np.zeros(n) if s.robot.initial_velocities is None else np.asarray(
-        s.robot.initial_velocities, dtype=float)
-    state = np.concatenate([np.asarray(s.robot.initial_positions, dtype=float), v0])
-    return compute_task_dynamics(model, model_ctx.Clone(), model.GetFrameByName(frame),
-                                 axis_rows(task_axes), state).xdot
+#: An add-on wires extra systems into the builder: f(builder, plant, scene_graph) -> the
+#: systems it added, by name (e.g. viz.visualizer_add_on(meshcat)).
+AddOn = Callable[[DiagramBuilder, System, System], Dict[str, System]]
 
 
 def make_reference(s: Scenario, m: int, fast: bool = True) -> System:
+    """The scenario's reference source (output [x_d; x_d'; x_d''], 3m)."""
     r = s.reference
     if r.type == "setpoint":
-        args = (np.zeros(m), np.zeros(m), np.zeros(m), broadcast(r.position, m))
-    else:
-        args = (broadcast(r.amplitude, m), broadcast(r.angular_frequency, m),
-                broadcast(r.phase, m), broadcast(r.center, m))
-    return make_reference_source(*args) if fast else ReferenceTrajectory(*args)
+        return setpoint_reference(broadcast(r.position, m), fast)
+    return lissajous_reference(broadcast(r.amplitude, m), broadcast(r.angular_frequency, m),
+                               broadcast(r.phase, m), broadcast(r.center, m), fast)
 
 
-def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> ClosedLoop:
+def make_controller(s: Scenario, implementation: str = "fast") -> RobustImpedanceController:
+    """The scenario's controller, on its own model plant parsed from the robot's URDF."""
+    model = make_model_plant(s.robot.urdf, s.robot.gravity)
+    return RobustImpedanceController(
+        model, s.controller, end_effector_frame=s.robot.end_effector_frame,
+        initial_positions=s.robot.initial_positions,
+        initial_velocities=s.robot.initial_velocities, implementation=implementation)
+
+
+def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
+                  implementation: str = "fast") -> ClosedLoop:
     """Wire the scenario's closed loop. ``s.robot.urdf`` must be resolved (load_experiment
-    does that). ``meshcat``: optional pydrake Meshcat to attach a visualizer to.
+    does that). ``add_ons``: callables that add systems (visualizers, ...) to the builder.
 
     ``implementation``: "fast" builds the linear parts (reference, impedance law, sinusoidal
     disturbance) from Drake's C++ primitives and uses the closed-form Lambda; "reference" uses
@@ -93,9 +92,6 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
     plant, scene_graph = add_simulated_plant(b, s.robot.urdf, s.robot.gravity, s.plant_config)
     n = plant.num_velocities()
     m = len(c.task_axes)
-    model, model_ctx = make_controller_model(
-        s.robot.urdf, s.robot.gravity, c.model.mass_scale, c.model.payload_mass,
-        s.robot.end_effector_frame)
     sys: Dict[str, System] = {"plant": plant}
 
     def add(name: str, system: System) -> System:
@@ -103,77 +99,17 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
         sys[name] = b.AddSystem(system)
         return system
 
-    task = add("task_model", TaskSpaceModel(model, model_ctx, s.robot.end_effector_frame,
-                                            c.task_axes, reference_math=not fast))
-    b.Connect(plant.get_state_output_port(), task.get_input_port(0))
+    ctrl = add("controller", make_controller(s, implementation))
+    b.Connect(plant.get_state_output_port(), ctrl.GetInputPort("estimated_state"))
     ref = add("reference", make_reference(s, m, fast))
-    K = broadcast(c.impedance.stiffness, m)
-    B = broadcast(c.impedance.damping, m)
-    imp = add("impedance_law", make_impedance_gain(K, B) if fast else ImpedanceLaw(K, B))
-    b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
-    b.Connect(ref.get_output_port(), imp.GetInputPort("reference"))
-
-    terms = [imp.GetOutputPort("u_nominal")]
-    ismc = None
-    if c.ismc is not None:
-        err = add("tracking_error", make_tracking_error(m))
-        b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
-        b.Connect(ref.get_output_port(), err.GetInputPort("reference"))
-        ismc = add("ismc", IntegralSlidingMode(K, B, c.ismc.d_max, c.ismc.boundary_layer, T))
-        b.Connect(err.GetOutputPort("error_state"), ismc.GetInputPort("error_state"))
-        terms.append(ismc.GetOutputPort("u_ismc"))
-    dob = None
-    if c.dob is not None:
-        if fast:
-            dob = add("dob", make_disturbance_observer(
-                m, c.dob.time_constant, c.dob.order, T, initial_velocity=initial_task_velocity(
-                    model, model_ctx, s.robot.end_effector_frame, c.task_axes, s)))
-        else:
-            dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T))
-        neg = add("negate_d_hat", Gain(-1.0, m))
-        if fast:    # x' sliced out of task_state in C++ (one Python callback less per tick)
-            split = add("task_state_split", Demultiplexer([m, m]))
-            b.Connect(task.GetOutputPort("task_state"), split.get_input_port())
-            velocity = split.get_output_port(1)
-        else:
-            velocity = task.GetOutputPort("task_velocity")
-        b.Connect(velocity, dob.GetInputPort("task_velocity"))
-        b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
-        terms.append(neg.get_output_port())
-    usum = add("u_sum", Adder(len(terms), m))
-    for i, port in enumerate(terms):
-        b.Connect(port, usum.get_input_port(i))
-    if dob is not None:
-        b.Connect(usum.get_output_port(), dob.GetInputPort("u_applied"))
-
-    ns = c.nullspace
-    joint_dob = ns is not None and ns.dob_time_constant is not None
-    act = add("task_space_actuator", TaskSpaceActuator(
-        n, m, posture=None if ns is None else (ns.posture or s.robot.initial_positions),
-        stiffness=0.0 if ns is None else ns.stiffness, damping=0.0 if ns is None else ns.damping,
-        joint_dob=joint_dob))
-    b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
-    b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
-    jdob = None
-    if joint_dob:
-        joint_v = add("plant_state_split", Demultiplexer([n, n]))
-        b.Connect(plant.get_state_output_port(), joint_v.get_input_port())
-        v0 = (np.zeros(n) if s.robot.initial_velocities is None
-              else np.asarray(s.robot.initial_velocities, dtype=float))
-        jdob = add("joint_dob", make_disturbance_observer(
-            n, ns.dob_time_constant, 2, T, initial_velocity=v0, ports=JOINT_PORTS) if fast
-            else DisturbanceObserver(n, ns.dob_time_constant, 2, T, ports=JOINT_PORTS))
-        b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
-        b.Connect(act.GetOutputPort("joint_acceleration_command"),
-                  jdob.GetInputPort("joint_acceleration_command"))
-        b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
-                  act.GetInputPort("joint_acceleration_disturbance_estimate"))
+    b.Connect(ref.get_output_port(), ctrl.GetInputPort("reference"))
     ts = s.plant_config.time_step
+    torque = ctrl.GetOutputPort("joint_torque")
     if ts > 0 and abs(ts - T) <= 1e-12 * T:
-        b.Connect(act.get_output_port(0), plant.get_actuation_input_port())
+        b.Connect(torque, plant.get_actuation_input_port())
     else:
         zoh = add("zero_order_hold", ZeroOrderHold(T, n))
-        b.Connect(act.get_output_port(0), zoh.get_input_port())
+        b.Connect(torque, zoh.get_input_port())
         b.Connect(zoh.get_output_port(), plant.get_actuation_input_port())
 
     d = s.disturbance
@@ -188,9 +124,8 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
             phase=d.phase, value=broadcast(d.value, n), start=d.start))
     b.Connect(dist.get_output_port(0), plant.get_applied_generalized_force_input_port())
 
-    if meshcat is not None:
-        from .viz import add_visualizer
-        sys["meshcat_visualizer"] = add_visualizer(b, scene_graph, meshcat)
+    for add_on in add_ons:
+        sys.update(add_on(b, plant, scene_graph))
 
     # Loggers, all sampled at the controller period. (One logger on a Multiplexer of all the
     # ports measured no faster.)
@@ -202,21 +137,21 @@ def build_diagram(s: Scenario, meshcat=None, implementation: str = "fast") -> Cl
         for sig, (start, stop) in names_and_slices.items():
             signals[sig] = LoggedSignal(logger, start, stop)
 
-    log(task.GetOutputPort("task_state"), {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
+    log(ctrl.GetOutputPort("task_state"), {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
     log(ref.get_output_port(), {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
     log(plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
-    log(act.get_output_port(0), {"tau": (0, n)}, "tau")
+    log(torque, {"tau": (0, n)}, "tau")
     log(dist.get_output_port(0), {"tau_dist": (0, n)}, "tau_dist")
-    log(imp.GetOutputPort("u_nominal"), {"u_nom": (0, m)}, "u_nom")
-    log(usum.get_output_port(), {"u": (0, m)}, "u")
-    if dob is not None:
-        log(dob.GetOutputPort("disturbance_estimate"), {"d_hat": (0, m)}, "d_hat")
-    if jdob is not None:
-        log(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"), {"d_hat_q": (0, n)},
-            "d_hat_q")
-    if ismc is not None:
-        log(ismc.GetOutputPort("sliding_variable"), {"s": (0, m)}, "s")
-        log(ismc.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")
+    log(ctrl.GetOutputPort("u_nominal"), {"u_nom": (0, m)}, "u_nom")
+    log(ctrl.GetOutputPort("u"), {"u": (0, m)}, "u")
+    if ctrl.has["dob"]:
+        log(ctrl.GetOutputPort("disturbance_estimate"), {"d_hat": (0, m)}, "d_hat")
+    if ctrl.has["joint_dob"]:
+        log(ctrl.GetOutputPort("joint_disturbance_estimate"), {"d_hat_q": (0, n)}, "d_hat_q")
+    if ctrl.has["ismc"]:
+        log(ctrl.GetOutputPort("sliding_variable"), {"s": (0, m)}, "s")
+        log(ctrl.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")
     diagram = b.Build()
     diagram.set_name(s.name)
-    return ClosedLoop(diagram=diagram, plant=plant, systems=sys, signals=signals, n=n, m=m)
+    return ClosedLoop(diagram=diagram, plant=plant, systems=sys, controller=ctrl, signals=signals,
+                      n=n, m=m)

@@ -17,13 +17,24 @@ def _ports(ports) -> List[Dict[str, Any]]:
 
 
 def describe_diagram(diagram: Diagram,
-                     publish_periods: Optional[Dict[str, float]] = None) -> Dict[str, Any]:
+                     publish_periods: Optional[Dict[str, float]] = None,
+                     max_depth: int = 2) -> Dict[str, Any]:
     """Every subsystem with its input/output ports (name, size), state sizes, periodic discrete
     update (Drake's GetUniquePeriodicDiscreteUpdateAttribute), and the diagram's connections
-    (Diagram.connection_map). ``publish_periods``: periodic publish events known to the
-    builder (the loggers), by system name; Drake's Python API does not list them."""
+    (Diagram.connection_map). Subsystems that are Diagrams themselves (the controller) are
+    listed too, up to ``max_depth`` levels, named by path (``controller/dob``), with their
+    internal connections. ``publish_periods``: periodic publish events known to the builder
+    (the loggers), by system name; Drake's Python API does not list them."""
     publish_periods = publish_periods or {}
-    systems = []
+    systems: List[Dict[str, Any]] = []
+    connections: List[Dict[str, str]] = []
+    _describe_level(diagram, "", max_depth, publish_periods, systems, connections)
+    connections.sort(key=lambda c: (c["from"], c["to"]))
+    return {"name": diagram.get_name(), "systems": systems, "connections": connections}
+
+
+def _describe_level(diagram: Diagram, prefix: str, depth: int, publish_periods,
+                    systems: List[Dict[str, Any]], connections: List[Dict[str, str]]) -> None:
     for sys in diagram.GetSystems():
         ctx = sys.CreateDefaultContext()
         discrete = [int(ctx.get_discrete_state(i).size())
@@ -37,7 +48,7 @@ def describe_diagram(diagram: Diagram,
             events.append({"type": "publish", "period_s": publish_periods[sys.get_name()],
                            "offset_s": 0.0})
         systems.append({
-            "name": sys.get_name(),
+            "name": prefix + sys.get_name(),
             "type": type(sys).__name__,
             "inputs": _ports(sys.get_input_port(i) for i in range(sys.num_input_ports())),
             "outputs": _ports(sys.get_output_port(i) for i in range(sys.num_output_ports())),
@@ -46,14 +57,14 @@ def describe_diagram(diagram: Diagram,
             "abstract_states": int(ctx.num_abstract_states()),
             "periodic_events": events,
         })
-    connections = []
+        if isinstance(sys, Diagram) and depth > 1:
+            _describe_level(sys, f"{prefix}{sys.get_name()}/", depth - 1, publish_periods,
+                            systems, connections)
     for (dst, in_index), (src, out_index) in diagram.connection_map().items():
         connections.append({
-            "from": f"{src.get_name()}.{src.get_output_port(out_index).get_name()}",
-            "to": f"{dst.get_name()}.{dst.get_input_port(in_index).get_name()}",
+            "from": f"{prefix}{src.get_name()}.{src.get_output_port(out_index).get_name()}",
+            "to": f"{prefix}{dst.get_name()}.{dst.get_input_port(in_index).get_name()}",
         })
-    connections.sort(key=lambda c: (c["from"], c["to"]))
-    return {"name": diagram.get_name(), "systems": systems, "connections": connections}
 
 
 def format_description(d: Dict[str, Any]) -> str:

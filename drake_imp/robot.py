@@ -63,20 +63,29 @@ def add_simulated_plant(builder: DiagramBuilder, urdf: str | Path, gravity: Sequ
     return plant, scene_graph
 
 
-def make_controller_model(urdf: str | Path, gravity: Sequence[float],
-                          mass_scale: List[float] | float = 1.0, payload_mass: float = 0.0,
-                          end_effector_frame: str = "ee") -> Tuple[MultibodyPlant, Context]:
-    """The controller's own model: a separate continuous MultibodyPlant from the same URDF,
-    with every body's mass and rotational inertia multiplied by ``mass_scale`` (scalar or one
-    per body) and an optional point ``payload_mass`` [kg] at the end-effector frame. Returns the
-    plant and a context that the controller owns."""
+def make_model_plant(urdf: str | Path, gravity: Sequence[float]) -> MultibodyPlant:
+    """A separate continuous MultibodyPlant parsed from the URDF, for the controller's model
+    (never the simulated plant, whose parameters may carry plant-only payloads)."""
     plant = MultibodyPlant(0.0)
     _add_urdf(plant, urdf)
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(gravity, dtype=float))
     plant.Finalize()
-    context = plant.CreateDefaultContext()
+    return plant
+
+
+def apply_model_errors(plant: MultibodyPlant, context: Context,
+                       mass_scale: List[float] | float = 1.0, payload_mass: float = 0.0,
+                       end_effector_frame: str = "ee") -> None:
+    """Perturb the model in ``context`` (body parameters live in the context; the plant's
+    defaults are untouched): every body's mass and rotational inertia times ``mass_scale``
+    (scalar or one per body, world excluded) and an optional point ``payload_mass`` [kg] at
+    the end-effector frame."""
     bodies = [plant.get_body(BodyIndex(i)) for i in range(1, plant.num_bodies())]
-    scales = np.broadcast_to(np.asarray(mass_scale, dtype=float), (len(bodies),))
+    scale_arr = np.atleast_1d(np.asarray(mass_scale, dtype=float))
+    if len(scale_arr) not in (1, len(bodies)):
+        raise ValueError(f"model.mass_scale needs 1 or {len(bodies)} values (one per body), "
+                         f"got {len(scale_arr)}")
+    scales = np.broadcast_to(scale_arr, (len(bodies),))
     ee = plant.GetFrameByName(end_effector_frame)
     for body, scale in zip(bodies, scales):
         M = body.CalcSpatialInertiaInBodyFrame(context)
@@ -89,6 +98,16 @@ def make_controller_model(urdf: str | Path, gravity: Sequence[float],
             body.SetSpatialInertiaInBodyFrame(context, M_scaled)
         else:
             body.SetMass(context, mass)
+
+
+def make_controller_model(urdf: str | Path, gravity: Sequence[float],
+                          mass_scale: List[float] | float = 1.0, payload_mass: float = 0.0,
+                          end_effector_frame: str = "ee") -> Tuple[MultibodyPlant, Context]:
+    """The controller's own model: make_model_plant + a context with apply_model_errors.
+    Returns the plant and a context that the controller owns."""
+    plant = make_model_plant(urdf, gravity)
+    context = plant.CreateDefaultContext()
+    apply_model_errors(plant, context, mass_scale, payload_mass, end_effector_frame)
     return plant, context
 
 

@@ -21,9 +21,9 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
+from .config import (AXES, ControllerConfig, DobConfig, ImpedanceConfig, IsmcConfig,  # noqa: F401
+                     ModelConfig, NullspaceConfig, check_controller_config)
 from .models import MODELS_DIR, octagon_configuration
-
-AXES = ("x", "y", "z")
 
 
 class ScenarioError(ValueError):
@@ -38,51 +38,6 @@ class RobotConfig:
     gravity: List[float] = field(default_factory=lambda: [0.0, -9.81, 0.0])   # m/s^2
     initial_positions: Optional[list[float]] = None    # rad; default: the octagon (n links)
     initial_velocities: Optional[list[float]] = None   # rad/s; default zeros
-
-
-@dataclass
-class ModelConfig:
-    """The controller's model of the robot, as a perturbation of the URDF."""
-    mass_scale: List[float] = field(default_factory=lambda: [1.0])  # scalar or one per link
-    payload_mass: float = 0.0       # kg, a point mass the model believes sits at the end effector
-
-
-@dataclass
-class ImpedanceConfig:
-    stiffness: List[float] = field(default_factory=lambda: [400.0])  # K [1/s^2], scalar or per axis
-    damping: List[float] = field(default_factory=lambda: [40.0])     # B [1/s], scalar or per axis
-
-
-@dataclass
-class NullspaceConfig:
-    """Posture PD projected by N^T: tau0 = -Kp (q - q_post) - Kd q' (PAPER.md)."""
-    stiffness: float = 100.0        # Kp [N m/rad]
-    damping: float = 20.0           # Kd [N m s/rad]; Kd T / A_min must stay below 2
-    posture: Optional[list[float]] = None          # rad; default: the initial positions
-    dob_time_constant: Optional[float] = None      # s; joint-space DOB through N^T (None: off)
-
-
-@dataclass
-class DobConfig:
-    time_constant: float = 0.005    # tau of Q(s) = 1/(tau s + 1)^order [s]
-    order: int = 2
-
-
-@dataclass
-class IsmcConfig:
-    d_max: float = 92.0             # m/s^2
-    boundary_layer: float = 0.0     # phi [m/s]; 0 = pure unit-vector control
-
-
-@dataclass
-class ControllerConfig:
-    period: float = 0.001           # s
-    task_axes: List[str] = field(default_factory=lambda: ["x", "y"])
-    model: ModelConfig = field(default_factory=ModelConfig)
-    impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
-    nullspace: Optional[NullspaceConfig] = field(default_factory=NullspaceConfig)
-    dob: Optional[DobConfig] = None
-    ismc: Optional[IsmcConfig] = None
 
 
 @dataclass
@@ -316,12 +271,14 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
     if not (finite(s.duration) and s.duration > 0):
         bad("duration", f"must be a positive number of seconds, got {s.duration}")
     c = s.controller
-    if not (finite(c.period) and c.period > 0):
-        bad("controller.period", f"must be positive, got {c.period}")
-    axes = c.task_axes
-    if not axes or len(set(axes)) != len(axes) or any(a not in AXES for a in axes):
-        bad("controller.task_axes", f"must be distinct axes out of x, y, z, got {axes}")
-    m = len(axes)
+
+    def controller_bad(key: str, msg: str):
+        bad(f"controller.{key}", msg)
+
+    # Checks that need no robot (the posture length is checked below, with the URDF's n).
+    check_controller_config(c, len(c.nullspace.posture) if c.nullspace and
+                            c.nullspace.posture else 0, controller_bad)
+    m = len(c.task_axes)
 
     def per_axis(key: str, values: List[float], nonneg=True, positive=False):
         if len(values) not in (1, m):
@@ -332,30 +289,6 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
             bad(key, f"must be positive, got {values}")
         if nonneg and min(values) < 0:
             bad(key, f"must not be negative, got {values}")
-
-    per_axis("controller.impedance.stiffness", c.impedance.stiffness)
-    per_axis("controller.impedance.damping", c.impedance.damping)
-    if c.nullspace is not None:
-        for k in ("stiffness", "damping"):
-            v = getattr(c.nullspace, k)
-            if not (finite(v) and v >= 0):
-                bad(f"controller.nullspace.{k}", f"must be finite and not negative, got {v}")
-        tc = c.nullspace.dob_time_constant
-        if tc is not None and not (finite(tc) and tc > 0):
-            bad("controller.nullspace.dob_time_constant", f"must be positive, got {tc}")
-    if c.dob is not None:
-        if not (finite(c.dob.time_constant) and c.dob.time_constant > 0):
-            bad("controller.dob.time_constant", f"must be positive, got {c.dob.time_constant}")
-        if c.dob.order < 2:
-            bad("controller.dob.order", f"must be >= 2 so that s^2 Q(s) is proper, got "
-                f"{c.dob.order}")
-    if c.ismc is not None:
-        for k in ("d_max", "boundary_layer"):
-            v = getattr(c.ismc, k)
-            if not (finite(v) and v >= 0):
-                bad(f"controller.ismc.{k}", f"must be finite and not negative, got {v}")
-    if not (finite(c.model.payload_mass) and c.model.payload_mass >= 0):
-        bad("controller.model.payload_mass", f"must not be negative, got {c.model.payload_mass}")
 
     ts = s.plant_config.time_step
     if not (finite(ts) and ts >= 0):

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Dict, Optional
+from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
-from .diagram import ClosedLoop, build_diagram
+from .diagram import AddOn, ClosedLoop, build_diagram
 from .scenario import Scenario
 
 #: A joint speed above this [rad/s] (or any non-finite state) counts as divergence.
@@ -50,9 +50,11 @@ def _check_state(loop: ClosedLoop, context, case: str) -> None:
 
 
 def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = None,
-             chunks: int = 100, meshcat=None, implementation: str = "fast") -> Result:
-    """Simulate ``s`` for ``s.duration`` seconds; raise SimulationDiverged on blow-up."""
-    loop = build_diagram(s, meshcat=meshcat, implementation=implementation)
+             chunks: int = 100, add_ons: Sequence[AddOn] = (),
+             implementation: str = "fast") -> Result:
+    """Simulate ``s`` for ``s.duration`` seconds; raise SimulationDiverged on blow-up.
+    ``add_ons``: see build_diagram (a system named ``meshcat_visualizer`` is recorded)."""
+    loop = build_diagram(s, add_ons=add_ons, implementation=implementation)
     simulator = Simulator(loop.diagram)
     ApplySimulatorConfig(s.simulator_config, simulator)
     context = simulator.get_mutable_context()
@@ -102,9 +104,8 @@ def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> n
     task acceleration that the injected joint torque causes."""
     plant = loop.plant
     ctx = plant.CreateDefaultContext()
-    task_model = loop.systems["task_model"]
-    axes = task_model.rows
-    ee = plant.GetFrameByName(task_model.end_effector_frame)
+    axes = loop.controller.task_rows
+    ee = plant.GetFrameByName(loop.controller.end_effector_frame)
     world = plant.world_frame()
     q, tau_d = signals["q"], signals["tau_dist"]
     out = np.zeros((len(q), loop.m))

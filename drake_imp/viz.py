@@ -14,8 +14,9 @@ class GraphvizMissing(RuntimeError):
     """The ``dot`` program (Debian package graphviz) is not installed."""
 
 
-def diagram_dot(s: Scenario, max_depth: int = 1) -> str:
-    """The scenario's closed-loop Diagram as graphviz text (Drake's own rendering)."""
+def diagram_dot(s: Scenario, max_depth: int = 2) -> str:
+    """The scenario's closed-loop Diagram as graphviz text (Drake's own rendering); depth 2
+    draws the controller as one box with its blocks inside."""
     from .diagram import build_diagram
     return build_diagram(s).diagram.GetGraphvizString(max_depth=max_depth)
 
@@ -61,13 +62,17 @@ def make_meshcat():
     return Meshcat()
 
 
-def add_visualizer(builder, scene_graph, meshcat, publish_period: float = 1.0 / 60.0):
-    """Drake's MeshcatVisualizer on the plant's illustration geometry."""
+def visualizer_add_on(meshcat, publish_period: float = 1.0 / 60.0):
+    """An add-on for build_diagram / run_case: Drake's MeshcatVisualizer on the plant's
+    illustration geometry, as the system ``meshcat_visualizer``."""
     from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
-    params = MeshcatVisualizerParams(publish_period=publish_period)
-    vis = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
-    vis.set_name("meshcat_visualizer")
-    return vis
+
+    def add(builder, plant, scene_graph):
+        params = MeshcatVisualizerParams(publish_period=publish_period)
+        vis = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+        vis.set_name("meshcat_visualizer")
+        return {"meshcat_visualizer": vis}
+    return add
 
 
 def save_replay(meshcat, result, path: Path, task_axes=("x", "y")) -> Path:

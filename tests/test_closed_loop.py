@@ -101,11 +101,13 @@ def test_disturbance_breaks_the_plain_impedance():
 def test_diagram_has_the_designed_systems_and_ports():
     loop = build_diagram(scenario("controller: {dob: {}, ismc: {}}\n"))
     names = {sys.get_name() for sys in loop.diagram.GetSystems()}
-    assert {"plant", "task_model", "reference", "impedance_law", "ismc", "dob", "u_sum",
-            "task_space_actuator", "disturbance"} <= names
-    act = loop.systems["task_space_actuator"]
+    assert {"plant", "controller", "reference", "disturbance"} <= names
+    blocks = {sys.get_name() for sys in loop.controller.GetSystems()}
+    assert {"task_model", "impedance_law", "ismc", "dob", "u_sum",
+            "task_space_actuator"} <= blocks
+    act = loop.controller.GetSubsystemByName("task_space_actuator")
     assert act.get_output_port(0).get_name() == "joint_torque"
-    dob = loop.systems["dob"]
+    dob = loop.controller.GetSubsystemByName("dob")
     # No algebraic loop: d_hat does not depend on the command it corrects.
     assert not dob.HasDirectFeedthrough(dob.GetInputPort("u_applied").get_index(),
                                         dob.GetOutputPort("disturbance_estimate").get_index())

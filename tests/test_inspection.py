@@ -7,6 +7,7 @@ import xml.etree.ElementTree as ET
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from pydrake.systems.framework import Diagram
 
 from drake_imp.browser import screenshot
 from drake_imp.cli import main
@@ -37,6 +38,10 @@ def test_graph_svg_is_valid_and_names_every_system(tmp_path, capsys):
     loop = build_diagram(load_experiment(PAPER).cases["proposed"])
     for system in loop.diagram.GetSystems():
         assert f"name={system.get_name()}" in text, system.get_name()
+    # The controller is drawn as one subsystem with its blocks inside it.
+    assert "RobustImpedanceController" in text
+    for block in loop.controller.GetSystems():
+        assert f"name={block.get_name()}" in text, block.get_name()
 
 
 def test_graph_without_graphviz_says_so(tmp_path, capsys, monkeypatch):
@@ -52,22 +57,29 @@ def test_inspect_lists_exactly_the_diagram_ports(capsys):
     desc = json.loads(capsys.readouterr().out)
     loop = build_diagram(load_experiment(PAPER).cases["proposed"])
     systems = {s["name"]: s for s in desc["systems"]}
-    assert set(systems) == {s.get_name() for s in loop.diagram.GetSystems()}
-    for system in loop.diagram.GetSystems():
-        d = systems[system.get_name()]
+    everything = {s.get_name(): s for s in loop.diagram.GetSystems()}
+    for parent in loop.diagram.GetSystems():         # nested diagrams: one level expanded
+        if isinstance(parent, Diagram):
+            everything.update({f"{parent.get_name()}/{s.get_name()}": s
+                               for s in parent.GetSystems()})
+    assert set(systems) == set(everything)
+    for name, system in everything.items():
+        d = systems[name]
         assert [p["name"] for p in d["inputs"]] == [
             system.get_input_port(i).get_name() for i in range(system.num_input_ports())]
         assert [p["name"] for p in d["outputs"]] == [
             system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
-    assert len(desc["connections"]) == len(loop.diagram.connection_map())
-    dob = systems["dob"]
+    assert len(desc["connections"]) == len(loop.diagram.connection_map()) + sum(
+        len(p.connection_map()) for p in loop.diagram.GetSystems() if isinstance(p, Diagram))
+    dob = systems["controller/dob"]
     assert {"name": "disturbance_estimate", "kind": "vector", "size": 2} in dob["outputs"]
     assert dob["discrete_state_groups"] == [2 * 2 + 2 + 2]       # xi (r m) + v_prev + u_prev
     assert dob["periodic_events"][0]["period_s"] == pytest.approx(0.001)
-    assert systems["task_model"]["outputs"][2] == {"name": "task_dynamics",
+    assert systems["controller/task_model"]["outputs"][2] == {"name": "task_dynamics",
                                                     "kind": "abstract", "size": None}
-    assert "u_sum.sum -> dob.u_applied" in {f"{c['from']} -> {c['to']}"
-                                             for c in desc["connections"]}
+    wiring = {f"{c['from']} -> {c['to']}" for c in desc["connections"]}
+    assert "controller/u_sum.sum -> controller/dob.u_applied" in wiring
+    assert "plant.state -> controller.estimated_state" in wiring
 
 
 def test_inspect_text(capsys):

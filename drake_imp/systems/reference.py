@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Tuple
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, Context, LeafSystem
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, System
 
 
 def lissajous(t: float, amplitude: np.ndarray, omega: np.ndarray, phase: np.ndarray,
@@ -47,6 +47,7 @@ def make_reference_source(amplitude, angular_frequency, phase, center, name: str
     b = DiagramBuilder()
     if not np.any(A):
         src = b.AddSystem(ConstantVectorSource(np.concatenate([c, np.zeros(2 * m)])))
+        src.set_name("setpoint")
         b.ExportOutput(src.get_output_port(), "reference")
     else:
         sine = b.AddSystem(Sine(A, np.asarray(angular_frequency, dtype=float),
@@ -54,6 +55,9 @@ def make_reference_source(amplitude, angular_frequency, phase, center, name: str
         offset = b.AddSystem(ConstantVectorSource(c))
         add = b.AddSystem(Adder(2, m))
         mux = b.AddSystem(Multiplexer([m, m, m]))
+        for system, label in ((sine, "sine"), (offset, "center"), (add, "add_center"),
+                              (mux, "stack")):
+            system.set_name(label)
         b.Connect(sine.get_output_port(0), add.get_input_port(0))
         b.Connect(offset.get_output_port(), add.get_input_port(1))
         b.Connect(add.get_output_port(), mux.get_input_port(0))
@@ -63,3 +67,31 @@ def make_reference_source(amplitude, angular_frequency, phase, center, name: str
     diagram = b.Build()
     diagram.set_name(name)
     return diagram
+
+
+def lissajous_reference(amplitude, angular_frequency, phase=0.0, center=0.0,
+                        fast: bool = True) -> System:
+    """x_d = c + A sin(w t + phi) per task axis (each argument a scalar or one per axis), as
+    a system whose output ``reference`` is [x_d; x_d'; x_d''] (3m) [m, m/s, m/s^2]. ``fast``:
+    Drake C++ primitives; otherwise the Python ReferenceTrajectory (same values)."""
+    args = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in
+                                 (amplitude, angular_frequency, phase, center)))
+    args = [a.copy() for a in args]
+    return make_reference_source(*args) if fast else ReferenceTrajectory(*args)
+
+
+def setpoint_reference(position, fast: bool = True) -> System:
+    """A fixed goal x_d = position [m] (one per task axis) with x_d' = x_d'' = 0, on the
+    output ``reference`` (3m)."""
+    p = np.atleast_1d(np.asarray(position, dtype=float))
+    z = np.zeros_like(p)
+    return make_reference_source(z, z, z, p) if fast else ReferenceTrajectory(z, z, z, p)
+
+
+def trajectory_reference(trajectory) -> System:
+    """Any Drake ``Trajectory`` x_d(t) (m rows, 1 column, twice differentiable, e.g. a cubic
+    PiecewisePolynomial) as a TrajectorySource whose output is [x_d; x_d'; x_d''] (3m) —
+    the layout of the controller's ``reference`` input. Derivatives are 0 outside the
+    trajectory's time span (the value holds at its end)."""
+    from pydrake.systems.primitives import TrajectorySource
+    return TrajectorySource(trajectory, output_derivative_order=2)

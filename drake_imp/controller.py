@@ -1,0 +1,223 @@
+"""RobustImpedanceController: the whole controller as one Drake Diagram, to put in any diagram.
+
+    estimated_state ─► task_model ─task_state─► impedance_law ─u_nominal──────┐
+    reference ───────► impedance_law, tracking_error ─► ismc (z) ─u_ismc─────►├ u_sum ─u─►
+    task_state ─x'─► dob (Q filter) ─(-)d_hat─────────────────────────────────┘
+    u, task_dynamics ─► task_space_actuator ─joint_torque─►
+    estimated_state ─q'─► joint_dob ◄─q''_cmd (through the null space)
+
+It is used like Drake's ``InverseDynamicsController``: built from a MultibodyPlant (the
+controller's *model* of the robot), it reads ``estimated_state`` [q; v] and ``reference``
+[x_d; x_d'; x_d''] and outputs ``joint_torque``. Every block is a LeafSystem (or a small C++
+diagram) of ``drake_imp.systems``; ``GetSubsystemByName`` returns them.
+"""
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder, System
+from pydrake.systems.primitives import Adder, ConstantVectorSource, Demultiplexer, Gain
+
+from .config import ControllerConfig, check_controller_config, per_item
+from .robot import apply_model_errors
+from .systems.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
+from .systems.impedance import ImpedanceLaw, make_impedance_gain
+from .systems.ismc import IntegralSlidingMode
+from .systems.task_space_actuator import TaskSpaceActuator
+from .systems.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
+from .systems.tracking_error import make_tracking_error
+
+IMPLEMENTATIONS = ("fast", "reference")
+
+#: Output ports: name -> what it carries (size in terms of n joints, m task axes).
+OUTPUT_PORTS = {
+    "joint_torque": "n: tau [N m], generalized forces in the model's velocity order",
+    "task_state": "2m: [x; x'] of the end-effector frame on the task axes [m, m/s]",
+    "u_nominal": "m: impedance law u_nom = x_d'' - B e' - K e [m/s^2]",
+    "u": "m: total task acceleration command u = u_nom + u_ismc - d_hat [m/s^2]",
+    "disturbance_estimate": "m: task DOB estimate d_hat [m/s^2] (0 without a DOB)",
+    "sliding_variable": "m: velocity half of the ISMC sliding variable s2 [m/s] (0 without)",
+    "u_ismc": "m: sliding-mode term [m/s^2] (0 without an ISMC)",
+    "joint_disturbance_estimate": "n: joint DOB estimate [rad/s^2] (0 without)",
+}
+
+
+class ControllerConfigError(ValueError):
+    """A ControllerConfig option is invalid; the message names the option."""
+
+
+class RobustImpedanceController(Diagram):
+    """Task-space impedance control made robust by a task-space DOB and an integral sliding
+    mode (Kim & Park; PAPER.md), with null-space posture control and an optional joint DOB.
+
+    Args:
+        model_plant: a finalized MultibodyPlant with q' = v whose *default* parameters are the
+            controller's model of the robot. The controller creates and owns a context of it
+            (``config.model`` errors are applied there) and never reads any other context, in
+            particular not the simulated plant's. Pass a separately parsed plant when the
+            simulated one carries things the controller must not know (plant-only payloads).
+        config: ControllerConfig (period, task axes, impedance, null space, DOB, ISMC).
+        end_effector_frame: name of the frame whose origin is the task point.
+        initial_positions: q0 [rad]: the default null-space posture (when
+            ``config.nullspace.posture`` is None); default the plant's default positions.
+        initial_velocities: v0 [rad/s] at t = 0 (the C++ DOB's velocity memory; default 0).
+        implementation: "fast" (C++ primitives for the linear blocks) or "reference"
+            (all-Python LeafSystems; the straightforward computation the fast one is pinned to).
+
+    Input ports: ``estimated_state`` (2n) [q; v]; ``reference`` (3m) [x_d; x_d'; x_d''].
+    Output ports: see OUTPUT_PORTS (``joint_torque`` first).
+
+    Digital control: every block samples at ``config.period``; ``joint_torque`` is a direct
+    function of the state sampled at the tick (no extra delay). Hold it for one period: a
+    discrete plant with time step = period does that itself (connect it directly); otherwise
+    put a ``ZeroOrderHold(period, n)`` between the controller and the plant.
+    """
+
+    def __init__(self, model_plant: MultibodyPlant, config: ControllerConfig, *,
+                 end_effector_frame: str = "ee",
+                 initial_positions: Optional[Sequence[float]] = None,
+                 initial_velocities: Optional[Sequence[float]] = None,
+                 implementation: str = "fast"):
+        Diagram.__init__(self)
+        if implementation not in IMPLEMENTATIONS:
+            raise ValueError(f"implementation must be one of {IMPLEMENTATIONS}, "
+                             f"got {implementation!r}")
+        if not model_plant.is_finalized():
+            raise ValueError("model_plant must be finalized (call Finalize() first)")
+        n = model_plant.num_velocities()
+        if model_plant.num_positions() != n:
+            raise ValueError("only models with q' = v (revolute/prismatic joints) are "
+                             "supported; a floating base must be welded to the world")
+        if not model_plant.HasFrameNamed(end_effector_frame):
+            raise ValueError(f"the model has no frame named {end_effector_frame!r}")
+
+        def bad(key: str, msg: str):
+            raise ControllerConfigError(f"config.{key}: {msg}")
+
+        check_controller_config(config, n, bad)
+        c = config
+        fast = implementation == "fast"
+        T = c.period
+        m = len(c.task_axes)
+        self.n, self.m, self.config = n, m, config
+        self.task_axes = list(c.task_axes)
+        self.task_rows = axis_rows(c.task_axes)
+        self.end_effector_frame = end_effector_frame
+        self.implementation = implementation
+
+        model_ctx = model_plant.CreateDefaultContext()
+        try:
+            apply_model_errors(model_plant, model_ctx, c.model.mass_scale,
+                               c.model.payload_mass, end_effector_frame)
+        except ValueError as e:
+            raise ControllerConfigError(f"config.{e}") from None
+        self.model_plant, self._model_context = model_plant, model_ctx
+        q0 = (model_plant.GetDefaultPositions() if initial_positions is None
+              else np.asarray(initial_positions, dtype=float))
+        v0 = np.zeros(n) if initial_velocities is None else np.asarray(initial_velocities,
+                                                                          dtype=float)
+        if q0.shape != (n,) or v0.shape != (n,):
+            raise ValueError(f"initial_positions and initial_velocities need {n} values")
+
+        b = DiagramBuilder()
+        self.blocks: Dict[str, System] = {}
+
+        def add(name: str, system: System) -> System:
+            system.set_name(name)
+            self.blocks[name] = b.AddSystem(system)
+            return system
+
+        task = add("task_model", TaskSpaceModel(model_plant, model_ctx, end_effector_frame,
+                                                c.task_axes, reference_math=not fast))
+        b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
+        K = per_item(c.impedance.stiffness, m)
+        B = per_item(c.impedance.damping, m)
+        imp = add("impedance_law", make_impedance_gain(K, B) if fast else ImpedanceLaw(K, B))
+        b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
+        b.ExportInput(imp.GetInputPort("reference"), "reference")
+
+        terms = [imp.GetOutputPort("u_nominal")]
+        ismc = None
+        if c.ismc is not None:
+            err = add("tracking_error", make_tracking_error(m))
+            b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
+            b.ConnectInput("reference", err.GetInputPort("reference"))
+            ismc = add("ismc", IntegralSlidingMode(K, B, c.ismc.d_max, c.ismc.boundary_layer,
+                                                   T))
+            b.Connect(err.GetOutputPort("error_state"), ismc.GetInputPort("error_state"))
+            terms.append(ismc.GetOutputPort("u_ismc"))
+        dob = None
+        if c.dob is not None:
+            if fast:
+                xdot0 = compute_task_dynamics(
+                    model_plant, model_ctx.Clone(), model_plant.GetFrameByName(
+                        end_effector_frame), self.task_rows, np.concatenate([q0, v0])).xdot
+                dob = add("dob", make_disturbance_observer(
+                    m, c.dob.time_constant, c.dob.order, T, initial_velocity=xdot0))
+            else:
+                dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T))
+            neg = add("negate_d_hat", Gain(-1.0, m))
+            if fast:    # x' sliced out of task_state in C++ (one Python callback less per tick)
+                split = add("task_state_split", Demultiplexer([m, m]))
+                b.Connect(task.GetOutputPort("task_state"), split.get_input_port())
+                velocity = split.get_output_port(1)
+            else:
+                velocity = task.GetOutputPort("task_velocity")
+            b.Connect(velocity, dob.GetInputPort("task_velocity"))
+            b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
+            terms.append(neg.get_output_port())
+        usum = add("u_sum", Adder(len(terms), m))
+        for i, port in enumerate(terms):
+            b.Connect(port, usum.get_input_port(i))
+        if dob is not None:
+            b.Connect(usum.get_output_port(), dob.GetInputPort("u_applied"))
+
+        ns = c.nullspace
+        joint_dob = ns is not None and ns.dob_time_constant is not None
+        posture = None
+        if ns is not None:
+            posture = q0 if ns.posture is None else np.asarray(ns.posture, dtype=float)
+        act = add("task_space_actuator", TaskSpaceActuator(
+            n, m, posture=posture, stiffness=0.0 if ns is None else ns.stiffness,
+            damping=0.0 if ns is None else ns.damping, joint_dob=joint_dob))
+        b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
+        b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
+        jdob = None
+        if joint_dob:
+            joint_v = add("state_split", Demultiplexer([n, n]))
+            b.ConnectInput("estimated_state", joint_v.get_input_port())
+            jdob = add("joint_dob", make_disturbance_observer(
+                n, ns.dob_time_constant, 2, T, initial_velocity=v0, ports=JOINT_PORTS) if fast
+                else DisturbanceObserver(n, ns.dob_time_constant, 2, T, ports=JOINT_PORTS))
+            b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
+            b.Connect(act.GetOutputPort("joint_acceleration_command"),
+                      jdob.GetInputPort("joint_acceleration_command"))
+            b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
+                      act.GetInputPort("joint_acceleration_disturbance_estimate"))
+
+        def zeros(name: str, size: int):
+            return add(name, ConstantVectorSource(np.zeros(size))).get_output_port()
+
+        b.ExportOutput(act.GetOutputPort("joint_torque"), "joint_torque")
+        b.ExportOutput(task.GetOutputPort("task_state"), "task_state")
+        b.ExportOutput(imp.GetOutputPort("u_nominal"), "u_nominal")
+        b.ExportOutput(usum.get_output_port(), "u")
+        b.ExportOutput(dob.GetOutputPort("disturbance_estimate") if dob is not None
+                       else zeros("no_dob", m), "disturbance_estimate")
+        b.ExportOutput(ismc.GetOutputPort("sliding_variable") if ismc is not None
+                       else zeros("no_ismc_s", m), "sliding_variable")
+        b.ExportOutput(ismc.GetOutputPort("u_ismc") if ismc is not None
+                       else zeros("no_ismc_u", m), "u_ismc")
+        b.ExportOutput(jdob.GetOutputPort("joint_acceleration_disturbance_estimate")
+                       if jdob is not None else zeros("no_joint_dob", n),
+                       "joint_disturbance_estimate")
+        b.BuildInto(self)
+        self.set_name("controller")
+        #: Which optional parts this instance has (the diagnostics of the others are 0).
+        self.has = {"dob": dob is not None, "ismc": ismc is not None,
+                    "joint_dob": jdob is not None}
+
+    def model_context(self):
+        """The controller's own context of the model plant (with the model errors applied):
+        read it, e.g. to evaluate Lambda(q) as the controller sees it; do not share it."""
+        return self._model_context
