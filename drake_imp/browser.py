@@ -183,6 +183,10 @@ def screenshot(url: str, *, width: int = 800, height: int = 600, frames: int = 3
     frames with a canvas on the page. Each attempt must finish within ``deadline_s`` seconds
     or its whole process group is killed; raise BrowserError when every attempt failed
     (the message lists each attempt's outcome; Chromium's own output is in ``log_path``)."""
+    if url.startswith("file://"):
+        from urllib.parse import unquote, urlparse
+        if not Path(unquote(urlparse(url).path)).is_file():
+            raise BrowserError(f"no such file: {url}")
     log_path = Path(log_path) if log_path else Path(tempfile.gettempdir()) / "chromium.log"
     tries: List[Attempt] = []
     for _ in range(attempts):

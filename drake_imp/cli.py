@@ -87,6 +87,9 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
             ("chatter_Nm_per_step", "chatter [Nm/step]", 1.0),
             ("net_chatter_Nm_per_step", "net chatter", 1.0),
             ("dob_rms_error_mps2", "DOB err [m/s2]", 1.0), ("wall_s", "wall [s]", 1.0)]
+    if any("max_dev_rad" in mt for mt in metrics.values()):
+        cols[4:4] = [("rms_error_rad", "rms err [mrad]", 1e3),
+                     ("max_dev_rad", "max dev [mrad]", 1e3)]
     width = max(len(c) for c in metrics) + 2
     head = "case".ljust(width) + "".join(h.rjust(18) for _, h, _ in cols)
     lines = [head, "-" * len(head)]
@@ -142,6 +145,9 @@ def cmd_run(args) -> int:
             print(f"drake-imp: warning: {e}", file=sys.stderr)
             (out / f"{case}.npz").unlink(missing_ok=True)
             continue
+        if not args.quiet and not results and not diverged:
+            for notice in r.meta.get("notices", []):
+                print(f"note: {notice}", file=sys.stderr)
         save_npz(out / f"{case}.npz", r)
         if meshcat is not None:
             from .viz import save_replay

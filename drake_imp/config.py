@@ -16,8 +16,9 @@ from typing import Callable, List, Optional
 
 import numpy as np
 
-#: Task axes: the position of the end-effector frame along the world axes.
-AXES = ("x", "y", "z")
+#: Task axes: the position of the end-effector frame along the world axes (m) and its
+#: rotation about them (rx, ry, rz: SO(3) error, rad).
+AXES = ("x", "y", "z", "rx", "ry", "rz")
 
 #: A list of floats in the schema (YAML); Python callers may also pass a plain float.
 Vector = List[float]
@@ -51,16 +52,33 @@ class ImpedanceConfig:
 class NullspaceConfig:
     """Posture PD projected by N^T: tau0 = -Kp sat(q - q_post) - Kd q' [N m] (PAPER.md).
 
-    stiffness: Kp [N m/rad], default 100. damping: Kd [N m s/rad], default 20; discrete-time
-        stability needs Kd T / A_min < 2 (checked when a scenario is loaded).
+    stiffness: Kp [N m/rad], one value or one per joint, default 100.
+    damping: Kd [N m s/rad], one value or one per joint, default 20.
+    natural_frequency: w [rad/s]; when set, Kp_i = w^2 A_ii(q0) and Kd_i = 2 zeta w A_ii(q0)
+        from the controller's model at the initial posture (stiffness/damping are ignored).
+    damping_ratio: zeta, default 1 (used with natural_frequency).
+        Discrete-time stability needs max eig(A(q0)^-1 Kd) T < 2 (checked when a scenario is
+        loaded; real arms have light wrists, so prefer natural_frequency there).
     posture: q_post [rad], default None = the controller's initial positions.
     dob_time_constant: tau [s] of a joint-space DOB acting only through the null space;
         None (default) = off.
     """
-    stiffness: float = 100.0
-    damping: float = 20.0
+    stiffness: Vector = field(default_factory=lambda: [100.0])
+    damping: Vector = field(default_factory=lambda: [20.0])
+    natural_frequency: Optional[float] = None
+    damping_ratio: float = 1.0
     posture: Optional[list[float]] = None
     dob_time_constant: Optional[float] = None
+
+
+def nullspace_gains(ns: NullspaceConfig, A: np.ndarray):
+    """(Kp, Kd) per joint [N m/rad, N m s/rad] for the joint inertia ``A`` = A(q0)."""
+    n = A.shape[0]
+    if ns.natural_frequency is not None:
+        a = np.diag(A)
+        w = float(ns.natural_frequency)
+        return w * w * a, 2.0 * float(ns.damping_ratio) * w * a
+    return per_item(ns.stiffness, n), per_item(ns.damping, n)
 
 
 @dataclass
@@ -87,8 +105,12 @@ class ControllerConfig:
     """The robust impedance controller (RobustImpedanceController).
 
     period: sample period T [s] of the digital controller, default 0.001 (1 kHz).
-    task_axes: which end-effector position axes are controlled, a subset of x, y, z in any
+    task_axes: which end-effector axes are controlled, a subset of x, y, z (position, m) and
+        rx, ry, rz (rotation about the world axes, rad; the error is log(R R_d^T)) in any
         order; default [x, y].
+    joint_damping_compensation: compensate the model's URDF joint damping D q' where that is
+        discretely stable (D_i T / A_ii(q0) < 0.5); the other joints are left to the DOB and
+        listed in ``RobustImpedanceController.uncompensated_damping``. Default True.
     model, impedance, nullspace: see their classes; nullspace None = no posture control.
     dob: None (default) = no task-space DOB. ismc: None (default) = no sliding mode.
     """
@@ -99,6 +121,7 @@ class ControllerConfig:
     nullspace: Optional[NullspaceConfig] = field(default_factory=NullspaceConfig)
     dob: Optional[DobConfig] = None
     ismc: Optional[IsmcConfig] = None
+    joint_damping_compensation: bool = True
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:
@@ -143,8 +166,14 @@ def check_controller_config(c: ControllerConfig, n: int,
     ns = c.nullspace
     if ns is not None:
         for k in ("stiffness", "damping"):
+            v = np.atleast_1d(np.asarray(getattr(ns, k), dtype=float))
+            if len(v) not in (1, n) and n:
+                bad(f"nullspace.{k}", f"needs 1 or {n} values (one per joint), got {len(v)}")
+            if not (_finite(v) and v.min() >= 0):
+                bad(f"nullspace.{k}", f"must be finite and not negative, got {list(v)}")
+        for k in ("natural_frequency", "damping_ratio"):
             v = getattr(ns, k)
-            if not (_finite(v) and v >= 0):
+            if v is not None and not (_finite(v) and v >= 0):
                 bad(f"nullspace.{k}", f"must be finite and not negative, got {v}")
         tc = ns.dob_time_constant
         if tc is not None and not (_finite(tc) and tc > 0):

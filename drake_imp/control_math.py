@@ -196,3 +196,42 @@ class DiscreteQFilter:
         Bu = np.vstack([np.zeros((r * m + m, m)), I])
         sel = slice((r - 1) * m, r * m)
         return Ad, Bv, Bu, row[sel], (KGam / T)[sel]
+
+
+def _vee(S: np.ndarray) -> np.ndarray:
+    """[S21 - S12, S02 - S20, S10 - S01] (twice the axial vector of S's skew part)."""
+    return np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector w (angle * unit axis, |w| <= pi) with exp([w]x) = R [rad]."""
+    cos = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    angle = math.acos(cos)
+    if angle < 1e-6:                        # small: w = vee(R - R^T) / 2 (+ O(angle^3))
+        return 0.5 * _vee(R)
+    if math.pi - angle > 1e-3:
+        return angle / (2.0 * math.sin(angle)) * _vee(R)
+    # Near pi (sin -> 0): a a^T = (sym(R) - cos I) / (1 - cos) exactly; sign from vee(R).
+    B = (0.5 * (R + R.T) - cos * np.eye(3)) / (1.0 - cos)
+    k = int(np.argmax(np.diag(B)))
+    axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+    v = _vee(R)
+    if v @ axis < 0:
+        axis = -axis
+    return angle * axis / np.linalg.norm(axis)
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    """Rodrigues: the rotation matrix of rotation vector w [rad]."""
+    angle = math.sqrt(float(w @ w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if angle < 1e-9:
+        return np.eye(3) + K
+    return (np.eye(3) + math.sin(angle) / angle * K
+            + (1.0 - math.cos(angle)) / angle ** 2 * K @ K)
+
+
+def orientation_error(R: np.ndarray, r_d: np.ndarray, R_base: np.ndarray) -> np.ndarray:
+    """SO(3) error e = log(R R_d^T) in world axes [rad], R_d = exp(r_d) R_base: the rotation
+    that takes the desired hand orientation to the actual one (no Euler angles)."""
+    return so3_log(R @ (so3_exp(r_d) @ R_base).T)

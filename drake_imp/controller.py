@@ -18,7 +18,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import Adder, ConstantVectorSource, Demultiplexer, Gain
 
-from .config import ControllerConfig, check_controller_config, per_item
+from .config import ControllerConfig, check_controller_config, nullspace_gains, per_item
 from .robot import apply_model_errors
 from .systems.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
 from .systems.impedance import ImpedanceLaw, make_impedance_gain
@@ -42,6 +42,25 @@ OUTPUT_PORTS = {
 }
 
 
+def joint_damping(plant: MultibodyPlant) -> np.ndarray:
+    """Per-velocity joint damping D [N m s/rad] of the plant's (default) joints."""
+    D = np.zeros(plant.num_velocities())
+    for i in plant.GetJointIndices():
+        j = plant.get_joint(i)
+        if j.num_velocities() > 0:
+            D[j.velocity_start():j.velocity_start() + j.num_velocities()] = \
+                j.default_damping_vector()
+    return D
+
+
+def joint_name(plant: MultibodyPlant, velocity_index: int) -> str:
+    for i in plant.GetJointIndices():
+        j = plant.get_joint(i)
+        if j.velocity_start() <= velocity_index < j.velocity_start() + j.num_velocities():
+            return j.name()
+    return str(velocity_index)
+
+
 class ControllerConfigError(ValueError):
     """A ControllerConfig option is invalid; the message names the option."""
 
@@ -61,6 +80,9 @@ class RobustImpedanceController(Diagram):
         initial_positions: q0 [rad]: the default null-space posture (when
             ``config.nullspace.posture`` is None); default the plant's default positions.
         initial_velocities: v0 [rad/s] at t = 0 (the C++ DOB's velocity memory; default 0).
+        orientation_base: R_base (3 x 3 or a pydrake RotationMatrix) of rotation task axes:
+            the reference's rotation vector r_d means R_d = exp(r_d) R_base; default the end
+            effector's orientation at ``initial_positions``.
         implementation: "fast" (C++ primitives for the linear blocks) or "reference"
             (all-Python LeafSystems; the straightforward computation the fast one is pinned to).
 
@@ -77,6 +99,7 @@ class RobustImpedanceController(Diagram):
                  end_effector_frame: str = "ee",
                  initial_positions: Optional[Sequence[float]] = None,
                  initial_velocities: Optional[Sequence[float]] = None,
+                 orientation_base=None,
                  implementation: str = "fast"):
         Diagram.__init__(self)
         if implementation not in IMPLEMENTATIONS:
@@ -127,14 +150,33 @@ class RobustImpedanceController(Diagram):
             self.blocks[name] = b.AddSystem(system)
             return system
 
-        task = add("task_model", TaskSpaceModel(model_plant, model_ctx, end_effector_frame,
-                                                c.task_axes, reference_math=not fast))
+        # URDF joint damping: compensated where D_i T / A_ii(q0) < 0.5 (discretely stable).
+        ctx0 = model_ctx.Clone()
+        model_plant.SetPositions(ctx0, q0)
+        A0 = model_plant.CalcMassMatrix(ctx0)
+        D = joint_damping(model_plant)
+        ratio = D * T / np.diag(A0)
+        compensate = (ratio < 0.5) & c.joint_damping_compensation
+        #: Joints whose URDF damping is left to the DOB: name -> D_i T / A_ii(q0).
+        self.uncompensated_damping = {
+            joint_name(model_plant, i): float(ratio[i]) for i in range(n)
+            if D[i] > 0 and not compensate[i]}
+        if orientation_base is not None and hasattr(orientation_base, "matrix"):
+            orientation_base = orientation_base.matrix()
+        model_plant.SetPositions(model_ctx, q0)      # default R_base: the pose at q0
+        task = add("task_model", TaskSpaceModel(
+            model_plant, model_ctx, end_effector_frame, c.task_axes, reference_math=not fast,
+            orientation_base=orientation_base, damping=np.where(compensate, D, 0.0)))
         b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
+        #: Rotation-axis data of the task model (None for position-only tasks).
+        self.task_model_orientation = task.orientation
         K = per_item(c.impedance.stiffness, m)
         B = per_item(c.impedance.damping, m)
         imp = add("impedance_law", make_impedance_gain(K, B) if fast else ImpedanceLaw(K, B))
         b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
         b.ExportInput(imp.GetInputPort("reference"), "reference")
+        if task.orientation is not None:
+            b.ConnectInput("reference", task.GetInputPort("reference"))
 
         terms = [imp.GetOutputPort("u_nominal")]
         ismc = None
@@ -151,7 +193,10 @@ class RobustImpedanceController(Diagram):
             if fast:
                 xdot0 = compute_task_dynamics(
                     model_plant, model_ctx.Clone(), model_plant.GetFrameByName(
-                        end_effector_frame), self.task_rows, np.concatenate([q0, v0])).xdot
+                        end_effector_frame), self.task_rows, np.concatenate([q0, v0]),
+                    orientation=task.orientation,
+                    r_d=None if task.orientation is None else np.zeros(
+                        len(task.orientation.task_index))).xdot
                 dob = add("dob", make_disturbance_observer(
                     m, c.dob.time_constant, c.dob.order, T, initial_velocity=xdot0))
             else:
@@ -177,9 +222,12 @@ class RobustImpedanceController(Diagram):
         posture = None
         if ns is not None:
             posture = q0 if ns.posture is None else np.asarray(ns.posture, dtype=float)
+        kp = kd = 0.0
+        if ns is not None:
+            kp, kd = nullspace_gains(ns, A0)
+        self.nullspace_gains = (kp, kd)
         act = add("task_space_actuator", TaskSpaceActuator(
-            n, m, posture=posture, stiffness=0.0 if ns is None else ns.stiffness,
-            damping=0.0 if ns is None else ns.damping, joint_dob=joint_dob))
+            n, m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob))
         b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
         b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
         jdob = None

@@ -19,18 +19,20 @@ step of delay (documented limitation).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Dict, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
+from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink, \
     ZeroOrderHold
 
 from .controller import IMPLEMENTATIONS, RobustImpedanceController
 from .robot import add_simulated_plant, make_model_plant
-from .scenario import Scenario, broadcast
+from .scenario import Scenario, broadcast, robot_description
 from .systems.disturbance import DisturbanceSource, make_sine_disturbance
 from .systems.reference import lissajous_reference, setpoint_reference
+from .systems.task_state import ROTATION_AXES
 
 
 @dataclass
@@ -49,6 +51,7 @@ class ClosedLoop:
     signals: Dict[str, LoggedSignal] = field(default_factory=dict)
     n: int = 0
     m: int = 0
+    notices: List[str] = field(default_factory=list)   # what loading the robot changed
 
 
 #: An add-on wires extra systems into the builder: f(builder, plant, scene_graph) -> the
@@ -57,21 +60,47 @@ AddOn = Callable[[DiagramBuilder, System, System], Dict[str, System]]
 
 
 def make_reference(s: Scenario, m: int, fast: bool = True) -> System:
-    """The scenario's reference source (output [x_d; x_d'; x_d''], 3m)."""
+    """The scenario's reference source (output [x_d; x_d'; x_d''], 3m). Linear axes take the
+    position reference (lists one per linear axis); rotation axes the orientation reference
+    as rotation vectors r_d = axis amplitude sin(w t) (R_d = exp(r_d) R(rpy))."""
     r = s.reference
+    axes = s.controller.task_axes
+    linear = [a for a in axes if a not in ROTATION_AXES]
+    if len(linear) == m:                    # position-only: as before
+        if r.type == "setpoint":
+            return setpoint_reference(broadcast(r.position, m), fast)
+        return lissajous_reference(broadcast(r.amplitude, m),
+                                   broadcast(r.angular_frequency, m),
+                                   broadcast(r.phase, m), broadcast(r.center, m), fast)
+    k = len(linear)
     if r.type == "setpoint":
-        return setpoint_reference(broadcast(r.position, m), fast)
-    return lissajous_reference(broadcast(r.amplitude, m), broadcast(r.angular_frequency, m),
-                               broadcast(r.phase, m), broadcast(r.center, m), fast)
+        lin = (np.zeros(k), np.zeros(k), np.zeros(k), broadcast(r.position, k))
+    else:
+        lin = (broadcast(r.amplitude, k), broadcast(r.angular_frequency, k),
+               broadcast(r.phase, k), broadcast(r.center, k))
+    o = r.orientation
+    unit = np.asarray(o.axis, dtype=float) / np.linalg.norm(o.axis)
+    params = np.zeros((4, m))               # amplitude, angular frequency, phase, center
+    for i, a in enumerate(axes):
+        if a in ROTATION_AXES:
+            params[:, i] = [o.amplitude * unit[ROTATION_AXES.index(a)], o.angular_frequency,
+                            0.0, 0.0]
+        else:
+            j = linear.index(a)
+            params[:, i] = [lin[0][j], lin[1][j], lin[2][j], lin[3][j]]
+    return lissajous_reference(*params, fast=fast)
 
 
 def make_controller(s: Scenario, implementation: str = "fast") -> RobustImpedanceController:
     """The scenario's controller, on its own model plant parsed from the robot's URDF."""
-    model = make_model_plant(s.robot.urdf, s.robot.gravity)
+    model = make_model_plant(robot_description(s.robot))
+    rpy = s.reference.orientation.rpy
     return RobustImpedanceController(
         model, s.controller, end_effector_frame=s.robot.end_effector_frame,
         initial_positions=s.robot.initial_positions,
-        initial_velocities=s.robot.initial_velocities, implementation=implementation)
+        initial_velocities=s.robot.initial_velocities,
+        orientation_base=None if rpy is None else RollPitchYaw(rpy).ToRotationMatrix(),
+        implementation=implementation)
 
 
 def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
@@ -89,7 +118,8 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     b = DiagramBuilder()
     c = s.controller
     T = c.period
-    plant, scene_graph = add_simulated_plant(b, s.robot.urdf, s.robot.gravity, s.plant_config)
+    plant, scene_graph, robot_info = add_simulated_plant(b, robot_description(s.robot),
+                                                         s.plant_config)
     n = plant.num_velocities()
     m = len(c.task_axes)
     sys: Dict[str, System] = {"plant": plant}
@@ -153,5 +183,10 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         log(ctrl.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")
     diagram = b.Build()
     diagram.set_name(s.name)
+    notices = list(robot_info.notices)
+    if ctrl.uncompensated_damping:
+        notices.append("URDF joint damping left to the DOB (D T / A_ii >= 0.5, compensating it "
+                       "from sampled velocities would be unstable) on " + ", ".join(
+                           f"{j} ({r:.2g})" for j, r in ctrl.uncompensated_damping.items()))
     return ClosedLoop(diagram=diagram, plant=plant, systems=sys, controller=ctrl, signals=signals,
-                      n=n, m=m)
+                      n=n, m=m, notices=notices)

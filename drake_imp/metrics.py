@@ -24,8 +24,16 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, floa
       cancelling the disturbance (a controller that rejects 500 sin t must vary its torque by
       500 T 2/pi = 0.32 N m per step on average just to cancel it)
     - dob_rms_error_mps2 / dob_max_error_mps2: |d_hat - J A^-1 tau_dist| (true plant) [m/s^2]
+    - with rotation task axes: the ``_m`` metrics are over the linear axes only, and
+      rms_error_rad / max_error_rad / rms_dev_rad / max_dev_rad over the rotation axes
+      (x - x_d there is the SO(3) error log(R R_d^T); deviations compare those errors)
     """
-    err = np.linalg.norm(r["x"] - r["xd"], axis=1)
+    axes = r.meta.get("task_axes") or ["x"] * r["x"].shape[1]
+    lin = [i for i, a in enumerate(axes) if not a.startswith("r")]
+    ang = [i for i, a in enumerate(axes) if a.startswith("r")]
+    if not ang:
+        lin = slice(None)
+    err = np.linalg.norm(r["x"][:, lin] - r["xd"][:, lin], axis=1)
     tau = r["tau"]
     dtau = np.abs(np.diff(tau, axis=0))
     duration = float(r.t[-1] - r.t[0]) if len(r.t) > 1 else 0.0
@@ -40,11 +48,19 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, floa
         "wall_s": float(r.wall_s),
         "realtime_factor": float(duration / r.wall_s) if r.wall_s > 0 else 0.0,
     }
+    if ang:
+        err_rad = np.linalg.norm(r["x"][:, ang] - r["xd"][:, ang], axis=1)
+        out["rms_error_rad"] = _rms(err_rad)
+        out["max_error_rad"] = float(err_rad.max())
     if baseline is not None:
         k = min(len(r.t), len(baseline.t))
-        dev = np.linalg.norm(r["x"][:k] - baseline["x"][:k], axis=1)
+        dev = np.linalg.norm(r["x"][:k, lin] - baseline["x"][:k, lin], axis=1)
         out["rms_dev_m"] = _rms(dev)
         out["max_dev_m"] = float(dev.max())
+        if ang:
+            dev_rad = np.linalg.norm(r["x"][:k, ang] - baseline["x"][:k, ang], axis=1)
+            out["rms_dev_rad"] = _rms(dev_rad)
+            out["max_dev_rad"] = float(dev_rad.max())
     if "d_hat" in r:
         derr = np.linalg.norm(r["d_hat"] - r["d_true"], axis=1)
         out["dob_rms_error_mps2"] = _rms(derr)

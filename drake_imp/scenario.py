@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
+import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
@@ -32,22 +33,44 @@ class ScenarioError(ValueError):
 
 # --------------------------------------------------------------------------- schema
 @dataclass
+class PoseConfig:
+    position: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m
+    rpy: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])        # rad
+
+
+@dataclass
 class RobotConfig:
-    urdf: str = "models/planar_8link.urdf"   # relative to the scenario file, or the repo
+    urdf: str = "models/planar_8link.urdf"   # path (relative to the scenario file, or the
+    #                                          repo) or package:// URI
     end_effector_frame: str = "ee"
     gravity: List[float] = field(default_factory=lambda: [0.0, -9.81, 0.0])   # m/s^2
     initial_positions: Optional[list[float]] = None    # rad; default: the octagon (n links)
     initial_velocities: Optional[list[float]] = None   # rad/s; default zeros
+    packages: Dict[str, str] = field(default_factory=dict)   # package name -> folder
+    base_pose: PoseConfig = field(default_factory=PoseConfig)   # where a floating root is welded
+    locked_joints: Dict[str, float] = field(default_factory=dict)  # joint -> fixed position
+
+
+@dataclass
+class OrientationReferenceConfig:
+    """R_d(t) = Rot(axis, amplitude sin(angular_frequency t)) R(rpy) for rotation task axes."""
+    rpy: Optional[list[float]] = None    # rad; default: the hand orientation at q0
+    axis: List[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])   # world axes
+    amplitude: float = 0.0               # rad (0: hold)
+    angular_frequency: float = 1.0       # rad/s
 
 
 @dataclass
 class ReferenceConfig:
+    """Position reference (lists: one value per *linear* task axis, or one for all) and,
+    for rotation task axes, ``orientation``."""
     type: str = "lissajous"         # lissajous | setpoint
     amplitude: List[float] = field(default_factory=lambda: [2.5, 2.5])         # m
     angular_frequency: List[float] = field(default_factory=lambda: [0.2, 0.37])  # rad/s
     phase: List[float] = field(default_factory=lambda: [0.0])                  # rad
     center: List[float] = field(default_factory=lambda: [0.0])                 # m
     position: List[float] = field(default_factory=lambda: [0.0])               # m (setpoint)
+    orientation: OrientationReferenceConfig = field(default_factory=OrientationReferenceConfig)
 
 
 @dataclass
@@ -142,6 +165,11 @@ def _check(data, tp, path: str, err) -> Any:
                 err(sub, f"unknown key (known: {', '.join(fields)})")
             out[key] = _check(value, fields[key], sub, err)
         return out
+    if origin is dict:
+        key_tp, item = typing.get_args(tp)
+        if not isinstance(data, dict):
+            err(path, f"expected a mapping, got {_describe(data)}")
+        return {str(k): _check(v, item, f"{path}.{k}", err) for k, v in data.items()}
     if origin is list:
         (item,) = typing.get_args(tp)
         if not isinstance(data, list):
@@ -280,16 +308,6 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
                             c.nullspace.posture else 0, controller_bad)
     m = len(c.task_axes)
 
-    def per_axis(key: str, values: List[float], nonneg=True, positive=False):
-        if len(values) not in (1, m):
-            bad(key, f"needs 1 or {m} values (one per task axis), got {len(values)}")
-        if not finite(values):
-            bad(key, f"must be finite, got {values}")
-        if positive and min(values) <= 0:
-            bad(key, f"must be positive, got {values}")
-        if nonneg and min(values) < 0:
-            bad(key, f"must not be negative, got {values}")
-
     ts = s.plant_config.time_step
     if not (finite(ts) and ts >= 0):
         bad("plant_config.time_step", f"must be >= 0 (0 = continuous), got {ts}")
@@ -307,22 +325,36 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
             bad("simulator_config.max_step_size", "must be positive")
 
     # Robot: URDF, end effector, initial state.
+    from .robot import RobotModelError
+    if not s.robot.urdf.startswith("package://"):
+        try:
+            s.robot.urdf = str(resolve_urdf(s.robot.urdf, base_dir))
+        except FileNotFoundError:
+            bad("robot.urdf", f"file not found: {s.robot.urdf}")
+    for name, folder in list(s.robot.packages.items()):
+        folder_path = Path(folder) if Path(folder).is_absolute() else base_dir / folder
+        if not folder_path.is_dir():
+            bad(f"robot.packages.{name}", f"no folder {folder_path}")
+        s.robot.packages[name] = str(folder_path.resolve())
+    for key, vec in (("robot.base_pose.position", s.robot.base_pose.position),
+                     ("robot.base_pose.rpy", s.robot.base_pose.rpy)):
+        if len(vec) != 3 or not finite(vec):
+            bad(key, f"needs 3 finite values, got {vec}")
+    if len(s.robot.gravity) != 3 or not finite(s.robot.gravity):
+        bad("robot.gravity", f"needs 3 finite values, got {s.robot.gravity}")
+    label = Path(s.robot.urdf).name
     try:
-        urdf = resolve_urdf(s.robot.urdf, base_dir)
-    except FileNotFoundError:
-        bad("robot.urdf", f"file not found: {s.robot.urdf}")
-    try:
-        info = load_model_info(urdf)
+        info = load_model_info(robot_description(s.robot))
+    except RobotModelError as e:
+        key, _, msg = str(e).partition(": ")
+        bad(key, msg)
     except Exception as e:  # noqa: BLE001 - Drake's parser raises RuntimeError
         bad("robot.urdf", f"cannot parse {s.robot.urdf}: " + " ".join(str(e).split())[:300])
-    s.robot.urdf = str(urdf)
     n = info.num_velocities
     if s.robot.end_effector_frame not in info.frames:
         bad("robot.end_effector_frame", f"no frame {s.robot.end_effector_frame!r} in "
-            f"{urdf.name} (frames: "
+            f"{label} (frames: "
             f"{', '.join(f for f in info.frames if not f.endswith('_parent'))})")
-    if len(s.robot.gravity) != 3 or not finite(s.robot.gravity):
-        bad("robot.gravity", f"needs 3 finite values, got {s.robot.gravity}")
     if s.robot.initial_positions is None:
         s.robot.initial_positions = [float(v) for v in octagon_configuration(n)]
     for key, vec in (("robot.initial_positions", s.robot.initial_positions),
@@ -330,30 +362,59 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
                      ("controller.nullspace.posture",
                       c.nullspace.posture if c.nullspace else None)):
         if vec is not None and (len(vec) != n or not finite(vec)):
-            bad(key, f"needs {n} finite values (one per joint of {urdf.name}), got {len(vec)}")
+            bad(key, f"needs {n} finite values (one per joint of {label}: "
+                f"{', '.join(info.robot.joint_names)}), got {len(vec)}")
     if len(c.model.mass_scale) not in (1, info.num_bodies) or not finite(c.model.mass_scale) \
             or min(c.model.mass_scale) <= 0:
         bad("controller.model.mass_scale", f"needs 1 or {info.num_bodies} positive values")
-    if c.nullspace is not None and c.nullspace.damping > 0:
-        from .robot import min_inertia_eigenvalue
-        a_min = min_inertia_eigenvalue(urdf, s.robot.gravity, c.model.mass_scale,
-                                       c.model.payload_mass, s.robot.end_effector_frame,
-                                       s.robot.initial_positions)
-        ratio = c.nullspace.damping * c.period / a_min
+    ns = c.nullspace
+    if ns is not None:
+        for k in ("stiffness", "damping"):
+            vec = getattr(ns, k)
+            if len(vec) not in (1, n):
+                bad(f"controller.nullspace.{k}", f"needs 1 or {n} values (one per joint), "
+                    f"got {len(vec)}")
+        from .robot import make_controller_model
+        from .config import nullspace_gains
+        model, ctx = make_controller_model(robot_description(s.robot), None,
+                                           c.model.mass_scale, c.model.payload_mass,
+                                           s.robot.end_effector_frame)
+        model.SetPositions(ctx, np.asarray(s.robot.initial_positions, dtype=float))
+        A = model.CalcMassMatrix(ctx)
+        kp, kd = nullspace_gains(ns, A)
+        ratio = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(kd))).real)) * c.period
         if ratio >= 2.0:
+            diag = np.diag(A)
             bad("controller.nullspace.damping",
-                f"Kd T / A_min = {c.nullspace.damping:g} x {c.period:g} / {a_min:.3g} = "
-                f"{ratio:.2f} >= 2: the posture loop is unstable at this period (PAPER.md); "
-                f"lower it below {2.0 * a_min / c.period:.3g} N m s/rad")
+                f"max eig(A(q0)^-1 Kd) T = {ratio:.2f} >= 2: the posture loop is unstable at "
+                f"this period (PAPER.md); use smaller gains, e.g. nullspace: "
+                f"{{natural_frequency: 20, damping_ratio: 1}} (Kd_i = 2 zeta w A_ii(q0) = "
+                f"{', '.join(f'{2 * 20 * a:.3g}' for a in diag)} N m s/rad)")
 
     r = s.reference
+    linear = [a for a in c.task_axes if a in ("x", "y", "z")]
+
+    def per_linear_axis(key: str, values: List[float]):
+        if len(values) not in (1, len(linear)) and linear:
+            bad(key, f"needs 1 or {len(linear)} values (one per linear task axis "
+                f"{', '.join(linear)}), got {len(values)}")
+        if not finite(values):
+            bad(key, f"must be finite, got {values}")
+
     if r.type == "lissajous":
         for k in ("amplitude", "angular_frequency", "phase", "center"):
-            per_axis(f"reference.{k}", getattr(r, k), nonneg=False)
+            per_linear_axis(f"reference.{k}", getattr(r, k))
     elif r.type == "setpoint":
-        per_axis("reference.position", r.position, nonneg=False)
+        per_linear_axis("reference.position", r.position)
     else:
         bad("reference.type", f"unknown {r.type!r} (known: lissajous, setpoint)")
+    o = r.orientation
+    if o.rpy is not None and (len(o.rpy) != 3 or not finite(o.rpy)):
+        bad("reference.orientation.rpy", f"needs 3 finite values, got {o.rpy}")
+    if len(o.axis) != 3 or not finite(o.axis) or np.linalg.norm(o.axis) == 0:
+        bad("reference.orientation.axis", f"needs 3 finite values, not all 0, got {o.axis}")
+    if not (finite(o.amplitude) and finite(o.angular_frequency)):
+        bad("reference.orientation", "amplitude and angular_frequency must be finite")
 
     d = s.disturbance
     if d is not None:
@@ -370,6 +431,16 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
                 bad("disturbance.start", "must be finite")
         else:
             bad("disturbance.type", f"unknown {d.type!r} (known: sinusoid, step)")
+
+
+def robot_description(robot: RobotConfig):
+    """The scenario's robot keys as robot.RobotDescription (urdf must be resolved)."""
+    from .robot import RobotDescription
+    return RobotDescription(urdf=robot.urdf, gravity=tuple(robot.gravity),
+                            packages=dict(robot.packages),
+                            base_position=tuple(robot.base_pose.position),
+                            base_rpy=tuple(robot.base_pose.rpy),
+                            locked_joints=dict(robot.locked_joints))
 
 
 def broadcast(values: List[float], size: int) -> List[float]:

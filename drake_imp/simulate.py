@@ -96,7 +96,8 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
         if not np.all(np.isfinite(arr)):
             raise SimulationDiverged(f"case {case!r}: non-finite values in logged {name!r}")
     return Result(case=case, t=t, signals=signals, wall_s=wall,
-                  meta={"n": loop.n, "m": loop.m, "period": s.controller.period})
+                  meta={"n": loop.n, "m": loop.m, "period": s.controller.period,
+                        "task_axes": list(s.controller.task_axes), "notices": loop.notices})
 
 
 def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> np.ndarray:
@@ -111,9 +112,14 @@ def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> n
     out = np.zeros((len(q), loop.m))
     if not np.any(tau_d):
         return out
+    spatial = loop.controller.task_model_orientation is not None
     for k in range(len(q)):
         plant.SetPositions(ctx, q[k])
-        J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kV, ee,
-                                                    np.zeros(3), world, world)[axes, :]
+        if spatial:
+            J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee,
+                                                  np.zeros(3), world, world)[axes, :]
+        else:
+            J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kV, ee,
+                                                        np.zeros(3), world, world)[axes, :]
         out[k] = J @ np.linalg.solve(plant.CalcMassMatrix(ctx), tau_d[k])
     return out

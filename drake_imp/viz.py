@@ -85,14 +85,22 @@ def save_replay(meshcat, result, path: Path, task_axes=("x", "y")) -> Path:
     def to_3d(xy):
         pts = np.zeros((3, len(xy)))
         for j, axis in enumerate(task_axes):
-            pts[_AXIS[axis]] = xy[:, j]
+            if axis in _AXIS:                   # rotation axes are not drawn as paths
+                pts[_AXIS[axis]] = xy[:, j]
         return np.asfortranarray(pts[:, ::10])
 
-    # The arm moves in the x-y plane: look down on it from +z.
-    meshcat.SetCameraPose(np.array([0.0, -0.5, 11.0]), np.array([0.0, 0.0, 0.0]))
+    if "z" in task_axes:
+        # A spatial arm: look at the hand's path from the front-side.
+        target = to_3d(result["x"]).mean(axis=1)
+        target[2] *= 0.6
+        meshcat.SetCameraPose(target + np.array([1.1, -0.9, 0.5]), target)
+    else:
+        # A planar arm in the x-y plane: look down on it from +z.
+        meshcat.SetCameraPose(np.array([0.0, -0.5, 11.0]), np.array([0.0, 0.0, 0.0]))
     meshcat.SetLine("/drake_imp/reference", to_3d(result["xd"]), 2.0, Rgba(0.1, 0.1, 0.1, 1))
     goal = to_3d(result["xd"][-1:])[:, 0]
-    meshcat.SetObject("/drake_imp/goal", Sphere(0.1), Rgba(0.1, 0.7, 0.2, 1))
+    meshcat.SetObject("/drake_imp/goal", Sphere(0.1 if "z" not in task_axes else 0.015),
+                      Rgba(0.1, 0.7, 0.2, 1))
     meshcat.SetTransform("/drake_imp/goal", RigidTransform(goal))
     meshcat.SetLine("/drake_imp/end_effector", to_3d(result["x"]), 2.0, Rgba(0.1, 0.4, 0.9, 1))
     return _atomic(path, meshcat.StaticHtml().encode())

@@ -36,7 +36,8 @@ def posture_error(q: np.ndarray, q_post: np.ndarray) -> np.ndarray:
 
 
 class TaskSpaceActuator(LeafSystem):
-    """Posture gains: ``stiffness`` Kp [N m/rad], ``damping`` Kd [N m s/rad].
+    """Posture gains: ``stiffness`` Kp [N m/rad], ``damping`` Kd [N m s/rad], scalars or one
+    per joint.
 
     Inputs ``task_dynamics`` (abstract TaskDynamics), ``u_command`` (m) [m/s^2] and, when
     ``joint_dob`` is set, ``joint_acceleration_disturbance_estimate`` (n) [rad/s^2]. Outputs
@@ -46,11 +47,13 @@ class TaskSpaceActuator(LeafSystem):
     """
 
     def __init__(self, n: int, m: int, *, posture: Optional[Sequence[float]],
-                 stiffness: float = 0.0, damping: float = 0.0, joint_dob: bool = False):
+                 stiffness=0.0, damping=0.0, joint_dob: bool = False):
         super().__init__()
         self.n, self.m = n, m
         self._posture = None if posture is None else np.asarray(posture, dtype=float)
-        self._kp, self._kd = float(stiffness), float(damping)
+        # Per-joint gains (a scalar is used for every joint).
+        self._kp = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
+        self._kd = np.broadcast_to(np.asarray(damping, dtype=float), (n,)).copy()
         self._dyn = self.DeclareAbstractInputPort("task_dynamics",
                                                   AbstractValue.Make(TaskDynamics()))
         self._u = self.DeclareVectorInputPort("u_command", m)
