@@ -1,9 +1,10 @@
 """Closed loop vs plant alone: wall time per simulated second, ratio, controller cost per tick.
 
     python benchmarks/bench_closed_loop.py [--duration 2] [--repeats 5] [--links 4 8 16 32]
+                                           [--panda | --no-panda]
 
-In one process: for each arm (the paper's 8-link arm, and generated planar arms of 4, 16 and 32
-links), time (a) the proposed controller (DOB + ISMC + null-space DOB, 500 sin t at every joint,
+In one process: for each arm (the paper's 8-link arm, generated planar arms of 4, 16 and 32
+links, and the Panda with its 6-D task of scenarios/panda_circle.yaml), time (a) the proposed controller (DOB + ISMC + null-space DOB, 500 sin t at every joint,
 1 ms discrete plant, 1 kHz control, loggers as in a normal run) and (b) the same plant stepped
 alone with zero torque, for the same simulated duration; repeat and quote medians. Writes
 benchmarks/results.json (not committed).
@@ -30,7 +31,12 @@ sys.path.insert(0, str(REPO))
 from drake_imp.diagram import build_diagram  # noqa: E402
 from drake_imp.models import octagon_configuration, planar_arm_urdf  # noqa: E402
 from drake_imp.robot import add_simulated_plant  # noqa: E402
-from drake_imp.scenario import load_experiment  # noqa: E402
+from drake_imp.robot import example_robot_data_root  # noqa: E402
+from drake_imp.scenario import load_experiment, robot_description  # noqa: E402
+
+
+def panda_scenario():
+    return load_experiment(REPO / "scenarios/panda_circle.yaml").cases["proposed"]
 
 
 def scenario_for(links: int, tmp: Path):
@@ -48,8 +54,8 @@ def scenario_for(links: int, tmp: Path):
         # (same Kd T / A_min, PAPER.md's stability criterion).
         scale = (8.0 / links) ** 3
         s.disturbance.amplitude = [500.0 * scale]
-        s.controller.nullspace.stiffness *= scale
-        s.controller.nullspace.damping *= scale
+        s.controller.nullspace.stiffness = [v * scale for v in s.controller.nullspace.stiffness]
+        s.controller.nullspace.damping = [v * scale for v in s.controller.nullspace.damping]
     return s
 
 
@@ -67,7 +73,7 @@ def time_closed_loop(s, duration: float) -> float:
 
 def time_plant_alone(s, duration: float) -> float:
     b = DiagramBuilder()
-    plant, _ = add_simulated_plant(b, s.robot.urdf, s.robot.gravity, s.plant_config)
+    plant, _, _ = add_simulated_plant(b, robot_description(s.robot), s.plant_config)
     zero = b.AddSystem(ConstantVectorSource(np.zeros(plant.num_actuators())))
     b.Connect(zero.get_output_port(), plant.get_actuation_input_port())
     sim = Simulator(b.Build())
@@ -85,16 +91,21 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--links", type=int, nargs="+", default=[8, 4, 16, 32])
+    p.add_argument("--panda", action=argparse.BooleanOptionalAction, default=True,
+                   help="add the Panda 6-D row (needs example-robot-data)")
     p.add_argument("--json", default=str(REPO / "benchmarks" / "results.json"))
     a = p.parse_args(argv)
     rows = []
     print(f"closed loop (proposed, 500 sin t) vs plant alone, {a.duration:g} s simulated, "
           f"median of {a.repeats}")
-    print(f"{'links':>5} {'plant [s/s]':>12} {'closed [s/s]':>13} {'ratio':>7} "
+    print(f"{'arm':>9} {'plant [s/s]':>12} {'closed [s/s]':>13} {'ratio':>7} "
           f"{'ctrl [us/tick]':>15} {'realtime x':>11}")
     with tempfile.TemporaryDirectory() as tmp:
-        for links in a.links:
-            s = scenario_for(links, Path(tmp))
+        arms = [(f"{k} links", k) for k in a.links]
+        if a.panda and example_robot_data_root() is not None:
+            arms.append(("panda 6-D", "panda"))
+        for label, links in arms:
+            s = panda_scenario() if links == "panda" else scenario_for(links, Path(tmp))
             ticks = a.duration / s.controller.period
             time_closed_loop(s, 0.05)                    # warm up (imports, first calls)
             plant, closed = [], []
@@ -102,13 +113,13 @@ def main(argv=None) -> int:
                 plant.append(time_plant_alone(s, a.duration))
                 closed.append(time_closed_loop(s, a.duration))
             mp, mc = statistics.median(plant), statistics.median(closed)
-            row = {"links": links, "plant_s_per_s": mp, "closed_s_per_s": mc,
+            row = {"arm": label, "plant_s_per_s": mp, "closed_s_per_s": mc,
                    "ratio": mc / mp,
                    "controller_us_per_tick": (mc - mp) * a.duration / ticks * 1e6,
                    "realtime_factor": 1.0 / mc,
                    "plant_runs": plant, "closed_runs": closed}
             rows.append(row)
-            print(f"{links:>5} {mp:12.4f} {mc:13.4f} {mc / mp:7.2f} "
+            print(f"{label:>9} {mp:12.4f} {mc:13.4f} {mc / mp:7.2f} "
                   f"{row['controller_us_per_tick']:15.1f} {1.0 / mc:11.1f}")
     out = {"machine": platform.platform(), "python": platform.python_version(),
            "duration_s": a.duration, "repeats": a.repeats, "rows": rows}

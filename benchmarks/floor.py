@@ -60,7 +60,7 @@ class Probe(LeafSystem):
 def run(level, duration=2.0) -> float:
     b = DiagramBuilder()
     cfg = MultibodyPlantConfig(time_step=0.001, use_sampled_output_ports=False)
-    plant, _ = add_simulated_plant(b, URDF, [0, -9.81, 0], cfg)
+    plant, _, _ = add_simulated_plant(b, URDF, cfg, gravity=[0, -9.81, 0])
     if level is None:
         src = b.AddSystem(ConstantVectorSource(np.zeros(8)))
     else:

@@ -27,7 +27,27 @@ CASE_STYLE = {
 PAPER_CASES = ("nominal", "impedance", "proposed")
 
 
+def _is_rotation(axis: str) -> bool:
+    return axis.startswith("r")
+
+
+def _unit(axis: str) -> str:
+    return "rad" if _is_rotation(axis) else "m"
+
+
+def _split(r: Result):
+    """Column indices of the linear and the rotation task axes of a result."""
+    axes = r.meta.get("task_axes") or [f"a{j}" for j in range(r["x"].shape[1])]
+    lin = [j for j, a in enumerate(axes) if not _is_rotation(a)]
+    ang = [j for j, a in enumerate(axes) if _is_rotation(a)]
+    return axes, lin, ang
+
+
 def _style(case: str, i: int) -> dict:
+    for suffix in ("_heavy", "_bl"):      # variants: the base case's colour, dashed
+        base = case[:-len(suffix)]
+        if case.endswith(suffix) and base in CASE_STYLE and case not in CASE_STYLE:
+            return dict(CASE_STYLE[base], ls="--", lw=1.0)
     return CASE_STYLE.get(case, dict(color=f"C{(i + 4) % 10}", lw=1.2))
 
 
@@ -51,7 +71,10 @@ def plot_axes(results: Dict[str, Result], axes_names: Sequence[str], out_dir: Pa
         ax.plot(first.t, first["xd"][:, j], color="k", lw=1.0, ls=":", label="reference",
                 zorder=5)
         ax.set_xlabel("time [s]")
-        ax.set_ylabel(f"{axis} [m]")
+        if _is_rotation(axis):
+            ax.set_ylabel(f"{axis} [rad]  (r_d + SO(3) error)")
+        else:
+            ax.set_ylabel(f"{axis} [m]")
         ax.set_title(f"Time response of the {axis} axis")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
@@ -65,18 +88,22 @@ def plot_deviation(results: Dict[str, Result], baseline: str, out_dir: Path) -> 
     if baseline not in results or len(results) < 2:
         return None
     base = results[baseline]
-    fig, ax = plt.subplots(figsize=(9, 4.2))
-    for i, (case, r) in enumerate(results.items()):
-        if case == baseline:
-            continue
-        k = min(len(r.t), len(base.t))
-        dev = np.linalg.norm(r["x"][:k] - base["x"][:k], axis=1)
-        ax.semilogy(r.t[:k], np.maximum(dev, 1e-9), label=case, **_style(case, i))
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"|x - x_{baseline}| [m]")
-    ax.set_title(f"End-effector deviation from the {baseline} case")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="best", fontsize=8)
+    _, lin, ang = _split(base)
+    groups = [(lin, "m", "position")] + ([(ang, "rad", "orientation")] if ang else [])
+    fig, axs = plt.subplots(len(groups), 1, figsize=(9, 4.2 * len(groups)), sharex=True,
+                            squeeze=False)
+    for ax, (cols, unit, what) in zip(axs[:, 0], groups):
+        for i, (case, r) in enumerate(results.items()):
+            if case == baseline:
+                continue
+            k = min(len(r.t), len(base.t))
+            dev = np.linalg.norm(r["x"][:k, cols] - base["x"][:k, cols], axis=1)
+            ax.semilogy(r.t[:k], np.maximum(dev, 1e-9), label=case, **_style(case, i))
+        ax.set_ylabel(f"|x - x_{baseline}| [{unit}]")
+        ax.set_title(f"End-effector {what} deviation from the {baseline} case")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(loc="best", fontsize=8)
+    axs[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
     return _save(fig, out_dir / "deviation.png")
 
@@ -116,7 +143,7 @@ def plot_dob(results: Dict[str, Result], out_dir: Path,
     for j, ax in enumerate(axs[:m, 0]):
         ax.plot(r.t, r["d_true"][:, j], color="k", lw=1.6, label="true J A^-1 tau_dist")
         ax.plot(r.t, r["d_hat"][:, j], color="tab:blue", lw=0.9, ls="--", label="DOB d_hat")
-        ax.set_ylabel(f"d_{axes_names[j]} [m/s^2]")
+        ax.set_ylabel(f"d_{axes_names[j]} [{_unit(axes_names[j])}/s^2]")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     ax = axs[m, 0]
@@ -130,22 +157,48 @@ def plot_dob(results: Dict[str, Result], out_dir: Path,
 
 
 def plot_path(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
-    """End-effector path in the x-y plane (first two task axes), like the paper's Fig. 4."""
+    """End-effector path: the plane of the first two linear task axes (paper Fig. 4), or, with
+    three, the x-y, y-z and x-z projections."""
     first = next(iter(results.values()))
-    if first["x"].shape[1] < 2:
+    axes, lin, _ = _split(first)
+    if len(lin) < 2:
         return None
-    fig, ax = plt.subplots(figsize=(6, 6))
-    ax.plot(first["xd"][:, 0], first["xd"][:, 1], color="k", ls=":", lw=1.0, label="reference")
-    for i, (case, r) in enumerate(results.items()):
-        ax.plot(r["x"][:, 0], r["x"][:, 1], label=case, **_style(case, i))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title("End-effector path")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    pairs = [(lin[0], lin[1])] if len(lin) == 2 else [(lin[0], lin[1]), (lin[1], lin[2]),
+                                                       (lin[0], lin[2])]
+    fig, axs = plt.subplots(1, len(pairs), figsize=(6 * len(pairs), 6), squeeze=False)
+    for ax, (a, b) in zip(axs[0], pairs):
+        ax.plot(first["xd"][:, a], first["xd"][:, b], color="k", ls=":", lw=1.0,
+                label="reference")
+        for i, (case, r) in enumerate(results.items()):
+            ax.plot(r["x"][:, a], r["x"][:, b], label=case, **_style(case, i))
+        ax.set_xlabel(f"{axes[a]} [m]")
+        ax.set_ylabel(f"{axes[b]} [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title("End-effector path" + (f" ({axes[a]}-{axes[b]})" if len(pairs) > 1 else ""))
+        ax.grid(alpha=0.3)
+    axs[0, 0].legend(loc="best", fontsize=8)
     fig.tight_layout()
     return _save(fig, out_dir / "path.png")
+
+
+def plot_orientation_error(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """|log(R R_d^T)| (the SO(3) tracking error) against time, per case, for tasks with
+    rotation axes."""
+    first = next(iter(results.values()))
+    _, _, ang = _split(first)
+    if not ang:
+        return None
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    for i, (case, r) in enumerate(results.items()):
+        err = np.linalg.norm(r["x"][:, ang] - r["xd"][:, ang], axis=1)
+        ax.semilogy(r.t, np.maximum(err, 1e-9), label=case, **_style(case, i))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("|log(R R_d^T)| [rad]")
+    ax.set_title("Hand orientation error")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out_dir / "orientation.png")
 
 
 def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline: str,
@@ -157,7 +210,7 @@ def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline
     for p in (plot_path(results, out_dir), plot_deviation(results, baseline, out_dir),
               plot_torques(results, [c for c in ("impedance", "proposed", "proposed_bl")
                                      if c in results] or list(results)[:2], out_dir),
-              plot_dob(results, out_dir, axes_names)):
+              plot_dob(results, out_dir, axes_names), plot_orientation_error(results, out_dir)):
         if p is not None:
             paths.append(p)
     return paths
