@@ -53,7 +53,7 @@ def scenario_for(links: int, tmp: Path):
         # acceleration as 500 N m on the 1 m, 1 kg links) and the joint-torque posture gains
         # (same Kd T / A_min, PAPER.md's stability criterion).
         scale = (8.0 / links) ** 3
-        s.disturbance.amplitude = [500.0 * scale]
+        s.disturbance[0].amplitude = [500.0 * scale]
         s.controller.nullspace.stiffness = [v * scale for v in s.controller.nullspace.stiffness]
         s.controller.nullspace.damping = [v * scale for v in s.controller.nullspace.damping]
     return s

@@ -12,7 +12,7 @@ option as ``(key path, message)``; the scenario loader and RobustImpedanceContro
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, List, Optional
+from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
@@ -33,9 +33,13 @@ class ModelConfig:
         per body in body-index order, world excluded). Default 1.0 (exact model).
     payload_mass: a point mass [kg] the model believes sits at the end-effector frame.
         Default 0.
+    com_offset: {link: [dx, dy, dz]} [m]: the model puts that link's centre of mass off by
+        this (body frame), keeping its central inertia. Default none.
+    (In YAML, ``mass_scale`` may also be ``{link: scale}``.)
     """
     mass_scale: Vector = field(default_factory=lambda: [1.0])
     payload_mass: float = 0.0
+    com_offset: Dict[str, List[float]] = field(default_factory=dict)
 
 
 @dataclass
@@ -101,6 +105,18 @@ class IsmcConfig:
 
 
 @dataclass
+class AntiWindupConfig:
+    """What the robust parts do when the torque is clipped (only with torque_limits).
+
+    dob: feed the DOBs the acceleration the *clipped* torque produces,
+        J A^-1 (tau - C q' - g) + J' q', instead of the command u (default True).
+    ismc: "reset" (default) re-seats the sliding surface (s = 0) on every clipped sample;
+        "freeze" holds the integral; "none" lets it wind up."""
+    dob: bool = True
+    ismc: str = "reset"
+
+
+@dataclass
 class ControllerConfig:
     """The robust impedance controller (RobustImpedanceController).
 
@@ -108,6 +124,10 @@ class ControllerConfig:
     task_axes: which end-effector axes are controlled, a subset of x, y, z (position, m) and
         rx, ry, rz (rotation about the world axes, rad; the error is log(R R_d^T)) in any
         order; default [x, y].
+    torque_limits: per-joint |tau| limits [N m] (one value or one per joint); the controller
+        clips its command to them. None (default) = ideal actuators. YAML: ``urdf`` = the
+        URDF's <limit effort>.
+    anti_windup: AntiWindupConfig (used only with torque_limits).
     joint_damping_compensation: compensate the model's URDF joint damping D q' where that is
         discretely stable (D_i T / A_ii(q0) < 0.5); the other joints are left to the DOB and
         listed in ``RobustImpedanceController.uncompensated_damping``. Default True.
@@ -122,6 +142,8 @@ class ControllerConfig:
     dob: Optional[DobConfig] = None
     ismc: Optional[IsmcConfig] = None
     joint_damping_compensation: bool = True
+    torque_limits: Optional[List[float]] = None
+    anti_windup: AntiWindupConfig = field(default_factory=AntiWindupConfig)
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:
@@ -191,5 +213,11 @@ def check_controller_config(c: ControllerConfig, n: int,
             v = getattr(c.ismc, k)
             if not (_finite(v) and v >= 0):
                 bad(f"ismc.{k}", f"must be finite and not negative, got {v}")
+    if c.torque_limits is not None:
+        lim = np.atleast_1d(np.asarray(c.torque_limits, dtype=float))
+        if len(lim) not in (1, n) or not _finite(lim) or lim.min() <= 0:
+            bad("torque_limits", f"needs 1 or {n} positive values [N m]")
+    if c.anti_windup.ismc not in ("none", "freeze", "reset"):
+        bad("anti_windup.ismc", f"must be none, freeze or reset, got {c.anti_windup.ismc!r}")
     if not (_finite(c.model.payload_mass) and c.model.payload_mass >= 0):
         bad("model.payload_mass", f"must not be negative, got {c.model.payload_mass}")

@@ -25,6 +25,7 @@ from .systems.impedance import ImpedanceLaw, make_impedance_gain
 from .systems.ismc import IntegralSlidingMode
 from .systems.task_space_actuator import TaskSpaceActuator
 from .systems.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
+from .systems.torque_limits import AppliedAcceleration, TorqueLimiter
 from .systems.tracking_error import make_tracking_error
 
 IMPLEMENTATIONS = ("fast", "reference")
@@ -39,6 +40,9 @@ OUTPUT_PORTS = {
     "sliding_variable": "m: velocity half of the ISMC sliding variable s2 [m/s] (0 without)",
     "u_ismc": "m: sliding-mode term [m/s^2] (0 without an ISMC)",
     "joint_disturbance_estimate": "n: joint DOB estimate [rad/s^2] (0 without)",
+    "joint_torque_raw": "n: the torque before clipping to torque_limits [N m] (= joint_torque "
+                        "without limits)",
+    "saturation": "n: 1 where the torque was clipped this tick, else 0",
 }
 
 
@@ -131,7 +135,7 @@ class RobustImpedanceController(Diagram):
         model_ctx = model_plant.CreateDefaultContext()
         try:
             apply_model_errors(model_plant, model_ctx, c.model.mass_scale,
-                               c.model.payload_mass, end_effector_frame)
+                               c.model.payload_mass, end_effector_frame, c.model.com_offset)
         except ValueError as e:
             raise ControllerConfigError(f"config.{e}") from None
         self.model_plant, self._model_context = model_plant, model_ctx
@@ -184,8 +188,10 @@ class RobustImpedanceController(Diagram):
             err = add("tracking_error", make_tracking_error(m))
             b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
             b.ConnectInput("reference", err.GetInputPort("reference"))
-            ismc = add("ismc", IntegralSlidingMode(K, B, c.ismc.d_max, c.ismc.boundary_layer,
-                                                   T))
+            limited = c.torque_limits is not None
+            ismc = add("ismc", IntegralSlidingMode(
+                K, B, c.ismc.d_max, c.ismc.boundary_layer, T,
+                anti_windup=c.anti_windup.ismc if limited else "none"))
             b.Connect(err.GetOutputPort("error_state"), ismc.GetInputPort("error_state"))
             terms.append(ismc.GetOutputPort("u_ismc"))
         dob = None
@@ -214,8 +220,6 @@ class RobustImpedanceController(Diagram):
         usum = add("u_sum", Adder(len(terms), m))
         for i, port in enumerate(terms):
             b.Connect(port, usum.get_input_port(i))
-        if dob is not None:
-            b.Connect(usum.get_output_port(), dob.GetInputPort("u_applied"))
 
         ns = c.nullspace
         joint_dob = ns is not None and ns.dob_time_constant is not None
@@ -230,6 +234,24 @@ class RobustImpedanceController(Diagram):
             n, m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob))
         b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
         b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
+        # Torque limits: clip, and (anti-windup) tell the DOBs what the clipped torque does.
+        tau_raw = act.GetOutputPort("joint_torque")
+        tau, saturation, applied = tau_raw, None, None
+        if c.torque_limits is not None:
+            lim = add("torque_limits", TorqueLimiter(per_item(c.torque_limits, n)))
+            b.Connect(tau_raw, lim.GetInputPort("joint_torque_raw"))
+            tau, saturation = lim.GetOutputPort("joint_torque"), lim.GetOutputPort("saturation")
+            if ismc is not None and c.anti_windup.ismc != "none":
+                b.Connect(lim.GetOutputPort("saturated"), ismc.GetInputPort("saturated"))
+            if c.anti_windup.dob and (dob is not None or joint_dob):
+                applied = add("applied_acceleration", AppliedAcceleration(n, m))
+                b.Connect(task.GetOutputPort("task_dynamics"),
+                          applied.GetInputPort("task_dynamics"))
+                b.Connect(tau, applied.GetInputPort("joint_torque"))
+        if dob is not None:
+            b.Connect(usum.get_output_port() if applied is None else
+                      applied.GetOutputPort("task_acceleration_applied"),
+                      dob.GetInputPort("u_applied"))
         jdob = None
         if joint_dob:
             joint_v = add("state_split", Demultiplexer([n, n]))
@@ -238,7 +260,8 @@ class RobustImpedanceController(Diagram):
                 n, ns.dob_time_constant, 2, T, initial_velocity=v0, ports=JOINT_PORTS) if fast
                 else DisturbanceObserver(n, ns.dob_time_constant, 2, T, ports=JOINT_PORTS))
             b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
-            b.Connect(act.GetOutputPort("joint_acceleration_command"),
+            b.Connect(act.GetOutputPort("joint_acceleration_command") if applied is None else
+                      applied.GetOutputPort("joint_acceleration_applied"),
                       jdob.GetInputPort("joint_acceleration_command"))
             b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
                       act.GetInputPort("joint_acceleration_disturbance_estimate"))
@@ -246,7 +269,7 @@ class RobustImpedanceController(Diagram):
         def zeros(name: str, size: int):
             return add(name, ConstantVectorSource(np.zeros(size))).get_output_port()
 
-        b.ExportOutput(act.GetOutputPort("joint_torque"), "joint_torque")
+        b.ExportOutput(tau, "joint_torque")
         b.ExportOutput(task.GetOutputPort("task_state"), "task_state")
         b.ExportOutput(imp.GetOutputPort("u_nominal"), "u_nominal")
         b.ExportOutput(usum.get_output_port(), "u")
@@ -259,11 +282,14 @@ class RobustImpedanceController(Diagram):
         b.ExportOutput(jdob.GetOutputPort("joint_acceleration_disturbance_estimate")
                        if jdob is not None else zeros("no_joint_dob", n),
                        "joint_disturbance_estimate")
+        b.ExportOutput(tau_raw, "joint_torque_raw")
+        b.ExportOutput(saturation if saturation is not None else zeros("no_limits", n),
+                       "saturation")
         b.BuildInto(self)
         self.set_name("controller")
         #: Which optional parts this instance has (the diagnostics of the others are 0).
         self.has = {"dob": dob is not None, "ismc": ismc is not None,
-                    "joint_dob": jdob is not None}
+                    "joint_dob": jdob is not None, "torque_limits": saturation is not None}
 
     def model_context(self):
         """The controller's own context of the model plant (with the model errors applied):

@@ -24,13 +24,14 @@ from typing import Callable, Dict, List, Optional, Sequence
 import numpy as np
 from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import Diagram, DiagramBuilder, System
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink, \
-    ZeroOrderHold
+from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, \
+    VectorLogSink, ZeroOrderHold
 
 from .controller import IMPLEMENTATIONS, RobustImpedanceController
 from .robot import add_simulated_plant, make_model_plant
 from .scenario import Scenario, broadcast, robot_description
-from .systems.disturbance import DisturbanceSource, make_sine_disturbance
+from .systems.disturbance import DisturbanceSource, WrenchDisturbance, make_sine_disturbance
+from .systems.joint_friction import JointFriction
 from .systems.reference import lissajous_reference, setpoint_reference
 from .systems.task_state import ROTATION_AXES
 
@@ -103,6 +104,16 @@ def make_controller(s: Scenario, implementation: str = "fast") -> RobustImpedanc
         implementation=implementation)
 
 
+def joint_disturbance(d, n: int, period: float, fast: bool = True) -> System:
+    """One joint-torque disturbance term as a source system (output 0: n joint torques)."""
+    if fast and d.type == "sinusoid":
+        return make_sine_disturbance(n, broadcast(d.amplitude, n), d.angular_frequency, d.phase)
+    return DisturbanceSource(
+        n, d.type, amplitude=broadcast(d.amplitude, n), angular_frequency=d.angular_frequency,
+        phase=d.phase, value=broadcast(d.value, n), start=d.start, stop=d.stop,
+        std=broadcast(d.std, n), seed=d.seed, period=period)
+
+
 def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
                   implementation: str = "fast") -> ClosedLoop:
     """Wire the scenario's closed loop. ``s.robot.urdf`` must be resolved (load_experiment
@@ -142,17 +153,40 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         b.Connect(torque, zoh.get_input_port())
         b.Connect(zoh.get_output_port(), plant.get_actuation_input_port())
 
-    d = s.disturbance
-    if d is None:
-        dist = add("disturbance", ConstantVectorSource(np.zeros(n)))
-    elif fast and d.type == "sinusoid":
-        dist = add("disturbance", make_sine_disturbance(n, broadcast(d.amplitude, n),
-                                                        d.angular_frequency, d.phase))
+    # Joint-torque disturbance terms (+ plant-only friction) -> applied_generalized_force;
+    # wrench terms -> applied_spatial_force. The controller sees none of them.
+    terms = [d for d in (s.disturbance or []) if d.type != "wrench"]
+    wrenches = [d for d in (s.disturbance or []) if d.type == "wrench"]
+    sources = [joint_disturbance(d, n, T, fast) for d in terms]
+    if not sources:
+        sources = [ConstantVectorSource(np.zeros(n))]
+    if len(sources) == 1:
+        dist = add("disturbance", sources[0])
     else:
-        dist = add("disturbance", DisturbanceSource(
-            n, d.type, amplitude=broadcast(d.amplitude, n), angular_frequency=d.angular_frequency,
-            phase=d.phase, value=broadcast(d.value, n), start=d.start))
-    b.Connect(dist.get_output_port(0), plant.get_applied_generalized_force_input_port())
+        for i, src in enumerate(sources):
+            add(f"disturbance_{i}", src)
+        dist = add("disturbance", Adder(len(sources), n))
+        for i, src in enumerate(sources):
+            b.Connect(src.get_output_port(0), dist.get_input_port(i))
+    generalized = dist.get_output_port(0)
+    fr = s.robot.joint_friction
+    if fr is not None:
+        friction = add("joint_friction", JointFriction(
+            n, broadcast(fr.viscous, n), broadcast(fr.coulomb, n), fr.stribeck_velocity))
+        b.Connect(plant.get_state_output_port(), friction.get_input_port())
+        total = add("applied_joint_torque", Adder(2, n))
+        b.Connect(generalized, total.get_input_port(0))
+        b.Connect(friction.get_output_port(), total.get_input_port(1))
+        generalized = total.get_output_port()
+    b.Connect(generalized, plant.get_applied_generalized_force_input_port())
+    wrench = None
+    if len(wrenches) > 1:
+        raise ValueError("one wrench disturbance term at a time")
+    if wrenches:
+        w = wrenches[0]
+        wrench = add("wrench_disturbance", WrenchDisturbance(
+            plant, s.robot.end_effector_frame, w.force, w.moment, w.start, w.stop))
+        b.Connect(wrench.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
 
     for add_on in add_ons:
         sys.update(add_on(b, plant, scene_graph))
@@ -172,6 +206,14 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     log(plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
     log(torque, {"tau": (0, n)}, "tau")
     log(dist.get_output_port(0), {"tau_dist": (0, n)}, "tau_dist")
+    if fr is not None:
+        log(friction.get_output_port(), {"tau_friction": (0, n)}, "tau_friction")
+    if wrench is not None:
+        log(wrench.GetOutputPort("wrench"), {"wrench": (0, 6)}, "wrench")
+    if ctrl.has["torque_limits"] or s.robot.effort_limits == "urdf":
+        log(ctrl.GetOutputPort("joint_torque_raw"), {"tau_raw": (0, n)}, "tau_raw")
+        log(ctrl.GetOutputPort("saturation"), {"saturated": (0, n)}, "saturation")
+        log(plant.get_net_actuation_output_port(), {"tau_net": (0, n)}, "net_actuation")
     log(ctrl.GetOutputPort("u_nominal"), {"u_nom": (0, m)}, "u_nom")
     log(ctrl.GetOutputPort("u"), {"u": (0, m)}, "u")
     if ctrl.has["dob"]:

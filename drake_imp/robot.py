@@ -51,6 +51,9 @@ class RobotDescription:
     base_position: Sequence[float] = (0.0, 0.0, 0.0)           # m
     base_rpy: Sequence[float] = (0.0, 0.0, 0.0)                # rad
     locked_joints: Dict[str, float] = field(default_factory=dict)   # joint -> rad or m
+    # Simulated plant only (parse_robot(..., simulated=True)); the model never has them:
+    payload: Optional[Tuple[str, float, Tuple[float, float, float]]] = None  # body, kg, com
+    effort_limits: bool = False             # the plant clamps actuation at the URDF limits
 
 
 @dataclass
@@ -177,9 +180,11 @@ def _lock_transform(joint, position: float) -> RigidTransform:
 
 
 def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
-                scene_graph=None) -> RobotInfo:
+                scene_graph=None, simulated: bool = False) -> RobotInfo:
     """Add the robot to an unfinalized ``plant`` as published (see the module docstring) and
-    finalize it. With ``scene_graph`` (the plant registered as its geometry source), collision
+    finalize it. ``simulated``: this is the simulated robot, so the plant-only parts apply
+    (payload, URDF effort limits). With ``scene_graph`` (the plant registered as its geometry
+    source), collision
     geometry Drake cannot use is dropped and self-collisions are filtered. Raises
     RobotModelError with one line naming the joint or link."""
     path = resolve_url(robot.urdf, robot.packages)
@@ -266,9 +271,18 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
                 f"({j.num_velocities()} DOF); only revolute/prismatic joints are supported "
                 f"(fix it with robot.locked_joints: {{{j.name()}: POSITION}} if it is 1-DOF)")
         if j.index() not in actuated:
-            plant.AddJointActuator(f"{j.name()}_actuator", j)
+            effort = limits.get(j.name(), (math.inf, math.inf))[0]
+            plant.AddJointActuator(f"{j.name()}_actuator", j, effort_limit=effort)
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(robot.gravity, dtype=float))
-    plant.RemoveAllJointActuatorEffortLimits()    # limits are data here (RobotInfo), not physics
+    if not (simulated and robot.effort_limits):
+        plant.RemoveAllJointActuatorEffortLimits()   # limits are data (RobotInfo), not physics
+    if simulated and robot.payload is not None:
+        body_name, mass, com = robot.payload
+        body = plant.GetBodyByName(body_name, instance)
+        payload = plant.AddRigidBody("payload", instance, SpatialInertia.MakeFromCentralInertia(
+            mass, np.zeros(3), RotationalInertia(0.0, 0.0, 0.0)))
+        plant.WeldFrames(body.body_frame(), payload.body_frame(),
+                         RigidTransform(np.asarray(com, dtype=float)))
     plant.Finalize()
     moving = sorted((j for j in (plant.get_joint(i) for i in plant.GetJointIndices(instance))
                      if j.num_velocities() == 1), key=lambda j: j.velocity_start())
@@ -298,6 +312,7 @@ class ModelInfo:
     num_bodies: int               # bodies other than the world
     frames: Tuple[str, ...]
     robot: RobotInfo
+    bodies: Tuple[str, ...] = ()  # their names, in body-index order
 
 
 def _key(robot: RobotDescription) -> tuple:
@@ -315,8 +330,9 @@ def _model_info_cached(key: tuple) -> ModelInfo:
     info = parse_robot(plant, RobotDescription(urdf, gravity, dict(packages), position, rpy,
                                                dict(locked)))
     frames = tuple(plant.get_frame(FrameIndex(i)).name() for i in range(plant.num_frames()))
+    bodies = tuple(plant.get_body(BodyIndex(i)).name() for i in range(1, plant.num_bodies()))
     return ModelInfo(plant.num_positions(), plant.num_velocities(), plant.num_actuators(),
-                     plant.num_bodies() - 1, frames, info)
+                     plant.num_bodies() - 1, frames, info, bodies)
 
 
 def load_model_info(robot: "RobotDescription | str | Path") -> ModelInfo:
@@ -333,7 +349,7 @@ def add_simulated_plant(builder: DiagramBuilder, robot: "RobotDescription | str 
     scene_graph, RobotInfo)."""
     robot = _as_description(robot, gravity)
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
-    info = parse_robot(plant, robot, scene_graph)
+    info = parse_robot(plant, robot, scene_graph, simulated=True)
     plant.set_name("plant")
     return plant, scene_graph, info
 
@@ -357,7 +373,8 @@ def make_model_plant(robot: "RobotDescription | str | Path",
 
 def apply_model_errors(plant: MultibodyPlant, context: Context,
                        mass_scale: List[float] | float = 1.0, payload_mass: float = 0.0,
-                       end_effector_frame: str = "ee") -> None:
+                       end_effector_frame: str = "ee",
+                       com_offset: Optional[Dict[str, Sequence[float]]] = None) -> None:
     """Perturb the model in ``context`` (body parameters live in the context; the plant's
     defaults are untouched): every body's mass and rotational inertia times ``mass_scale``
     (scalar or one per body, world excluded) and an optional point ``payload_mass`` [kg] at
@@ -380,6 +397,12 @@ def apply_model_errors(plant: MultibodyPlant, context: Context,
             body.SetSpatialInertiaInBodyFrame(context, M_scaled)
         else:
             body.SetMass(context, mass)
+    for name, offset in (com_offset or {}).items():
+        body = plant.GetBodyByName(name)
+        M = body.CalcSpatialInertiaInBodyFrame(context)
+        I_cm = M.Shift(M.get_com()).CalcRotationalInertia()
+        body.SetSpatialInertiaInBodyFrame(context, SpatialInertia.MakeFromCentralInertia(
+            M.get_mass(), M.get_com() + np.asarray(offset, dtype=float), I_cm))
 
 
 def make_controller_model(urdf: "RobotDescription | str | Path",

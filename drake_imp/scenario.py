@@ -39,6 +39,22 @@ class PoseConfig:
 
 
 @dataclass
+class PayloadConfig:
+    """A point mass welded to ``body`` in the simulated plant only (unmodelled payload)."""
+    body: str = ""
+    mass: float = 0.0                   # kg
+    com: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m, in the body frame
+
+
+@dataclass
+class FrictionConfig:
+    """Joint friction of the simulated plant only: tau_f = -(b q' + c tanh(q' / v_s))."""
+    viscous: List[float] = field(default_factory=lambda: [0.0])     # b [N m s/rad]
+    coulomb: List[float] = field(default_factory=lambda: [0.0])     # c [N m]
+    stribeck_velocity: float = 0.01                                 # v_s [rad/s]
+
+
+@dataclass
 class RobotConfig:
     urdf: str = "models/planar_8link.urdf"   # path (relative to the scenario file, or the
     #                                          repo) or package:// URI
@@ -49,6 +65,9 @@ class RobotConfig:
     packages: Dict[str, str] = field(default_factory=dict)   # package name -> folder
     base_pose: PoseConfig = field(default_factory=PoseConfig)   # where a floating root is welded
     locked_joints: Dict[str, float] = field(default_factory=dict)  # joint -> fixed position
+    effort_limits: Optional[str] = None    # "urdf": the plant clamps at the URDF limits too
+    payload: Optional[PayloadConfig] = None        # plant only: unknown to the controller
+    joint_friction: Optional[FrictionConfig] = None    # plant only
 
 
 @dataclass
@@ -75,12 +94,19 @@ class ReferenceConfig:
 
 @dataclass
 class DisturbanceConfig:
-    type: str = "sinusoid"          # sinusoid | step; joint torques at every joint
-    amplitude: List[float] = field(default_factory=lambda: [0.0])  # N m, scalar or per joint
-    angular_frequency: float = 1.0  # rad/s
-    phase: float = 0.0              # rad
-    value: List[float] = field(default_factory=lambda: [0.0])      # N m (step)
-    start: float = 0.0              # s (step)
+    """One disturbance term; ``disturbance:`` is one term or a list of terms that add up.
+    Joint torques at every joint (scalar or one per joint) unless ``type: wrench``."""
+    type: str = "sinusoid"          # sinusoid | step | pulse | noise | wrench
+    amplitude: List[float] = field(default_factory=lambda: [0.0])  # N m (sinusoid)
+    angular_frequency: float = 1.0  # rad/s (sinusoid)
+    phase: float = 0.0              # rad (sinusoid)
+    value: List[float] = field(default_factory=lambda: [0.0])      # N m (step, pulse)
+    start: float = 0.0              # s (step, pulse, wrench)
+    stop: float = math.inf          # s (pulse, wrench)
+    std: List[float] = field(default_factory=lambda: [0.0])        # N m (noise)
+    seed: int = 0                   # noise: held over each controller period, reproducible
+    force: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])    # N, world (wrench)
+    moment: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])   # N m, world
 
 
 def _default_plant_config() -> MultibodyPlantConfig:
@@ -100,7 +126,8 @@ class Scenario:
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
-    disturbance: Optional[DisturbanceConfig] = None
+    disturbance: Optional[list[DisturbanceConfig]] = None   # terms that add up (a mapping in
+    #                                                         YAML is one term)
 
 
 @dataclass
@@ -198,6 +225,28 @@ def _check(data, tp, path: str, err) -> Any:
     return data
 
 
+def _normalize(data: Dict[str, Any]):
+    """YAML shorthands the typed schema cannot hold, rewritten before it is checked:
+    ``disturbance: {...}`` (one term) -> a list of one; ``controller.torque_limits: urdf`` and
+    ``controller.model.mass_scale: {link: scale}`` are resolved against the robot in
+    _validate (returned as ``deferred``)."""
+    deferred: Dict[str, Any] = {}
+    if not isinstance(data, dict):
+        return data, deferred
+    if isinstance(data.get("disturbance"), dict):
+        data["disturbance"] = [data["disturbance"]]
+    ctrl = data.get("controller")
+    if isinstance(ctrl, dict):
+        if ctrl.get("torque_limits") == "urdf":
+            deferred["torque_limits"] = "urdf"
+            ctrl["torque_limits"] = []
+        model = ctrl.get("model")
+        if isinstance(model, dict) and isinstance(model.get("mass_scale"), dict):
+            deferred["mass_scale"] = model["mass_scale"]
+            model["mass_scale"] = [1.0]
+    return data, deferred
+
+
 def _merge(base: Any, override: Any) -> Any:
     """Key-by-key merge of mappings; ``None`` and non-mappings replace."""
     if isinstance(base, dict) and isinstance(override, dict):
@@ -238,15 +287,16 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
         err("cases", f"expected a mapping of case names to overrides, got {_describe(cases_raw)}")
     if not cases_raw:
         cases_raw = {"main": {}}
-    _check(base, Scenario, "", err)
+    _check(_normalize(copy.deepcopy(base))[0], Scenario, "", err)
     cases: Dict[str, Scenario] = {}
     for case_name, override in cases_raw.items():
         override = override or {}
         prefix = f"cases.{case_name}"
         if not isinstance(override, dict):
             err(prefix, f"expected a mapping of overrides, got {_describe(override)}")
-        _check(override, Scenario, prefix, err)
-        merged = _check(_merge(base, override), Scenario, prefix, err)
+        merged, deferred = _normalize(_merge(base, override))
+        _check(_normalize(copy.deepcopy(override))[0], Scenario, prefix, err)
+        merged = _check(merged, Scenario, prefix, err)
         if duration is not None:
             merged["duration"] = float(duration)
         try:
@@ -258,7 +308,7 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
         def case_err(key: str, msg: str, _o=override, _p=prefix):
             err(f"{_p}.{key}" if _has_path(_o, key) else key, msg)
 
-        _validate(scenario, case_err, Path(path).parent if path else Path.cwd())
+        _validate(scenario, case_err, Path(path).parent if path else Path.cwd(), deferred)
         cases[str(case_name)] = scenario
     baseline = raw.get("baseline", next(iter(cases)))
     if baseline not in cases:
@@ -288,7 +338,8 @@ def _has_path(data: Any, key: str) -> bool:
     return True
 
 
-def _validate(s: Scenario, bad, base_dir: Path) -> None:
+def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any]] = None
+              ) -> None:
     """Semantic checks that the schema cannot express; ``bad(key, msg)`` raises. Loads the
     URDF once."""
     from .robot import load_model_info  # local import: robot needs Drake's parser
@@ -364,9 +415,57 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
         if vec is not None and (len(vec) != n or not finite(vec)):
             bad(key, f"needs {n} finite values (one per joint of {label}: "
                 f"{', '.join(info.robot.joint_names)}), got {len(vec)}")
+    deferred = deferred or {}
+    if "mass_scale" in deferred:            # {link: scale} -> one per body
+        scales = [1.0] * info.num_bodies
+        for link, scale in deferred["mass_scale"].items():
+            if link not in info.bodies:
+                bad(f"controller.model.mass_scale.{link}", f"no link named {link!r} (links: "
+                    f"{', '.join(info.bodies)})")
+            scales[info.bodies.index(link)] = float(scale)
+        c.model.mass_scale = scales
     if len(c.model.mass_scale) not in (1, info.num_bodies) or not finite(c.model.mass_scale) \
             or min(c.model.mass_scale) <= 0:
         bad("controller.model.mass_scale", f"needs 1 or {info.num_bodies} positive values")
+    for link, offset in c.model.com_offset.items():
+        if link not in info.bodies:
+            bad(f"controller.model.com_offset.{link}", f"no link named {link!r}")
+        if len(offset) != 3 or not finite(offset):
+            bad(f"controller.model.com_offset.{link}", f"needs 3 finite values, got {offset}")
+    if deferred.get("torque_limits") == "urdf":
+        limits = info.robot.effort_limits
+        if not np.all(np.isfinite(limits)):
+            missing = [j for j, v in zip(info.robot.joint_names, limits) if not math.isfinite(v)]
+            bad("controller.torque_limits", f"the URDF gives no <limit effort> for "
+                f"{', '.join(missing)}; give one limit per joint [N m] instead")
+        c.torque_limits = [float(v) for v in limits]
+    if c.torque_limits is not None:
+        if len(c.torque_limits) not in (1, n) or not finite(c.torque_limits) \
+                or min(c.torque_limits) <= 0:
+            bad("controller.torque_limits", f"needs 1 or {n} positive values [N m] (or urdf)")
+        c.torque_limits = broadcast(c.torque_limits, n)
+    aw = c.anti_windup
+    if aw.ismc not in ("none", "freeze", "reset"):
+        bad("controller.anti_windup.ismc", f"must be none, freeze or reset, got {aw.ismc!r}")
+    if s.robot.effort_limits not in (None, "urdf"):
+        bad("robot.effort_limits", f"must be urdf or null, got {s.robot.effort_limits!r}")
+    if s.robot.effort_limits == "urdf" and not np.all(np.isfinite(info.robot.effort_limits)):
+        bad("robot.effort_limits", "the URDF does not give an effort limit for every joint")
+    p = s.robot.payload
+    if p is not None:
+        if p.body not in info.bodies:
+            bad("robot.payload.body", f"no link named {p.body!r} (links: "
+                f"{', '.join(info.bodies)})")
+        if not (finite(p.mass) and p.mass > 0) or len(p.com) != 3 or not finite(p.com):
+            bad("robot.payload", "needs a positive mass [kg] and com [x, y, z] [m]")
+    fr = s.robot.joint_friction
+    if fr is not None:
+        for k in ("viscous", "coulomb"):
+            vec = getattr(fr, k)
+            if len(vec) not in (1, n) or not finite(vec) or min(vec) < 0:
+                bad(f"robot.joint_friction.{k}", f"needs 1 or {n} values >= 0, got {vec}")
+        if not (finite(fr.stribeck_velocity) and fr.stribeck_velocity > 0):
+            bad("robot.joint_friction.stribeck_velocity", "must be positive [rad/s]")
     ns = c.nullspace
     if ns is not None:
         for k in ("stiffness", "damping"):
@@ -416,28 +515,45 @@ def _validate(s: Scenario, bad, base_dir: Path) -> None:
     if not (finite(o.amplitude) and finite(o.angular_frequency)):
         bad("reference.orientation", "amplitude and angular_frequency must be finite")
 
-    d = s.disturbance
-    if d is not None:
-        def per_joint(key, values):
+    for i, d in enumerate(s.disturbance or []):
+        key = "disturbance" if len(s.disturbance) == 1 else f"disturbance[{i}]"
+
+        def per_joint(k, values):
             if len(values) not in (1, n) or not finite(values):
-                bad(key, f"needs 1 or {n} finite values (one per joint), got {values}")
+                bad(f"{key}.{k}", f"needs 1 or {n} finite values (one per joint), got {values}")
         if d.type == "sinusoid":
-            per_joint("disturbance.amplitude", d.amplitude)
+            per_joint("amplitude", d.amplitude)
             if not (finite(d.angular_frequency) and finite(d.phase)):
-                bad("disturbance.angular_frequency", "must be finite")
-        elif d.type == "step":
-            per_joint("disturbance.value", d.value)
-            if not finite(d.start):
-                bad("disturbance.start", "must be finite")
+                bad(f"{key}.angular_frequency", "must be finite")
+        elif d.type in ("step", "pulse"):
+            per_joint("value", d.value)
+            if not finite(d.start) or (d.type == "pulse" and not d.stop > d.start):
+                bad(f"{key}.start", "needs a finite start (and, for a pulse, stop > start)")
+        elif d.type == "noise":
+            per_joint("std", d.std)
+            if min(d.std) < 0:
+                bad(f"{key}.std", f"must not be negative, got {d.std}")
+        elif d.type == "wrench":
+            for k in ("force", "moment"):
+                if len(getattr(d, k)) != 3 or not finite(getattr(d, k)):
+                    bad(f"{key}.{k}", f"needs 3 finite values (world axes), got "
+                        f"{getattr(d, k)}")
+            if not d.stop > d.start:
+                bad(f"{key}.stop", "must be after start")
         else:
-            bad("disturbance.type", f"unknown {d.type!r} (known: sinusoid, step)")
+            bad(f"{key}.type", f"unknown {d.type!r} (known: sinusoid, step, pulse, noise, "
+                f"wrench)")
 
 
 def robot_description(robot: RobotConfig):
     """The scenario's robot keys as robot.RobotDescription (urdf must be resolved)."""
     from .robot import RobotDescription
+    payload = None
+    if robot.payload is not None:
+        payload = (robot.payload.body, float(robot.payload.mass), tuple(robot.payload.com))
     return RobotDescription(urdf=robot.urdf, gravity=tuple(robot.gravity),
-                            packages=dict(robot.packages),
+                            packages=dict(robot.packages), payload=payload,
+                            effort_limits=robot.effort_limits == "urdf",
                             base_position=tuple(robot.base_pose.position),
                             base_rpy=tuple(robot.base_pose.rpy),
                             locked_joints=dict(robot.locked_joints))

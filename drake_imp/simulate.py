@@ -101,16 +101,20 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
 
 
 def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> np.ndarray:
-    """J A^-1 tau_dist [m/s^2] from the *simulated* plant (ground truth for the DOB): the
-    task acceleration that the injected joint torque causes."""
+    """J A^-1 (tau_dist + tau_friction + J_w^T wrench) [m/s^2] from the *simulated* plant
+    (ground truth for the DOB): the task acceleration that what the controller does not know
+    causes (model errors excluded)."""
     plant = loop.plant
     ctx = plant.CreateDefaultContext()
     axes = loop.controller.task_rows
     ee = plant.GetFrameByName(loop.controller.end_effector_frame)
     world = plant.world_frame()
     q, tau_d = signals["q"], signals["tau_dist"]
+    if "tau_friction" in signals:
+        tau_d = tau_d + signals["tau_friction"]
+    wrench = signals.get("wrench")
     out = np.zeros((len(q), loop.m))
-    if not np.any(tau_d):
+    if not np.any(tau_d) and (wrench is None or not np.any(wrench)):
         return out
     spatial = loop.controller.task_model_orientation is not None
     for k in range(len(q)):
@@ -121,5 +125,10 @@ def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> n
         else:
             J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kV, ee,
                                                         np.zeros(3), world, world)[axes, :]
-        out[k] = J @ np.linalg.solve(plant.CalcMassMatrix(ctx), tau_d[k])
+        tau = tau_d[k]
+        if wrench is not None and np.any(wrench[k]):
+            Jw = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee, np.zeros(3),
+                                                   world, world)
+            tau = tau + Jw.T @ wrench[k]
+        out[k] = J @ np.linalg.solve(plant.CalcMassMatrix(ctx), tau)
     return out

@@ -54,7 +54,7 @@ def test_ports_have_the_documented_names_and_sizes(config):
                for i in range(c.num_output_ports())}
     sizes = {"joint_torque": n, "task_state": 2 * m, "u_nominal": m, "u": m,
              "disturbance_estimate": m, "sliding_variable": m, "u_ismc": m,
-             "joint_disturbance_estimate": n}
+             "joint_disturbance_estimate": n, "joint_torque_raw": n, "saturation": n}
     assert outputs == sizes and list(outputs) == list(OUTPUT_PORTS)
     assert c.get_output_port(0).get_name() == "joint_torque"
     # The torque depends on the measured state (direct feedthrough), as in Drake's

@@ -256,7 +256,7 @@ def test_proposed_controller_keeps_the_nominal_response_on_the_paper_experiment(
     exp = load_experiment(REPO / "scenarios/paper_fig2_3.yaml")
     proposed = exp.cases["proposed"]
     assert proposed.controller.ismc.d_max <= 100 and proposed.controller.dob is not None
-    assert proposed.duration == 40.0 and proposed.disturbance.amplitude == [500.0]
+    assert proposed.duration == 40.0 and proposed.disturbance[0].amplitude == [500.0]
     nominal = run_case(exp.cases["nominal"], "nominal")
     impedance = run_case(exp.cases["impedance"], "impedance")
     for case in ("proposed", "proposed_bl"):

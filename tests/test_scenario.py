@@ -79,7 +79,7 @@ def test_cases_merge_key_by_key_and_null_disables(tmp_path):
     assert a.controller.dob.time_constant == 0.004 and a.controller.ismc.d_max == 50
     assert b.controller.dob.time_constant == 0.004 and b.controller.dob.order == 3
     assert b.controller.ismc is None
-    assert c.disturbance is None and a.disturbance.amplitude == [100.0]
+    assert c.disturbance is None and a.disturbance[0].amplitude == [100.0]
     assert exp.baseline == "a"
     # Drake's own config dataclasses, with our default of unsampled plant outputs.
     assert a.plant_config.time_step == 0.001 and not a.plant_config.use_sampled_output_ports

@@ -12,7 +12,8 @@ from ..control_math import error_state_matrix, ismc_control
 
 
 class IntegralSlidingMode(LeafSystem):
-    """Input ``error_state`` (2m: e_z = [x - x_d; x' - x_d'], see tracking_error); outputs
+    """Input ``error_state`` (2m: e_z = [x - x_d; x' - x_d'], see tracking_error) and, with
+    anti-windup, ``saturated`` (1); outputs
     ``sliding_variable`` (m: s2 [m/s]) and ``u_ismc`` (m) [m/s^2].
 
     Discrete state z (2m), z(0) = -e_z(0) set by an initialization event, so s(0) = 0 exactly.
@@ -25,8 +26,10 @@ class IntegralSlidingMode(LeafSystem):
     paper's Lissajous at 1 kHz, measured).
     """
 
+    ANTI_WINDUP = ("none", "freeze", "reset")
+
     def __init__(self, stiffness, damping, d_max: float, boundary_layer: float = 0.0,
-                 period: float = 0.001):
+                 period: float = 0.001, anti_windup: str = "none"):
         super().__init__()
         K = np.asarray(stiffness, dtype=float)
         B = np.asarray(damping, dtype=float)
@@ -35,6 +38,14 @@ class IntegralSlidingMode(LeafSystem):
         self.A = error_state_matrix(K, B)
         self._TA = self.T * self.A
         self._e = self.DeclareVectorInputPort("error_state", 2 * m)
+        if anti_windup not in self.ANTI_WINDUP:
+            raise ValueError(f"anti_windup must be one of {self.ANTI_WINDUP}")
+        self.anti_windup = anti_windup
+        # Anti-windup under actuator saturation: input ``saturated`` (1: 1 when the applied
+        # torque was clipped at this tick). "freeze": z holds; "reset": the surface is re-seated
+        # at this tick, z = -e_z (then the usual step), so s restarts from 0.
+        self._sat = (self.DeclareVectorInputPort("saturated", 1) if anti_windup != "none"
+                     else None)
         self.DeclareDiscreteState(2 * m)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -56,4 +67,10 @@ class IntegralSlidingMode(LeafSystem):
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         z = context.get_discrete_state(0).get_value()
-        discrete_state.set_value(0, z - self._TA @ self._e.Eval(context))
+        e = self._e.Eval(context)
+        if self._sat is not None and self._sat.Eval(context)[0] > 0.5:
+            if self.anti_windup == "freeze":
+                discrete_state.set_value(0, z)             # z[k+1] = z[k]
+                return
+            z = -e                                         # re-seat: s = 0 at this tick
+        discrete_state.set_value(0, z - self._TA @ e)
