@@ -87,6 +87,9 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
             ("chatter_Nm_per_step", "chatter [Nm/step]", 1.0),
             ("net_chatter_Nm_per_step", "net chatter", 1.0),
             ("dob_rms_error_mps2", "DOB err [m/s2]", 1.0), ("wall_s", "wall [s]", 1.0)]
+    if any("clipped_fraction" in mt for mt in metrics.values()):
+        cols[4:4] = [("peak_demand_ratio", "demand/limit", 1.0),
+                     ("recovery_s", "recovery [s]", 1.0), ("peak_d_hat_mps2", "max|d_hat|", 1.0)]
     if any("max_dev_rad" in mt for mt in metrics.values()):
         cols[4:4] = [("rms_error_rad", "rms err [mrad]", 1e3),
                      ("max_dev_rad", "max dev [mrad]", 1e3)]
@@ -99,7 +102,10 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
             continue
         cells = []
         for key, _, scale in cols:
-            cells.append(f"{mt[key] * scale:18.4g}" if key in mt else "-".rjust(18))
+            if key in mt and mt[key] is None:
+                cells.append("never".rjust(18))
+            else:
+                cells.append(f"{mt[key] * scale:18.4g}" if key in mt else "-".rjust(18))
         lines.append(case.ljust(width) + "".join(cells))
     return "\n".join(lines)
 

@@ -142,7 +142,7 @@ class ControllerConfig:
     dob: Optional[DobConfig] = None
     ismc: Optional[IsmcConfig] = None
     joint_damping_compensation: bool = True
-    torque_limits: Optional[List[float]] = None
+    torque_limits: Optional[list[float]] = None
     anti_windup: AntiWindupConfig = field(default_factory=AntiWindupConfig)
 
 
@@ -213,7 +213,7 @@ def check_controller_config(c: ControllerConfig, n: int,
             v = getattr(c.ismc, k)
             if not (_finite(v) and v >= 0):
                 bad(f"ismc.{k}", f"must be finite and not negative, got {v}")
-    if c.torque_limits is not None:
+    if c.torque_limits is not None and n:
         lim = np.atleast_1d(np.asarray(c.torque_limits, dtype=float))
         if len(lim) not in (1, n) or not _finite(lim) or lim.min() <= 0:
             bad("torque_limits", f"needs 1 or {n} positive values [N m]")

@@ -53,6 +53,7 @@ class ClosedLoop:
     n: int = 0
     m: int = 0
     notices: List[str] = field(default_factory=list)   # what loading the robot changed
+    velocity_limits: Optional[List[float]] = None      # URDF joint velocity limits [rad/s]
 
 
 #: An add-on wires extra systems into the builder: f(builder, plant, scene_graph) -> the
@@ -231,4 +232,5 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
                        "from sampled velocities would be unstable) on " + ", ".join(
                            f"{j} ({r:.2g})" for j, r in ctrl.uncompensated_damping.items()))
     return ClosedLoop(diagram=diagram, plant=plant, systems=sys, controller=ctrl, signals=signals,
-                      n=n, m=m, notices=notices)
+                      n=n, m=m, notices=notices,
+                      velocity_limits=[float(v) for v in robot_info.velocity_limits])

@@ -12,7 +12,25 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x ** 2))) if len(x) else 0.0
 
 
-def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, float]:
+def recovery_time(r: Result, baseline: Result, clipped: np.ndarray,
+                  tolerance_m: float = 1e-3) -> float:
+    """Time from the last clipped sample until the position deviation from the baseline
+    stays below ``tolerance_m`` to the end of the run [s] (inf if it never does)."""
+    k = min(len(r.t), len(baseline.t))
+    axes = r.meta.get("task_axes") or ["x"] * r["x"].shape[1]
+    lin = [i for i, a in enumerate(axes) if not a.startswith("r")]
+    dev = np.linalg.norm(r["x"][:k, lin] - baseline["x"][:k, lin], axis=1)
+    last = int(np.flatnonzero(clipped[:k])[-1])
+    above = np.flatnonzero(dev[last:] >= tolerance_m)
+    if len(above) == 0:
+        return 0.0
+    settle = last + int(above[-1]) + 1
+    if settle >= k:
+        return float("inf")
+    return float(r.t[settle] - r.t[last])
+
+
+def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Optional[float]]:
     """Tracking, deviation-from-baseline, torque and DOB metrics of one case.
 
     - rms_error_m / max_error_m: |x - x_d| (Euclidean, over the task axes) [m]
@@ -24,6 +42,9 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, floa
       cancelling the disturbance (a controller that rejects 500 sin t must vary its torque by
       500 T 2/pi = 0.32 N m per step on average just to cancel it)
     - dob_rms_error_mps2 / dob_max_error_mps2: |d_hat - J A^-1 tau_dist| (true plant) [m/s^2]
+    - with torque limits: clipped_fraction (samples with any joint clipped),
+      peak_demand_ratio (max |tau_raw| / limit), recovery_s (recovery_time);
+      max_joint_rate_ratio (max |q'| / URDF velocity limit, when the URDF has them)
     - with rotation task axes: the ``_m`` metrics are over the linear axes only, and
       rms_error_rad / max_error_rad / rms_dev_rad / max_dev_rad over the rotation axes
       (x - x_d there is the SO(3) error log(R R_d^T); deviations compare those errors)
@@ -68,7 +89,24 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, floa
         out["true_disturbance_rms_mps2"] = _rms(np.linalg.norm(r["d_true"], axis=1))
     if "u_ismc" in r:
         out["peak_u_ismc_mps2"] = float(np.linalg.norm(r["u_ismc"], axis=1).max())
+    if "d_hat" in r:
+        out["peak_d_hat_mps2"] = float(np.linalg.norm(r["d_hat"], axis=1).max())
+    if "s" in r:
+        out["peak_s_mps"] = float(np.linalg.norm(r["s"], axis=1).max())
+    out["max_joint_rate_radps"] = float(np.abs(r["v"]).max())
+    vel = r.meta.get("velocity_limits")
+    if vel is not None and np.all(np.isfinite(vel)):
+        out["max_joint_rate_ratio"] = float((np.abs(r["v"]) / np.asarray(vel)).max())
+    limits = r.meta.get("torque_limits")
+    if "tau_raw" in r and limits is not None:
+        limits = np.asarray(limits, dtype=float)
+        clipped = np.any(r["saturated"] > 0.5, axis=1)
+        out["clipped_fraction"] = float(clipped.mean())
+        out["peak_demand_ratio"] = float((np.abs(r["tau_raw"]) / limits).max())
+        if baseline is not None and clipped.any():
+            rec = recovery_time(r, baseline, clipped)
+            out["recovery_s"] = rec if np.isfinite(rec) else None     # null: never recovered
     for key, value in out.items():
-        if not np.isfinite(value):
+        if value is not None and not np.isfinite(value):
             raise ValueError(f"metric {key} of case {r.case!r} is not finite")
     return out

@@ -21,6 +21,9 @@ CASE_STYLE = {
     "dob": dict(color="tab:purple", lw=1.2, ls="-."),
     "proposed": dict(color="tab:blue", lw=1.2),
     "proposed_bl": dict(color="tab:cyan", lw=1.0, ls="--"),
+    "proposed_no_aw": dict(color="tab:red", lw=1.0, ls="--"),
+    "dob_no_aw": dict(color="tab:pink", lw=1.0, ls="--"),
+    "proposed_freeze": dict(color="tab:olive", lw=1.0, ls="-."),
 }
 
 #: The cases the paper's Figs. 2-3 overlay (when present).
@@ -201,6 +204,62 @@ def plot_orientation_error(results: Dict[str, Result], out_dir: Path) -> Optiona
     return _save(fig, out_dir / "orientation.png")
 
 
+def plot_saturation(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """Commanded (tau_raw, dashed) vs applied (tau) torque of the clipped joints, with the
+    limits drawn, for each case that had torque limits (one row per case)."""
+    cases = [c for c, r in results.items() if "tau_raw" in r and r.meta.get("torque_limits")]
+    if not cases:
+        return None
+    fig, axs = plt.subplots(len(cases), 1, figsize=(9, 2.6 * len(cases)), sharex=True,
+                            squeeze=False)
+    for ax, case in zip(axs[:, 0], cases):
+        r = results[case]
+        lim = np.asarray(r.meta["torque_limits"], dtype=float)
+        hit = np.flatnonzero(np.any(r["saturated"] > 0.5, axis=0))
+        joints = hit if len(hit) else np.argsort(-np.abs(r["tau_raw"]).max(axis=0))[:2]
+        for i, j in enumerate(joints[:3]):
+            color = f"C{i}"
+            ax.plot(r.t, r["tau_raw"][:, j], color=color, lw=0.8, ls="--",
+                    label=f"joint {j + 1} commanded")
+            ax.plot(r.t, r["tau"][:, j], color=color, lw=1.2, label=f"joint {j + 1} applied")
+            ax.axhline(lim[j], color=color, lw=0.6, ls=":")
+            ax.axhline(-lim[j], color=color, lw=0.6, ls=":")
+        peak = max(np.abs(r["tau"]).max(), 1.0)
+        ax.set_ylim(-2.5 * peak, 2.5 * peak)      # a wound-up command runs off the axes
+        ax.set_ylabel("torque [N m]")
+        ax.set_title(f"{case}: commanded vs applied torque (limits dotted)")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7, ncol=2)
+    axs[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    return _save(fig, out_dir / "saturation.png")
+
+
+def plot_windup(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """|d_hat| (linear axes, m/s^2) and |s| against time: what windup looks like."""
+    with_dob = {c: r for c, r in results.items() if "d_hat" in r}
+    with_s = {c: r for c, r in results.items() if "s" in r}
+    if not with_dob or not any(r.meta.get("torque_limits") for r in results.values()):
+        return None
+    fig, axs = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for i, (case, r) in enumerate(with_dob.items()):
+        _, lin, _ = _split(r)
+        axs[0].semilogy(r.t, np.maximum(np.linalg.norm(r["d_hat"][:, lin], axis=1), 1e-6),
+                        label=case, **_style(case, i))
+    for i, (case, r) in enumerate(with_s.items()):
+        axs[1].semilogy(r.t, np.maximum(np.linalg.norm(r["s"], axis=1), 1e-9), label=case,
+                        **_style(case, i))
+    axs[0].set_ylabel("|d_hat| linear axes [m/s^2]")
+    axs[0].set_title("DOB estimate and sliding variable under torque saturation")
+    axs[1].set_ylabel("|s| [m/s, rad/s]")
+    axs[1].set_xlabel("time [s]")
+    for ax in axs:
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out_dir / "windup.png")
+
+
 def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline: str,
                  out_dir: Path) -> List[Path]:
     """Every figure that applies to these results."""
@@ -210,7 +269,8 @@ def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline
     for p in (plot_path(results, out_dir), plot_deviation(results, baseline, out_dir),
               plot_torques(results, [c for c in ("impedance", "proposed", "proposed_bl")
                                      if c in results] or list(results)[:2], out_dir),
-              plot_dob(results, out_dir, axes_names), plot_orientation_error(results, out_dir)):
+              plot_dob(results, out_dir, axes_names), plot_orientation_error(results, out_dir),
+              plot_saturation(results, out_dir), plot_windup(results, out_dir)):
         if p is not None:
             paths.append(p)
     return paths

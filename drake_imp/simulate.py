@@ -97,7 +97,9 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
             raise SimulationDiverged(f"case {case!r}: non-finite values in logged {name!r}")
     return Result(case=case, t=t, signals=signals, wall_s=wall,
                   meta={"n": loop.n, "m": loop.m, "period": s.controller.period,
-                        "task_axes": list(s.controller.task_axes), "notices": loop.notices})
+                        "task_axes": list(s.controller.task_axes), "notices": loop.notices,
+                        "torque_limits": s.controller.torque_limits,
+                        "velocity_limits": loop.velocity_limits})
 
 
 def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> np.ndarray:

@@ -49,8 +49,11 @@ class IntegralSlidingMode(LeafSystem):
         self.DeclareDiscreteState(2 * m)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self._s = self.DeclareVectorOutputPort("sliding_variable", m, self._calc_s)
-        self.DeclareVectorOutputPort("u_ismc", m, self._calc_u)
+        # The outputs depend on e_z and z only (not on ``saturated``, which acts on the update).
+        deps = {self._e.ticket(), self.xd_ticket()}
+        self._s = self.DeclareVectorOutputPort("sliding_variable", m, self._calc_s,
+                                               prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("u_ismc", m, self._calc_u, prerequisites_of_calc=deps)
 
     def full_sliding_variable(self, context: Context) -> np.ndarray:
         """s = e_z + z (2m)."""
