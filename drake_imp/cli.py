@@ -90,6 +90,9 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
     if any("clipped_fraction" in mt for mt in metrics.values()):
         cols[4:4] = [("peak_demand_ratio", "demand/limit", 1.0),
                      ("recovery_s", "recovery [s]", 1.0), ("peak_d_hat_mps2", "max|d_hat|", 1.0)]
+    if any("force_mean_N" in mt for mt in metrics.values()):
+        cols[4:4] = [("force_mean_N", "mean |F| [N]", 1.0), ("max_force_dev_N", "max dF [N]", 1.0),
+                     ("max_penetration_m", "max pen. [mm]", 1e3)]
     if any("max_dev_rad" in mt for mt in metrics.values()):
         cols[4:4] = [("rms_error_rad", "rms err [mrad]", 1e3),
                      ("max_dev_rad", "max dev [mrad]", 1e3)]

@@ -47,9 +47,13 @@ class ImpedanceConfig:
     """Desired error dynamics e'' + B e' + K e = 0 per task axis (paper Eq. 5).
 
     stiffness: K [1/s^2], default 400 (omega_n = 20 rad/s). damping: B [1/s], default 40
-    (critically damped with K = 400)."""
+    (critically damped with K = 400). inertia: target inertia M_d [kg or kg m^2] per task
+    axis; None (default) keeps the natural Lambda(q) (the paper). With it, u gains
+    (M_d^-1 - Lambda^-1) F_ext (the measured external wrench), so that
+    M_d e'' + M_d B e' + M_d K e = F_ext."""
     stiffness: Vector = field(default_factory=lambda: [400.0])
     damping: Vector = field(default_factory=lambda: [40.0])
+    inertia: Optional[list[float]] = None
 
 
 @dataclass
@@ -117,6 +121,18 @@ class AntiWindupConfig:
 
 
 @dataclass
+class ExternalForceConfig:
+    """Force-aware robust control with a measured external wrench (input external_wrench).
+
+    dob: the task DOB subtracts Lambda^-1 F_ext from its residual, so it does not cancel the
+        measured force (default False = the paper: it does).
+    ismc: the sliding surface is that of e'' + B e' + K e = Lambda^-1 F_ext (or M_d^-1 F_ext
+        with a target inertia), so the ISMC does not fight it either (default False)."""
+    dob: bool = False
+    ismc: bool = False
+
+
+@dataclass
 class ControllerConfig:
     """The robust impedance controller (RobustImpedanceController).
 
@@ -128,6 +144,7 @@ class ControllerConfig:
         clips its command to them. None (default) = ideal actuators. YAML: ``urdf`` = the
         URDF's <limit effort>.
     anti_windup: AntiWindupConfig (used only with torque_limits).
+    external_force: ExternalForceConfig (force awareness of the DOB and the ISMC).
     joint_damping_compensation: compensate the model's URDF joint damping D q' where that is
         discretely stable (D_i T / A_ii(q0) < 0.5); the other joints are left to the DOB and
         listed in ``RobustImpedanceController.uncompensated_damping``. Default True.
@@ -144,6 +161,7 @@ class ControllerConfig:
     joint_damping_compensation: bool = True
     torque_limits: Optional[list[float]] = None
     anti_windup: AntiWindupConfig = field(default_factory=AntiWindupConfig)
+    external_force: ExternalForceConfig = field(default_factory=ExternalForceConfig)
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:
@@ -184,6 +202,8 @@ def check_controller_config(c: ControllerConfig, n: int,
             bad(key, f"must not be negative, got {list(arr)}")
 
     vector("impedance.stiffness", c.impedance.stiffness, m, "task axis")
+    if c.impedance.inertia is not None:
+        vector("impedance.inertia", c.impedance.inertia, m, "task axis", positive=True)
     vector("impedance.damping", c.impedance.damping, m, "task axis")
     ns = c.nullspace
     if ns is not None:

@@ -197,6 +197,14 @@ class DiscreteQFilter:
         sel = slice((r - 1) * m, r * m)
         return Ad, Bv, Bu, row[sel], (KGam / T)[sel]
 
+    def known_acceleration_matrices(self, m: int):
+        """(Bw, Dw) of a known acceleration w[k] subtracted from the residual,
+        a = (v - v_prev)/T - u_prev - w: x[k+1] += Bw w[k], d_hat[k] += Dw w[k]."""
+        r = self.order
+        KGam = np.kron(self.Gamma[:, None], np.eye(m))
+        Bw = np.vstack([-KGam, np.zeros((2 * m, m))])
+        return Bw, -KGam[(r - 1) * m:r * m]
+
 
 def _vee(S: np.ndarray) -> np.ndarray:
     """[S21 - S12, S02 - S20, S10 - S01] (twice the axial vector of S's skew part)."""

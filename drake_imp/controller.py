@@ -25,6 +25,7 @@ from .systems.impedance import ImpedanceLaw, make_impedance_gain
 from .systems.ismc import IntegralSlidingMode
 from .systems.task_space_actuator import TaskSpaceActuator
 from .systems.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
+from .systems.external_force import ExternalForceAcceleration
 from .systems.torque_limits import AppliedAcceleration, TorqueLimiter
 from .systems.tracking_error import make_tracking_error
 
@@ -90,7 +91,10 @@ class RobustImpedanceController(Diagram):
         implementation: "fast" (C++ primitives for the linear blocks) or "reference"
             (all-Python LeafSystems; the straightforward computation the fast one is pinned to).
 
-    Input ports: ``estimated_state`` (2n) [q; v]; ``reference`` (3m) [x_d; x_d'; x_d''].
+    Input ports: ``estimated_state`` (2n) [q; v]; ``reference`` (3m) [x_d; x_d'; x_d''];
+    with force awareness or a target inertia, ``external_wrench`` (m) [N, N m]: the measured
+    wrench the environment applies to the hand on the task axes (an F/T sensor's output,
+    held over the last period).
     Output ports: see OUTPUT_PORTS (``joint_torque`` first).
 
     Digital control: every block samples at ``config.period``; ``joint_torque`` is a direct
@@ -191,7 +195,8 @@ class RobustImpedanceController(Diagram):
             limited = c.torque_limits is not None
             ismc = add("ismc", IntegralSlidingMode(
                 K, B, c.ismc.d_max, c.ismc.boundary_layer, T,
-                anti_windup=c.anti_windup.ismc if limited else "none"))
+                anti_windup=c.anti_windup.ismc if limited else "none",
+                known_acceleration=c.external_force.ismc))
             b.Connect(err.GetOutputPort("error_state"), ismc.GetInputPort("error_state"))
             terms.append(ismc.GetOutputPort("u_ismc"))
         dob = None
@@ -204,9 +209,11 @@ class RobustImpedanceController(Diagram):
                     r_d=None if task.orientation is None else np.zeros(
                         len(task.orientation.task_index))).xdot
                 dob = add("dob", make_disturbance_observer(
-                    m, c.dob.time_constant, c.dob.order, T, initial_velocity=xdot0))
+                    m, c.dob.time_constant, c.dob.order, T, initial_velocity=xdot0,
+                    known_acceleration=c.external_force.dob))
             else:
-                dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T))
+                dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T,
+                                                     known_acceleration=c.external_force.dob))
             neg = add("negate_d_hat", Gain(-1.0, m))
             if fast:    # x' sliced out of task_state in C++ (one Python callback less per tick)
                 split = add("task_state_split", Demultiplexer([m, m]))
@@ -217,6 +224,23 @@ class RobustImpedanceController(Diagram):
             b.Connect(velocity, dob.GetInputPort("task_velocity"))
             b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
             terms.append(neg.get_output_port())
+        # A measured external wrench (F/T sensor): force-aware DOB / ISMC, target inertia.
+        aware = c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None
+        force = None
+        if aware:
+            force = add("external_force", ExternalForceAcceleration(
+                m, None if c.impedance.inertia is None else per_item(c.impedance.inertia, m)))
+            b.Connect(task.GetOutputPort("task_dynamics"), force.GetInputPort("task_dynamics"))
+            b.ExportInput(force.GetInputPort("external_wrench"), "external_wrench")
+            if c.impedance.inertia is not None:
+                terms.append(force.GetOutputPort("u_force"))
+            if dob is not None and c.external_force.dob:
+                b.Connect(force.GetOutputPort("lambda_inv_f"),
+                          dob.GetInputPort("known_acceleration"))
+            if ismc is not None and c.external_force.ismc:
+                b.Connect(force.GetOutputPort("target_inv_f" if c.impedance.inertia is not None
+                                              else "lambda_inv_f"),
+                          ismc.GetInputPort("known_acceleration"))
         usum = add("u_sum", Adder(len(terms), m))
         for i, port in enumerate(terms):
             b.Connect(port, usum.get_input_port(i))

@@ -32,7 +32,10 @@ from .robot import add_simulated_plant, make_model_plant
 from .scenario import Scenario, broadcast, robot_description
 from .systems.disturbance import DisturbanceSource, WrenchDisturbance, make_sine_disturbance
 from .systems.joint_friction import JointFriction
-from .systems.reference import lissajous_reference, setpoint_reference
+from .systems.reference import (MinimumJerkReference, lissajous_reference,
+                                setpoint_reference)
+from .environment import ContactMaterial, ContactSetup, StaticObject, Tool
+from .systems.ft_sensor import ForceTorqueSensor
 from .systems.task_state import ROTATION_AXES
 
 
@@ -54,6 +57,7 @@ class ClosedLoop:
     m: int = 0
     notices: List[str] = field(default_factory=list)   # what loading the robot changed
     velocity_limits: Optional[List[float]] = None      # URDF joint velocity limits [rad/s]
+    measured_wrench: bool = False                      # the wrench disturbance is measured
 
 
 #: An add-on wires extra systems into the builder: f(builder, plant, scene_graph) -> the
@@ -68,6 +72,11 @@ def make_reference(s: Scenario, m: int, fast: bool = True) -> System:
     r = s.reference
     axes = s.controller.task_axes
     linear = [a for a in axes if a not in ROTATION_AXES]
+    if r.type == "minimum_jerk":
+        if len(linear) != m:
+            raise ValueError("reference.type minimum_jerk: position axes only")
+        return MinimumJerkReference(broadcast(r.start, m), broadcast(r.goal, m), r.start_time,
+                                    r.end_time)
     if len(linear) == m:                    # position-only: as before
         if r.type == "setpoint":
             return setpoint_reference(broadcast(r.position, m), fast)
@@ -105,6 +114,21 @@ def make_controller(s: Scenario, implementation: str = "fast") -> RobustImpedanc
         implementation=implementation)
 
 
+def contact_setup(s: Scenario) -> Optional[ContactSetup]:
+    """The scenario's environment objects and tool sphere (None when it has neither)."""
+    if not s.environment and s.robot.tool is None:
+        return None
+    objects = [StaticObject(o.name, o.shape, o.size, o.radius, o.length, o.pose.position,
+                            o.pose.rpy, ContactMaterial(o.contact.stiffness,
+                                                        o.contact.dissipation,
+                                                        o.contact.friction))
+               for o in s.environment]
+    t = s.robot.tool
+    tool = None if t is None else Tool(t.frame or s.robot.end_effector_frame, t.radius,
+                                       ContactMaterial(t.stiffness, t.dissipation, t.friction))
+    return ContactSetup(objects, tool)
+
+
 def joint_disturbance(d, n: int, period: float, fast: bool = True) -> System:
     """One joint-torque disturbance term as a source system (output 0: n joint torques)."""
     if fast and d.type == "sinusoid":
@@ -130,8 +154,10 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     b = DiagramBuilder()
     c = s.controller
     T = c.period
+    contact = contact_setup(s)
     plant, scene_graph, robot_info = add_simulated_plant(b, robot_description(s.robot),
-                                                         s.plant_config)
+                                                         s.plant_config,
+                                                         before_finalize=contact)
     n = plant.num_velocities()
     m = len(c.task_axes)
     sys: Dict[str, System] = {"plant": plant}
@@ -188,6 +214,21 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         wrench = add("wrench_disturbance", WrenchDisturbance(
             plant, s.robot.end_effector_frame, w.force, w.moment, w.start, w.stop))
         b.Connect(wrench.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
+    measured = wrench is not None and wrenches[0].measured
+    # F/T sensor: contact on the tool plus a measured push, held per period.
+    sensor = None
+    if s.robot.tool is not None or measured:
+        fs = s.robot.ft_sensor
+        sensor = add("ft_sensor", ForceTorqueSensor(
+            plant, s.robot.end_effector_frame, c.task_axes, T, measured_wrench=measured,
+            noise_std=broadcast(fs.noise_std, m), seed=fs.seed, time_constant=fs.time_constant))
+        b.Connect(plant.get_contact_results_output_port(), sensor.GetInputPort("contact_results"))
+        b.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
+        if measured:
+            b.Connect(wrench.GetOutputPort("wrench"), sensor.GetInputPort("measured_wrench"))
+        if ctrl.HasInputPort("external_wrench"):
+            b.Connect(sensor.GetOutputPort("external_wrench"),
+                      ctrl.GetInputPort("external_wrench"))
 
     for add_on in add_ons:
         sys.update(add_on(b, plant, scene_graph))
@@ -211,6 +252,10 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         log(friction.get_output_port(), {"tau_friction": (0, n)}, "tau_friction")
     if wrench is not None:
         log(wrench.GetOutputPort("wrench"), {"wrench": (0, 6)}, "wrench")
+    if sensor is not None:
+        log(sensor.GetOutputPort("external_wrench"), {"f_ext": (0, m)}, "f_ext")
+        log(sensor.GetOutputPort("wrench"), {"ft_wrench": (0, 6)}, "ft_wrench")
+        log(sensor.GetOutputPort("penetration"), {"penetration": (0, 1)}, "penetration")
     if ctrl.has["torque_limits"] or s.robot.effort_limits == "urdf":
         log(ctrl.GetOutputPort("joint_torque_raw"), {"tau_raw": (0, n)}, "tau_raw")
         log(ctrl.GetOutputPort("saturation"), {"saturated": (0, n)}, "saturation")
@@ -233,4 +278,5 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
                            f"{j} ({r:.2g})" for j, r in ctrl.uncompensated_damping.items()))
     return ClosedLoop(diagram=diagram, plant=plant, systems=sys, controller=ctrl, signals=signals,
                       n=n, m=m, notices=notices,
-                      velocity_limits=[float(v) for v in robot_info.velocity_limits])
+                      velocity_limits=[float(v) for v in robot_info.velocity_limits],
+                      measured_wrench=measured)

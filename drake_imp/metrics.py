@@ -30,6 +30,30 @@ def recovery_time(r: Result, baseline: Result, clipped: np.ndarray,
     return float(r.t[settle] - r.t[last])
 
 
+def force_metrics(r: Result, baseline: Optional[Result] = None,
+                  impact_window_s: float = 0.1) -> Dict[str, float]:
+    """Contact metrics from the F/T sensor's raw wrench (force rows, world axes):
+    force_mean_N / force_max_N of |F| over the samples in contact (penetration > 0),
+    impact_peak_N (max |F| in the first ``impact_window_s`` of contact), max_penetration_m,
+    and max_force_dev_N / rms_force_dev_N = |F - F_baseline| per sample."""
+    F = r["ft_wrench"][:, 3:]
+    mag = np.linalg.norm(F, axis=1)
+    depth = r["penetration"][:, 0] if "penetration" in r else np.zeros(len(mag))
+    touching = depth > 0
+    out: Dict[str, float] = {"max_penetration_m": float(depth.max())}
+    if touching.any():
+        first = r.t[np.flatnonzero(touching)[0]]
+        out["force_mean_N"] = float(mag[touching].mean())
+        out["force_max_N"] = float(mag[touching].max())
+        out["impact_peak_N"] = float(mag[(r.t >= first) & (r.t < first + impact_window_s)].max())
+    if baseline is not None and "ft_wrench" in baseline:
+        k = min(len(r.t), len(baseline.t))
+        dev = np.linalg.norm(F[:k] - baseline["ft_wrench"][:k, 3:], axis=1)
+        out["max_force_dev_N"] = float(dev.max())
+        out["rms_force_dev_N"] = _rms(dev)
+    return out
+
+
 def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Optional[float]]:
     """Tracking, deviation-from-baseline, torque and DOB metrics of one case.
 
@@ -106,6 +130,8 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
         if baseline is not None and clipped.any():
             rec = recovery_time(r, baseline, clipped)
             out["recovery_s"] = rec if np.isfinite(rec) else None     # null: never recovered
+    if "ft_wrench" in r:
+        out.update(force_metrics(r, baseline))
     for key, value in out.items():
         if value is not None and not np.isfinite(value):
             raise ValueError(f"metric {key} of case {r.case!r} is not finite")

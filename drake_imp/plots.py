@@ -24,6 +24,11 @@ CASE_STYLE = {
     "proposed_no_aw": dict(color="tab:red", lw=1.0, ls="--"),
     "dob_no_aw": dict(color="tab:pink", lw=1.0, ls="--"),
     "proposed_freeze": dict(color="tab:olive", lw=1.0, ls="-."),
+    "impedance_dist": dict(color="tab:orange", lw=1.0, ls="--"),
+    "dob_naive": dict(color="tab:pink", lw=1.0, ls="-."),
+    "dob_aware_dist": dict(color="tab:purple", lw=1.2),
+    "proposed_naive_dist": dict(color="tab:brown", lw=1.0, ls="--"),
+    "proposed_aware_dist": dict(color="tab:blue", lw=1.2),
 }
 
 #: The cases the paper's Figs. 2-3 overlay (when present).
@@ -260,6 +265,28 @@ def plot_windup(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
     return _save(fig, out_dir / "windup.png")
 
 
+def plot_force(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """|F| of the F/T sensor (contact + measured pushes) and the penetration against time."""
+    cases = {c: r for c, r in results.items() if "ft_wrench" in r}
+    if not cases:
+        return None
+    fig, axs = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for i, (case, r) in enumerate(cases.items()):
+        mag = np.linalg.norm(r["ft_wrench"][:, 3:], axis=1)
+        axs[0].semilogy(r.t, np.maximum(mag, 1e-3), label=case, **_style(case, i))
+        if "penetration" in r:
+            axs[1].plot(r.t, 1e3 * r["penetration"][:, 0], label=case, **_style(case, i))
+    axs[0].set_ylabel("|F_ext| [N]")
+    axs[0].set_title("Force on the hand (F/T sensor)")
+    axs[1].set_ylabel("penetration [mm]")
+    axs[1].set_xlabel("time [s]")
+    for ax in axs:
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out_dir / "force.png")
+
+
 def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline: str,
                  out_dir: Path) -> List[Path]:
     """Every figure that applies to these results."""
@@ -270,7 +297,8 @@ def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline
               plot_torques(results, [c for c in ("impedance", "proposed", "proposed_bl")
                                      if c in results] or list(results)[:2], out_dir),
               plot_dob(results, out_dir, axes_names), plot_orientation_error(results, out_dir),
-              plot_saturation(results, out_dir), plot_windup(results, out_dir)):
+              plot_saturation(results, out_dir), plot_windup(results, out_dir),
+              plot_force(results, out_dir)):
         if p is not None:
             paths.append(p)
     return paths

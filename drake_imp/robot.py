@@ -20,7 +20,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
@@ -65,6 +65,7 @@ class RobotInfo:
     damping: np.ndarray             # (n,) URDF <dynamics damping> [N m s/rad], Drake simulates it
     notices: List[str] = field(default_factory=list)
     welded_root: Optional[str] = None
+    model_instance: object = None
 
 
 @contextmanager
@@ -180,7 +181,8 @@ def _lock_transform(joint, position: float) -> RigidTransform:
 
 
 def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
-                scene_graph=None, simulated: bool = False) -> RobotInfo:
+                scene_graph=None, simulated: bool = False,
+                before_finalize: Optional[Callable] = None) -> RobotInfo:
     """Add the robot to an unfinalized ``plant`` as published (see the module docstring) and
     finalize it. ``simulated``: this is the simulated robot, so the plant-only parts apply
     (payload, URDF effort limits). With ``scene_graph`` (the plant registered as its geometry
@@ -283,6 +285,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
             mass, np.zeros(3), RotationalInertia(0.0, 0.0, 0.0)))
         plant.WeldFrames(body.body_frame(), payload.body_frame(),
                          RigidTransform(np.asarray(com, dtype=float)))
+    after_finalize = before_finalize(plant, instance) if before_finalize else None
     plant.Finalize()
     moving = sorted((j for j in (plant.get_joint(i) for i in plant.GetJointIndices(instance))
                      if j.num_velocities() == 1), key=lambda j: j.velocity_start())
@@ -295,13 +298,15 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
         robot_geometry = plant.CollectRegisteredGeometries(bodies)
         scene_graph.collision_filter_manager().Apply(
             CollisionFilterDeclaration().ExcludeWithin(robot_geometry))
+    if after_finalize is not None:
+        after_finalize(plant, scene_graph, instance)
     return RobotInfo(
         joint_names=[j.name() for j in moving],
         effort_limits=np.array([limits.get(j.name(), (math.inf, math.inf))[0] for j in moving]),
         velocity_limits=np.array([limits.get(j.name(), (math.inf, math.inf))[1]
                                   for j in moving]),
         damping=np.array([float(j.default_damping_vector()[0]) for j in moving]),
-        notices=notices, welded_root=welded)
+        notices=notices, welded_root=welded, model_instance=instance)
 
 
 @dataclass(frozen=True)
@@ -342,14 +347,18 @@ def load_model_info(robot: "RobotDescription | str | Path") -> ModelInfo:
 
 
 def add_simulated_plant(builder: DiagramBuilder, robot: "RobotDescription | str | Path",
-                        plant_config: MultibodyPlantConfig, gravity=None):
+                        plant_config: MultibodyPlantConfig, gravity=None,
+                        before_finalize: Optional[Callable] = None):
     """The simulated robot: parse_robot into a MultibodyPlant (with SceneGraph) built from
     Drake's ``MultibodyPlantConfig``. Joint effort limits are removed so that a discrete plant
-    never clips the actuation silently (ideal actuators, as in the paper). Returns (plant,
-    scene_graph, RobotInfo)."""
+    never clips the actuation silently (ideal actuators, as in the paper). ``before_finalize``:
+    f(plant, model_instance) adding geometry (environment, tool) before Finalize; it may return
+    g(plant, scene_graph, model_instance), called after Finalize (collision filters). Returns
+    (plant, scene_graph, RobotInfo)."""
     robot = _as_description(robot, gravity)
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
-    info = parse_robot(plant, robot, scene_graph, simulated=True)
+    info = parse_robot(plant, robot, scene_graph, simulated=True,
+                       before_finalize=before_finalize)
     plant.set_name("plant")
     return plant, scene_graph, info
 

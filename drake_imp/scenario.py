@@ -55,6 +55,33 @@ class FrictionConfig:
 
 
 @dataclass
+class ContactConfig:
+    """Drake point-contact material: stiffness [N/m], Hunt-Crossley dissipation [s/m], Coulomb
+    friction coefficient (static = dynamic). Two geometries' stiffnesses combine in series."""
+    stiffness: float = 1.0e5
+    dissipation: float = 2.0
+    friction: float = 0.0
+
+
+@dataclass
+class ForceSensorConfig:
+    """The F/T sensor at the tool: held over each period; optional noise and low-pass."""
+    noise_std: List[float] = field(default_factory=lambda: [0.0])   # N (N m), per task axis
+    seed: int = 0
+    time_constant: float = 0.0       # s; first-order low-pass, 0 = none
+
+
+@dataclass
+class ToolConfig:
+    """A collision sphere at the end-effector point: the robot's only contact geometry."""
+    frame: Optional[str] = None      # default: the end-effector frame
+    radius: float = 0.05             # m
+    stiffness: float = 1.0e9         # N/m (much stiffer than the environment: series springs)
+    dissipation: float = 2.0         # s/m
+    friction: float = 0.0
+
+
+@dataclass
 class RobotConfig:
     urdf: str = "models/planar_8link.urdf"   # path (relative to the scenario file, or the
     #                                          repo) or package:// URI
@@ -68,6 +95,20 @@ class RobotConfig:
     effort_limits: Optional[str] = None    # "urdf": the plant clamps at the URDF limits too
     payload: Optional[PayloadConfig] = None        # plant only: unknown to the controller
     joint_friction: Optional[FrictionConfig] = None    # plant only
+    tool: Optional[ToolConfig] = None
+    ft_sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
+
+
+@dataclass
+class EnvironmentObject:
+    """A static object welded to the world (visual + contact geometry)."""
+    name: str = "object"
+    shape: str = "box"               # box | sphere | cylinder | halfspace
+    size: List[float] = field(default_factory=lambda: [0.1, 0.1, 0.1])   # m (box)
+    radius: float = 0.1              # m (sphere, cylinder)
+    length: float = 0.1              # m (cylinder)
+    pose: PoseConfig = field(default_factory=PoseConfig)   # halfspace: its +z is the normal
+    contact: ContactConfig = field(default_factory=ContactConfig)
 
 
 @dataclass
@@ -83,12 +124,16 @@ class OrientationReferenceConfig:
 class ReferenceConfig:
     """Position reference (lists: one value per *linear* task axis, or one for all) and,
     for rotation task axes, ``orientation``."""
-    type: str = "lissajous"         # lissajous | setpoint
+    type: str = "lissajous"         # lissajous | setpoint | minimum_jerk
     amplitude: List[float] = field(default_factory=lambda: [2.5, 2.5])         # m
     angular_frequency: List[float] = field(default_factory=lambda: [0.2, 0.37])  # rad/s
     phase: List[float] = field(default_factory=lambda: [0.0])                  # rad
     center: List[float] = field(default_factory=lambda: [0.0])                 # m
     position: List[float] = field(default_factory=lambda: [0.0])               # m (setpoint)
+    start: List[float] = field(default_factory=lambda: [0.0])                  # m (min. jerk)
+    goal: List[float] = field(default_factory=lambda: [0.0])                   # m
+    start_time: float = 0.0                                                    # s
+    end_time: float = 1.0                                                      # s
     orientation: OrientationReferenceConfig = field(default_factory=OrientationReferenceConfig)
 
 
@@ -107,6 +152,7 @@ class DisturbanceConfig:
     seed: int = 0                   # noise: held over each controller period, reproducible
     force: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])    # N, world (wrench)
     moment: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])   # N m, world
+    measured: bool = False          # wrench: behind the F/T sensor (a push on the handle)
 
 
 def _default_plant_config() -> MultibodyPlantConfig:
@@ -126,6 +172,7 @@ class Scenario:
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    environment: list[EnvironmentObject] = field(default_factory=list)
     disturbance: Optional[list[DisturbanceConfig]] = None   # terms that add up (a mapping in
     #                                                         YAML is one term)
 
@@ -505,8 +552,14 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
             per_linear_axis(f"reference.{k}", getattr(r, k))
     elif r.type == "setpoint":
         per_linear_axis("reference.position", r.position)
+    elif r.type == "minimum_jerk":
+        per_linear_axis("reference.start", r.start)
+        per_linear_axis("reference.goal", r.goal)
+        if not (finite(r.start_time) and finite(r.end_time) and r.end_time > r.start_time):
+            bad("reference.end_time", f"must be after start_time ({r.start_time}), got "
+                f"{r.end_time}")
     else:
-        bad("reference.type", f"unknown {r.type!r} (known: lissajous, setpoint)")
+        bad("reference.type", f"unknown {r.type!r} (known: lissajous, setpoint, minimum_jerk)")
     o = r.orientation
     if o.rpy is not None and (len(o.rpy) != 3 or not finite(o.rpy)):
         bad("reference.orientation.rpy", f"needs 3 finite values, got {o.rpy}")
@@ -515,6 +568,45 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
     if not (finite(o.amplitude) and finite(o.angular_frequency)):
         bad("reference.orientation", "amplitude and angular_frequency must be finite")
 
+    names = set()
+    for i, obj in enumerate(s.environment):
+        key = f"environment[{i}]"
+        if obj.name in names:
+            bad(f"{key}.name", f"duplicate object name {obj.name!r}")
+        names.add(obj.name)
+        if obj.shape not in ("box", "sphere", "cylinder", "halfspace"):
+            bad(f"{key}.shape", f"unknown {obj.shape!r} (known: box, sphere, cylinder, "
+                f"halfspace)")
+        if obj.shape == "box" and (len(obj.size) != 3 or min(obj.size) <= 0):
+            bad(f"{key}.size", f"needs 3 positive values [m], got {obj.size}")
+        if obj.shape in ("sphere", "cylinder") and not obj.radius > 0:
+            bad(f"{key}.radius", "must be positive")
+        if obj.shape == "cylinder" and not obj.length > 0:
+            bad(f"{key}.length", "must be positive")
+        for k in ("position", "rpy"):
+            vec = getattr(obj.pose, k)
+            if len(vec) != 3 or not finite(vec):
+                bad(f"{key}.pose.{k}", f"needs 3 finite values, got {vec}")
+        ct = obj.contact
+        if not (ct.stiffness > 0 and ct.dissipation >= 0 and ct.friction >= 0):
+            bad(f"{key}.contact", "needs stiffness > 0, dissipation >= 0, friction >= 0")
+    tool = s.robot.tool
+    if tool is not None:
+        if tool.frame is not None and tool.frame not in info.frames:
+            bad("robot.tool.frame", f"no frame {tool.frame!r}")
+        if not (tool.radius > 0 and tool.stiffness > 0 and tool.dissipation >= 0
+                and tool.friction >= 0):
+            bad("robot.tool", "needs radius > 0, stiffness > 0, dissipation >= 0, friction >= 0")
+    fs = s.robot.ft_sensor
+    if len(fs.noise_std) not in (1, len(c.task_axes)) or min(fs.noise_std) < 0 \
+            or not fs.time_constant >= 0:
+        bad("robot.ft_sensor", "noise_std needs 1 value or one per task axis (>= 0), "
+            "time_constant >= 0")
+    if (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None) \
+            and tool is None and not any(d.type == "wrench" and d.measured
+                                         for d in (s.disturbance or [])):
+        bad("controller.external_force", "needs a force sensor: give robot.tool (contact) or "
+            "a measured wrench disturbance")
     for i, d in enumerate(s.disturbance or []):
         key = "disturbance" if len(s.disturbance) == 1 else f"disturbance[{i}]"
 

@@ -114,7 +114,7 @@ def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> n
     q, tau_d = signals["q"], signals["tau_dist"]
     if "tau_friction" in signals:
         tau_d = tau_d + signals["tau_friction"]
-    wrench = signals.get("wrench")
+    wrench = None if loop.measured_wrench else signals.get("wrench")   # measured: known
     out = np.zeros((len(q), loop.m))
     if not np.any(tau_d) and (wrench is None or not np.any(wrench)):
         return out

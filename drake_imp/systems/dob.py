@@ -25,6 +25,12 @@ class DisturbanceObserver(LeafSystem):
     -d_hat included]; output ``disturbance_estimate`` (m) [m/s^2]. With ``ports=JOINT_PORTS``
     the same observer on the joint double integrators q'' = q''_cmd + d (rad, rad/s^2).
 
+    ``known_acceleration``: an extra input w (m) of acceleration that is known to act over the
+    last period (force awareness: w = Lambda^-1 F_ext, the measured force held by the F/T
+    sensor over [t_(k-1), t_k]); the observed residual becomes a[k] - w[k], so d_hat excludes
+    it. It enters the output directly (no delay), which is loop-free because the sensor's
+    output comes from its state.
+
     Discrete state [xi (r m), v_prev (m), u_prev (m)], updated every ``period`` by the linear
     map of DiscreteQFilter.observer_matrices. The output is computed from that state and the
     *current* task velocity, so it uses the acceleration up to the present tick; it does not
@@ -32,7 +38,7 @@ class DisturbanceObserver(LeafSystem):
     """
 
     def __init__(self, m: int, time_constant: float, order: int = 2, period: float = 0.001,
-                 ports: "tuple[str, str, str]" = PORTS):
+                 ports: "tuple[str, str, str]" = PORTS, known_acceleration: bool = False):
         super().__init__()
         if order < 2:
             raise ValueError("the DOB needs a Q filter of relative degree >= 2")
@@ -43,15 +49,23 @@ class DisturbanceObserver(LeafSystem):
         velocity, command, estimate = ports
         self._v = self.DeclareVectorInputPort(velocity, m)
         self._u = self.DeclareVectorInputPort(command, m)
+        deps = {self._v.ticket(), self.xd_ticket()}
+        self._w = None
+        if known_acceleration:
+            self._Bw, self._Dw = self.q_filter.known_acceleration_matrices(m)
+            self._w = self.DeclareVectorInputPort("known_acceleration", m)
+            deps.add(self._w.ticket())
         self.DeclareDiscreteState(self._nx + 2 * m)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort(estimate, m, self._calc,
-                                     prerequisites_of_calc={self._v.ticket(), self.xd_ticket()})
+        self.DeclareVectorOutputPort(estimate, m, self._calc, prerequisites_of_calc=deps)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         x = context.get_discrete_state(0).get_value()
-        output.SetFromVector(self._Cd @ x + self._Dd @ self._v.Eval(context))
+        d = self._Cd @ x + self._Dd @ self._v.Eval(context)
+        if self._w is not None:
+            d = d + self._Dw @ self._w.Eval(context)
+        output.SetFromVector(d)
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = np.zeros(self._nx + 2 * self.m)
@@ -60,13 +74,16 @@ class DisturbanceObserver(LeafSystem):
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = context.get_discrete_state(0).get_value()
-        discrete_state.set_value(0, self._Ad @ x + self._Bv @ self._v.Eval(context)
-                                 + self._Bu @ self._u.Eval(context))
+        x_new = self._Ad @ x + self._Bv @ self._v.Eval(context) + self._Bu @ self._u.Eval(context)
+        if self._w is not None:
+            x_new = x_new + self._Bw @ self._w.Eval(context)
+        discrete_state.set_value(0, x_new)
 
 
 def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
                               period: float = 0.001, initial_velocity=None,
-                              name: str = "dob", ports: "tuple[str, str, str]" = PORTS):
+                              name: str = "dob", ports: "tuple[str, str, str]" = PORTS,
+                              known_acceleration: bool = False):
     """The same observer as DisturbanceObserver from Drake's C++ primitives (no Python per
     tick): a discrete LinearSystem holds [xi; v_prev; u_prev] and steps it with Ad, [Bv Bu];
     a MatrixGain on [state; x'] gives d_hat = Cd x + Dd x'. Same ports: inputs
@@ -80,15 +97,21 @@ def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
     Ad, Bv, Bu, Cd, Dd = q.observer_matrices(m)
     nx = Ad.shape[0]
     b = DiagramBuilder()
-    inputs = b.AddSystem(Multiplexer([m, m]))
-    state = b.AddSystem(LinearSystem(Ad, np.hstack([Bv, Bu]), np.eye(nx), np.zeros((nx, 2 * m)),
-                                     period))
+    if known_acceleration:
+        Bw, Dw = q.known_acceleration_matrices(m)
+        inputs = b.AddSystem(Multiplexer([m, m, m]))
+        state = b.AddSystem(LinearSystem(Ad, np.hstack([Bv, Bu, Bw]), np.eye(nx),
+                                         np.zeros((nx, 3 * m)), period))
+    else:
+        inputs = b.AddSystem(Multiplexer([m, m]))
+        state = b.AddSystem(LinearSystem(Ad, np.hstack([Bv, Bu]), np.eye(nx),
+                                         np.zeros((nx, 2 * m)), period))
     x0 = np.zeros(nx)
     if initial_velocity is not None:
         x0[order * m:order * m + m] = initial_velocity
     state.configure_default_state(x0)
-    stack = b.AddSystem(Multiplexer([nx, m]))
-    out = b.AddSystem(MatrixGain(np.hstack([Cd, Dd])))
+    stack = b.AddSystem(Multiplexer([nx, m, m] if known_acceleration else [nx, m]))
+    out = b.AddSystem(MatrixGain(np.hstack([Cd, Dd, Dw] if known_acceleration else [Cd, Dd])))
     b.Connect(inputs.get_output_port(), state.get_input_port())
     b.Connect(state.get_output_port(), stack.get_input_port(0))
     b.Connect(stack.get_output_port(), out.get_input_port())
@@ -96,6 +119,9 @@ def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
     b.ExportInput(inputs.get_input_port(0), velocity)
     b.ConnectInput(velocity, stack.get_input_port(1))
     b.ExportInput(inputs.get_input_port(1), command)
+    if known_acceleration:
+        b.ExportInput(inputs.get_input_port(2), "known_acceleration")
+        b.ConnectInput("known_acceleration", stack.get_input_port(2))
     b.ExportOutput(out.get_output_port(), estimate)
     diagram = b.Build()
     diagram.set_name(name)

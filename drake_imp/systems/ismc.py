@@ -29,7 +29,8 @@ class IntegralSlidingMode(LeafSystem):
     ANTI_WINDUP = ("none", "freeze", "reset")
 
     def __init__(self, stiffness, damping, d_max: float, boundary_layer: float = 0.0,
-                 period: float = 0.001, anti_windup: str = "none"):
+                 period: float = 0.001, anti_windup: str = "none",
+                 known_acceleration: bool = False):
         super().__init__()
         K = np.asarray(stiffness, dtype=float)
         B = np.asarray(damping, dtype=float)
@@ -38,6 +39,11 @@ class IntegralSlidingMode(LeafSystem):
         self.A = error_state_matrix(K, B)
         self._TA = self.T * self.A
         self._e = self.DeclareVectorInputPort("error_state", 2 * m)
+        # Force awareness: a known acceleration w (m; Lambda^-1 F_ext, or M_d^-1 F_ext with a
+        # target inertia, over the last period) is part of the desired error dynamics
+        # e'' + B e' + K e = w, so s2 = e' + z2 - W with W = T sum w (second state group).
+        self._w = (self.DeclareVectorInputPort("known_acceleration", m) if known_acceleration
+                   else None)
         if anti_windup not in self.ANTI_WINDUP:
             raise ValueError(f"anti_windup must be one of {self.ANTI_WINDUP}")
         self.anti_windup = anti_windup
@@ -47,17 +53,28 @@ class IntegralSlidingMode(LeafSystem):
         self._sat = (self.DeclareVectorInputPort("saturated", 1) if anti_windup != "none"
                      else None)
         self.DeclareDiscreteState(2 * m)
+        if self._w is not None:
+            self.DeclareDiscreteState(m)      # W_prev = T sum_{j<k} w[j]
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         # The outputs depend on e_z and z only (not on ``saturated``, which acts on the update).
         deps = {self._e.ticket(), self.xd_ticket()}
+        if self._w is not None:
+            deps.add(self._w.ticket())
         self._s = self.DeclareVectorOutputPort("sliding_variable", m, self._calc_s,
                                                prerequisites_of_calc=deps)
         self.DeclareVectorOutputPort("u_ismc", m, self._calc_u, prerequisites_of_calc=deps)
 
+    def _force_integral(self, context: Context) -> np.ndarray:
+        """W[k] = W_prev + T w[k] (m), the integral of the known acceleration up to now."""
+        return context.get_discrete_state(1).get_value() + self.T * self._w.Eval(context)
+
     def full_sliding_variable(self, context: Context) -> np.ndarray:
-        """s = e_z + z (2m)."""
-        return self._e.Eval(context) + context.get_discrete_state(0).get_value()
+        """s = e_z + z (2m), minus [0; W] with a known acceleration."""
+        s = self._e.Eval(context) + context.get_discrete_state(0).get_value()
+        if self._w is not None:
+            s[self.m:] -= self._force_integral(context)
+        return s
 
     def _calc_s(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.full_sliding_variable(context)[self.m:])
@@ -67,13 +84,22 @@ class IntegralSlidingMode(LeafSystem):
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
         discrete_state.set_value(0, -self._e.Eval(context))
+        if self._w is not None:          # W(0) = 0: the initial tick's w is not integrated
+            discrete_state.set_value(1, -self.T * self._w.Eval(context))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         z = context.get_discrete_state(0).get_value()
         e = self._e.Eval(context)
+        W = None
+        if self._w is not None:
+            W = self._force_integral(context)
+            discrete_state.set_value(1, W)
         if self._sat is not None and self._sat.Eval(context)[0] > 0.5:
             if self.anti_windup == "freeze":
                 discrete_state.set_value(0, z)             # z[k+1] = z[k]
                 return
             z = -e                                         # re-seat: s = 0 at this tick
+            if W is not None:
+                z = z.copy()
+                z[self.m:] += W
         discrete_state.set_value(0, z - self._TA @ e)

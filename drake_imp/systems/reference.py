@@ -95,3 +95,37 @@ def trajectory_reference(trajectory) -> System:
     trajectory's time span (the value holds at its end)."""
     from pydrake.systems.primitives import TrajectorySource
     return TrajectorySource(trajectory, output_derivative_order=2)
+
+
+def minimum_jerk(t: float, start: np.ndarray, goal: np.ndarray, t0: float, t1: float
+                 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x_d = start + (goal - start)(10 s^3 - 15 s^4 + 6 s^5), s = (t - t0)/(t1 - t0) clipped to
+    [0, 1], and its derivatives [m, m/s, m/s^2]: rest at start before t0, at goal after t1."""
+    D = t1 - t0
+    s = min(1.0, max(0.0, (t - t0) / D))
+    if s <= 0.0 or s >= 1.0:
+        z = np.zeros_like(start)
+        return (start if s <= 0.0 else goal).copy(), z, z.copy()
+    d = goal - start
+    p = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+    dp = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / D
+    ddp = (60 * s - 180 * s ** 2 + 120 * s ** 3) / D ** 2
+    return start + d * p, d * dp, d * ddp
+
+
+class MinimumJerkReference(LeafSystem):
+    """Output ``reference`` (3m) = [x_d; x_d'; x_d''] of minimum_jerk (one value per axis;
+    axes that do not move are held at their start)."""
+
+    def __init__(self, start, goal, start_time: float, end_time: float):
+        super().__init__()
+        self._x0 = np.asarray(start, dtype=float)
+        self._x1 = np.asarray(goal, dtype=float)
+        self._t0, self._t1 = float(start_time), float(end_time)
+        self.m = len(self._x0)
+        self.DeclareVectorOutputPort("reference", 3 * self.m, self._calc,
+                                     prerequisites_of_calc={self.time_ticket()})
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        xd, vd, ad = minimum_jerk(context.get_time(), self._x0, self._x1, self._t0, self._t1)
+        output.SetFromVector(np.concatenate([xd, vd, ad]))
