@@ -4,7 +4,8 @@
                                            [--panda | --no-panda]
 
 In one process: for each arm (the paper's 8-link arm, generated planar arms of 4, 16 and 32
-links, and the Panda with its 6-D task of scenarios/panda_circle.yaml), time (a) the proposed controller (DOB + ISMC + null-space DOB, 500 sin t at every joint,
+links, the Panda with its 6-D task of scenarios/panda_circle.yaml, and the paper's arm in
+contact with the wall of scenarios/contact_wall.yaml), time (a) the proposed controller (DOB + ISMC + null-space DOB, 500 sin t at every joint,
 1 ms discrete plant, 1 kHz control, loggers as in a normal run) and (b) the same plant stepped
 alone with zero torque, for the same simulated duration; repeat and quote medians. Writes
 benchmarks/results.json (not committed).
@@ -28,7 +29,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from drake_imp.diagram import build_diagram  # noqa: E402
+from drake_imp.diagram import build_diagram, contact_setup  # noqa: E402
 from drake_imp.models import octagon_configuration, planar_arm_urdf  # noqa: E402
 from drake_imp.robot import add_simulated_plant  # noqa: E402
 from drake_imp.robot import example_robot_data_root  # noqa: E402
@@ -37,6 +38,11 @@ from drake_imp.scenario import load_experiment, robot_description  # noqa: E402
 
 def panda_scenario():
     return load_experiment(REPO / "scenarios/panda_circle.yaml").cases["proposed"]
+
+
+def contact_scenario():
+    """The force-aware proposed case on the wall (tool in contact from ~1 s on)."""
+    return load_experiment(REPO / "scenarios/contact_wall.yaml").cases["proposed_aware_dist"]
 
 
 def scenario_for(links: int, tmp: Path):
@@ -73,7 +79,8 @@ def time_closed_loop(s, duration: float) -> float:
 
 def time_plant_alone(s, duration: float) -> float:
     b = DiagramBuilder()
-    plant, _, _ = add_simulated_plant(b, robot_description(s.robot), s.plant_config)
+    plant, _, _ = add_simulated_plant(b, robot_description(s.robot), s.plant_config,
+                                      before_finalize=contact_setup(s))   # same contact
     zero = b.AddSystem(ConstantVectorSource(np.zeros(plant.num_actuators())))
     b.Connect(zero.get_output_port(), plant.get_actuation_input_port())
     sim = Simulator(b.Build())
@@ -93,6 +100,9 @@ def main(argv=None) -> int:
     p.add_argument("--links", type=int, nargs="+", default=[8, 4, 16, 32])
     p.add_argument("--panda", action=argparse.BooleanOptionalAction, default=True,
                    help="add the Panda 6-D row (needs example-robot-data)")
+    p.add_argument("--contact", action=argparse.BooleanOptionalAction, default=True,
+                   help="add the contact row (paper arm pushing on the wall of "
+                        "scenarios/contact_wall.yaml; plant alone with the same contact)")
     p.add_argument("--json", default=str(REPO / "benchmarks" / "results.json"))
     a = p.parse_args(argv)
     rows = []
@@ -104,8 +114,11 @@ def main(argv=None) -> int:
         arms = [(f"{k} links", k) for k in a.links]
         if a.panda and example_robot_data_root() is not None:
             arms.append(("panda 6-D", "panda"))
+        if a.contact:
+            arms.append(("8 contact", "contact"))
         for label, links in arms:
-            s = panda_scenario() if links == "panda" else scenario_for(links, Path(tmp))
+            s = {"panda": panda_scenario, "contact": contact_scenario}.get(
+                links, lambda: scenario_for(links, Path(tmp)))()
             ticks = a.duration / s.controller.period
             time_closed_loop(s, 0.05)                    # warm up (imports, first calls)
             plant, closed = [], []

@@ -132,3 +132,23 @@ def test_measured_push_compliance():
     # A naive DOB rejects the push instead.
     naive = runs["dob_naive"]
     assert np.linalg.norm(naive["x"][-1] - naive["xd"][-1]) < 0.1 * np.linalg.norm(expected)
+
+
+@pytest.mark.slow
+def test_panda_table_force_aware_keeps_the_impedance_force_with_friction():
+    from drake_imp.robot import example_robot_data_root
+    if example_robot_data_root() is None:
+        pytest.skip("example-robot-data is not installed")
+    exp = load_experiment(REPO / "scenarios/panda_table.yaml", duration=3.0)
+    runs = {c: run_case(exp.cases[c], c) for c in
+            ("impedance", "proposed_naive_dist", "proposed_aware_dist")}
+    imp, aware, naive = (runs[c] for c in ("impedance", "proposed_aware_dist",
+                                           "proposed_naive_dist"))
+    pressing = imp.t >= 1.0
+    f_imp = np.linalg.norm(imp["ft_wrench"][pressing, 3:], axis=1)
+    assert f_imp.min() > 5.0                                     # in contact, ~16 N
+    tangential = np.abs(imp["ft_wrench"][pressing, 3]).max()
+    assert tangential > 1.0                                      # friction while sliding
+    assert np.abs(aware["ft_wrench"][:, 3:] - imp["ft_wrench"][:, 3:]).max() <= 1.0   # 0.84 N
+    assert np.linalg.norm(aware["x"][:, :3] - imp["x"][:, :3], axis=1).max() <= 5e-4
+    assert np.linalg.norm(naive["ft_wrench"][pressing, 3:], axis=1).mean() >= 10 * f_imp.mean()
