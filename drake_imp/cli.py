@@ -114,6 +114,29 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
 
 
 # --------------------------------------------------------------------------- commands
+def _run_cases_parallel(exp: Experiment, cases: List[str], args, finished, failed) -> None:
+    """The cases of one experiment as tasks on a Dask LocalCluster of ``args.jobs`` workers."""
+    from .engine import DaskEngine
+    from .sweep import case_text, run_case_task
+
+    base_dir = str(Path(args.scenario).resolve().parent)
+    with DaskEngine(args.jobs) as engine:
+        if not args.quiet:
+            print(f"engine: {engine.description}", file=sys.stderr)
+        futures = [engine.submit(run_case_task, case_text(exp, c, args.duration), base_dir, c,
+                                 key=f"run-{c}") for c in cases]
+        by_key = {f"run-{c}": c for c in cases}
+        for f in engine.as_completed(futures):
+            case = by_key[f.key]
+            status, value = f.result()
+            if status == "ok":
+                finished(case, value)
+                if not args.quiet:
+                    print(f"  {case}: done", file=sys.stderr)
+            else:
+                failed(case, value)
+
+
 def cmd_run(args) -> int:
     from .metrics import case_metrics
     from .plots import make_figures
@@ -140,30 +163,49 @@ def cmd_run(args) -> int:
         from .viz import make_meshcat, visualizer_add_on
         meshcat = make_meshcat()        # one local server for the run, cleared per case
         add_ons.append(visualizer_add_on(meshcat))
-    for case in cases:
-        s = exp.cases[case]
-        progress = Progress(case, quiet=args.quiet)
-        if meshcat is not None:
-            meshcat.Delete()
-            meshcat.DeleteAddedControls()
-        try:
-            r = run_case(s, case, progress=progress, add_ons=add_ons)
-        except SimulationDiverged as e:
-            # Keep going with the other cases; this one gets no numbers, only the reason.
-            diverged[case] = str(e)
-            print(f"drake-imp: warning: {e}", file=sys.stderr)
-            (out / f"{case}.npz").unlink(missing_ok=True)
-            continue
+    marker = out / "INCOMPLETE"
+    marker.write_text("this run has not finished (interrupted or still running)\n")
+
+    def finished(case: str, r) -> None:
         if not args.quiet and not results and not diverged:
             for notice in r.meta.get("notices", []):
                 print(f"note: {notice}", file=sys.stderr)
         save_npz(out / f"{case}.npz", r)
         if meshcat is not None:
             from .viz import save_replay
-            save_replay(meshcat, r, out / f"{case}.html", s.controller.task_axes)
+            save_replay(meshcat, r, out / f"{case}.html", exp.cases[case].controller.task_axes)
         results[case] = r
+
+    def failed(case: str, why: str) -> None:
+        # Keep going with the other cases; this one gets no numbers, only the reason.
+        diverged[case] = why
+        print(f"drake-imp: warning: {why}", file=sys.stderr)
+        (out / f"{case}.npz").unlink(missing_ok=True)
+
+    try:
+        if args.jobs > 1 and meshcat is None:
+            _run_cases_parallel(exp, cases, args, finished, failed)
+        else:
+            for case in cases:
+                if meshcat is not None:
+                    meshcat.Delete()
+                    meshcat.DeleteAddedControls()
+                try:
+                    r = run_case(exp.cases[case], case, progress=Progress(case, args.quiet),
+                                 add_ons=add_ons)
+                except SimulationDiverged as e:
+                    failed(case, str(e))
+                    continue
+                finished(case, r)
+    except KeyboardInterrupt:
+        for tmp in out.glob(".*.tmp*"):
+            tmp.unlink(missing_ok=True)
+        marker.write_text("interrupted: this folder is incomplete (no metrics.json). Finished "
+                          f"cases: {', '.join(results) or 'none'}. Run the command again.\n")
+        raise
     if not results:
         raise CliError("every case diverged: " + "; ".join(diverged.values()), EXIT_FAILED)
+    results = {c: results[c] for c in cases if c in results}     # the file's case order
     metrics: Dict[str, dict] = {c: case_metrics(r, results.get(exp.baseline))
                                 for c, r in results.items()}
     for case, why in diverged.items():
@@ -176,6 +218,7 @@ def cmd_run(args) -> int:
         print("note: diagram.svg skipped (graphviz 'dot' is not installed: apt-get install "
               "graphviz); diagram.dot written", file=sys.stderr)
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    marker.unlink(missing_ok=True)
     print(format_table(metrics))
     if not args.quiet:
         print(f"wrote {out}/: metrics.json, {len(results)} .npz, "
@@ -183,6 +226,71 @@ def cmd_run(args) -> int:
     if diverged:
         print(f"drake-imp: error: {len(diverged)} case(s) diverged: {', '.join(diverged)}",
               file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+class TaskProgress:
+    """done/total, rate and ETA of a study, on one refreshed line (TTY) or every ~10 %."""
+
+    def __init__(self, label: str, quiet: bool = False, stream=None):
+        self.label, self.quiet = label, quiet
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._next = 0.0
+
+    def __call__(self, done: int, total: int, wall: float) -> None:
+        if self.quiet or total == 0:
+            return
+        rate = done / wall if wall > 0 else 0.0
+        eta = (total - done) / rate if rate > 0 else float("inf")
+        line = (f"  {self.label}: {done}/{total} runs, {rate * 60:5.1f} runs/min, "
+                f"ETA {eta:6.0f} s")
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if done == total else ""))
+            self.stream.flush()
+        elif done / total + 1e-9 >= self._next or done == total:
+            self.stream.write(line + "\n")
+            self.stream.flush()
+            self._next = done / total + 0.1
+
+
+def cmd_sweep(args) -> int:
+    from .engine import make_engine
+    from .sweep import load_study, run_study
+
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers must be >= 1, got {args.workers}")
+    study = load_study(args.study)
+    out = Path(args.out) if args.out else Path("results") / study.name
+    unique = len({t.key for t in study.tasks})
+    if not args.quiet:
+        print(f"{study.name}: {len(study.points)} point(s) x {len(study.cases)} case(s) = "
+              f"{len(study.tasks)} runs ({unique} distinct) -> {out}/", file=sys.stderr)
+        for notice in study.notices:
+            print(f"note: {notice}", file=sys.stderr)
+    try:
+        engine = make_engine(args.workers, args.scheduler)
+    except OSError as e:
+        raise CliError(f"cannot reach the Dask scheduler {args.scheduler}: {e}", EXIT_FAILED)
+    with engine:
+        if not args.quiet:
+            print(f"engine: {engine.description}", file=sys.stderr)
+        try:
+            result = run_study(study, out, engine, resume=args.resume,
+                               save_signals=args.save_signals,
+                               progress=TaskProgress(study.name, args.quiet))
+        except KeyboardInterrupt:
+            print(f"drake-imp: interrupted; finished runs are kept in {out}/ "
+                  f"(complete it with --resume)", file=sys.stderr)
+            return 130
+    print(f"{study.name}: ran {result.ran}, reused {result.reused}, failed {result.failed} "
+          f"in {result.wall_s:.1f} s -> {out}/points.csv")
+    if result.failed:
+        lost = [r for r in result.rows if r["status"] not in ("ok", "diverged")]
+        for r in lost:
+            print(f"drake-imp: error: point {r['point']} case {r['case']}: {r['status']}: "
+                  f"{r['message']}", file=sys.stderr)
         return EXIT_FAILED
     return 0
 
@@ -198,9 +306,26 @@ def cmd_dmax_study(args) -> int:
     if not (np.isfinite(args.threshold) and args.threshold > 0):
         raise CliError(f"--threshold must be a positive number of metres, got {args.threshold}")
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    phi = None if args.keep_boundary_layer else 1.0
+    if exp.cases[case].controller.dob is None:
+        raise CliError(f"{exp.path}: case {case!r}: the d_max study needs a case with a DOB "
+                       "(controller.dob)")
     try:
-        study = dmax_study(exp.cases[case], exp.cases[exp.baseline], args.threshold, log=log,
-                           boundary_layer_periods=None if args.keep_boundary_layer else 1.0)
+        if args.workers > 1:
+            from .engine import DaskEngine
+            from .study import dmax_study_parallel
+            from .sweep import case_text
+            with DaskEngine(args.workers) as engine:
+                if log:
+                    log(f"engine: {engine.description} (the two searches in parallel)")
+                study = dmax_study_parallel(
+                    case_text(exp, case, args.duration),
+                    case_text(exp, exp.baseline, args.duration),
+                    str(Path(args.scenario).resolve().parent), args.threshold, engine,
+                    boundary_layer_periods=phi)
+        else:
+            study = dmax_study(exp.cases[case], exp.cases[exp.baseline], args.threshold,
+                               log=log, boundary_layer_periods=phi)
     except ValueError as e:
         raise CliError(f"{exp.path}: case {case!r}: {e}") from None
     except RuntimeError as e:
@@ -275,6 +400,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "baseline case is always added")
     r.add_argument("--duration", type=float, help="override every case's duration [s]")
     r.add_argument("--meshcat", action="store_true", help="record a 3-D replay <case>.html")
+    r.add_argument("--jobs", type=int, default=1, help="run the cases in parallel on a local "
+                   "Dask cluster of this many workers (default 1: serial, in-process)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.set_defaults(func=cmd_run)
     g = sub.add_parser("graph", help="draw the closed-loop Diagram with graphviz")
@@ -299,8 +426,20 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--keep-boundary-layer", action="store_true", help="use the case's own "
                    "boundary layer instead of phi = d_max * period")
     d.add_argument("--json", help="also write the study to this JSON file")
+    d.add_argument("--workers", type=int, default=1, help="> 1: run the searches with and "
+                   "without the DOB in parallel on a local Dask cluster")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_dmax_study)
+    w = sub.add_parser("sweep", help="run a study (grid / Monte Carlo over a scenario) on Dask")
+    w.add_argument("study", help="study YAML (see studies/)")
+    w.add_argument("--workers", type=int, help="worker processes of the local cluster "
+                   "(default: one per core); 1 = in-process, serial, without Dask")
+    w.add_argument("--scheduler", help="use an existing Dask cluster, e.g. tcp://host:8786")
+    w.add_argument("--out", help="results folder (default results/<study name>/)")
+    w.add_argument("--resume", action="store_true", help="skip runs whose results exist")
+    w.add_argument("--save-signals", action="store_true", help="keep each run's npz")
+    w.add_argument("--quiet", action="store_true")
+    w.set_defaults(func=cmd_sweep)
     return p
 
 
@@ -321,7 +460,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"drake-imp: error: {e}", file=sys.stderr)
         return e.code
     except KeyboardInterrupt:
-        print("drake-imp: interrupted", file=sys.stderr)
+        print("drake-imp: interrupted (the results folder says so: INCOMPLETE)",
+              file=sys.stderr)
         return 130
 
 

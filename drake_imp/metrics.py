@@ -30,12 +30,41 @@ def recovery_time(r: Result, baseline: Result, clipped: np.ndarray,
     return float(r.t[settle] - r.t[last])
 
 
-def force_metrics(r: Result, baseline: Optional[Result] = None,
-                  impact_window_s: float = 0.1) -> Dict[str, float]:
+def baseline_metrics(r: Result, baseline: Result) -> Dict[str, Optional[float]]:
+    """What compares a case with the baseline case: rms/max_dev_m (linear axes), _rad
+    (rotation axes), recovery_s (with torque limits) and max/rms_force_dev_N (with an F/T
+    sensor). Needs only t, x (and saturated, ft_wrench) of both, so a study can compute it
+    after the two runs, wherever they ran."""
+    axes = r.meta.get("task_axes") or ["x"] * r["x"].shape[1]
+    lin = [i for i, a in enumerate(axes) if not a.startswith("r")]
+    ang = [i for i, a in enumerate(axes) if a.startswith("r")]
+    if not ang:
+        lin = slice(None)
+    out: Dict[str, Optional[float]] = {}
+    k = min(len(r.t), len(baseline.t))
+    dev = np.linalg.norm(r["x"][:k, lin] - baseline["x"][:k, lin], axis=1)
+    out["rms_dev_m"] = _rms(dev)
+    out["max_dev_m"] = float(dev.max())
+    if ang:
+        dev_rad = np.linalg.norm(r["x"][:k, ang] - baseline["x"][:k, ang], axis=1)
+        out["rms_dev_rad"] = _rms(dev_rad)
+        out["max_dev_rad"] = float(dev_rad.max())
+    if "saturated" in r and r.meta.get("torque_limits") is not None:
+        clipped = np.any(r["saturated"] > 0.5, axis=1)
+        if clipped.any():
+            rec = recovery_time(r, baseline, clipped)
+            out["recovery_s"] = rec if np.isfinite(rec) else None     # null: never recovered
+    if "ft_wrench" in r and "ft_wrench" in baseline:
+        fdev = np.linalg.norm(r["ft_wrench"][:k, 3:] - baseline["ft_wrench"][:k, 3:], axis=1)
+        out["max_force_dev_N"] = float(fdev.max())
+        out["rms_force_dev_N"] = _rms(fdev)
+    return out
+
+
+def force_metrics(r: Result, impact_window_s: float = 0.1) -> Dict[str, float]:
     """Contact metrics from the F/T sensor's raw wrench (force rows, world axes):
     force_mean_N / force_max_N of |F| over the samples in contact (penetration > 0),
-    impact_peak_N (max |F| in the first ``impact_window_s`` of contact), max_penetration_m,
-    and max_force_dev_N / rms_force_dev_N = |F - F_baseline| per sample."""
+    impact_peak_N (max |F| in the first ``impact_window_s`` of contact), max_penetration_m."""
     F = r["ft_wrench"][:, 3:]
     mag = np.linalg.norm(F, axis=1)
     depth = r["penetration"][:, 0] if "penetration" in r else np.zeros(len(mag))
@@ -46,11 +75,6 @@ def force_metrics(r: Result, baseline: Optional[Result] = None,
         out["force_mean_N"] = float(mag[touching].mean())
         out["force_max_N"] = float(mag[touching].max())
         out["impact_peak_N"] = float(mag[(r.t >= first) & (r.t < first + impact_window_s)].max())
-    if baseline is not None and "ft_wrench" in baseline:
-        k = min(len(r.t), len(baseline.t))
-        dev = np.linalg.norm(F[:k] - baseline["ft_wrench"][:k, 3:], axis=1)
-        out["max_force_dev_N"] = float(dev.max())
-        out["rms_force_dev_N"] = _rms(dev)
     return out
 
 
@@ -97,15 +121,6 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
         err_rad = np.linalg.norm(r["x"][:, ang] - r["xd"][:, ang], axis=1)
         out["rms_error_rad"] = _rms(err_rad)
         out["max_error_rad"] = float(err_rad.max())
-    if baseline is not None:
-        k = min(len(r.t), len(baseline.t))
-        dev = np.linalg.norm(r["x"][:k, lin] - baseline["x"][:k, lin], axis=1)
-        out["rms_dev_m"] = _rms(dev)
-        out["max_dev_m"] = float(dev.max())
-        if ang:
-            dev_rad = np.linalg.norm(r["x"][:k, ang] - baseline["x"][:k, ang], axis=1)
-            out["rms_dev_rad"] = _rms(dev_rad)
-            out["max_dev_rad"] = float(dev_rad.max())
     if "d_hat" in r:
         derr = np.linalg.norm(r["d_hat"] - r["d_true"], axis=1)
         out["dob_rms_error_mps2"] = _rms(derr)
@@ -127,11 +142,10 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
         clipped = np.any(r["saturated"] > 0.5, axis=1)
         out["clipped_fraction"] = float(clipped.mean())
         out["peak_demand_ratio"] = float((np.abs(r["tau_raw"]) / limits).max())
-        if baseline is not None and clipped.any():
-            rec = recovery_time(r, baseline, clipped)
-            out["recovery_s"] = rec if np.isfinite(rec) else None     # null: never recovered
     if "ft_wrench" in r:
-        out.update(force_metrics(r, baseline))
+        out.update(force_metrics(r))
+    if baseline is not None:
+        out.update(baseline_metrics(r, baseline))
     for key, value in out.items():
         if value is not None and not np.isfinite(value):
             raise ValueError(f"metric {key} of case {r.case!r} is not finite")

@@ -306,9 +306,12 @@ def _merge(base: Any, override: Any) -> Any:
 
 # --------------------------------------------------------------------------- loading
 def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = None,
-                    duration: Optional[float] = None) -> Experiment:
-    """Load and validate an experiment file (or YAML ``text``); raise ScenarioError."""
-    label = str(path) if path is not None else "<scenario>"
+                    duration: Optional[float] = None, base_dir: "str | Path | None" = None,
+                    label: Optional[str] = None) -> Experiment:
+    """Load and validate an experiment file (or YAML ``text``, whose relative paths resolve
+    against ``base_dir``, default the working directory); raise ScenarioError. ``label``
+    names the source in error messages."""
+    label = label or (str(path) if path is not None else "<scenario>")
 
     def err(key: str, msg: str):
         raise ScenarioError(f"{label}: {key}: {msg}" if key else f"{label}: {msg}")
@@ -355,7 +358,8 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
         def case_err(key: str, msg: str, _o=override, _p=prefix):
             err(f"{_p}.{key}" if _has_path(_o, key) else key, msg)
 
-        _validate(scenario, case_err, Path(path).parent if path else Path.cwd(), deferred)
+        _validate(scenario, case_err, Path(path).parent if path else Path(base_dir or Path.cwd()),
+                  deferred)
         cases[str(case_name)] = scenario
     baseline = raw.get("baseline", next(iter(cases)))
     if baseline not in cases:

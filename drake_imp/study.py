@@ -98,6 +98,31 @@ def find_min_dmax(s: Scenario, baseline: Result, threshold: float, label: str,
     return DmaxSearch(label, hi, best[1], evals)
 
 
+def search_task(case_text: str, baseline_text: str, base_dir: str, threshold: float,
+                with_dob: bool, kw: dict) -> DmaxSearch:
+    """One d_max search as an engine task (plain data in, a DmaxSearch out)."""
+    from .scenario import load_experiment
+
+    def load(text):
+        return next(iter(load_experiment(text=text, base_dir=base_dir).cases.values()))
+    case = load(case_text)
+    if not with_dob:
+        case.controller.dob = None
+    base = run_case(load(baseline_text), "baseline")
+    return find_min_dmax(case, base, threshold, "with DOB" if with_dob else "without DOB",
+                         **kw)
+
+
+def dmax_study_parallel(case_text: str, baseline_text: str, base_dir: str, threshold: float,
+                        engine, **kw) -> DmaxStudy:
+    """The two searches (with and without the DOB) as two tasks on ``engine`` (they run at
+    the same time on a cluster of >= 2 workers)."""
+    futures = [engine.submit(search_task, case_text, baseline_text, base_dir, threshold, w, kw,
+                             key=f"dmax-{'with' if w else 'without'}-dob") for w in (True, False)]
+    with_dob, without = (f.result() for f in futures)
+    return DmaxStudy(threshold, with_dob, without)
+
+
 def dmax_study(case: Scenario, baseline: Scenario, threshold: float,
                log: Optional[Callable[[str], None]] = None, **kw) -> DmaxStudy:
     """Run the study for ``case`` (which should have a DOB) against ``baseline``."""

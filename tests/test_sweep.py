@@ -1,0 +1,238 @@
+"""Studies at scale: sweeps and Monte Carlo on Dask (LocalCluster, an external cluster)."""
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_imp.cli import main
+from drake_imp.engine import DaskEngine, SerialEngine
+from drake_imp.sweep import draw_random, load_study, run_study
+
+from conftest import REPO
+
+PAPER = REPO / "scenarios/paper_fig2_3.yaml"
+VOLATILE = {"wall_s", "realtime_factor", "message"}
+
+
+def study_file(tmp_path: Path, body: str, name: str = "s.yaml") -> Path:
+    f = tmp_path / name
+    f.write_text(f"name: test_study\nscenario: {PAPER}\n" + body)
+    return f
+
+
+GRID = ("cases: [impedance, proposed]\nduration: 0.3\ngrid:\n"
+        "  controller.ismc.d_max: [25.0, 92.0]\n  disturbance.amplitude: [100.0, 500.0]\n")
+
+
+def read_rows(out: Path):
+    with open(out / "points.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def comparable(rows):
+    return {(r["point"], r["case"]): {k: v for k, v in r.items() if k not in VOLATILE}
+            for r in rows}
+
+
+def test_grid_on_two_workers_equals_serial_runs_bitwise(tmp_path, capsys):
+    f = study_file(tmp_path, GRID)
+    assert main(["sweep", str(f), "--workers", "2", "--out", str(tmp_path / "par"),
+                 "--quiet"]) == 0
+    assert main(["sweep", str(f), "--workers", "1", "--out", str(tmp_path / "ser"),
+                 "--quiet"]) == 0
+    par, ser = read_rows(tmp_path / "par"), read_rows(tmp_path / "ser")
+    assert len(par) == 12 and all(r["status"] == "ok" for r in par)   # 4 points x 3 cases
+    assert comparable(par) == comparable(ser)
+    # ... and a point equals a plain `drake-imp run` of that scenario (metrics.json).
+    scen = tmp_path / "point.yaml"
+    scen.write_text(PAPER.read_text().replace("amplitude: 500.0", "amplitude: 100.0")
+                    .replace("d_max: 92.0", "d_max: 25.0"))
+    assert main(["run", str(scen), "--duration", "0.3", "--case", "proposed", "--out",
+                 str(tmp_path / "run"), "--quiet"]) == 0
+    metrics = json.loads((tmp_path / "run/metrics.json").read_text())["proposed"]
+    row = next(r for r in par if r["case"] == "proposed" and r["controller.ismc.d_max"] ==
+               "25.0" and r["disturbance.amplitude"] == "100.0")
+    for k, v in metrics.items():
+        if k not in VOLATILE:
+            assert float(row[k]) == v, k
+    assert (tmp_path / "par/heatmap_proposed.png").stat().st_size > 10_000
+    assert not (tmp_path / "par/INCOMPLETE").exists()
+    info = json.loads((tmp_path / "par/study.json").read_text())
+    assert info["complete"] and info["versions"]["drake"] != "not installed"
+
+
+def test_disabled_parts_are_left_alone_and_identical_runs_run_once(tmp_path):
+    study = load_study(study_file(tmp_path, GRID))
+    assert any("case 'nominal' disables controller.ismc" in n for n in study.notices)
+    nominal = {t.key for t in study.tasks if t.case == "nominal"}
+    assert len(nominal) == 1                        # the baseline is the same at every point
+    imp = {t.key for t in study.tasks if t.case == "impedance"}
+    assert len(imp) == 2                            # only the amplitude reaches it
+
+
+@pytest.mark.parametrize("body, key", [
+    ("grid:\n  controller.ismc.dmax: [1, 2]\n", "grid.controller.ismc.dmax: not a key path"),
+    ("grid:\n  controller.bogus: [1]\n", "grid.controller.bogus"),
+    ("random: {samples: 3, parameters: {controller.model.mass_scale: {uniform: [1.2, 0.8]}}}\n",
+     "random.parameters.controller.model.mass_scale.uniform: needs lo < hi"),
+    ("random: {samples: 3, parameters: {disturbance.amplitude: {gauss: [1, 2]}}}\n",
+     "unknown distribution 'gauss'"),
+    ("random: {samples: 0, parameters: {disturbance.amplitude: {normal: [1, 2]}}}\n",
+     "random.samples: must be a positive integer"),
+    ("grid:\n  controller.ismc.d_max: [abc]\n", "controller.ismc.d_max: expected a number"),
+    ("cases: [proposd]\n", "cases: no case named 'proposd'"),
+])
+def test_bad_study_exits_2_before_any_run(tmp_path, capsys, body, key):
+    out = tmp_path / "out"
+    assert main(["sweep", str(study_file(tmp_path, body)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert key in err and "Traceback" not in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_random_draws_are_reproducible():
+    spec = {"controller.model.mass_scale": {"uniform": [0.8, 1.2]},
+            "disturbance.amplitude": {"normal": [300.0, 50.0]},
+            "controller.dob.time_constant": {"loguniform": [0.002, 0.01]}}
+    a, b, c = draw_random(spec, 20, 1), draw_random(spec, 20, 1), draw_random(spec, 20, 2)
+    assert a == b and a != c
+    scale = [p["controller.model.mass_scale"] for p in a]
+    assert 0.8 <= min(scale) and max(scale) <= 1.2
+    tc = [p["controller.dob.time_constant"] for p in a]
+    assert 0.002 <= min(tc) and max(tc) <= 0.01
+
+
+def test_interrupted_study_resumes_only_the_missing_runs(tmp_path):
+    study = load_study(study_file(tmp_path, GRID))
+    out = tmp_path / "out"
+    calls = []
+
+    def stop_after_three(done, total, wall):
+        calls.append(done)
+        if done == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(study, out, SerialEngine(), progress=stop_after_three)
+    assert (out / "INCOMPLETE").exists()
+    rows = read_rows(out)
+    assert sum(r["status"] == "ok" for r in rows) >= 3
+    assert any(r["status"] == "missing" for r in rows)
+    assert not list(out.glob("**/.*.tmp"))
+    again = run_study(load_study(study_file(tmp_path, GRID)), out, SerialEngine(), resume=True)
+    distinct = len({t.key for t in study.tasks})
+    assert again.reused == 3 and again.ran == distinct - 3 and again.complete
+    assert not (out / "INCOMPLETE").exists()
+    assert all(r["status"] == "ok" for r in read_rows(out))
+    # A changed study reruns only what changed.
+    changed = study_file(tmp_path, GRID.replace("[25.0, 92.0]", "[25.0, 50.0]"))
+    third = run_study(load_study(changed), out, SerialEngine(), resume=True)
+    assert third.ran == 2 and third.reused == distinct - 2      # proposed at d_max 50 x 2
+
+
+def test_a_killed_worker_is_survived_or_reported(tmp_path):
+    study = load_study(study_file(tmp_path, GRID))
+    out = tmp_path / "out"
+    with DaskEngine(2) as engine:
+        killed = []
+
+        def kill_one(done, total, wall):
+            if not killed:
+                addr = next(iter(engine.client.scheduler_info()["workers"]))
+                killed.append(addr)
+                try:
+                    engine.client.run(os._exit, 1, workers=[addr], wait=False)
+                except Exception:  # noqa: BLE001 - the worker dies while answering
+                    pass
+        result = run_study(study, out, engine, progress=kill_one)
+    assert killed
+    rows = read_rows(out)
+    bad = [r for r in rows if r["status"] not in ("ok", "diverged")]
+    # Either Dask rescheduled everything, or exactly the lost runs are reported as such.
+    assert result.complete == (not bad)
+    assert all(r["status"] in ("lost", "failed") and r["message"] for r in bad)
+    assert result.failed == len({r["hash"] for r in bad})
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_sweep_on_an_external_dask_cluster(tmp_path, capsys):
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    bin_dir = Path(sys.executable).parent
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    procs = [subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1",
+                               "--port", str(port), "--no-dashboard"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)]
+    try:
+        time.sleep(2.0)
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                [str(bin_dir / "dask"), "worker", address, "--nthreads", "1", "--nworkers",
+                 "1", "--no-dashboard"], env=env, stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL, start_new_session=True))
+        from distributed import Client
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        f = study_file(tmp_path, GRID)
+        assert main(["sweep", str(f), "--scheduler", address, "--out", str(tmp_path / "ext"),
+                     "--quiet"]) == 0
+        assert main(["sweep", str(f), "--workers", "1", "--out", str(tmp_path / "ser"),
+                     "--quiet"]) == 0
+        assert comparable(read_rows(tmp_path / "ext")) == comparable(read_rows(tmp_path / "ser"))
+        info = json.loads((tmp_path / "ext/study.json").read_text())
+        assert info["complete"]
+    finally:
+        for p in reversed(procs):
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+def test_run_jobs_equals_serial_and_an_interrupted_run_says_so(tmp_path):
+    assert main(["run", str(PAPER), "--duration", "0.3", "--jobs", "2", "--out",
+                 str(tmp_path / "par"), "--quiet"]) == 0
+    assert main(["run", str(PAPER), "--duration", "0.3", "--out", str(tmp_path / "ser"),
+                 "--quiet"]) == 0
+    a = json.loads((tmp_path / "par/metrics.json").read_text())
+    b = json.loads((tmp_path / "ser/metrics.json").read_text())
+    assert list(a) == list(b)
+    for case in a:
+        for k in a[case]:
+            if k not in VOLATILE:
+                assert a[case][k] == b[case][k], (case, k)
+    # Ctrl-C in the middle of a run: no temp files, no metrics.json, an INCOMPLETE note.
+    out = tmp_path / "cut"
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "drake-imp"), "run", str(PAPER),
+                             "--duration", "20", "--out", str(out), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "nominal.npz").exists() and time.time() < deadline:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    assert (out / "INCOMPLETE").exists() and not (out / "metrics.json").exists()
+    assert "nominal" in (out / "INCOMPLETE").read_text()
+    assert not list(out.glob(".*tmp*"))
