@@ -101,8 +101,9 @@ class DaskEngine:
 
 
 def _warm_up() -> bool:
-    import drake_imp.simulate  # noqa: F401
-    import drake_imp.metrics  # noqa: F401
+    import importlib
+    for module in ("drake_imp.simulate", "drake_imp.metrics"):
+        importlib.import_module(module)
     return True
 
 

@@ -13,7 +13,7 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 from pydrake.geometry import (Box, CollisionFilterDeclaration, Cylinder, GeometrySet,
-                              HalfSpace, ProximityProperties, Rgba, Sphere, AddContactMaterial)
+                              HalfSpace, ProximityProperties, Sphere, AddContactMaterial)
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction
 

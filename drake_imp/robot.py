@@ -23,13 +23,12 @@ from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+from pydrake.geometry import CollisionFilterDeclaration
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.multibody.parsing import PackageMap, Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import (BodyIndex, FrameIndex, JointIndex, RotationalInertia,
-                                    SpatialInertia)
+from pydrake.multibody.tree import BodyIndex, FrameIndex, RotationalInertia, SpatialInertia
 from pydrake.systems.framework import Context, DiagramBuilder
 
 #: Mesh formats Drake's point contact can use as collision geometry (convex hull).

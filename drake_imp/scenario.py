@@ -22,8 +22,9 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
-from .config import (AXES, ControllerConfig, DobConfig, ImpedanceConfig, IsmcConfig,  # noqa: F401
-                     ModelConfig, NullspaceConfig, check_controller_config)
+# The controller's dataclasses live in config.py (usable without YAML); re-exported here.
+from .config import (AXES, ControllerConfig, DobConfig, ImpedanceConfig,  # noqa: F401
+                     IsmcConfig, ModelConfig, NullspaceConfig, check_controller_config)
 from .models import MODELS_DIR, octagon_configuration
 
 
@@ -408,7 +409,6 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
     # Checks that need no robot (the posture length is checked below, with the URDF's n).
     check_controller_config(c, len(c.nullspace.posture) if c.nullspace and
                             c.nullspace.posture else 0, controller_bad)
-    m = len(c.task_axes)
 
     ts = s.plant_config.time_step
     if not (finite(ts) and ts >= 0):

@@ -19,12 +19,11 @@ import json
 import math
 import os
 import platform
-import sys
 import time
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional
 
 import numpy as np
 import yaml

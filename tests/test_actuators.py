@@ -202,3 +202,18 @@ def test_friction_and_payload_are_rejected_by_the_proposed_controller():
     assert dev["proposed"] < 1e-3                      # measured 0.10 mm
     assert dev["impedance"] >= 10 * dev["proposed"]    # measured 13 mm
     assert np.abs(runs["proposed"]["tau_friction"]).max() > 1.0     # friction did act
+
+
+@needs_erd
+def test_plant_side_effort_limits_clamp_like_a_real_drive():
+    """robot.effort_limits: urdf with no controller limits: the controller's command exceeds
+    the limits during the pulse, Drake's plant applies at most the limits."""
+    exp = load_experiment(REPO / "scenarios/panda_saturation.yaml", duration=2.3)
+    s = exp.cases["impedance"]
+    s.controller.torque_limits = None
+    s.robot.effort_limits = "urdf"
+    r = run_case(s)
+    limits = np.array([87.0] * 4 + [12.0] * 3)
+    assert np.abs(r["tau_raw"]).max(axis=0)[3] > 87.0            # demanded more ...
+    assert np.all(np.abs(r["tau_net"]) <= limits + 1e-9)         # ... the drive gave less
+    assert not np.any(r["saturated"])                            # the controller did not clip

@@ -152,3 +152,28 @@ def test_panda_table_force_aware_keeps_the_impedance_force_with_friction():
     assert np.abs(aware["ft_wrench"][:, 3:] - imp["ft_wrench"][:, 3:]).max() <= 1.0   # 0.84 N
     assert np.linalg.norm(aware["x"][:, :3] - imp["x"][:, :3], axis=1).max() <= 5e-4
     assert np.linalg.norm(naive["ft_wrench"][pressing, 3:], axis=1).mean() >= 10 * f_imp.mean()
+
+
+def test_sensor_noise_and_low_pass():
+    """The F/T reading of a measured 10 N push: held noise of the given std, reproducible;
+    a first-order low-pass follows F (1 - exp(-(t - t0) / tau))."""
+    base = load_experiment(PUSH, duration=0.8).cases["natural"]
+    base.disturbance = base.disturbance[:1]                   # the push only
+    base.controller.dob = base.controller.ismc = None
+    base.controller.external_force.dob = base.controller.external_force.ismc = False
+    noisy = load_experiment(PUSH, duration=0.8).cases["natural"]
+    noisy.disturbance, noisy.controller = base.disturbance, base.controller
+    noisy.robot.ft_sensor.noise_std = [0.5]
+    noisy.robot.ft_sensor.seed = 4
+    a, b = run_case(noisy), run_case(noisy)
+    assert np.array_equal(a["f_ext"], b["f_ext"])
+    on = a.t > 0.6
+    residual = a["f_ext"][on] - a["ft_wrench"][on][:, 3:5]
+    assert residual.std() == pytest.approx(0.5, rel=0.1) and abs(residual.mean()) < 0.05
+    filtered = load_experiment(PUSH, duration=0.8).cases["natural"]
+    filtered.disturbance, filtered.controller = base.disturbance, base.controller
+    filtered.robot.ft_sensor.time_constant = 0.02
+    r = run_case(filtered)
+    t = r.t - 0.501                                           # first reading of the push
+    ideal = np.where(t >= 0, 10.0 * (1 - np.exp(-(np.maximum(t, 0) + 0.001) / 0.02)), 0.0)
+    assert np.abs(r["f_ext"][:, 0] - ideal).max() < 1e-9     # exact: alpha = 1 - exp(-T/tau)

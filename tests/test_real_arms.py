@@ -9,7 +9,7 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_imp.diagram import build_diagram
-from drake_imp.robot import (RobotDescription, RobotModelError, add_simulated_plant,
+from drake_imp.robot import (RobotDescription, add_simulated_plant,
                              example_robot_data_root, load_model_info)
 from drake_imp.scenario import ScenarioError, load_experiment
 from drake_imp.simulate import run_case

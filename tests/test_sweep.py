@@ -9,7 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from drake_imp.cli import main
@@ -51,18 +50,22 @@ def test_grid_on_two_workers_equals_serial_runs_bitwise(tmp_path, capsys):
     par, ser = read_rows(tmp_path / "par"), read_rows(tmp_path / "ser")
     assert len(par) == 12 and all(r["status"] == "ok" for r in par)   # 4 points x 3 cases
     assert comparable(par) == comparable(ser)
-    # ... and a point equals a plain `drake-imp run` of that scenario (metrics.json).
-    scen = tmp_path / "point.yaml"
-    scen.write_text(PAPER.read_text().replace("amplitude: 500.0", "amplitude: 100.0")
-                    .replace("d_max: 92.0", "d_max: 25.0"))
-    assert main(["run", str(scen), "--duration", "0.3", "--case", "proposed", "--out",
-                 str(tmp_path / "run"), "--quiet"]) == 0
-    metrics = json.loads((tmp_path / "run/metrics.json").read_text())["proposed"]
-    row = next(r for r in par if r["case"] == "proposed" and r["controller.ismc.d_max"] ==
-               "25.0" and r["disturbance.amplitude"] == "100.0")
-    for k, v in metrics.items():
-        if k not in VOLATILE:
-            assert float(row[k]) == v, k
+    # ... and each point equals a plain `drake-imp run` of that scenario (metrics.json).
+    for d_max in ("25.0", "92.0"):
+        for amp in ("100.0", "500.0"):
+            scen = tmp_path / f"point_{d_max}_{amp}.yaml"
+            scen.write_text(PAPER.read_text().replace("amplitude: 500.0", f"amplitude: {amp}")
+                            .replace("d_max: 92.0", f"d_max: {d_max}"))
+            out = tmp_path / f"run_{d_max}_{amp}"
+            assert main(["run", str(scen), "--duration", "0.3", "--case", "impedance",
+                         "--case", "proposed", "--out", str(out), "--quiet"]) == 0
+            metrics = json.loads((out / "metrics.json").read_text())
+            for case in ("impedance", "proposed"):
+                row = next(r for r in par if r["case"] == case and r["disturbance.amplitude"]
+                           == amp and r["controller.ismc.d_max"] in (d_max, ""))
+                for k, v in metrics[case].items():
+                    if k not in VOLATILE:
+                        assert float(row[k]) == v, (d_max, amp, case, k)
     assert (tmp_path / "par/heatmap_proposed.png").stat().st_size > 10_000
     assert not (tmp_path / "par/INCOMPLETE").exists()
     info = json.loads((tmp_path / "par/study.json").read_text())
