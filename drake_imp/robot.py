@@ -390,7 +390,7 @@ def apply_model_errors(plant: MultibodyPlant, context: Context,
     bodies = [plant.get_body(BodyIndex(i)) for i in range(1, plant.num_bodies())]
     scale_arr = np.atleast_1d(np.asarray(mass_scale, dtype=float))
     if len(scale_arr) not in (1, len(bodies)):
-        raise ValueError(f"model.mass_scale needs 1 or {len(bodies)} values (one per body), "
+        raise ValueError(f"model.mass_scale: needs 1 or {len(bodies)} values (one per body), "
                          f"got {len(scale_arr)}")
     scales = np.broadcast_to(scale_arr, (len(bodies),))
     ee = plant.GetFrameByName(end_effector_frame)
