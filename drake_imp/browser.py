@@ -114,7 +114,7 @@ class _DevTools:
 
 
 def _one_attempt(url: str, width: int, height: int, frames: int, deadline_s: float,
-                 log_path: Path) -> bytes:
+                 log_path: Path, script: Optional[str] = None) -> bytes:
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if exe is None:
         raise BrowserError("chromium is not installed (apt-get install chromium)")
@@ -149,6 +149,8 @@ def _one_attempt(url: str, width: int, height: int, frames: int, deadline_s: flo
             session=session)
         cdp.call("Page.navigate", {"url": url}, session=session)
         cdp.wait_event("Page.loadEventFired")
+        if script:
+            cdp.call("Runtime.evaluate", {"expression": script}, session=session)
         drawn = cdp.call("Runtime.evaluate", {"expression": _DRAWN.format(frames=frames),
                                               "awaitPromise": True, "returnByValue": True},
                          session=session)
@@ -178,11 +180,12 @@ def _one_attempt(url: str, width: int, height: int, frames: int, deadline_s: flo
 
 def screenshot(url: str, *, width: int = 800, height: int = 600, frames: int = 30,
                attempts: int = 3, deadline_s: float = 15.0,
-               log_path: Optional[Path] = None) -> Screenshot:
+               log_path: Optional[Path] = None, script: Optional[str] = None) -> Screenshot:
     """PNG bytes of ``url`` (``file://`` or ``http://``) once it has drawn ``frames`` animation
     frames with a canvas on the page. Each attempt must finish within ``deadline_s`` seconds
     or its whole process group is killed; raise BrowserError when every attempt failed
-    (the message lists each attempt's outcome; Chromium's own output is in ``log_path``)."""
+    (the message lists each attempt's outcome; Chromium's own output is in ``log_path``).
+    ``script``: JavaScript run after the page has loaded (e.g. open Meshcat's control panel)."""
     if url.startswith("file://"):
         from urllib.parse import unquote, urlparse
         if not Path(unquote(urlparse(url).path)).is_file():
@@ -192,7 +195,7 @@ def screenshot(url: str, *, width: int = 800, height: int = 600, frames: int = 3
     for _ in range(attempts):
         t0 = time.monotonic()
         try:
-            png = _one_attempt(url, width, height, frames, deadline_s, log_path)
+            png = _one_attempt(url, width, height, frames, deadline_s, log_path, script)
         except TimeoutError:
             tries.append(Attempt(time.monotonic() - t0, "timeout"))
             continue

@@ -295,6 +295,19 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_live(args) -> int:
+    from .live import run_live
+
+    exp, case = _one_case(args)
+    s = exp.cases[case]
+    if s.controller.dob is None or s.controller.ismc is None:
+        raise CliError(f"{exp.path}: case {case!r}: a live session needs a case with both "
+                       "controller.dob and controller.ismc (the panel switches them off)")
+    out = Path(args.out) if args.out else Path("results") / f"{exp.name}_live"
+    run_live(s, case, out, duration=args.duration, quiet=args.quiet)
+    return 0
+
+
 def cmd_dmax_study(args) -> int:
     from .study import dmax_study
 
@@ -430,6 +443,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "without the DOB in parallel on a local Dask cluster")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_dmax_study)
+    lv = sub.add_parser("live", help="run a case in real time with Meshcat: push the hand, "
+                        "switch the DOB / ISMC / force awareness, change the impedance")
+    lv.add_argument("scenario")
+    lv.add_argument("--case", help="case to run (default: the baseline; it needs a DOB and "
+                    "an ISMC)")
+    lv.add_argument("--duration", type=float, help="stop after this many simulated seconds "
+                    "(default: until Ctrl-C or the Stop button)")
+    lv.add_argument("--out", help="where the session is written (default results/<name>_live/)")
+    lv.add_argument("--quiet", action="store_true")
+    lv.set_defaults(func=cmd_live)
     w = sub.add_parser("sweep", help="run a study (grid / Monte Carlo over a scenario) on Dask")
     w.add_argument("study", help="study YAML (see studies/)")
     w.add_argument("--workers", type=int, help="worker processes of the local cluster "

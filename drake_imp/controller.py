@@ -26,6 +26,7 @@ from .systems.ismc import IntegralSlidingMode
 from .systems.task_space_actuator import TaskSpaceActuator
 from .systems.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
 from .systems.external_force import ExternalForceAcceleration
+from .systems.switches import SwitchGate
 from .systems.torque_limits import AppliedAcceleration, TorqueLimiter
 from .systems.tracking_error import make_tracking_error
 
@@ -90,6 +91,10 @@ class RobustImpedanceController(Diagram):
             effector's orientation at ``initial_positions``.
         implementation: "fast" (C++ primitives for the linear blocks) or "reference"
             (all-Python LeafSystems; the straightforward computation the fast one is pinned to).
+        live: add run-time inputs ``switches`` (3: DOB, ISMC, force awareness on/off) and
+            ``impedance_gains`` (2m: [K; B]), for a live session. Needs config.dob, config.ismc
+            and an F/T sensor on ``external_wrench``; the parts run all the time and the
+            switches gate what they add (an ISMC switched on starts from s = 0).
 
     Input ports: ``estimated_state`` (2n) [q; v]; ``reference`` (3m) [x_d; x_d'; x_d''];
     with force awareness or a target inertia, ``external_wrench`` (m) [N, N m]: the measured
@@ -108,7 +113,7 @@ class RobustImpedanceController(Diagram):
                  initial_positions: Optional[Sequence[float]] = None,
                  initial_velocities: Optional[Sequence[float]] = None,
                  orientation_base=None,
-                 implementation: str = "fast"):
+                 implementation: str = "fast", live: bool = False):
         Diagram.__init__(self)
         if implementation not in IMPLEMENTATIONS:
             raise ValueError(f"implementation must be one of {IMPLEMENTATIONS}, "
@@ -180,9 +185,17 @@ class RobustImpedanceController(Diagram):
         self.task_model_orientation = task.orientation
         K = per_item(c.impedance.stiffness, m)
         B = per_item(c.impedance.damping, m)
-        imp = add("impedance_law", make_impedance_gain(K, B) if fast else ImpedanceLaw(K, B))
+        if live and (c.dob is None or c.ismc is None):
+            raise ControllerConfigError("config: a live controller needs both dob and ismc "
+                                        "(the switches turn them off)")
+        if live:
+            imp = add("impedance_law", ImpedanceLaw(K, B, gains_input=True))
+        else:
+            imp = add("impedance_law", make_impedance_gain(K, B) if fast else ImpedanceLaw(K, B))
         b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
         b.ExportInput(imp.GetInputPort("reference"), "reference")
+        if live:
+            b.ExportInput(imp.GetInputPort("impedance_gains"), "impedance_gains")
         if task.orientation is not None:
             b.ConnectInput("reference", task.GetInputPort("reference"))
 
@@ -196,7 +209,7 @@ class RobustImpedanceController(Diagram):
             ismc = add("ismc", IntegralSlidingMode(
                 K, B, c.ismc.d_max, c.ismc.boundary_layer, T,
                 anti_windup=c.anti_windup.ismc if limited else "none",
-                known_acceleration=c.external_force.ismc))
+                known_acceleration=c.external_force.ismc or live, live=live))
             b.Connect(err.GetOutputPort("error_state"), ismc.GetInputPort("error_state"))
             terms.append(ismc.GetOutputPort("u_ismc"))
         dob = None
@@ -210,10 +223,11 @@ class RobustImpedanceController(Diagram):
                         len(task.orientation.task_index))).xdot
                 dob = add("dob", make_disturbance_observer(
                     m, c.dob.time_constant, c.dob.order, T, initial_velocity=xdot0,
-                    known_acceleration=c.external_force.dob))
+                    known_acceleration=c.external_force.dob or live))
             else:
                 dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T,
-                                                     known_acceleration=c.external_force.dob))
+                                                     known_acceleration=c.external_force.dob
+                                                     or live))
             neg = add("negate_d_hat", Gain(-1.0, m))
             if fast:    # x' sliced out of task_state in C++ (one Python callback less per tick)
                 split = add("task_state_split", Demultiplexer([m, m]))
@@ -223,9 +237,16 @@ class RobustImpedanceController(Diagram):
                 velocity = task.GetOutputPort("task_velocity")
             b.Connect(velocity, dob.GetInputPort("task_velocity"))
             b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
-            terms.append(neg.get_output_port())
+            if live:
+                gate = add("dob_switch", SwitchGate(m, "dob"))
+                b.Connect(neg.get_output_port(), gate.GetInputPort("signal"))
+                b.ExportInput(gate.GetInputPort("switches"), "switches")
+                terms.append(gate.GetOutputPort("gated"))
+            else:
+                terms.append(neg.get_output_port())
         # A measured external wrench (F/T sensor): force-aware DOB / ISMC, target inertia.
-        aware = c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None
+        aware = (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None
+                 or live)
         force = None
         if aware:
             force = add("external_force", ExternalForceAcceleration(
@@ -234,13 +255,22 @@ class RobustImpedanceController(Diagram):
             b.ExportInput(force.GetInputPort("external_wrench"), "external_wrench")
             if c.impedance.inertia is not None:
                 terms.append(force.GetOutputPort("u_force"))
-            if dob is not None and c.external_force.dob:
-                b.Connect(force.GetOutputPort("lambda_inv_f"),
-                          dob.GetInputPort("known_acceleration"))
-            if ismc is not None and c.external_force.ismc:
-                b.Connect(force.GetOutputPort("target_inv_f" if c.impedance.inertia is not None
-                                              else "lambda_inv_f"),
-                          ismc.GetInputPort("known_acceleration"))
+            known = force.GetOutputPort("target_inv_f" if c.impedance.inertia is not None
+                                        else "lambda_inv_f")
+            if live:                    # force awareness switched at run time
+                fgate = add("force_aware_switch", SwitchGate(m, "force_aware"))
+                b.Connect(force.GetOutputPort("lambda_inv_f"), fgate.GetInputPort("signal"))
+                b.ConnectInput("switches", fgate.GetInputPort("switches"))
+                b.Connect(fgate.GetOutputPort("gated"), dob.GetInputPort("known_acceleration"))
+                b.Connect(fgate.GetOutputPort("gated"), ismc.GetInputPort("known_acceleration"))
+                b.ConnectInput("switches", ismc.GetInputPort("switches"))
+                b.ConnectInput("impedance_gains", ismc.GetInputPort("impedance_gains"))
+            else:
+                if dob is not None and c.external_force.dob:
+                    b.Connect(force.GetOutputPort("lambda_inv_f"),
+                              dob.GetInputPort("known_acceleration"))
+                if ismc is not None and c.external_force.ismc:
+                    b.Connect(known, ismc.GetInputPort("known_acceleration"))
         usum = add("u_sum", Adder(len(terms), m))
         for i, port in enumerate(terms):
             b.Connect(port, usum.get_input_port(i))

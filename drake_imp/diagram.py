@@ -30,7 +30,8 @@ from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOut
 from .controller import IMPLEMENTATIONS, RobustImpedanceController
 from .robot import add_simulated_plant, make_model_plant
 from .scenario import Scenario, broadcast, robot_description
-from .systems.disturbance import DisturbanceSource, WrenchDisturbance, make_sine_disturbance
+from .systems.disturbance import (DisturbanceSource, PushWrench, ScaledSine, WrenchDisturbance,
+                                  make_sine_disturbance)
 from .systems.joint_friction import JointFriction
 from .systems.reference import (MinimumJerkReference, lissajous_reference,
                                 setpoint_reference)
@@ -60,9 +61,10 @@ class ClosedLoop:
     measured_wrench: bool = False                      # the wrench disturbance is measured
 
 
-#: An add-on wires extra systems into the builder: f(builder, plant, scene_graph) -> the
-#: systems it added, by name (e.g. viz.visualizer_add_on(meshcat)).
-AddOn = Callable[[DiagramBuilder, System, System], Dict[str, System]]
+#: An add-on wires extra systems into the builder: f(builder, plant, scene_graph, systems) ->
+#: the systems it added, by name (e.g. viz.visualizer_add_on(meshcat)). ``systems`` holds what
+#: is already there (plant, controller, ft_sensor, ...) and ``reference_port``.
+AddOn = Callable[[DiagramBuilder, System, System, Dict[str, object]], Dict[str, System]]
 
 
 def make_reference(s: Scenario, m: int, fast: bool = True) -> System:
@@ -102,7 +104,8 @@ def make_reference(s: Scenario, m: int, fast: bool = True) -> System:
     return lissajous_reference(*params, fast=fast)
 
 
-def make_controller(s: Scenario, implementation: str = "fast") -> RobustImpedanceController:
+def make_controller(s: Scenario, implementation: str = "fast",
+                    live: bool = False) -> RobustImpedanceController:
     """The scenario's controller, on its own model plant parsed from the robot's URDF."""
     model = make_model_plant(robot_description(s.robot))
     rpy = s.reference.orientation.rpy
@@ -111,7 +114,7 @@ def make_controller(s: Scenario, implementation: str = "fast") -> RobustImpedanc
         initial_positions=s.robot.initial_positions,
         initial_velocities=s.robot.initial_velocities,
         orientation_base=None if rpy is None else RollPitchYaw(rpy).ToRotationMatrix(),
-        implementation=implementation)
+        implementation=implementation, live=live)
 
 
 def contact_setup(s: Scenario) -> Optional[ContactSetup]:
@@ -140,9 +143,14 @@ def joint_disturbance(d, n: int, period: float, fast: bool = True) -> System:
 
 
 def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
-                  implementation: str = "fast") -> ClosedLoop:
+                  implementation: str = "fast", live: Optional[System] = None) -> ClosedLoop:
     """Wire the scenario's closed loop. ``s.robot.urdf`` must be resolved (load_experiment
     does that). ``add_ons``: callables that add systems (visualizers, ...) to the builder.
+
+    ``live``: a controls system (live.LiveControls) whose outputs ``switches``,
+    ``impedance_gains``, ``push``, ``push_measured``, ``joint_amplitude`` (and, optionally,
+    ``reference``) drive the run: the controller gets its run-time inputs, the joint
+    disturbance is A sin(w t) with A from the controls, and a push acts on the hand.
 
     ``implementation``: "fast" builds the linear parts (reference, impedance law, sinusoidal
     disturbance) from Drake's C++ primitives and uses the closed-form Lambda; "reference" uses
@@ -167,10 +175,18 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         sys[name] = b.AddSystem(system)
         return system
 
-    ctrl = add("controller", make_controller(s, implementation))
+    ctrl = add("controller", make_controller(s, implementation, live=live is not None))
     b.Connect(plant.get_state_output_port(), ctrl.GetInputPort("estimated_state"))
-    ref = add("reference", make_reference(s, m, fast))
-    b.Connect(ref.get_output_port(), ctrl.GetInputPort("reference"))
+    if live is not None:
+        add("live_controls", live)
+        b.Connect(live.GetOutputPort("switches"), ctrl.GetInputPort("switches"))
+        b.Connect(live.GetOutputPort("impedance_gains"), ctrl.GetInputPort("impedance_gains"))
+    if live is not None and live.HasOutputPort("reference"):
+        ref = live
+    else:
+        ref = add("reference", make_reference(s, m, fast))
+    ref_port = ref.GetOutputPort("reference") if ref is live else ref.get_output_port()
+    b.Connect(ref_port, ctrl.GetInputPort("reference"))
     ts = s.plant_config.time_step
     torque = ctrl.GetOutputPort("joint_torque")
     if ts > 0 and abs(ts - T) <= 1e-12 * T:
@@ -185,6 +201,9 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     terms = [d for d in (s.disturbance or []) if d.type != "wrench"]
     wrenches = [d for d in (s.disturbance or []) if d.type == "wrench"]
     sources = [joint_disturbance(d, n, T, fast) for d in terms]
+    if live is not None:            # the slider's amplitude, the scenario's frequency
+        sines = [d for d in terms if d.type == "sinusoid"]
+        sources = [ScaledSine(n, sines[0].angular_frequency if sines else 1.0)]
     if not sources:
         sources = [ConstantVectorSource(np.zeros(n))]
     if len(sources) == 1:
@@ -206,15 +225,23 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         b.Connect(friction.get_output_port(), total.get_input_port(1))
         generalized = total.get_output_port()
     b.Connect(generalized, plant.get_applied_generalized_force_input_port())
+    if live is not None:
+        b.Connect(live.GetOutputPort("joint_amplitude"), dist.GetInputPort("amplitude"))
     wrench = None
     if len(wrenches) > 1:
         raise ValueError("one wrench disturbance term at a time")
-    if wrenches:
+    if live is not None:
+        wrench = add("push", PushWrench(plant, s.robot.end_effector_frame))
+        b.Connect(live.GetOutputPort("push"), wrench.GetInputPort("push"))
+        b.Connect(live.GetOutputPort("push_measured"), wrench.GetInputPort("measured"))
+        b.Connect(wrench.GetOutputPort("spatial_forces"),
+                  plant.get_applied_spatial_force_input_port())
+    elif wrenches:
         w = wrenches[0]
         wrench = add("wrench_disturbance", WrenchDisturbance(
             plant, s.robot.end_effector_frame, w.force, w.moment, w.start, w.stop))
         b.Connect(wrench.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
-    measured = wrench is not None and wrenches[0].measured
+    measured = live is not None or (wrench is not None and wrenches[0].measured)
     # F/T sensor: contact on the tool plus a measured push, held per period.
     sensor = None
     if s.robot.tool is not None or measured:
@@ -225,13 +252,14 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         b.Connect(plant.get_contact_results_output_port(), sensor.GetInputPort("contact_results"))
         b.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
         if measured:
-            b.Connect(wrench.GetOutputPort("wrench"), sensor.GetInputPort("measured_wrench"))
+            b.Connect(wrench.GetOutputPort("measured_wrench" if live is not None else "wrench"),
+                      sensor.GetInputPort("measured_wrench"))
         if ctrl.HasInputPort("external_wrench"):
             b.Connect(sensor.GetOutputPort("external_wrench"),
                       ctrl.GetInputPort("external_wrench"))
 
     for add_on in add_ons:
-        sys.update(add_on(b, plant, scene_graph))
+        sys.update(add_on(b, plant, scene_graph, dict(sys, reference_port=ref_port)))
 
     # Loggers, all sampled at the controller period. (One logger on a Multiplexer of all the
     # ports measured no faster.)
@@ -244,7 +272,13 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
             signals[sig] = LoggedSignal(logger, start, stop)
 
     log(ctrl.GetOutputPort("task_state"), {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
-    log(ref.get_output_port(), {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
+    log(ref_port, {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
+    if live is not None:            # the control changes, as signals
+        log(live.GetOutputPort("switches"), {"switches": (0, 3)}, "switches")
+        log(live.GetOutputPort("impedance_gains"), {"impedance_gains": (0, 2 * m)}, "gains")
+        log(live.GetOutputPort("push"), {"push": (0, 3)}, "push")
+        log(live.GetOutputPort("push_measured"), {"push_measured": (0, 1)}, "push_measured")
+        log(live.GetOutputPort("joint_amplitude"), {"joint_amplitude": (0, 1)}, "amplitude")
     log(plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
     log(torque, {"tau": (0, n)}, "tau")
     log(dist.get_output_port(0), {"tau_dist": (0, n)}, "tau_dist")
@@ -279,4 +313,4 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     return ClosedLoop(diagram=diagram, plant=plant, systems=sys, controller=ctrl, signals=signals,
                       n=n, m=m, notices=notices,
                       velocity_limits=[float(v) for v in robot_info.velocity_limits],
-                      measured_wrench=measured)
+                      measured_wrench=measured and live is None)

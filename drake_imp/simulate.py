@@ -83,6 +83,12 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
     if visualizer is not None:
         visualizer.StopRecording()
         visualizer.PublishRecording()
+    return collect_result(loop, context, s, case, wall)
+
+
+def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: float) -> Result:
+    """The loggers of ``loop`` (in ``context``) as a Result; raise SimulationDiverged on
+    non-finite values."""
     signals: Dict[str, np.ndarray] = {}
     t = None
     for name, sig in loop.signals.items():

@@ -67,12 +67,24 @@ def visualizer_add_on(meshcat, publish_period: float = 1.0 / 60.0):
     illustration geometry, as the system ``meshcat_visualizer``."""
     from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
 
-    def add(builder, plant, scene_graph):
+    def add(builder, plant, scene_graph, systems=None):
         params = MeshcatVisualizerParams(publish_period=publish_period)
         vis = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
         vis.set_name("meshcat_visualizer")
         return {"meshcat_visualizer": vis}
     return add
+
+
+def set_camera(meshcat, task_axes, hand) -> None:
+    """A spatial arm: look at the hand from the front-side; a planar arm in the x-y plane:
+    look down on it from +z."""
+    import numpy as np
+    if "z" in task_axes:
+        target = np.asarray(hand, dtype=float).copy()
+        target[2] *= 0.6
+        meshcat.SetCameraPose(target + np.array([1.1, -0.9, 0.5]), target)
+    else:
+        meshcat.SetCameraPose(np.array([0.0, -0.5, 11.0]), np.array([0.0, 0.0, 0.0]))
 
 
 def save_replay(meshcat, result, path: Path, task_axes=("x", "y")) -> Path:
@@ -89,14 +101,7 @@ def save_replay(meshcat, result, path: Path, task_axes=("x", "y")) -> Path:
                 pts[_AXIS[axis]] = xy[:, j]
         return np.asfortranarray(pts[:, ::10])
 
-    if "z" in task_axes:
-        # A spatial arm: look at the hand's path from the front-side.
-        target = to_3d(result["x"]).mean(axis=1)
-        target[2] *= 0.6
-        meshcat.SetCameraPose(target + np.array([1.1, -0.9, 0.5]), target)
-    else:
-        # A planar arm in the x-y plane: look down on it from +z.
-        meshcat.SetCameraPose(np.array([0.0, -0.5, 11.0]), np.array([0.0, 0.0, 0.0]))
+    set_camera(meshcat, task_axes, to_3d(result["x"]).mean(axis=1))
     meshcat.SetLine("/drake_imp/reference", to_3d(result["xd"]), 2.0, Rgba(0.1, 0.1, 0.1, 1))
     goal = to_3d(result["xd"][-1:])[:, 0]
     meshcat.SetObject("/drake_imp/goal", Sphere(0.1 if "z" not in task_axes else 0.015),

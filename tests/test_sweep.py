@@ -227,9 +227,12 @@ def test_run_jobs_equals_serial_and_an_interrupted_run_says_so(tmp_path):
                 assert a[case][k] == b[case][k], (case, k)
     # Ctrl-C in the middle of a run: no temp files, no metrics.json, an INCOMPLETE note.
     out = tmp_path / "cut"
+    # SIGINT back to its default in the child: a shell that runs us in the background (as CI
+    # may) ignores it, and Python would then inherit the ignoring and never see Ctrl-C.
     proc = subprocess.Popen([str(Path(sys.executable).parent / "drake-imp"), "run", str(PAPER),
                              "--duration", "20", "--out", str(out), "--quiet"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while not (out / "nominal.npz").exists() and time.time() < deadline:
         time.sleep(0.1)

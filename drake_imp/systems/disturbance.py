@@ -107,3 +107,57 @@ class WrenchDisturbance(LeafSystem):
 
     def _calc_wrench(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._F if self.active(context.get_time()) else np.zeros(6))
+
+
+class ScaledSine(LeafSystem):
+    """Input ``amplitude`` (1) [N m]; output ``joint_torque`` (n) = a sin(w t + phi) at every
+    joint (a live session's joint-disturbance slider)."""
+
+    def __init__(self, n: int, angular_frequency: float = 1.0, phase: float = 0.0):
+        super().__init__()
+        self.n, self._w, self._phi = n, float(angular_frequency), float(phase)
+        self._a = self.DeclareVectorInputPort("amplitude", 1)
+        self.DeclareVectorOutputPort("joint_torque", n, self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        a = self._a.Eval(context)[0]
+        output.SetFromVector(np.full(self.n, a * np.sin(self._w * context.get_time()
+                                                        + self._phi)))
+
+
+class PushWrench(LeafSystem):
+    """A push on the hand set at run time: inputs ``push`` (3) [N, world] and ``measured``
+    (1: 1 = behind the F/T sensor). Outputs ``spatial_forces`` (for the plant's
+    applied_spatial_force, at the origin of ``frame``), ``measured_wrench`` (6, [0; F] when
+    measured, else 0: the sensor's input) and ``wrench`` (6, [0; F], for logging)."""
+
+    def __init__(self, plant, frame_name: str):
+        super().__init__()
+        from pydrake.common.value import AbstractValue
+        from pydrake.multibody.math import SpatialForce
+        from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+        frame = plant.GetFrameByName(frame_name)
+        self._body = frame.body().index()
+        self._p = frame.GetFixedPoseInBodyFrame().translation()
+        self._SpatialForce, self._Applied = SpatialForce, ExternallyAppliedSpatialForce
+        self._f = self.DeclareVectorInputPort("push", 3)
+        self._measured = self.DeclareVectorInputPort("measured", 1)
+        self.DeclareAbstractOutputPort(
+            "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+            self._calc)
+        self.DeclareVectorOutputPort("measured_wrench", 6, self._calc_measured)
+        self.DeclareVectorOutputPort("wrench", 6, self._calc_wrench)
+
+    def _calc(self, context: Context, value) -> None:
+        f = self._Applied()
+        f.body_index = self._body
+        f.p_BoBq_B = self._p
+        f.F_Bq_W = self._SpatialForce(np.zeros(3), self._f.Eval(context))
+        value.set_value([f])
+
+    def _calc_measured(self, context: Context, output: BasicVector) -> None:
+        on = self._measured.Eval(context)[0] > 0.5
+        output.SetFromVector(np.concatenate([np.zeros(3), self._f.Eval(context) * on]))
+
+    def _calc_wrench(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(np.concatenate([np.zeros(3), self._f.Eval(context)]))

@@ -30,7 +30,7 @@ class IntegralSlidingMode(LeafSystem):
 
     def __init__(self, stiffness, damping, d_max: float, boundary_layer: float = 0.0,
                  period: float = 0.001, anti_windup: str = "none",
-                 known_acceleration: bool = False):
+                 known_acceleration: bool = False, live: bool = False):
         super().__init__()
         K = np.asarray(stiffness, dtype=float)
         B = np.asarray(damping, dtype=float)
@@ -52,18 +52,31 @@ class IntegralSlidingMode(LeafSystem):
         # at this tick, z = -e_z (then the usual step), so s restarts from 0.
         self._sat = (self.DeclareVectorInputPort("saturated", 1) if anti_windup != "none"
                      else None)
+        # Live: inputs ``switches`` (3: DOB, ISMC, force awareness; ISMC off: u_ismc = 0 and
+        # the surface is re-seated every tick, so switching on starts from s = 0, no jump) and
+        # ``impedance_gains`` (2m: [K; B]). Any change of either re-seats the surface: from
+        # then on the ISMC keeps the response of the controller as it now is, instead of
+        # undoing what happened under the old one.
+        self._enabled = self.DeclareVectorInputPort("switches", 3) if live else None
+        self._gains = self.DeclareVectorInputPort("impedance_gains", 2 * m) if live else None
         self.DeclareDiscreteState(2 * m)
         if self._w is not None:
             self.DeclareDiscreteState(m)      # W_prev = T sum_{j<k} w[j]
+        if live:        # the last switches and gains seen
+            self._gains_group = int(self.DeclareDiscreteState(
+                np.concatenate([[1.0, 1.0, 0.0], K, B])))
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         # The outputs depend on e_z and z only (not on ``saturated``, which acts on the update).
         deps = {self._e.ticket(), self.xd_ticket()}
         if self._w is not None:
             deps.add(self._w.ticket())
+        u_deps = set(deps)
+        if self._enabled is not None:
+            u_deps.add(self._enabled.ticket())
         self._s = self.DeclareVectorOutputPort("sliding_variable", m, self._calc_s,
                                                prerequisites_of_calc=deps)
-        self.DeclareVectorOutputPort("u_ismc", m, self._calc_u, prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("u_ismc", m, self._calc_u, prerequisites_of_calc=u_deps)
 
     def _force_integral(self, context: Context) -> np.ndarray:
         """W[k] = W_prev + T w[k] (m), the integral of the known acceleration up to now."""
@@ -80,6 +93,9 @@ class IntegralSlidingMode(LeafSystem):
         output.SetFromVector(self.full_sliding_variable(context)[self.m:])
 
     def _calc_u(self, context: Context, output: BasicVector) -> None:
+        if self._enabled is not None and self._enabled.Eval(context)[1] < 0.5:
+            output.SetFromVector(np.zeros(self.m))
+            return
         output.SetFromVector(ismc_control(self._s.Eval(context), self.d_max, self.phi))
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
@@ -94,12 +110,24 @@ class IntegralSlidingMode(LeafSystem):
         if self._w is not None:
             W = self._force_integral(context)
             discrete_state.set_value(1, W)
-        if self._sat is not None and self._sat.Eval(context)[0] > 0.5:
-            if self.anti_windup == "freeze":
-                discrete_state.set_value(0, z)             # z[k+1] = z[k]
-                return
+        TA = self._TA
+        reseat = self._sat is not None and self._sat.Eval(context)[0] > 0.5
+        if reseat and self.anti_windup == "freeze":
+            discrete_state.set_value(0, z)                 # z[k+1] = z[k]
+            return
+        if self._enabled is not None:
+            switches = self._enabled.Eval(context)
+            gains = self._gains.Eval(context)
+            now = np.concatenate([switches, gains])
+            last = context.get_discrete_state(self._gains_group).get_value()
+            if switches[1] < 0.5 or not np.array_equal(now, last):
+                reseat = True
+            discrete_state.set_value(self._gains_group, now)
+            m = self.m
+            TA = self.T * error_state_matrix(gains[:m], gains[m:])
+        if reseat:
             z = -e                                         # re-seat: s = 0 at this tick
             if W is not None:
                 z = z.copy()
                 z[self.m:] += W
-        discrete_state.set_value(0, z - self._TA @ e)
+        discrete_state.set_value(0, z - TA @ e)
