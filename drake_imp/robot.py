@@ -248,8 +248,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
         plant.WeldFrames(F, M, X_FM)
     joints = [j for j in names.values()]
     # A floating root (no joint to the world) is welded at base_pose.
-    children = {j.child_body().index() for j in joints}
-    children |= {plant.get_joint(i).child_body().index() for i in plant.GetJointIndices(instance)}
+    children = {plant.get_joint(i).child_body().index() for i in plant.GetJointIndices(instance)}
     roots = [plant.get_body(b) for b in plant.GetBodyIndices(instance) if b not in children]
     welded = None
     if len(roots) > 1:

@@ -57,13 +57,13 @@ class IntegralSlidingMode(LeafSystem):
         # ``impedance_gains`` (2m: [K; B]). Any change of either re-seats the surface: from
         # then on the ISMC keeps the response of the controller as it now is, instead of
         # undoing what happened under the old one.
-        self._enabled = self.DeclareVectorInputPort("switches", 3) if live else None
+        self._switches = self.DeclareVectorInputPort("switches", 3) if live else None
         self._gains = self.DeclareVectorInputPort("impedance_gains", 2 * m) if live else None
         self.DeclareDiscreteState(2 * m)
         if self._w is not None:
             self.DeclareDiscreteState(m)      # W_prev = T sum_{j<k} w[j]
         if live:        # the last switches and gains seen
-            self._gains_group = int(self.DeclareDiscreteState(
+            self._last_group = int(self.DeclareDiscreteState(
                 np.concatenate([[1.0, 1.0, 0.0], K, B])))
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -72,8 +72,8 @@ class IntegralSlidingMode(LeafSystem):
         if self._w is not None:
             deps.add(self._w.ticket())
         u_deps = set(deps)
-        if self._enabled is not None:
-            u_deps.add(self._enabled.ticket())
+        if self._switches is not None:
+            u_deps.add(self._switches.ticket())
         self._s = self.DeclareVectorOutputPort("sliding_variable", m, self._calc_s,
                                                prerequisites_of_calc=deps)
         self.DeclareVectorOutputPort("u_ismc", m, self._calc_u, prerequisites_of_calc=u_deps)
@@ -93,7 +93,7 @@ class IntegralSlidingMode(LeafSystem):
         output.SetFromVector(self.full_sliding_variable(context)[self.m:])
 
     def _calc_u(self, context: Context, output: BasicVector) -> None:
-        if self._enabled is not None and self._enabled.Eval(context)[1] < 0.5:
+        if self._switches is not None and self._switches.Eval(context)[1] < 0.5:
             output.SetFromVector(np.zeros(self.m))
             return
         output.SetFromVector(ismc_control(self._s.Eval(context), self.d_max, self.phi))
@@ -115,14 +115,14 @@ class IntegralSlidingMode(LeafSystem):
         if reseat and self.anti_windup == "freeze":
             discrete_state.set_value(0, z)                 # z[k+1] = z[k]
             return
-        if self._enabled is not None:
-            switches = self._enabled.Eval(context)
+        if self._switches is not None:
+            switches = self._switches.Eval(context)
             gains = self._gains.Eval(context)
             now = np.concatenate([switches, gains])
-            last = context.get_discrete_state(self._gains_group).get_value()
+            last = context.get_discrete_state(self._last_group).get_value()
             if switches[1] < 0.5 or not np.array_equal(now, last):
                 reseat = True
-            discrete_state.set_value(self._gains_group, now)
+            discrete_state.set_value(self._last_group, now)
             m = self.m
             TA = self.T * error_state_matrix(gains[:m], gains[m:])
         if reseat:
