@@ -1,14 +1,18 @@
-"""Closed loop vs plant alone: wall time per simulated second, ratio, controller cost per tick.
+"""Closed loop vs its floor vs the plant alone: wall time per simulated second and ratios.
 
     python benchmarks/bench_closed_loop.py [--duration 2] [--repeats 5] [--links 4 8 16 32]
-                                           [--panda | --no-panda]
+                                           [--panda | --no-panda] [--contact | --no-contact]
 
 In one process: for each arm (the paper's 8-link arm, generated planar arms of 4, 16 and 32
 links, the Panda with its 6-D task of scenarios/panda_circle.yaml, and the paper's arm in
-contact with the wall of scenarios/contact_wall.yaml), time (a) the proposed controller (DOB + ISMC + null-space DOB, 500 sin t at every joint,
-1 ms discrete plant, 1 kHz control, loggers as in a normal run) and (b) the same plant stepped
-alone with zero torque, for the same simulated duration; repeat and quote medians. Writes
-benchmarks/results.json (not committed).
+contact with the wall of scenarios/contact_wall.yaml), time
+  (a) the proposed controller (DOB + ISMC + null-space DOB, 500 sin t at every joint, 1 ms
+      discrete plant, 1 kHz control, loggers as in a normal run),
+  (b) the floor (benchmarks/floor.py, level d: one Python LeafSystem evaluating the model
+      quantities, Lambda and an operational-space torque, nothing else) on the same plant,
+  (c) the same plant stepped alone with zero torque,
+for the same simulated duration, interleaved; repeat and quote medians. ``loop/floor`` is the
+ratio the speed issue targets. Writes benchmarks/results.json (not committed).
 """
 from __future__ import annotations
 
@@ -28,12 +32,14 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
 
 from drake_imp.diagram import build_diagram, contact_setup  # noqa: E402
 from drake_imp.models import octagon_configuration, planar_arm_urdf  # noqa: E402
 from drake_imp.robot import add_simulated_plant  # noqa: E402
 from drake_imp.robot import example_robot_data_root  # noqa: E402
 from drake_imp.scenario import load_experiment, robot_description  # noqa: E402
+from floor import time_floor  # noqa: E402
 
 
 def panda_scenario():
@@ -108,8 +114,9 @@ def main(argv=None) -> int:
     rows = []
     print(f"closed loop (proposed, 500 sin t) vs plant alone, {a.duration:g} s simulated, "
           f"median of {a.repeats}")
-    print(f"{'arm':>9} {'plant [s/s]':>12} {'closed [s/s]':>13} {'ratio':>7} "
-          f"{'ctrl [us/tick]':>15} {'realtime x':>11}")
+    print(f"{'arm':>9} {'plant [s/s]':>12} {'floor [s/s]':>12} {'loop [s/s]':>11} "
+          f"{'loop/floor':>11} {'loop/plant':>11} {'floor/plant':>12} {'ctrl [us/tick]':>15} "
+          f"{'realtime x':>11}")
     with tempfile.TemporaryDirectory() as tmp:
         arms = [(f"{k} links", k) for k in a.links]
         if a.panda and example_robot_data_root() is not None:
@@ -121,19 +128,21 @@ def main(argv=None) -> int:
                 links, lambda: scenario_for(links, Path(tmp)))()
             ticks = a.duration / s.controller.period
             time_closed_loop(s, 0.05)                    # warm up (imports, first calls)
-            plant, closed = [], []
+            time_floor(s, 2, 0.05)
+            plant, floor, closed = [], [], []
             for _ in range(a.repeats):                   # interleaved: same machine state
                 plant.append(time_plant_alone(s, a.duration))
+                floor.append(time_floor(s, 2, a.duration))
                 closed.append(time_closed_loop(s, a.duration))
-            mp, mc = statistics.median(plant), statistics.median(closed)
-            row = {"arm": label, "plant_s_per_s": mp, "closed_s_per_s": mc,
-                   "ratio": mc / mp,
+            mp, mf, mc = (statistics.median(v) for v in (plant, floor, closed))
+            row = {"arm": label, "plant_s_per_s": mp, "floor_s_per_s": mf, "closed_s_per_s": mc,
+                   "loop_over_floor": mc / mf, "ratio": mc / mp, "floor_over_plant": mf / mp,
                    "controller_us_per_tick": (mc - mp) * a.duration / ticks * 1e6,
                    "realtime_factor": 1.0 / mc,
-                   "plant_runs": plant, "closed_runs": closed}
+                   "plant_runs": plant, "floor_runs": floor, "closed_runs": closed}
             rows.append(row)
-            print(f"{label:>9} {mp:12.4f} {mc:13.4f} {mc / mp:7.2f} "
-                  f"{row['controller_us_per_tick']:15.1f} {1.0 / mc:11.1f}")
+            print(f"{label:>9} {mp:12.4f} {mf:12.4f} {mc:11.4f} {mc / mf:11.2f} {mc / mp:11.2f} "
+                  f"{mf / mp:12.2f} {row['controller_us_per_tick']:15.1f} {1.0 / mc:11.1f}")
     out = {"machine": platform.platform(), "python": platform.python_version(),
            "duration_s": a.duration, "repeats": a.repeats, "rows": rows}
     Path(a.json).write_text(json.dumps(out, indent=2) + "\n")
