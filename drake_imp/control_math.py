@@ -33,37 +33,56 @@ class TaskSpaceTerms:
         return tau0 - self.J.T @ (self.Jbar.T @ tau0)
 
 
-def spd_inverse(G: np.ndarray, max_condition: float = 1e4) -> np.ndarray:
+def spd_inverse(G: np.ndarray, max_condition: float = 1e4, inverse=np.linalg.inv
+                ) -> np.ndarray:
     """Inverse of a small SPD matrix G = V diag(w) V^T, eigenvalues below w_max / max_condition
-    raised to that floor (singularity-robust). Closed form for 1 x 1 and 2 x 2."""
+    raised to that floor (singularity-robust). Closed form for 1 x 1 and 2 x 2; larger G are
+    inverted by ``inverse`` when tr(G) tr(G^-1) <= max_condition (a bound on the condition
+    number, so no eigenvalue is below the floor), else through the eigen-decomposition."""
     m = G.shape[0]
     if m == 1:
         return np.array([[1.0 / max(G[0, 0], 1e-300)]])
     if m == 2:
-        a, b, d = float(G[0, 0]), float(0.5 * (G[0, 1] + G[1, 0])), float(G[1, 1])
+        a, b, c, d = G.ravel().tolist()         # plain floats: scalar math is cheapest here
+        b = 0.5 * (b + c)
         half_tr = 0.5 * (a + d)
         root = ((0.5 * (a - d)) ** 2 + b * b) ** 0.5
         w_max, w_min = half_tr + root, half_tr - root
         if w_min >= w_max / max_condition:
             det = a * d - b * b
-            return np.array([[d / det, -b / det], [-b / det, a / det]])
+            return np.array(((d / det, -b / det), (-b / det, a / det)))
+    else:
+        Gi = inverse(G)
+        if G.trace() * Gi.trace() <= max_condition:     # False for NaN (singular G)
+            return Gi
     w, V = np.linalg.eigh(0.5 * (G + G.T))
     w = np.maximum(w, w[-1] / max_condition)
     return (V / w) @ V.T
 
 
-def task_space_terms(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4
-                     ) -> TaskSpaceTerms:
+def lambda_and_jbar(M_inv: np.ndarray, J: np.ndarray, max_condition: float = 1e4,
+                    inverse=np.linalg.inv):
+    """(Lambda, Jbar) from A^-1 (n x n) and J (m x n): X = A^-1 J^T, Lambda = (J X)^-1 by
+    ``spd_inverse``, Jbar = X Lambda. Plain ndarray.dot products (cheaper than ``@`` on
+    small arrays), no allocation beyond the results."""
+    X = M_inv.dot(J.T)
+    Lambda = spd_inverse(J.dot(X), max_condition, inverse)
+    return Lambda, X.dot(Lambda)
+
+
+def task_space_terms(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4,
+                     M_inv: np.ndarray | None = None, inverse=np.linalg.inv) -> TaskSpaceTerms:
     """Lambda and Jbar from the joint inertia M (n x n, SPD) and task Jacobian J (m x n).
 
-    One LU solve X = M^-1 J^T (never an explicit inverse of M); Lambda = (J X)^-1 by
-    ``spd_inverse``: near a kinematic singularity, where J M^-1 J^T loses rank and Lambda would
-    blow up, eigenvalues below w_max / ``max_condition`` are raised to that floor. Away from
-    singularities the result is exact.
+    One inverse A^-1 per state (``M_inv`` when the caller already has it), shared by Lambda,
+    Jbar and everything else that needs A^-1 (the posture term, the DOBs' applied
+    acceleration); Lambda = (J A^-1 J^T)^-1 by ``spd_inverse``: near a kinematic singularity,
+    where J A^-1 J^T loses rank and Lambda would blow up, eigenvalues below w_max /
+    ``max_condition`` are raised to that floor. Away from singularities the result is exact.
     """
-    X = np.linalg.solve(M, J.T)
-    Lambda = spd_inverse(J @ X, max_condition)
-    return TaskSpaceTerms(Lambda=Lambda, Jbar=X @ Lambda, J=J)
+    Lambda, Jbar = lambda_and_jbar(inverse(M) if M_inv is None else M_inv, J, max_condition,
+                                   inverse)
+    return TaskSpaceTerms(Lambda=Lambda, Jbar=Jbar, J=J)
 
 
 def task_space_terms_reference(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4
@@ -125,7 +144,7 @@ def ismc_control(s2: np.ndarray, d_max: float, boundary_layer: float = 0.0) -> n
 
     |.| is the Euclidean norm; with phi = 0 the result is 0 when s2 = 0.
     """
-    norm = math.sqrt(float(s2 @ s2))
+    norm = math.sqrt(float(s2.dot(s2)))
     denom = max(norm, boundary_layer)
     if denom == 0.0:
         return np.zeros_like(s2)

@@ -16,19 +16,21 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, System
-from pydrake.systems.primitives import Adder, ConstantVectorSource, Demultiplexer, Gain
+from pydrake.systems.primitives import (Adder, ConstantVectorSource, Demultiplexer, Gain,
+                                        MatrixGain, Multiplexer)
 
 from .config import ControllerConfig, check_controller_config, nullspace_gains, per_item
 from .robot import apply_model_errors
 from .systems.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
-from .systems.impedance import ImpedanceLaw, make_impedance_gain
-from .systems.ismc import IntegralSlidingMode
-from .systems.task_space_actuator import TaskSpaceActuator
+from .control_math import impedance_gain_matrix
+from .systems.impedance import ImpedanceLaw
+from .systems.ismc import IntegralSlidingMode, make_integral_sliding_mode
+from .systems.task_space_actuator import TaskSpaceActuator, make_task_space_actuator
 from .systems.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
 from .systems.external_force import ExternalForceAcceleration
 from .systems.switches import SwitchGate
 from .systems.torque_limits import AppliedAcceleration, TorqueLimiter
-from .systems.tracking_error import make_tracking_error
+from .systems.tracking_error import make_tracking_error, tracking_error_matrix
 
 IMPLEMENTATIONS = ("fast", "reference")
 
@@ -188,29 +190,44 @@ class RobustImpedanceController(Diagram):
         if live and (c.dob is None or c.ismc is None):
             raise ControllerConfigError("config: a live controller needs both dob and ismc "
                                         "(the switches turn them off)")
-        if live:
-            imp = add("impedance_law", ImpedanceLaw(K, B, gains_input=True))
+        # Fast: the impedance law and the tracking error are MatrixGains on one shared
+        # Multiplexer [task_state; reference] (C++, no Python per tick).
+        stack = None
+        if fast and not live:
+            stack = add("task_and_reference", Multiplexer([2 * m, 3 * m]))
+            b.Connect(task.GetOutputPort("task_state"), stack.get_input_port(0))
+            b.ExportInput(stack.get_input_port(1), "reference")
+            imp = add("impedance_law", MatrixGain(impedance_gain_matrix(K, B)))
+            b.Connect(stack.get_output_port(), imp.get_input_port())
+            u_nominal = imp.get_output_port()
         else:
-            imp = add("impedance_law", make_impedance_gain(K, B) if fast else ImpedanceLaw(K, B))
-        b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
-        b.ExportInput(imp.GetInputPort("reference"), "reference")
+            imp = add("impedance_law", ImpedanceLaw(K, B, gains_input=live))
+            b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
+            b.ExportInput(imp.GetInputPort("reference"), "reference")
+            u_nominal = imp.GetOutputPort("u_nominal")
         if live:
             b.ExportInput(imp.GetInputPort("impedance_gains"), "impedance_gains")
         if task.orientation is not None:
             b.ConnectInput("reference", task.GetInputPort("reference"))
 
-        terms = [imp.GetOutputPort("u_nominal")]
+        terms = [u_nominal]
         ismc = None
         if c.ismc is not None:
-            err = add("tracking_error", make_tracking_error(m))
-            b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
-            b.ConnectInput("reference", err.GetInputPort("reference"))
+            if stack is not None:
+                err = add("tracking_error", MatrixGain(tracking_error_matrix(m)))
+                b.Connect(stack.get_output_port(), err.get_input_port())
+                error_state = err.get_output_port()
+            else:
+                err = add("tracking_error", make_tracking_error(m))
+                b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
+                b.ConnectInput("reference", err.GetInputPort("reference"))
+                error_state = err.GetOutputPort("error_state")
             limited = c.torque_limits is not None
-            ismc = add("ismc", IntegralSlidingMode(
+            ismc = add("ismc", (make_integral_sliding_mode if fast else IntegralSlidingMode)(
                 K, B, c.ismc.d_max, c.ismc.boundary_layer, T,
                 anti_windup=c.anti_windup.ismc if limited else "none",
                 known_acceleration=c.external_force.ismc or live, live=live))
-            b.Connect(err.GetOutputPort("error_state"), ismc.GetInputPort("error_state"))
+            b.Connect(error_state, ismc.GetInputPort("error_state"))
             terms.append(ismc.GetOutputPort("u_ismc"))
         dob = None
         if c.dob is not None:
@@ -223,19 +240,16 @@ class RobustImpedanceController(Diagram):
                         len(task.orientation.task_index))).xdot
                 dob = add("dob", make_disturbance_observer(
                     m, c.dob.time_constant, c.dob.order, T, initial_velocity=xdot0,
-                    known_acceleration=c.external_force.dob or live))
+                    known_acceleration=c.external_force.dob or live, state_port="task_state"))
             else:
                 dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T,
                                                      known_acceleration=c.external_force.dob
                                                      or live))
             neg = add("negate_d_hat", Gain(-1.0, m))
-            if fast:    # x' sliced out of task_state in C++ (one Python callback less per tick)
-                split = add("task_state_split", Demultiplexer([m, m]))
-                b.Connect(task.GetOutputPort("task_state"), split.get_input_port())
-                velocity = split.get_output_port(1)
+            if fast:    # the fast DOB reads x' out of task_state itself
+                b.Connect(task.GetOutputPort("task_state"), dob.GetInputPort("task_state"))
             else:
-                velocity = task.GetOutputPort("task_velocity")
-            b.Connect(velocity, dob.GetInputPort("task_velocity"))
+                b.Connect(task.GetOutputPort("task_velocity"), dob.GetInputPort("task_velocity"))
             b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
             if live:
                 gate = add("dob_switch", SwitchGate(m, "dob"))
@@ -284,7 +298,8 @@ class RobustImpedanceController(Diagram):
         if ns is not None:
             kp, kd = nullspace_gains(ns, A0)
         self.nullspace_gains = (kp, kd)
-        act = add("task_space_actuator", TaskSpaceActuator(
+        act = add("task_space_actuator", (make_task_space_actuator if fast else
+                                          TaskSpaceActuator)(
             n, m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob))
         b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
         b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
@@ -308,12 +323,17 @@ class RobustImpedanceController(Diagram):
                       dob.GetInputPort("u_applied"))
         jdob = None
         if joint_dob:
-            joint_v = add("state_split", Demultiplexer([n, n]))
-            b.ConnectInput("estimated_state", joint_v.get_input_port())
-            jdob = add("joint_dob", make_disturbance_observer(
-                n, ns.dob_time_constant, 2, T, initial_velocity=v0, ports=JOINT_PORTS) if fast
-                else DisturbanceObserver(n, ns.dob_time_constant, 2, T, ports=JOINT_PORTS))
-            b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
+            if fast:    # reads v out of the estimated state [q; v] itself
+                jdob = add("joint_dob", make_disturbance_observer(
+                    n, ns.dob_time_constant, 2, T, initial_velocity=v0, ports=JOINT_PORTS,
+                    state_port="estimated_state"))
+                b.ConnectInput("estimated_state", jdob.GetInputPort("estimated_state"))
+            else:
+                joint_v = add("state_split", Demultiplexer([n, n]))
+                b.ConnectInput("estimated_state", joint_v.get_input_port())
+                jdob = add("joint_dob", DisturbanceObserver(n, ns.dob_time_constant, 2, T,
+                                                            ports=JOINT_PORTS))
+                b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
             b.Connect(act.GetOutputPort("joint_acceleration_command") if applied is None else
                       applied.GetOutputPort("joint_acceleration_applied"),
                       jdob.GetInputPort("joint_acceleration_command"))
@@ -325,7 +345,7 @@ class RobustImpedanceController(Diagram):
 
         b.ExportOutput(tau, "joint_torque")
         b.ExportOutput(task.GetOutputPort("task_state"), "task_state")
-        b.ExportOutput(imp.GetOutputPort("u_nominal"), "u_nominal")
+        b.ExportOutput(u_nominal, "u_nominal")
         b.ExportOutput(usum.get_output_port(), "u")
         b.ExportOutput(dob.GetOutputPort("disturbance_estimate") if dob is not None
                        else zeros("no_dob", m), "disturbance_estimate")

@@ -173,8 +173,10 @@ def test_hardware_loop_example_equals_the_closed_diagram(tmp_path):
 
 
 def test_paper_experiment_is_bit_identical_to_the_pinned_run():
-    """Every case of paper_fig2_3 (1 s) logs exactly the bytes pinned before the controller
-    became a component (tools/pin_results.py wrote tests/data/pin_paper_fig2_3.json)."""
+    """Every case of paper_fig2_3 (1 s) logs exactly the pinned bytes (tools/pin_results.py
+    wrote tests/data/pin_paper_fig2_3.json; pinned when the controller became a component,
+    renewed once by the speed work, whose reordered floating-point operations change the
+    results at round-off)."""
     sys.path.insert(0, str(REPO / "tools"))
     from pin_results import signal_digests
     pin = json.loads((REPO / "tests/data/pin_paper_fig2_3.json").read_text())

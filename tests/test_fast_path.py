@@ -77,3 +77,160 @@ def test_observer_matrices_reproduce_the_filter_steps():
         x = Ad @ x + Bv @ v + Bu @ u
         xi, v_prev, u_prev = xi_new, v, u
         np.testing.assert_allclose(x[:6], xi.ravel(), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("known", [False, True])
+@pytest.mark.parametrize("phi", [0.0, 0.02])
+def test_fast_ismc_steps_like_the_python_one(known, phi):
+    """The fast ISMC (C++ LinearSystem integral + one Python output) against the plain
+    IntegralSlidingMode, tick by tick on random error states (and known accelerations):
+    s(0) = 0 exactly in both, then equal to round-off (the integral is summed differently)."""
+    from drake_imp.systems.ismc import make_integral_sliding_mode, IntegralSlidingMode
+    fast = make_integral_sliding_mode([400.0, 100.0], [40.0, 20.0], 50.0, phi, 0.001,
+                                      known_acceleration=known)
+    ref = IntegralSlidingMode([400.0, 100.0], [40.0, 20.0], 50.0, phi, 0.001,
+                              known_acceleration=known)
+    cf, cr = fast.CreateDefaultContext(), ref.CreateDefaultContext()
+    rng = np.random.default_rng(0)
+
+    def inputs():
+        e, w = rng.normal(size=4), rng.normal(size=2)
+        for system, ctx in ((fast, cf), (ref, cr)):
+            system.GetInputPort("error_state").FixValue(ctx, e)
+            if known:
+                system.GetInputPort("known_acceleration").FixValue(ctx, w)
+
+    def outputs(system, ctx):
+        return np.concatenate([system.GetOutputPort("sliding_variable").Eval(ctx),
+                               system.GetOutputPort("u_ismc").Eval(ctx)])
+
+    inputs()
+    fast.ExecuteInitializationEvents(cf)
+    ref.ExecuteInitializationEvents(cr)
+    integral = fast.GetSubsystemByName("integral")
+    ic = integral.GetMyMutableContextFromRoot(cf)
+    for k in range(50):
+        a, b = outputs(fast, cf), outputs(ref, cr)
+        if k == 0:
+            np.testing.assert_array_equal(a, 0.0)
+            np.testing.assert_array_equal(b, 0.0)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        update = ref.EvalUniquePeriodicDiscreteUpdate(cr)
+        for g in range(update.num_groups()):
+            cr.SetDiscreteState(g, update.get_value(g))
+        ic.SetDiscreteState(integral.EvalUniquePeriodicDiscreteUpdate(ic).get_value())
+        inputs()
+    assert np.abs(a).max() > 0.1                  # a non-trivial surface
+
+
+def test_fast_actuator_is_the_textbook_operational_space_torque():
+    """[tau; q''_cmd] of the fast actuator (shared A^-1, regrouped null-space term, posture on
+    the whole state) = J^T Lambda (u - J'q') + C q' + g + N^T (tau_0 - A d_hat) and
+    A^-1 (tau - C q' - g), from the reference math (Cholesky Lambda, textbook formula)."""
+    from drake_imp.control_math import operational_space_torque
+    from drake_imp.robot import make_controller_model
+    from drake_imp.systems.task_space_actuator import make_task_space_actuator
+    from drake_imp.systems.task_state import compute_task_dynamics
+    plant, ctx = make_controller_model(REPO / "models/planar_8link.urdf", [0, -9.81, 0])
+    rng = np.random.default_rng(4)
+    q0 = rng.normal(size=8)
+    kp, kd = rng.uniform(1, 5, 8), rng.uniform(0.1, 1, 8)
+    act = make_task_space_actuator(8, 2, posture=q0, stiffness=kp, damping=kd, joint_dob=True)
+    actx = act.CreateDefaultContext()
+    from drake_imp.systems.task_state import ModelScratch
+    for _ in range(5):
+        state = np.concatenate([q0 + rng.normal(scale=4.0, size=8), rng.normal(size=8)])
+        d = compute_task_dynamics(plant, ctx, plant.GetFrameByName("ee"), slice(0, 2), state,
+                                  scratch=ModelScratch(plant))
+        ref = compute_task_dynamics(plant, ctx, plant.GetFrameByName("ee"), slice(0, 2),
+                                    state, reference_math=True)
+        u, dhat = rng.normal(size=2), rng.normal(size=8)
+        act.GetInputPort("task_dynamics").FixValue(actx, d)
+        act.GetInputPort("u_command").FixValue(actx, u)
+        act.GetInputPort("joint_acceleration_disturbance_estimate").FixValue(actx, dhat)
+        e = np.clip(state[:8] - q0, -np.pi, np.pi)          # the posture error saturates
+        tau0 = -kp * e - kd * state[8:]
+        tau = operational_space_torque(ref.J, ref.terms, u, ref.Jdot_v, ref.bias,
+                                       tau0 - ref.M @ dhat)
+        np.testing.assert_allclose(act.GetOutputPort("joint_torque").Eval(actx), tau,
+                                   rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(act.GetOutputPort("joint_acceleration_command").Eval(actx),
+                                   np.linalg.solve(ref.M, tau - ref.bias), rtol=1e-8,
+                                   atol=1e-8)
+
+
+def test_fast_bias_carries_only_the_compensated_damping(tmp_path):
+    """The fast task model's C q' + g (one inverse dynamics with the context's force elements)
+    = CalcBiasTerm - gravity + D_comp q', with D_comp the URDF damping where it is
+    compensated and 0 elsewhere (the context's joint damping is set to exactly that)."""
+    import re
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.parsing import Parser
+    from drake_imp.systems.task_state import TaskSpaceModel
+    text = (REPO / "models/planar_8link.urdf").read_text()
+    for j, D in (("joint2", 3.0), ("joint5", 0.7)):
+        text = re.sub(rf'(<joint name="{j}"[^>]*>)', rf'\1<dynamics damping="{D}"/>', text)
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModelsFromString(text, "urdf")
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    comp = np.zeros(8)
+    comp[4] = 0.7                                  # joint5 compensated, joint2 left out
+    model = TaskSpaceModel(plant, ctx, "ee", ["x", "y"], damping=comp)
+    mctx = model.CreateDefaultContext()
+    state = np.concatenate([np.linspace(-2, 1, 8), np.linspace(0.5, -0.5, 8)])
+    model.get_input_port().FixValue(mctx, state)
+    d = model.dynamics(mctx)
+    check = plant.CreateDefaultContext()
+    plant.SetPositionsAndVelocities(check, state)
+    expected = (plant.CalcBiasTerm(check) - plant.CalcGravityGeneralizedForces(check)
+                + comp * state[8:])
+    np.testing.assert_allclose(d.bias, expected, rtol=1e-12, atol=1e-12)
+    # Not what the URDF's own damping would give: the force elements of a default context
+    # carry D = 3.0 on joint2 as well.
+    from pydrake.multibody.tree import MultibodyForces_
+    forces = MultibodyForces_[float](plant)
+    plant.CalcForceElementsContribution(check, forces)
+    urdf = plant.CalcInverseDynamics(check, np.zeros(8), forces)
+    assert abs((urdf - d.bias)[1] - 3.0 * state[9]) < 1e-9 and abs(3.0 * state[9]) > 0.1
+
+
+def test_spd_inverse_of_larger_matrices_floors_only_when_ill_conditioned():
+    """m >= 3: the plain inverse when tr(G) tr(G^-1) <= max_condition, else the eigenvalue
+    floor; both against the eigen-decomposition formula."""
+    rng = np.random.default_rng(5)
+
+    def floored(G, c=1e4):
+        w, V = np.linalg.eigh(G)
+        return (V / np.maximum(w, w[-1] / c)) @ V.T
+
+    for cond in (10.0, 1e3, 1e6, 1e9):
+        Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        G = (Q * np.geomspace(1.0, 1.0 / cond, 6)) @ Q.T
+        np.testing.assert_allclose(spd_inverse(G), floored(G), rtol=1e-8,
+                                   atol=1e-8 * np.abs(floored(G)).max())
+    assert np.linalg.eigvalsh(spd_inverse(G)).max() == pytest.approx(1e4, rel=1e-6)
+
+
+def test_dob_reading_the_state_equals_the_dob_reading_the_velocity():
+    """make_disturbance_observer(state_port=...) (x' selected by its matrices) gives the same
+    estimate as the observer fed x' (bitwise: the zero columns add exact zeros)."""
+    from drake_imp.systems.dob import make_disturbance_observer
+    a = make_disturbance_observer(2, 0.005, 2, 0.001)
+    b = make_disturbance_observer(2, 0.005, 2, 0.001, state_port="task_state")
+    ca, cb = a.CreateDefaultContext(), b.CreateDefaultContext()
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        xs, u = rng.normal(size=4), rng.normal(size=2)
+        a.GetInputPort("task_velocity").FixValue(ca, xs[2:])
+        b.GetInputPort("task_state").FixValue(cb, xs)
+        for sys_, c in ((a, ca), (b, cb)):
+            sys_.GetInputPort("u_applied").FixValue(c, u)
+        np.testing.assert_allclose(b.GetOutputPort("disturbance_estimate").Eval(cb),
+                                   a.GetOutputPort("disturbance_estimate").Eval(ca),
+                                   rtol=1e-14, atol=1e-14)
+        for sys_, c in ((a, ca), (b, cb)):
+            for sub in sys_.GetSystems():
+                if sub.num_discrete_state_groups():
+                    sc = sub.GetMyMutableContextFromRoot(c)
+                    sc.SetDiscreteState(sub.EvalUniquePeriodicDiscreteUpdate(sc).get_value())

@@ -83,39 +83,50 @@ class DisturbanceObserver(LeafSystem):
 def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
                               period: float = 0.001, initial_velocity=None,
                               name: str = "dob", ports: "tuple[str, str, str]" = PORTS,
-                              known_acceleration: bool = False):
+                              known_acceleration: bool = False,
+                              state_port: "str | None" = None):
     """The same observer as DisturbanceObserver from Drake's C++ primitives (no Python per
     tick): a discrete LinearSystem holds [xi; v_prev; u_prev] and steps it with Ad, [Bv Bu];
     a MatrixGain on [state; x'] gives d_hat = Cd x + Dd x'. Same ports: inputs
     ``task_velocity``, ``u_applied``; output ``disturbance_estimate``; no feedthrough from
     u_applied. A LinearSystem has no initialization event, so v_prev(0) is configured here
-    from ``initial_velocity`` (the task velocity at t = 0; default 0)."""
+    from ``initial_velocity`` (the task velocity at t = 0; default 0).
+
+    ``state_port``: take the whole state [x; x'] (2m) on an input of that name instead of the
+    velocity input, x' being read from its second half by zero columns of the matrices (no
+    Demultiplexer system in front of the observer)."""
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LinearSystem, MatrixGain, Multiplexer
 
     q = DiscreteQFilter.design(time_constant, order, period)
     Ad, Bv, Bu, Cd, Dd = q.observer_matrices(m)
     nx = Ad.shape[0]
+    k = m                                   # width of the velocity (or state) input
+    if state_port is not None:
+        select = np.hstack([np.zeros((m, m)), np.eye(m)])         # x' = [0 I] [x; x']
+        Bv, Dd, k = Bv @ select, Dd @ select, 2 * m
     b = DiagramBuilder()
     if known_acceleration:
         Bw, Dw = q.known_acceleration_matrices(m)
-        inputs = b.AddSystem(Multiplexer([m, m, m]))
+        inputs = b.AddSystem(Multiplexer([k, m, m]))
         state = b.AddSystem(LinearSystem(Ad, np.hstack([Bv, Bu, Bw]), np.eye(nx),
-                                         np.zeros((nx, 3 * m)), period))
+                                         np.zeros((nx, k + 2 * m)), period))
     else:
-        inputs = b.AddSystem(Multiplexer([m, m]))
+        inputs = b.AddSystem(Multiplexer([k, m]))
         state = b.AddSystem(LinearSystem(Ad, np.hstack([Bv, Bu]), np.eye(nx),
-                                         np.zeros((nx, 2 * m)), period))
+                                         np.zeros((nx, k + m)), period))
     x0 = np.zeros(nx)
     if initial_velocity is not None:
         x0[order * m:order * m + m] = initial_velocity
     state.configure_default_state(x0)
-    stack = b.AddSystem(Multiplexer([nx, m, m] if known_acceleration else [nx, m]))
+    stack = b.AddSystem(Multiplexer([nx, k, m] if known_acceleration else [nx, k]))
     out = b.AddSystem(MatrixGain(np.hstack([Cd, Dd, Dw] if known_acceleration else [Cd, Dd])))
     b.Connect(inputs.get_output_port(), state.get_input_port())
     b.Connect(state.get_output_port(), stack.get_input_port(0))
     b.Connect(stack.get_output_port(), out.get_input_port())
     velocity, command, estimate = ports
+    if state_port is not None:
+        velocity = state_port
     b.ExportInput(inputs.get_input_port(0), velocity)
     b.ConnectInput(velocity, stack.get_input_port(1))
     b.ExportInput(inputs.get_input_port(1), command)

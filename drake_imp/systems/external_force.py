@@ -35,7 +35,7 @@ class ExternalForceAcceleration(LeafSystem):
     def _calc_lambda(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
         f = self._f.Eval(context)
-        output.SetFromVector(d.J @ np.linalg.solve(d.M, d.J.T @ f))
+        output.SetFromVector(d.J.dot(d.solve_mass(d.J.T.dot(f))))
 
     def _calc_target(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._f.Eval(context) / self._md)

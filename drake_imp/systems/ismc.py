@@ -5,6 +5,8 @@ u_ismc = -d_max s2 / max(|s2|, phi), s2 = B_z^T s (the velocity half) [m/s^2].
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
@@ -24,13 +26,16 @@ class IntegralSlidingMode(LeafSystem):
     (a discrete-time ISMC). A trapezoidal z would pull the loop toward the continuous ideal
     instead, i.e. away from the digital nominal by its own sampling error (0.75 mm on the
     paper's Lissajous at 1 kHz, measured).
+
+    ``fast``: one output ``ismc_output`` = [s2; u_ismc] (2m) from one callback instead of the
+    two ports (make_integral_sliding_mode splits it in C++).
     """
 
     ANTI_WINDUP = ("none", "freeze", "reset")
 
     def __init__(self, stiffness, damping, d_max: float, boundary_layer: float = 0.0,
                  period: float = 0.001, anti_windup: str = "none",
-                 known_acceleration: bool = False, live: bool = False):
+                 known_acceleration: bool = False, live: bool = False, fast: bool = False):
         super().__init__()
         K = np.asarray(stiffness, dtype=float)
         B = np.asarray(damping, dtype=float)
@@ -74,6 +79,10 @@ class IntegralSlidingMode(LeafSystem):
         u_deps = set(deps)
         if self._switches is not None:
             u_deps.add(self._switches.ticket())
+        if fast:
+            self.DeclareVectorOutputPort("ismc_output", 2 * m, self._calc_both,
+                                         prerequisites_of_calc=u_deps)
+            return
         self._s = self.DeclareVectorOutputPort("sliding_variable", m, self._calc_s,
                                                prerequisites_of_calc=deps)
         self.DeclareVectorOutputPort("u_ismc", m, self._calc_u, prerequisites_of_calc=u_deps)
@@ -88,6 +97,16 @@ class IntegralSlidingMode(LeafSystem):
         if self._w is not None:
             s[self.m:] -= self._force_integral(context)
         return s
+
+    def _calc_both(self, context: Context, output: BasicVector) -> None:
+        m = self.m
+        s2 = self._e.Eval(context)[m:] + context.get_discrete_state(0).get_value()[m:]
+        if self._w is not None:
+            s2 -= self._force_integral(context)
+        if self._switches is not None and self._switches.Eval(context)[1] < 0.5:
+            output.SetFromVector(np.concatenate((s2, np.zeros(m))))
+            return
+        output.SetFromVector(np.concatenate((s2, ismc_control(s2, self.d_max, self.phi))))
 
     def _calc_s(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.full_sliding_variable(context)[self.m:])
@@ -130,4 +149,112 @@ class IntegralSlidingMode(LeafSystem):
             if W is not None:
                 z = z.copy()
                 z[self.m:] += W
-        discrete_state.set_value(0, z - TA @ e)
+        discrete_state.set_value(0, z - TA.dot(e))
+
+
+class SlidingModeLaw(LeafSystem):
+    """The output half of the fast ISMC; its integral z_int runs in a C++ LinearSystem.
+
+    Inputs ``error_state`` e_z (2m), ``integral`` [z_int (2m); W_int (m, with a known
+    acceleration)] (the integrator's state: z_int[k+1] = z_int[k] - T A_z e_z[k], W_int[k+1] =
+    W_int[k] + T w[k], both 0 at t = 0) and ``known_acceleration`` w (m, optional). Output
+    [s2; u_ismc] (2m). Discrete state: the seat c = [-e_z(0); -T w(0)], written once by the
+    initialization event and never updated, so z = z_int + c is IntegralSlidingMode's z and
+    s = e_z + z_int + c; s(0) = 0 exactly. No Python runs for the integral: one output callback
+    per tick.
+    """
+
+    def __init__(self, m: int, d_max: float, boundary_layer: float = 0.0,
+                 period: float = 0.001, known_acceleration: bool = False):
+        super().__init__()
+        self.m, self.T, self.d_max, self.phi = m, float(period), float(d_max), \
+            float(boundary_layer)
+        k = 3 * m if known_acceleration else 2 * m
+        self._e = self.DeclareVectorInputPort("error_state", 2 * m)
+        self._z = self.DeclareVectorInputPort("integral", k)
+        self._w = (self.DeclareVectorInputPort("known_acceleration", m) if known_acceleration
+                   else None)
+        self.DeclareDiscreteState(k)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        deps = {p.ticket() for p in (self._e, self._z, self._w) if p is not None}
+        deps.add(self.xd_ticket())
+        self.DeclareVectorOutputPort("ismc_output", 2 * m, self._calc,
+                                     prerequisites_of_calc=deps)
+
+    def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
+        seat = -self._e.Eval(context)
+        if self._w is not None:
+            seat = np.concatenate([seat, -self.T * self._w.Eval(context)])
+        discrete_state.set_value(0, seat)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        # Scalar math on Python floats: for 2-6 axes, cheaper than a dozen numpy calls. The
+        # operations and their order are those of IntegralSlidingMode and ismc_control.
+        m = self.m
+        e = self._e.Eval(context).tolist()
+        z = self._z.Eval(context).tolist()
+        c = context.get_discrete_state_vector().value().tolist()
+        s2 = [e[m + i] + z[m + i] + c[m + i] for i in range(m)]
+        if self._w is not None:         # W = W_int + c_W + T w (IntegralSlidingMode's W)
+            w, T, k = self._w.Eval(context).tolist(), self.T, 2 * m
+            s2 = [s2[i] - ((z[k + i] + c[k + i]) + T * w[i]) for i in range(m)]
+        denom = max(math.sqrt(sum(v * v for v in s2)), self.phi)
+        u = [-self.d_max * v / denom for v in s2] if denom > 0.0 else [0.0] * m
+        output.SetFromVector(s2 + u)
+
+
+def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer: float = 0.0,
+                               period: float = 0.001, anti_windup: str = "none",
+                               known_acceleration: bool = False, live: bool = False,
+                               name: str = "ismc"):
+    """The fast ISMC, with the ports of IntegralSlidingMode: same inputs, outputs
+    ``sliding_variable`` and ``u_ismc`` (a C++ Demultiplexer splits [s2; u_ismc]).
+
+    Without anti-windup and live inputs: the integral z in a C++ LinearSystem and the
+    SlidingModeLaw (one output callback per tick, no Python update). With them:
+    IntegralSlidingMode(fast=True) (an output and an update callback), whose update
+    re-seats or freezes z."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Demultiplexer, Multiplexer
+
+    from pydrake.systems.primitives import LinearSystem
+
+    K = np.atleast_1d(np.asarray(stiffness, dtype=float))
+    m = len(K)
+    T = float(period)
+    b = DiagramBuilder()
+    if anti_windup == "none" and not live:
+        # The integral in C++: [z_int; W_int][k+1] = [z_int; W_int] + [-T A_z 0; 0 T I] [e_z; w]
+        TA = T * error_state_matrix(K, np.asarray(damping, dtype=float))
+        k = 3 * m if known_acceleration else 2 * m
+        Bz = -TA if not known_acceleration else np.block(
+            [[-TA, np.zeros((2 * m, m))], [np.zeros((m, 2 * m)), T * np.eye(m)]])
+        integral = b.AddSystem(LinearSystem(np.eye(k), Bz, np.eye(k), np.zeros((k, k)), T))
+        integral.set_name("integral")
+        leaf = b.AddSystem(SlidingModeLaw(m, d_max, boundary_layer, T, known_acceleration))
+        b.ExportInput(leaf.GetInputPort("error_state"), "error_state")
+        b.Connect(integral.get_output_port(), leaf.GetInputPort("integral"))
+        if known_acceleration:
+            mux = b.AddSystem(Multiplexer([2 * m, m]))
+            b.Connect(mux.get_output_port(), integral.get_input_port())
+            b.ConnectInput("error_state", mux.get_input_port(0))
+            b.ExportInput(leaf.GetInputPort("known_acceleration"), "known_acceleration")
+            b.ConnectInput("known_acceleration", mux.get_input_port(1))
+        else:
+            b.ConnectInput("error_state", integral.get_input_port())
+    else:
+        leaf = b.AddSystem(IntegralSlidingMode(stiffness, damping, d_max, boundary_layer,
+                                               period, anti_windup, known_acceleration, live,
+                                               fast=True))
+        for i in range(leaf.num_input_ports()):
+            port = leaf.get_input_port(i)
+            b.ExportInput(port, port.get_name())
+    leaf.set_name("sliding_mode")
+    split = b.AddSystem(Demultiplexer([m, m]))
+    split.set_name("split")
+    b.Connect(leaf.get_output_port(), split.get_input_port())
+    b.ExportOutput(split.get_output_port(0), "sliding_variable")
+    b.ExportOutput(split.get_output_port(1), "u_ismc")
+    diagram = b.Build()
+    diagram.set_name(name)
+    return diagram

@@ -58,8 +58,8 @@ class AppliedAcceleration(LeafSystem):
 
     def _calc_qdd(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
-        output.SetFromVector(np.linalg.solve(d.M, self._tau.Eval(context) - d.bias))
+        output.SetFromVector(d.solve_mass(self._tau.Eval(context) - d.bias))
 
     def _calc_u(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
-        output.SetFromVector(d.J @ self._qdd.Eval(context) + d.Jdot_v)
+        output.SetFromVector(d.J.dot(self._qdd.Eval(context)) + d.Jdot_v)
