@@ -234,3 +234,28 @@ def test_dob_reading_the_state_equals_the_dob_reading_the_velocity():
                 if sub.num_discrete_state_groups():
                     sc = sub.GetMyMutableContextFromRoot(c)
                     sc.SetDiscreteState(sub.EvalUniquePeriodicDiscreteUpdate(sc).get_value())
+
+
+@pytest.mark.parametrize("path,case,duration", [
+    ("scenarios/contact_wall.yaml", "proposed_aware_dist", 1.5),   # contact, force-aware
+    ("scenarios/panda_saturation.yaml", "proposed", 2.6),          # clipping, ISMC reset
+    ("scenarios/panda_saturation.yaml", "proposed_freeze", 2.6),   # clipping, ISMC freeze
+    ("scenarios/panda_circle.yaml", "proposed", 0.5),              # 6-D task, null space
+])
+def test_fast_equals_reference_with_contact_limits_and_orientation(path, case, duration):
+    """The fast path (shared A^-1, C++ ISMC integral or the combined Python ISMC under
+    anti-windup, force-aware blocks on A^-1) against the reference math where the paper's
+    case does not go: force-aware contact, torque saturation with both ISMC anti-windups,
+    and the Panda's 6-D task."""
+    from drake_imp.robot import example_robot_data_root
+    if "panda" in path and example_robot_data_root() is None:
+        pytest.skip("example-robot-data is not installed")
+    s = load_experiment(REPO / path, duration=duration).cases[case]
+    fast = run_case(s, case, implementation="fast")
+    ref = run_case(s, case, implementation="reference")
+    if "contact" in path:
+        assert np.abs(fast["f_ext"]).max() > 10.0                  # in contact
+    if "saturation" in path:
+        assert fast["saturated"].any()                              # clipped
+    np.testing.assert_allclose(fast["x"], ref["x"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast["tau"], ref["tau"], rtol=1e-9, atol=1e-6)
