@@ -250,7 +250,7 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
             plant, s.robot.end_effector_frame, c.task_axes, T, measured_wrench=measured,
             noise_std=broadcast(fs.noise_std, m), seed=fs.seed, time_constant=fs.time_constant))
         b.Connect(plant.get_contact_results_output_port(), sensor.GetInputPort("contact_results"))
-        b.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
+        b.Connect(plant.get_state_output_port(), sensor.GetInputPort("plant_state"))
         if measured:
             b.Connect(wrench.GetOutputPort("measured_wrench" if live is not None else "wrench"),
                       sensor.GetInputPort("measured_wrench"))

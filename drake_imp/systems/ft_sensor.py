@@ -19,7 +19,8 @@ from typing import Sequence
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import ContactResults
-from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+from pydrake.systems.framework import (Context, DiscreteStateIndex, DiscreteValues,
+                                       LeafSystem)
 
 #: Rows of the task axes in a [moment; force] 6-vector.
 WRENCH_ROW = {"rx": 0, "ry": 1, "rz": 2, "x": 3, "y": 4, "z": 5}
@@ -27,27 +28,33 @@ WRENCH_ROW = {"rx": 0, "ry": 1, "rz": 2, "x": 3, "y": 4, "z": 5}
 
 def contact_wrench_on_robot(contact_results: ContactResults, tool_body, p_WE: np.ndarray):
     """(wrench [moment; force] on the tool body about p_WE in world axes, max penetration)."""
-    w = np.zeros(6)
+    w = [0.0] * 6
     depth = 0.0
+    px, py, pz = np.asarray(p_WE, dtype=float).tolist()
     for i in range(contact_results.num_point_pair_contacts()):
         info = contact_results.point_pair_contact_info(i)
-        f_on_B = np.asarray(info.contact_force())          # force on body B
-        if info.bodyB_index() == tool_body:
-            f = f_on_B
-        elif info.bodyA_index() == tool_body:
-            f = -f_on_B
-        else:
+        fx, fy, fz = info.contact_force().tolist()        # force on body B
+        if info.bodyA_index() == tool_body:
+            fx, fy, fz = -fx, -fy, -fz
+        elif info.bodyB_index() != tool_body:
             continue
-        r = np.asarray(info.contact_point()) - p_WE
-        w[:3] += np.cross(r, f)
-        w[3:] += f
+        cx, cy, cz = info.contact_point().tolist()
+        rx, ry, rz = cx - px, cy - py, cz - pz
+        # r x f in scalar floats (np.cross costs ~50 us per call on 3-vectors)
+        w[0] += ry * fz - rz * fy
+        w[1] += rz * fx - rx * fz
+        w[2] += rx * fy - ry * fx
+        w[3] += fx
+        w[4] += fy
+        w[5] += fz
         depth = max(depth, info.point_pair().depth)
-    return w, depth
+    return np.array(w), depth
 
 
 class ForceTorqueSensor(LeafSystem):
-    """Inputs ``contact_results`` (abstract, the plant's), ``body_poses`` (abstract, the
-    plant's) and, optionally, ``measured_wrench`` (6). Outputs ``external_wrench`` (m, task
+    """Inputs ``contact_results`` (abstract, the plant's), ``plant_state`` (the plant's [q; v];
+    the end-effector point comes from the plant's kinematics in a context of the sensor's own)
+    and, optionally, ``measured_wrench`` (6). Outputs ``external_wrench`` (m, task
     axes), ``wrench`` (6, [moment; force] world, about the end-effector point, before noise
     and filter) and ``penetration`` (1, m)."""
 
@@ -57,7 +64,9 @@ class ForceTorqueSensor(LeafSystem):
         super().__init__()
         frame = plant.GetFrameByName(end_effector_frame)
         self._body = frame.body().index()
-        self._X_BE = frame.GetFixedPoseInBodyFrame()
+        self._plant, self._frame = plant, frame
+        self._kinematics = plant.CreateDefaultContext()   # positions only, set per update
+        self._nq = plant.num_positions()
         self._rows = [WRENCH_ROW[a] for a in task_axes]
         m = self.m = len(task_axes)
         self.T = float(period)
@@ -66,42 +75,39 @@ class ForceTorqueSensor(LeafSystem):
         self._alpha = 1.0 if time_constant <= 0 else 1.0 - math.exp(-period / time_constant)
         self._contacts = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults()))
-        from pydrake.math import RigidTransform
-        self._poses = self.DeclareAbstractInputPort(
-            "body_poses", AbstractValue.Make([RigidTransform()]))
+        self._state = self.DeclareVectorInputPort(
+            "plant_state", plant.num_positions() + plant.num_velocities())
         self._measured = (self.DeclareVectorInputPort("measured_wrench", 6) if measured_wrench
                           else None)
-        # State: [filtered task wrench (m); raw wrench (6); penetration (1); tick count (1)].
-        self.DeclareDiscreteState(m + 8)
+        # State groups: filtered task wrench (m), raw wrench (6), penetration (1), tick count
+        # (1). The outputs are the first three, as state output ports (copied in C++, no
+        # Python callback per tick).
+        groups = [int(self.DeclareDiscreteState(k)) for k in (m, 6, 1, 1)]
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        deps = {self.xd_ticket()}
-        self.DeclareVectorOutputPort("external_wrench", m, self._calc_task,
-                                     prerequisites_of_calc=deps)
-        self.DeclareVectorOutputPort("wrench", 6, self._calc_wrench, prerequisites_of_calc=deps)
-        self.DeclareVectorOutputPort("penetration", 1, self._calc_depth,
-                                     prerequisites_of_calc=deps)
+        for name, group in zip(("external_wrench", "wrench", "penetration"), groups):
+            self.DeclareStateOutputPort(name, DiscreteStateIndex(group))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        x = context.get_discrete_state(0).get_value()
         m = self.m
-        X_WB = self._poses.Eval(context)[int(self._body)]
-        p_WE = (X_WB @ self._X_BE).translation()
-        w, depth = contact_wrench_on_robot(self._contacts.Eval(context), self._body, p_WE)
+        contacts = self._contacts.Eval(context)
+        if contacts.num_point_pair_contacts() > 0:      # the moment needs the hand's point
+            p, kin = self._plant, self._kinematics
+            p.SetPositions(kin, self._state.Eval(context)[:self._nq])
+            p_WE = p.CalcRelativeTransform(kin, p.world_frame(), self._frame).translation()
+            w, depth = contact_wrench_on_robot(contacts, self._body, p_WE)
+        else:
+            w, depth = np.zeros(6), 0.0
         if self._measured is not None:
             w = w + self._measured.Eval(context)
-        k = int(x[m + 7])
+        k = int(context.get_discrete_state(3).get_value()[0])
         reading = w[self._rows]
         if np.any(self._std):
             reading = reading + self._std * np.random.default_rng(
                 [self._seed, k]).standard_normal(m)
-        filtered = reading if self._alpha == 1.0 else x[:m] + self._alpha * (reading - x[:m])
-        discrete_state.set_value(0, np.concatenate([filtered, w, [depth, k + 1]]))
-
-    def _calc_task(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(0).get_value()[:self.m])
-
-    def _calc_wrench(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(0).get_value()[self.m:self.m + 6])
-
-    def _calc_depth(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(0).get_value()[self.m + 6:self.m + 7])
+        if self._alpha != 1.0:
+            last = context.get_discrete_state(0).get_value()
+            reading = last + self._alpha * (reading - last)
+        discrete_state.set_value(0, reading)
+        discrete_state.set_value(1, w)
+        discrete_state.set_value(2, [depth])
+        discrete_state.set_value(3, [k + 1])
