@@ -1,9 +1,10 @@
 """Task state and task-space dynamics of the end effector, through the controller's own model.
 
 One system computes, once per plant state, every model quantity the controller needs: x,
-x' = J q', J, J'q', A(q), C(q,q')q' + g(q) and Khatib's Lambda, Jbar. They are the value of the
-abstract ``task_dynamics`` output port, which Drake caches until the plant state changes; the
-other outputs and the actuator read that cached value instead of recomputing.
+x' = J q', J, J'q', A(q), A^-1 (one LU inverse, shared by everything downstream),
+C(q,q')q' + g(q) and Khatib's Lambda, Jbar. They are the value of the abstract
+``task_dynamics`` output port, which Drake caches until the plant state changes (refilled in
+place); the other outputs and the actuator read that cached value instead of recomputing.
 """
 from __future__ import annotations
 
