@@ -367,5 +367,6 @@ class RobustImpedanceController(Diagram):
 
     def model_context(self):
         """The controller's own context of the model plant (with the model errors applied):
-        read it, e.g. to evaluate Lambda(q) as the controller sees it; do not share it."""
+        read it, e.g. to evaluate Lambda(q) as the controller sees it; do not share it. Its
+        joint damping is the damping the controller compensates (0 on the other joints)."""
         return self._model_context
