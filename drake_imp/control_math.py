@@ -139,16 +139,22 @@ def impedance_command(x: np.ndarray, xdot: np.ndarray, xd: np.ndarray, xd_dot: n
     return xd_ddot - B * (xdot - xd_dot) - K * (x - xd)
 
 
+def ismc_control_floats(s2: list, d_max: float, boundary_layer: float = 0.0) -> list:
+    """ismc_control on plain Python floats (a list in, a list out): for the 2-6 task axes,
+    cheaper per tick than numpy calls, and the one place the law is written."""
+    denom = max(math.sqrt(sum(v * v for v in s2)), boundary_layer)
+    if denom == 0.0:
+        return [0.0] * len(s2)
+    return [-d_max * v / denom for v in s2]
+
+
 def ismc_control(s2: np.ndarray, d_max: float, boundary_layer: float = 0.0) -> np.ndarray:
     """Unit-vector sliding-mode term u_ismc = -d_max s2 / max(|s2|, phi) (paper Eq. 21).
 
     |.| is the Euclidean norm; with phi = 0 the result is 0 when s2 = 0.
     """
-    norm = math.sqrt(float(s2.dot(s2)))
-    denom = max(norm, boundary_layer)
-    if denom == 0.0:
-        return np.zeros_like(s2)
-    return -d_max * s2 / denom
+    return np.array(ismc_control_floats(np.asarray(s2, dtype=float).tolist(), d_max,
+                                        boundary_layer))
 
 
 def error_state_matrix(K: np.ndarray, B: np.ndarray) -> np.ndarray:

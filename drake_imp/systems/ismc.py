@@ -5,12 +5,10 @@ u_ismc = -d_max s2 / max(|s2|, phi), s2 = B_z^T s (the velocity half) [m/s^2].
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from ..control_math import error_state_matrix, ismc_control
+from ..control_math import error_state_matrix, ismc_control, ismc_control_floats
 
 
 class IntegralSlidingMode(LeafSystem):
@@ -98,24 +96,21 @@ class IntegralSlidingMode(LeafSystem):
             s[self.m:] -= self._force_integral(context)
         return s
 
-    def _calc_both(self, context: Context, output: BasicVector) -> None:
-        m = self.m
-        s2 = self._e.Eval(context)[m:] + context.get_discrete_state(0).get_value()[m:]
-        if self._w is not None:
-            s2 -= self._force_integral(context)
+    def _control(self, context: Context, s2: np.ndarray) -> np.ndarray:
+        """u_ismc for s2; 0 while a live switch has the ISMC off."""
         if self._switches is not None and self._switches.Eval(context)[1] < 0.5:
-            output.SetFromVector(np.concatenate((s2, np.zeros(m))))
-            return
-        output.SetFromVector(np.concatenate((s2, ismc_control(s2, self.d_max, self.phi))))
+            return np.zeros(self.m)
+        return ismc_control(s2, self.d_max, self.phi)
+
+    def _calc_both(self, context: Context, output: BasicVector) -> None:
+        s2 = self.full_sliding_variable(context)[self.m:]
+        output.SetFromVector(np.concatenate((s2, self._control(context, s2))))
 
     def _calc_s(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.full_sliding_variable(context)[self.m:])
 
     def _calc_u(self, context: Context, output: BasicVector) -> None:
-        if self._switches is not None and self._switches.Eval(context)[1] < 0.5:
-            output.SetFromVector(np.zeros(self.m))
-            return
-        output.SetFromVector(ismc_control(self._s.Eval(context), self.d_max, self.phi))
+        output.SetFromVector(self._control(context, self._s.Eval(context)))
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
         discrete_state.set_value(0, -self._e.Eval(context))
@@ -188,8 +183,7 @@ class SlidingModeLaw(LeafSystem):
         discrete_state.set_value(0, seat)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        # Scalar math on Python floats: for 2-6 axes, cheaper than a dozen numpy calls. The
-        # operations and their order are those of IntegralSlidingMode and ismc_control.
+        # Scalar math on Python floats: for 2-6 axes, cheaper than a dozen numpy calls.
         m = self.m
         e = self._e.Eval(context).tolist()
         z = self._z.Eval(context).tolist()
@@ -198,9 +192,7 @@ class SlidingModeLaw(LeafSystem):
         if self._w is not None:         # W = W_int + c_W + T w (IntegralSlidingMode's W)
             w, T, k = self._w.Eval(context).tolist(), self.T, 2 * m
             s2 = [s2[i] - ((z[k + i] + c[k + i]) + T * w[i]) for i in range(m)]
-        denom = max(math.sqrt(sum(v * v for v in s2)), self.phi)
-        u = [-self.d_max * v / denom for v in s2] if denom > 0.0 else [0.0] * m
-        output.SetFromVector(s2 + u)
+        output.SetFromVector(s2 + ismc_control_floats(s2, self.d_max, self.phi))
 
 
 def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer: float = 0.0,
@@ -215,9 +207,7 @@ def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer:
     IntegralSlidingMode(fast=True) (an output and an update callback), whose update
     re-seats or freezes z."""
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Demultiplexer, Multiplexer
-
-    from pydrake.systems.primitives import LinearSystem
+    from pydrake.systems.primitives import Demultiplexer, LinearSystem, Multiplexer
 
     K = np.atleast_1d(np.asarray(stiffness, dtype=float))
     m = len(K)

@@ -43,7 +43,8 @@ def axis_rows(task_axes: Sequence[str]):
 class TaskDynamics:
     """Model quantities at one (q, v), n joints and m task axes:
 
-        state = [q; v], q, v (n) [rad, rad/s]; x, xdot (m) [m or rad, m/s or rad/s]; task_state = [x; xdot];
+        state = [q; v], q, v (n) [rad, rad/s];
+        x, xdot (m) [m or rad, m/s or rad/s]; task_state = [x; xdot];
         M = A(q) (n x n) [kg m^2]; M_inv = A^-1 (None in the reference math, which solves);
         bias = C(q, q') q' + g(q) (n) [N m]; J (m x n); Jdot_v = J'q' (m) [m/s^2];
         Lambda = (J A^-1 J^T)^-1 (m x m) [kg]; Jbar = A^-1 J^T Lambda (n x m).
