@@ -1,7 +1,8 @@
 """drake_imp: robust task-space impedance control (ISMC + DOB) on Drake's systems framework.
 
 Python API: ``RobustImpedanceController(model_plant, ControllerConfig(...))`` is a Drake
-Diagram with inputs ``estimated_state`` and ``reference`` and output ``joint_torque``;
+Diagram with inputs ``estimated_state`` and ``reference`` and outputs ``actuation`` (actuator
+order, for a plant's actuation input) and ``generalized_force`` (the same torque, velocity order);
 ``lissajous_reference``, ``setpoint_reference`` and ``trajectory_reference`` make reference
 sources for it. See the README's "Python API" section and ``examples/``.
 """

@@ -3,12 +3,16 @@
     estimated_state ─► task_model ─task_state─► impedance_law ─u_nominal──────┐
     reference ───────► impedance_law, tracking_error ─► ismc (z) ─u_ismc─────►├ u_sum ─u─►
     task_state ─x'─► dob (Q filter) ─(-)d_hat─────────────────────────────────┘
-    u, task_dynamics ─► task_space_actuator ─joint_torque─►
+    u, task_dynamics ─► task_space_actuator ─generalized_force─► B^+ ─actuation─►
     estimated_state ─q'─► joint_dob ◄─q''_cmd (through the null space)
 
 It is used like Drake's ``InverseDynamicsController``: built from a MultibodyPlant (the
 controller's *model* of the robot), it reads ``estimated_state`` [q; v] and ``reference``
-[x_d; x_d'; x_d''] and outputs ``joint_torque``. Every block is a LeafSystem (or a small C++
+[x_d; x_d'; x_d''] and outputs ``generalized_force`` (tau, in the model's *velocity* order)
+and ``actuation`` (u = B^+ tau, in the model's *actuator* order: what a MultibodyPlant's
+actuation input port takes). The two orders differ for many published URDFs (actuators
+declared in another order than the tree's joints); connect ``actuation`` to a plant's
+``actuation`` input, never ``generalized_force``. Every block is a LeafSystem (or a small C++
 diagram) of ``drake_imp.systems``; ``GetSubsystemByName`` returns them.
 """
 from typing import Dict, Optional, Sequence
@@ -36,7 +40,9 @@ IMPLEMENTATIONS = ("fast", "reference")
 
 #: Output ports: name -> what it carries (size in terms of n joints, m task axes).
 OUTPUT_PORTS = {
-    "joint_torque": "n: tau [N m], generalized forces in the model's velocity order",
+    "actuation": "nu: u = B^+ tau [N m], in the model's actuator order (JointActuatorIndex): "
+                 "connect it to a plant's actuation input",
+    "generalized_force": "n: tau [N m], generalized forces in the model's velocity order",
     "task_state": "2m: [x; x'] of the end-effector frame on the task axes [m, m/s]",
     "u_nominal": "m: impedance law u_nom = x_d'' - B e' - K e [m/s^2]",
     "u": "m: total task acceleration command u = u_nom + u_ismc - d_hat [m/s^2]",
@@ -44,9 +50,9 @@ OUTPUT_PORTS = {
     "sliding_variable": "m: velocity half of the ISMC sliding variable s2 [m/s] (0 without)",
     "u_ismc": "m: sliding-mode term [m/s^2] (0 without an ISMC)",
     "joint_disturbance_estimate": "n: joint DOB estimate [rad/s^2] (0 without)",
-    "joint_torque_raw": "n: the torque before clipping to torque_limits [N m] (= joint_torque "
-                        "without limits)",
-    "saturation": "n: 1 where the torque was clipped this tick, else 0",
+    "generalized_force_raw": "n: tau before clipping to torque_limits [N m], velocity order "
+                             "(= generalized_force without limits)",
+    "saturation": "n: 1 where the torque was clipped this tick, else 0 (velocity order)",
 }
 
 
@@ -67,6 +73,35 @@ def joint_name(plant: MultibodyPlant, velocity_index: int) -> str:
         if j.velocity_start() <= velocity_index < j.velocity_start() + j.num_velocities():
             return j.name()
     return str(velocity_index)
+
+
+def actuation_pseudoinverse(plant: MultibodyPlant) -> np.ndarray:
+    """B^+ (n x n) of the plant's actuation matrix B (tau = B u, checked square and invertible
+    by check_model_plant): maps generalized forces in velocity order to actuation in actuator
+    order. For the usual URDF (B a permutation) it is B^T, exactly; else B^-1. (Drake's
+    MakeActuationMatrixPseudoinverse gives the same but needs scipy.)"""
+    B = np.asarray(plant.MakeActuationMatrix(), dtype=float)
+    permutation = (np.isin(B, (0.0, 1.0)).all() and (B.sum(axis=0) == 1).all()
+                   and (B.sum(axis=1) == 1).all())
+    return B.T.copy() if permutation else np.linalg.inv(B)
+
+
+def check_model_plant(plant: MultibodyPlant) -> None:
+    """Refuse a model the controller cannot drive: a joint without an actuator (B is not
+    invertible on the controlled joints), more actuators than joints, or constraints it does
+    not model (e.g. a URDF mimic joint's coupler). Raises ValueError naming them."""
+    B = np.asarray(plant.MakeActuationMatrix(), dtype=float)
+    missing = sorted({joint_name(plant, i) for i in range(B.shape[0]) if not np.any(B[i])})
+    if missing:
+        raise ValueError(f"the model's joints {', '.join(missing)} have no actuator (B is not "
+                         f"invertible on the controlled joints); add actuators or weld them")
+    if B.shape[1] != B.shape[0] or np.linalg.matrix_rank(B) < B.shape[0]:
+        raise ValueError(f"the model has {B.shape[1]} actuators on {B.shape[0]} velocities; "
+                         f"the controller needs exactly one actuator per joint")
+    if plant.num_constraints() > 0:
+        raise ValueError(f"the model has {plant.num_constraints()} constraint(s) (e.g. the "
+                         f"coupler of a URDF mimic joint), which the controller does not "
+                         f"model; weld or remove the constrained joints")
 
 
 class ControllerConfigError(ValueError):
@@ -102,9 +137,11 @@ class RobustImpedanceController(Diagram):
     with force awareness or a target inertia, ``external_wrench`` (m) [N, N m]: the measured
     wrench the environment applies to the hand on the task axes (an F/T sensor's output,
     held over the last period).
-    Output ports: see OUTPUT_PORTS (``joint_torque`` first).
+    Output ports: see OUTPUT_PORTS (``actuation`` first). Every n-vector (generalized_force,
+    saturation, joint_disturbance_estimate, estimated_state) is in the model's velocity
+    order; only ``actuation`` is in actuator order.
 
-    Digital control: every block samples at ``config.period``; ``joint_torque`` is a direct
+    Digital control: every block samples at ``config.period``; ``actuation`` is a direct
     function of the state sampled at the tick (no extra delay). Hold it for one period: a
     discrete plant with time step = period does that itself (connect it directly); otherwise
     put a ``ZeroOrderHold(period, n)`` between the controller and the plant.
@@ -128,6 +165,7 @@ class RobustImpedanceController(Diagram):
                              "supported; a floating base must be welded to the world")
         if not model_plant.HasFrameNamed(end_effector_frame):
             raise ValueError(f"the model has no frame named {end_effector_frame!r}")
+        check_model_plant(model_plant)
 
         def bad(key: str, msg: str):
             raise ControllerConfigError(f"config.{key}: {msg}")
@@ -343,7 +381,17 @@ class RobustImpedanceController(Diagram):
         def zeros(name: str, size: int):
             return add(name, ConstantVectorSource(np.zeros(size))).get_output_port()
 
-        b.ExportOutput(tau, "joint_torque")
+        # Velocity order -> actuator order: u = B^+ tau (exact for a permutation; the same
+        # port when B = I, as for the planar arms).
+        Bplus = actuation_pseudoinverse(model_plant)
+        if Bplus.shape == (n, n) and np.array_equal(Bplus, np.eye(n)):
+            actuation = tau
+        else:
+            order = add("to_actuator_order", MatrixGain(Bplus))
+            b.Connect(tau, order.get_input_port())
+            actuation = order.get_output_port()
+        b.ExportOutput(actuation, "actuation")
+        b.ExportOutput(tau, "generalized_force")
         b.ExportOutput(task.GetOutputPort("task_state"), "task_state")
         b.ExportOutput(u_nominal, "u_nominal")
         b.ExportOutput(usum.get_output_port(), "u")
@@ -356,7 +404,7 @@ class RobustImpedanceController(Diagram):
         b.ExportOutput(jdob.GetOutputPort("joint_acceleration_disturbance_estimate")
                        if jdob is not None else zeros("no_joint_dob", n),
                        "joint_disturbance_estimate")
-        b.ExportOutput(tau_raw, "joint_torque_raw")
+        b.ExportOutput(tau_raw, "generalized_force_raw")
         b.ExportOutput(saturation if saturation is not None else zeros("no_limits", n),
                        "saturation")
         b.BuildInto(self)

@@ -4,7 +4,7 @@ A thin assembly around the controller component:
 
     reference ──────────────────────────► controller.reference
     plant.state ────────────────────────► controller.estimated_state
-    controller.joint_torque ─(ZOH if needed)─► plant.actuation
+    controller.actuation ─(ZOH if needed)─► plant.actuation      (actuator order)
     disturbance ────────────────────────► plant.applied_generalized_force
     loggers on the controller's outputs, the plant state and the disturbance
     add-ons (e.g. a Meshcat visualizer) passed in by the caller
@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, \
-    VectorLogSink, ZeroOrderHold
+    MatrixGain, VectorLogSink, ZeroOrderHold
 
 from .controller import IMPLEMENTATIONS, RobustImpedanceController
 from .robot import add_simulated_plant, make_model_plant
@@ -117,6 +117,16 @@ def make_controller(s: Scenario, implementation: str = "fast",
         implementation=implementation, live=live)
 
 
+def check_same_actuators(model, plant) -> None:
+    """The controller's model and the simulated plant must order their actuators alike (the
+    controller's ``actuation`` is in the model's actuator order)."""
+    def order(p):
+        return [p.get_joint_actuator(a).joint().name() for a in p.GetJointActuatorIndices()]
+    if order(model) != order(plant):
+        raise ValueError(f"the controller's model orders its actuators {order(model)}, the "
+                         f"simulated plant {order(plant)}")
+
+
 def contact_setup(s: Scenario) -> Optional[ContactSetup]:
     """The scenario's environment objects and tool sphere (None when it has neither)."""
     if not s.environment and s.robot.tool is None:
@@ -188,12 +198,16 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     ref_port = ref.GetOutputPort("reference") if ref is live else ref.get_output_port()
     b.Connect(ref_port, ctrl.GetInputPort("reference"))
     ts = s.plant_config.time_step
-    torque = ctrl.GetOutputPort("joint_torque")
+    # The controller computes tau in velocity order; the plant's actuation input is in
+    # actuator order (u = B^+ tau). Both plants come from one URDF, so their B agree.
+    check_same_actuators(ctrl.model_plant, plant)
+    torque = ctrl.GetOutputPort("generalized_force")
+    actuation = ctrl.GetOutputPort("actuation")
     if ts > 0 and abs(ts - T) <= 1e-12 * T:
-        b.Connect(torque, plant.get_actuation_input_port())
+        b.Connect(actuation, plant.get_actuation_input_port())
     else:
-        zoh = add("zero_order_hold", ZeroOrderHold(T, n))
-        b.Connect(torque, zoh.get_input_port())
+        zoh = add("zero_order_hold", ZeroOrderHold(T, plant.num_actuators()))
+        b.Connect(actuation, zoh.get_input_port())
         b.Connect(zoh.get_output_port(), plant.get_actuation_input_port())
 
     # Joint-torque disturbance terms (+ plant-only friction) -> applied_generalized_force;
@@ -291,9 +305,13 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         log(sensor.GetOutputPort("wrench"), {"ft_wrench": (0, 6)}, "ft_wrench")
         log(sensor.GetOutputPort("penetration"), {"penetration": (0, 1)}, "penetration")
     if ctrl.has["torque_limits"] or s.robot.effort_limits == "urdf":
-        log(ctrl.GetOutputPort("joint_torque_raw"), {"tau_raw": (0, n)}, "tau_raw")
+        log(ctrl.GetOutputPort("generalized_force_raw"), {"tau_raw": (0, n)}, "tau_raw")
         log(ctrl.GetOutputPort("saturation"), {"saturated": (0, n)}, "saturation")
-        log(plant.get_net_actuation_output_port(), {"tau_net": (0, n)}, "net_actuation")
+        # net_actuation is in actuator order: logged as B u, in velocity order like tau.
+        to_velocity = add("net_actuation_by_joint",
+                          MatrixGain(np.asarray(plant.MakeActuationMatrix(), dtype=float)))
+        b.Connect(plant.get_net_actuation_output_port(), to_velocity.get_input_port())
+        log(to_velocity.get_output_port(), {"tau_net": (0, n)}, "net_actuation")
     log(ctrl.GetOutputPort("u_nominal"), {"u_nom": (0, m)}, "u_nom")
     log(ctrl.GetOutputPort("u"), {"u": (0, m)}, "u")
     if ctrl.has["dob"]:

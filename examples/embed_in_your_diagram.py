@@ -63,7 +63,9 @@ def build(reference: Optional[System] = None, config: Optional[ControllerConfig]
     builder.Connect(plant.get_state_output_port(), controller.GetInputPort("estimated_state"))
     builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
     # A discrete plant stepping at the controller period holds the torque (zero-order hold).
-    builder.Connect(controller.GetOutputPort("joint_torque"), plant.get_actuation_input_port())
+    # "actuation" is in the plant's actuator order (u = B^+ tau); "generalized_force" is the
+    # same torque in velocity order, for velocity-indexed inputs and for logging.
+    builder.Connect(controller.GetOutputPort("actuation"), plant.get_actuation_input_port())
     n = plant.num_velocities()
     disturbance = builder.AddSystem(Sine(np.full(n, disturbance_amplitude), np.ones(n),
                                          np.zeros(n)))
@@ -73,7 +75,7 @@ def build(reference: Optional[System] = None, config: Optional[ControllerConfig]
         ("task_state", controller.GetOutputPort("task_state")),
         ("reference", reference.get_output_port()),
         ("disturbance_estimate", controller.GetOutputPort("disturbance_estimate")),
-        ("joint_torque", controller.GetOutputPort("joint_torque")))}
+        ("generalized_force", controller.GetOutputPort("generalized_force")))}
     return builder.Build(), plant, controller, logs
 
 

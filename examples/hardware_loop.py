@@ -5,7 +5,7 @@ The controller lives in a diagram of its own (controller + reference source) wit
 3-link arm standing in for the hardware). Every period T:
 
     1. read the robot's state  [q; v]  at t_k and feed it to the controller;
-    2. evaluate joint_torque and send it to the robot, which holds it for T;
+    2. evaluate actuation (actuator order) and send it to the robot, which holds it for T;
     3. advance the controller's Simulator to t_k + T (its DOB / ISMC states update at t_k).
 
     .venv/bin/python examples/hardware_loop.py
@@ -79,7 +79,7 @@ def run(duration: float = 2.0, goal=(0.3, -0.6), disturbance: float = 5.0,
     reference = builder.AddSystem(setpoint_reference(goal))
     builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
     builder.ExportInput(controller.GetInputPort("estimated_state"), "estimated_state")
-    builder.ExportOutput(controller.GetOutputPort("joint_torque"), "joint_torque")
+    builder.ExportOutput(controller.GetOutputPort("actuation"), "actuation")
     builder.ExportOutput(controller.GetOutputPort("task_state"), "task_state")
     brain = builder.Build()
 
@@ -94,7 +94,7 @@ def run(duration: float = 2.0, goal=(0.3, -0.6), disturbance: float = 5.0,
     for k in range(steps + 1):
         state = robot.state()
         state_in.FixValue(ctx, state)                       # 1. measure
-        tau = brain.GetOutputPort("joint_torque").Eval(ctx)  # 2. command
+        tau = brain.GetOutputPort("actuation").Eval(ctx)     # 2. command
         t.append(ctx.get_time())
         x.append(brain.GetOutputPort("task_state").Eval(ctx)[:controller.m].copy())
         states.append(state)

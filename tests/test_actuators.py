@@ -129,8 +129,8 @@ def test_mass_scale_by_link_and_com_offset_change_only_that_link():
 
 
 def test_no_limits_means_no_limiter_blocks():
-    """Without torque_limits the controller is the one pinned bit-identical to the paper
-    runs (test_controller.test_paper_experiment_is_bit_identical_to_the_pinned_run)."""
+    """Without torque_limits the controller is the one the paper runs are regression-checked
+    on (test_regression)."""
     loop = build_diagram(scenario("controller: {dob: {}, ismc: {}}\n"))
     names = {s.get_name() for s in loop.controller.GetSystems()}
     assert "torque_limits" not in names and "applied_acceleration" not in names
