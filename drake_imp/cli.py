@@ -6,7 +6,7 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import yaml
@@ -100,8 +100,9 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
     head = "case".ljust(width) + "".join(h.rjust(18) for _, h, _ in cols)
     lines = [head, "-" * len(head)]
     for case, mt in metrics.items():
-        if mt.get("diverged"):
-            lines.append(case.ljust(width) + "  DIVERGED: " + mt["message"])
+        if mt.get("diverged") or mt.get("failed"):
+            word = "DIVERGED" if mt.get("diverged") else "FAILED"
+            lines.append(case.ljust(width) + f"  {word}: " + mt["message"])
             continue
         cells = []
         for key, _, scale in cols:
@@ -134,13 +135,13 @@ def _run_cases_parallel(exp: Experiment, cases: List[str], args, finished, faile
                 if not args.quiet:
                     print(f"  {case}: done", file=sys.stderr)
             else:
-                failed(case, value)
+                failed(case, value, status)
 
 
 def cmd_run(args) -> int:
     from .metrics import case_metrics
     from .plots import make_figures
-    from .simulate import SimulationDiverged, run_case
+    from .simulate import SimulationFailed, run_case
 
     exp = load_experiment(args.scenario, duration=args.duration)
     cases = _select_cases(exp, args.case)
@@ -157,7 +158,7 @@ def cmd_run(args) -> int:
         print(f"{exp.name}: {len(cases)} case(s), {exp.cases[cases[0]].duration:g} s each "
               f"-> {out}/", file=sys.stderr)
     results = {}
-    diverged: Dict[str, str] = {}
+    diverged: Dict[str, Tuple[str, str]] = {}      # case -> (status, why)
     meshcat, add_ons = None, []
     if getattr(args, "meshcat", False):
         from .viz import make_meshcat, visualizer_add_on
@@ -176,9 +177,9 @@ def cmd_run(args) -> int:
             save_replay(meshcat, r, out / f"{case}.html", exp.cases[case].controller.task_axes)
         results[case] = r
 
-    def failed(case: str, why: str) -> None:
+    def failed(case: str, why: str, status: str = "failed") -> None:
         # Keep going with the other cases; this one gets no numbers, only the reason.
-        diverged[case] = why
+        diverged[case] = (status, why)
         print(f"drake-imp: warning: {why}", file=sys.stderr)
         (out / f"{case}.npz").unlink(missing_ok=True)
 
@@ -193,8 +194,8 @@ def cmd_run(args) -> int:
                 try:
                     r = run_case(exp.cases[case], case, progress=Progress(case, args.quiet),
                                  add_ons=add_ons)
-                except SimulationDiverged as e:
-                    failed(case, str(e))
+                except SimulationFailed as e:
+                    failed(case, str(e), e.status)
                     continue
                 finished(case, r)
     except KeyboardInterrupt:
@@ -204,12 +205,14 @@ def cmd_run(args) -> int:
                           f"cases: {', '.join(results) or 'none'}. Run the command again.\n")
         raise
     if not results:
-        raise CliError("every case diverged: " + "; ".join(diverged.values()), EXIT_FAILED)
+        words = {status for status, _ in diverged.values()}
+        raise CliError(f"every case {' or '.join(sorted(words))}: "
+                       + "; ".join(why for _, why in diverged.values()), EXIT_FAILED)
     results = {c: results[c] for c in cases if c in results}     # the file's case order
     metrics: Dict[str, dict] = {c: case_metrics(r, results.get(exp.baseline))
                                 for c, r in results.items()}
-    for case, why in diverged.items():
-        metrics[case] = {"diverged": True, "message": why}
+    for case, (status, why) in diverged.items():
+        metrics[case] = {status: True, "message": why}
     metrics = {c: metrics[c] for c in cases}
     first = exp.cases[cases[0]]
     figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
@@ -224,8 +227,8 @@ def cmd_run(args) -> int:
         print(f"wrote {out}/: metrics.json, {len(results)} .npz, "
               f"{len(figures)} figures", file=sys.stderr)
     if diverged:
-        print(f"drake-imp: error: {len(diverged)} case(s) diverged: {', '.join(diverged)}",
-              file=sys.stderr)
+        print(f"drake-imp: error: {len(diverged)} case(s) did not finish: " + ", ".join(
+            f"{c} ({status})" for c, (status, _) in diverged.items()), file=sys.stderr)
         return EXIT_FAILED
     return 0
 
@@ -287,7 +290,8 @@ def cmd_sweep(args) -> int:
     print(f"{study.name}: ran {result.ran}, reused {result.reused}, failed {result.failed} "
           f"in {result.wall_s:.1f} s -> {out}/points.csv")
     if result.failed:
-        lost = [r for r in result.rows if r["status"] not in ("ok", "diverged")]
+        from .sweep import FINISHED
+        lost = [r for r in result.rows if r["status"] not in FINISHED]
         for r in lost:
             print(f"drake-imp: error: point {r['point']} case {r['case']}: {r['status']}: "
                   f"{r['message']}", file=sys.stderr)

@@ -16,8 +16,15 @@ from .scenario import Scenario
 MAX_JOINT_SPEED = 1e3
 
 
-class SimulationDiverged(RuntimeError):
-    """The closed loop blew up; the message names the case and the simulated time."""
+class SimulationFailed(RuntimeError):
+    """A case could not be simulated to its end: Drake raised during the run (``status``
+    "failed"); the message names the case and the simulated time."""
+    status = "failed"
+
+
+class SimulationDiverged(SimulationFailed):
+    """The closed loop blew up (non-finite state or |q'| > MAX_JOINT_SPEED)."""
+    status = "diverged"
 
 
 @dataclass
@@ -76,9 +83,9 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
                 progress(context.get_time(), s.duration, time.perf_counter() - wall0)
     except SimulationDiverged:
         raise
-    except RuntimeError as e:
-        raise SimulationDiverged(f"case {case!r} failed at t = {context.get_time():.3f} s: "
-                                 + " ".join(str(e).split())[:300]) from None
+    except (RuntimeError, ValueError, ArithmeticError) as e:
+        raise SimulationFailed(f"case {case!r} failed at t = {context.get_time():.3f} s: "
+                               + " ".join(str(e).split())[:300]) from None
     wall = time.perf_counter() - wall0
     if visualizer is not None:
         visualizer.StopRecording()

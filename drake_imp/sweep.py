@@ -304,6 +304,8 @@ def load_study(path: "str | Path") -> Study:
 # --------------------------------------------------------------------------- one task
 #: The signals a case's comparison with its baseline needs (metrics.baseline_metrics).
 COMPARE_SIGNALS = ("t", "x", "ft_wrench", "saturated")
+#: Statuses of a run that finished (with numbers, or with the reason it has none).
+FINISHED = ("ok", "diverged", "failed")
 
 
 def run_task(text: str, base_dir: str, case: str, save_signals: bool = False
@@ -312,15 +314,15 @@ def run_task(text: str, base_dir: str, case: str, save_signals: bool = False
     {status, message, metrics (its own), wall_s, compare (COMPARE_SIGNALS + meta),
     signals?}. Runs are independent; the comparison with the baseline is made afterwards."""
     from .metrics import case_metrics
-    from .simulate import SimulationDiverged, run_case
+    from .simulate import SimulationFailed, run_case
 
     exp = load_experiment(text=text, base_dir=base_dir)
     s = next(iter(exp.cases.values()))
     t0 = time.perf_counter()
     try:
         r = run_case(s, case)
-    except SimulationDiverged as e:
-        return {"status": "diverged", "message": str(e), "metrics": {},
+    except SimulationFailed as e:
+        return {"status": e.status, "message": str(e), "metrics": {},
                 "wall_s": time.perf_counter() - t0}
     metrics = case_metrics(r)
     out = {"status": "ok", "message": "", "metrics": metrics, "wall_s": r.wall_s,
@@ -342,13 +344,13 @@ def case_text(exp, case: str, duration: Optional[float] = None) -> str:
 
 
 def run_case_task(text: str, base_dir: str, case: str):
-    """Worker side of ``run --jobs``: ("ok", Result) or ("diverged", message)."""
-    from .simulate import SimulationDiverged, run_case
+    """Worker side of ``run --jobs``: ("ok", Result) or ("diverged" | "failed", message)."""
+    from .simulate import SimulationFailed, run_case
     s = next(iter(load_experiment(text=text, base_dir=base_dir).cases.values()))
     try:
         return "ok", run_case(s, case)
-    except SimulationDiverged as e:
-        return "diverged", str(e)
+    except SimulationFailed as e:
+        return e.status, str(e)
 
 
 # --------------------------------------------------------------------------- the study
@@ -434,7 +436,7 @@ def run_study(study: Study, out: Path, engine, resume: bool = False,
     if resume:
         for key in unique:
             rec = _load_done(out, key)
-            if rec is not None and rec.get("status") in ("ok", "diverged"):
+            if rec is not None and rec.get("status") in FINISHED:
                 done[key] = rec
     reused = len(done)
     todo = [t for k, t in unique.items() if k not in done]
@@ -455,10 +457,10 @@ def run_study(study: Study, out: Path, engine, resume: bool = False,
                 raise
             except Exception as e:   # noqa: BLE001 - a lost worker, a failed build, ...
                 kind = type(e).__name__
-                rec = {"status": "lost" if kind == "KilledWorker" else "failed",
+                rec = {"status": "lost" if kind == "KilledWorker" else "error",
                        "message": f"{kind}: {' '.join(str(e).split())[:300]}",
                        "metrics": {}, "wall_s": 0.0}
-            if rec["status"] in ("ok", "diverged"):
+            if rec["status"] in FINISHED:
                 _save_done(out, key, rec, save_signals)
             else:
                 failed += 1
@@ -469,7 +471,7 @@ def run_study(study: Study, out: Path, engine, resume: bool = False,
     except KeyboardInterrupt:
         _write_outputs(study, out, done, complete=False)
         raise
-    complete = all(k in done and done[k]["status"] in ("ok", "diverged") for k in unique)
+    complete = all(k in done and done[k]["status"] in FINISHED for k in unique)
     rows = _write_outputs(study, out, done, complete, figures)
     if complete:
         marker.unlink(missing_ok=True)

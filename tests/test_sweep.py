@@ -13,7 +13,7 @@ import pytest
 
 from drake_imp.cli import main
 from drake_imp.engine import DaskEngine, SerialEngine
-from drake_imp.sweep import draw_random, load_study, run_study
+from drake_imp.sweep import FINISHED, draw_random, load_study, run_study
 
 from conftest import REPO
 
@@ -158,10 +158,10 @@ def test_a_killed_worker_is_survived_or_reported(tmp_path):
         result = run_study(study, out, engine, progress=kill_one)
     assert killed
     rows = read_rows(out)
-    bad = [r for r in rows if r["status"] not in ("ok", "diverged")]
+    bad = [r for r in rows if r["status"] not in FINISHED]
     # Either Dask rescheduled everything, or exactly the lost runs are reported as such.
     assert result.complete == (not bad)
-    assert all(r["status"] in ("lost", "failed") and r["message"] for r in bad)
+    assert all(r["status"] in ("lost", "error") and r["message"] for r in bad)
     assert result.failed == len({r["hash"] for r in bad})
 
 
