@@ -35,18 +35,23 @@ def baseline_metrics(r: Result, baseline: Result) -> Dict[str, Optional[float]]:
     (rotation axes), recovery_s (with torque limits) and max/rms_force_dev_N (with an F/T
     sensor). Needs only t, x (and saturated, ft_wrench) of both, so a study can compute it
     after the two runs, wherever they ran."""
-    axes = r.meta.get("task_axes") or ["x"] * r["x"].shape[1]
-    lin = [i for i, a in enumerate(axes) if not a.startswith("r")]
-    ang = [i for i, a in enumerate(axes) if a.startswith("r")]
-    if not ang:
-        lin = slice(None)
-    out: Dict[str, Optional[float]] = {}
+    axes = r.meta.get("task_axes") or [f"a{i}" for i in range(r["x"].shape[1])]
+    base_axes = baseline.meta.get("task_axes") or axes
+    # The axes both control (a 6-D case against a 3-D baseline compares positions).
+    shared = [a for a in axes if a in base_axes]
+    lin = [a for a in shared if a not in ("rx", "ry", "rz")]
+    ang = [a for a in shared if a in ("rx", "ry", "rz")]
     k = min(len(r.t), len(baseline.t))
-    dev = np.linalg.norm(r["x"][:k, lin] - baseline["x"][:k, lin], axis=1)
+
+    def columns(names):
+        return (r["x"][:k, [axes.index(a) for a in names]]
+                - baseline["x"][:k, [base_axes.index(a) for a in names]])
+    out: Dict[str, Optional[float]] = {}
+    dev = np.linalg.norm(columns(lin), axis=1)
     out["rms_dev_m"] = _rms(dev)
     out["max_dev_m"] = float(dev.max())
     if ang:
-        dev_rad = np.linalg.norm(r["x"][:k, ang] - baseline["x"][:k, ang], axis=1)
+        dev_rad = np.linalg.norm(columns(ang), axis=1)
         out["rms_dev_rad"] = _rms(dev_rad)
         out["max_dev_rad"] = float(dev_rad.max())
     if "saturated" in r and r.meta.get("torque_limits") is not None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import xml.etree.ElementTree as ET
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -138,7 +139,7 @@ def resolve_url(url: str, packages: Dict[str, str]) -> Path:
 def urdf_joint_limits(text: str) -> Dict[str, Tuple[float, float]]:
     """joint name -> (effort, velocity) of the URDF ``<limit>`` tags (inf where absent)."""
     out = {}
-    for joint in ET.fromstring(text).iter("joint"):
+    for joint in ET.fromstring(text).findall("joint"):
         lim = joint.find("limit")
         eff = float(lim.get("effort", "inf")) if lim is not None else math.inf
         vel = float(lim.get("velocity", "inf")) if lim is not None else math.inf
@@ -146,25 +147,113 @@ def urdf_joint_limits(text: str) -> Dict[str, Tuple[float, float]]:
     return out
 
 
-def _contact_usable_text(text: str, base_dir: Path) -> Tuple[str, List[str]]:
-    """The URDF text without the <collision> elements whose mesh Drake cannot use for point
-    contact, and relative mesh paths made absolute (the text is parsed from a string)."""
-    root = ET.fromstring(text)
-    dropped = []
-    for link in root.iter("link"):
-        for col in list(link.findall("collision")):
-            mesh = col.find("geometry/mesh")
-            if mesh is not None and Path(mesh.get("filename", "")).suffix.lower() \
-                    not in CONTACT_MESH_FORMATS:
-                link.remove(col)
-                dropped.append(link.get("name"))
-    if not dropped:
+def _element_spans(data: bytes, wanted: Callable[[List[tuple]], bool]) -> List[Tuple[int, int]]:
+    """Byte spans [start, stop) of the XML elements for which ``wanted(stack)`` holds, where
+    ``stack`` is [(tag, attributes), ...] from the root to the element (expat positions, so
+    that the text around them is kept exactly, line numbers included)."""
+    import xml.parsers.expat
+    parser = xml.parsers.expat.ParserCreate()
+    stack: List[tuple] = []
+    starts: List[Optional[int]] = []
+    spans = []
+
+    def start(tag, attrs):
+        stack.append((tag, attrs))
+        begin = parser.CurrentByteIndex if wanted(stack) else None
+        if begin is not None:
+            tag_end = data.index(b">", begin)
+            if data[tag_end - 1:tag_end] == b"/":       # <tag ... />: complete already
+                spans.append((begin, tag_end + 1))
+                begin = None
+        starts.append(begin)
+
+    def end(tag):
+        begin = starts.pop()
+        stack.pop()
+        if begin is not None:                          # at the start of </tag>
+            spans.append((begin, data.index(b">", parser.CurrentByteIndex) + 1))
+
+    parser.StartElementHandler, parser.EndElementHandler = start, end
+    parser.Parse(data, True)
+    return spans
+
+
+def _prepared_text(text: str, base_dir: Path, drop_meshes: bool) -> Tuple[str, List[str]]:
+    """The URDF text as Drake can take it, with a notice per change (the text itself when
+    nothing changes, so that Drake reads the user's own file):
+    - ``drop_meshes``: without the <collision> elements whose mesh Drake cannot use for point
+      contact;
+    - without <mimic> tags on fixed joints (they mean nothing; Drake refuses them).
+    Removed elements are blanked with their newlines kept, and relative mesh paths made
+    absolute in place, so that Drake's line numbers are those of the user's file."""
+    data = text.encode()
+    dropped, mimics = [], []
+
+    def unusable_collision(stack) -> bool:
+        if not drop_meshes or stack[-1][0] != "collision" or len(stack) < 2:
+            return False
+        return stack[-2][0] == "link"
+
+    try:
+        collisions = _element_spans(data, unusable_collision)
+        mimic_spans = _element_spans(data, lambda st: st[-1][0] == "mimic" and len(st) >= 2
+                                     and st[-2][0] == "joint"
+                                     and st[-2][1].get("type") == "fixed")
+    except Exception as e:  # noqa: BLE001 - expat's error: not well-formed XML
+        raise RobotModelError(f"robot.urdf: not a well-formed URDF: {e}") from None
+    spans = []
+    for begin, stop in collisions:
+        element = ET.fromstring(data[begin:stop])
+        mesh = element.find("geometry/mesh")
+        if mesh is not None and Path(mesh.get("filename", "")).suffix.lower() \
+                not in CONTACT_MESH_FORMATS:
+            spans.append((begin, stop))
+            dropped.append(_enclosing_link(data, begin))
+    for begin, stop in mimic_spans:
+        spans.append((begin, stop))
+        mimics.append(_enclosing_joint(data, begin))
+    notices = []
+    if dropped:
+        notices.append(f"dropped {len(dropped)} collision mesh(es) Drake cannot use for "
+                       f"contact (not {'/'.join(CONTACT_MESH_FORMATS)}) on links "
+                       f"{', '.join(sorted(set(dropped)))}; visuals are kept")
+    if mimics:
+        notices.append(f"dropped the <mimic> tag of {len(mimics)} fixed joint(s) (it means "
+                       f"nothing there): {', '.join(mimics)}")
+    if not notices:
         return text, []
-    for mesh in root.iter("mesh"):
-        fn = mesh.get("filename", "")
-        if "://" not in fn and not Path(fn).is_absolute():
-            mesh.set("filename", str((base_dir / fn).resolve()))
-    return ET.tostring(root, encoding="unicode"), dropped
+    for begin, stop in sorted(spans, reverse=True):
+        data = data[:begin] + b"\n" * data[begin:stop].count(b"\n") + data[stop:]
+    out = data.decode()
+
+    def absolute(match):
+        fn = match.group(2)
+        if "://" in fn or Path(fn).is_absolute():
+            return match.group(0)
+        return f'{match.group(1)}{(base_dir / fn).resolve()}"'
+    out = re.sub(r'(<mesh\b[^>]*?\bfilename\s*=\s*")([^"]*)"', absolute, out)
+    return out, notices
+
+
+def _enclosing(data: bytes, before: int, tag: bytes) -> str:
+    start = data.rfind(b"<" + tag, 0, before)
+    match = re.search(rb'name\s*=\s*"([^"]*)"', data[start:before])
+    return match.group(1).decode() if match else "?"
+
+
+def _enclosing_link(data: bytes, before: int) -> str:
+    return _enclosing(data, before, b"link")
+
+
+def _enclosing_joint(data: bytes, before: int) -> str:
+    return _enclosing(data, before, b"joint")
+
+
+def _parser_message(error: Exception, path: Path) -> str:
+    """Drake's parse error on one line, naming the user's file (the text parsed from a string
+    keeps the file's line numbers, see _prepared_text)."""
+    msg = " ".join(str(error).split())
+    return msg.replace("<literal-string>.urdf", str(path))[:400]
 
 
 def _lock_transform(joint, position: float) -> RigidTransform:
@@ -194,26 +283,24 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
     except OSError as e:
         raise RobotModelError(f"robot.urdf: cannot read {path}: {e}") from None
     limits = urdf_joint_limits(text)
-    notices: List[str] = []
     parser = Parser(plant)
     configure_packages(parser.package_map(), robot.packages)
-    with _quiet_parser():
-        if scene_graph is not None:
-            usable, dropped = _contact_usable_text(text, path.parent)
-        else:
-            usable, dropped = text, []
-        if dropped:
-            _add_upstream_packages(parser.package_map(), path)
-            models = parser.AddModelsFromString(usable, "urdf")
-            notices.append(f"dropped {len(dropped)} collision mesh(es) Drake cannot use for "
-                           f"contact (not {'/'.join(CONTACT_MESH_FORMATS)}) on links "
-                           f"{', '.join(sorted(set(dropped)))}; visuals are kept")
-        else:
-            models = parser.AddModels(str(path))
+    usable, notices = _prepared_text(text, path.parent, drop_meshes=scene_graph is not None)
+    try:
+        with _quiet_parser():
+            if usable is not text:
+                _add_upstream_packages(parser.package_map(), path)
+                models = parser.AddModelsFromString(usable, "urdf")
+            else:
+                models = parser.AddModels(str(path))
+    except RuntimeError as e:
+        raise RobotModelError("robot.urdf: " + _parser_message(e, path)) from None
+    if not models:
+        raise RobotModelError(f"robot.urdf: {path.name} holds no model")
     instance = models[0]
     joints = [plant.get_joint(i) for i in plant.GetJointIndices(instance)]
     # A URDF "floating" joint (Drake drops it, leaving a free body) is only a floating base.
-    for j in ET.fromstring(text).iter("joint"):
+    for j in ET.fromstring(text).findall("joint"):
         parent = j.find("parent")
         if j.get("type") == "floating" and (parent is None or parent.get("link") != "world"):
             raise RobotModelError(
@@ -221,7 +308,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
                 f"tree; only revolute/prismatic joints are supported")
     # Mimic joints (Drake: coupler constraints) are only supported locked, both of them.
     mimics = {j.get("name"): j.find("mimic").get("joint")
-              for j in ET.fromstring(text).iter("joint") if j.find("mimic") is not None}
+              for j in ET.fromstring(usable).findall("joint") if j.find("mimic") is not None}
     for follower, leader in mimics.items():
         for name in (follower, leader):
             if name not in robot.locked_joints:
@@ -291,6 +378,14 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
     if plant.num_positions() != n or len(moving) != n:
         raise RobotModelError("robot.urdf: only models with q' = v (revolute/prismatic "
                               "joints, no floating base) are supported")
+    if n == 0:
+        raise RobotModelError(f"robot.urdf: {path.name} has no joint to control (no revolute "
+                              f"or prismatic joint that is not fixed or locked)")
+    pinned = [f"{j.name()} (at {j.position_lower_limits()[0]:g})" for j in moving
+              if j.position_lower_limits()[0] == j.position_upper_limits()[0]]
+    if pinned:
+        notices.append(f"joint limits with lower = upper pin {', '.join(pinned)} in the "
+                       f"simulated plant; to mean it, lock them with robot.locked_joints")
     if scene_graph is not None:
         bodies = [plant.get_body(b) for b in plant.GetBodyIndices(instance)]
         robot_geometry = plant.CollectRegisteredGeometries(bodies)
@@ -329,9 +424,11 @@ def _key(robot: RobotDescription) -> tuple:
 @lru_cache(maxsize=32)
 def _model_info_cached(key: tuple) -> ModelInfo:
     urdf, _, _, packages, position, rpy, locked, gravity = key
-    plant = MultibodyPlant(0.0)
+    # With geometry (a SceneGraph), so that every URDF error surfaces here, at load.
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0),
+                                           DiagramBuilder())
     info = parse_robot(plant, RobotDescription(urdf, gravity, dict(packages), position, rpy,
-                                               dict(locked)))
+                                               dict(locked)), scene_graph)
     frames = tuple(plant.get_frame(FrameIndex(i)).name() for i in range(plant.num_frames()))
     bodies = tuple(plant.get_body(BodyIndex(i)).name() for i in range(1, plant.num_bodies()))
     return ModelInfo(plant.num_positions(), plant.num_velocities(), plant.num_actuators(),

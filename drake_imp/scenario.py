@@ -103,6 +103,11 @@ class RobotConfig:
 @dataclass
 class EnvironmentObject:
     """A static object welded to the world (visual + contact geometry)."""
+    VARIANT_KEY: typing.ClassVar[str] = "shape"
+    VARIANTS: typing.ClassVar[Dict[str, tuple]] = {
+        "box": (("size",), ()), "sphere": (("radius",), ()),
+        "cylinder": (("radius", "length"), ()), "halfspace": ((), ())}
+    COMMON_KEYS: typing.ClassVar[tuple] = ("name", "pose", "contact")
     name: str = "object"
     shape: str = "box"               # box | sphere | cylinder | halfspace
     size: List[float] = field(default_factory=lambda: [0.1, 0.1, 0.1])   # m (box)
@@ -125,6 +130,12 @@ class OrientationReferenceConfig:
 class ReferenceConfig:
     """Position reference (lists: one value per *linear* task axis, or one for all) and,
     for rotation task axes, ``orientation``."""
+    VARIANT_KEY: typing.ClassVar[str] = "type"
+    VARIANTS: typing.ClassVar[Dict[str, tuple]] = {
+        "lissajous": ((), ("amplitude", "angular_frequency", "phase", "center")),
+        "setpoint": (("position",), ()),
+        "minimum_jerk": (("start", "goal"), ("start_time", "end_time"))}
+    COMMON_KEYS: typing.ClassVar[tuple] = ("orientation",)
     type: str = "lissajous"         # lissajous | setpoint | minimum_jerk
     amplitude: List[float] = field(default_factory=lambda: [2.5, 2.5])         # m
     angular_frequency: List[float] = field(default_factory=lambda: [0.2, 0.37])  # rad/s
@@ -142,6 +153,12 @@ class ReferenceConfig:
 class DisturbanceConfig:
     """One disturbance term; ``disturbance:`` is one term or a list of terms that add up.
     Joint torques at every joint (scalar or one per joint) unless ``type: wrench``."""
+    VARIANT_KEY: typing.ClassVar[str] = "type"
+    VARIANTS: typing.ClassVar[Dict[str, tuple]] = {
+        "sinusoid": (("amplitude",), ("angular_frequency", "phase")),
+        "step": (("value",), ("start",)), "pulse": (("value", "start", "stop"), ()),
+        "noise": (("std",), ("seed",)),
+        "wrench": ((), ("force", "moment", "start", "stop", "measured"))}
     type: str = "sinusoid"          # sinusoid | step | pulse | noise | wrench
     amplitude: List[float] = field(default_factory=lambda: [0.0])  # N m (sinusoid)
     angular_frequency: float = 1.0  # rad/s (sinusoid)
@@ -191,7 +208,8 @@ class Experiment:
 # --------------------------------------------------------------------------- key checking
 def _fields(schema) -> Dict[str, Any]:
     if dataclasses.is_dataclass(schema):
-        return typing.get_type_hints(schema)
+        hints = typing.get_type_hints(schema)
+        return {f.name: hints[f.name] for f in dataclasses.fields(schema)}
     return {f.name: f.type for f in schema.__fields__}
 
 
@@ -218,15 +236,48 @@ def _as_number(data) -> Optional[float]:
     return None
 
 
-def _check(data, tp, path: str, err) -> Any:
+#: Float keys where infinity means something (generic paths, list indices as []).
+INFINITE_OK = ("disturbance[].stop",)
+
+
+def _generic(path: str) -> str:
+    """``cases.x.disturbance[1].stop`` -> ``disturbance[].stop`` (for INFINITE_OK)."""
+    path = re.sub(r"\[\d+\]", "[]", path)
+    return re.sub(r"^cases\.[^.]+\.", "", path)
+
+
+def _check_variant(data: dict, tp, path: str, err) -> None:
+    """A schema class with ``VARIANTS`` (tagged by the field ``VARIANT_KEY``): the keys a
+    variant requires must be there, and a key that does not apply to it is refused.
+    VARIANTS maps each tag to (required keys, optional keys); COMMON_KEYS apply to all."""
+    key = tp.VARIANT_KEY
+    default = {f.name: f for f in dataclasses.fields(tp)}[key].default
+    tag = data.get(key, default)
+    if tag not in tp.VARIANTS:
+        err(f"{path}.{key}" if path else key,
+            f"unknown {tag!r} (known: {', '.join(tp.VARIANTS)})")
+    required, optional = tp.VARIANTS[tag]
+    missing = [k for k in required if k not in data]
+    if missing:
+        err(path or "(top level)", f"a {tag} needs {', '.join(missing)}")
+    allowed = {key, *required, *optional, *getattr(tp, "COMMON_KEYS", ())}
+    extra = [k for k in data if k not in allowed]
+    if extra:
+        err(f"{path}.{extra[0]}" if path else extra[0],
+            f"does not apply to a {tag} (a {tag} takes {', '.join(sorted(allowed))})")
+
+
+def _check(data, tp, path: str, err, complete: bool = True) -> Any:
     """Check ``data`` against type ``tp``; return it normalised (scalars -> 1-element lists for
-    list-of-number fields). ``err(path, msg)`` raises."""
+    list-of-number fields). ``err(path, msg)`` raises. Every number must be finite, except
+    at INFINITE_OK keys. ``complete``: ``data`` is a whole scenario (not a case's partial
+    override), so tagged variants are checked for their required keys too."""
     origin = typing.get_origin(tp)
     if origin is typing.Union:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if data is None:
             return None
-        return _check(data, args[0], path, err)
+        return _check(data, args[0], path, err, complete)
     if data is None:
         err(path, "may not be null here")
     if _is_config(tp):
@@ -238,25 +289,28 @@ def _check(data, tp, path: str, err) -> Any:
             sub = f"{path}.{key}" if path else str(key)
             if key not in fields:
                 err(sub, f"unknown key (known: {', '.join(fields)})")
-            out[key] = _check(value, fields[key], sub, err)
+            out[key] = _check(value, fields[key], sub, err, complete)
+        if complete and hasattr(tp, "VARIANTS"):
+            _check_variant(data, tp, path, err)
         return out
     if origin is dict:
         key_tp, item = typing.get_args(tp)
         if not isinstance(data, dict):
             err(path, f"expected a mapping, got {_describe(data)}")
-        return {str(k): _check(v, item, f"{path}.{k}", err) for k, v in data.items()}
+        return {str(k): _check(v, item, f"{path}.{k}", err, complete) for k, v in data.items()}
     if origin is list:
         (item,) = typing.get_args(tp)
         if not isinstance(data, list):
-            if item is float and _as_number(data) is not None:
-                data = [data]
-            else:
-                err(path, f"expected a list, got {_describe(data)}")
-        return [_check(v, item, f"{path}[{i}]", err) for i, v in enumerate(data)]
+            if item is float and _as_number(data) is not None:    # a scalar for the list
+                return [_check(data, item, path, err, complete)]
+            err(path, f"expected a list, got {_describe(data)}")
+        return [_check(v, item, f"{path}[{i}]", err, complete) for i, v in enumerate(data)]
     if tp is float:
         number = _as_number(data)
         if number is None:
             err(path, f"expected a number, got {_describe(data)}")
+        if math.isnan(number) or (math.isinf(number) and _generic(path) not in INFINITE_OK):
+            err(path, f"must be finite, got {number}")
         return number
     if tp is int:
         if isinstance(data, bool) or not isinstance(data, int):
@@ -283,6 +337,15 @@ def _normalize(data: Dict[str, Any]):
         return data, deferred
     if isinstance(data.get("disturbance"), dict):
         data["disturbance"] = [data["disturbance"]]
+    # Per-joint lists given as {joint: value}: resolved against the robot's joints.
+    maps: Dict[str, Dict[str, Any]] = {}
+    for path in _per_joint_paths(data):
+        parent, key = _parent(data, path)
+        if isinstance(parent, dict) and isinstance(parent.get(key), dict):
+            maps[path] = parent[key]
+            parent[key] = [0.0]                 # placeholder, replaced in _validate
+    if maps:
+        deferred["joint_maps"] = maps
     ctrl = data.get("controller")
     if isinstance(ctrl, dict):
         if ctrl.get("torque_limits") == "urdf":
@@ -295,12 +358,74 @@ def _normalize(data: Dict[str, Any]):
     return data, deferred
 
 
-def _merge(base: Any, override: Any) -> Any:
-    """Key-by-key merge of mappings; ``None`` and non-mappings replace."""
+#: Keys that take one value per joint (a list in velocity order, or {joint: value}), and
+#: what a joint that a mapping leaves out gets: a number, "q0" (its initial position),
+#: "urdf" (its URDF effort limit) or None (every joint must be named).
+PER_JOINT_KEYS = {
+    "robot.initial_positions": 0.0,
+    "robot.initial_velocities": 0.0,
+    "robot.joint_friction.viscous": 0.0,
+    "robot.joint_friction.coulomb": 0.0,
+    "controller.torque_limits": "urdf",
+    "controller.nullspace.stiffness": None,
+    "controller.nullspace.damping": None,
+    "controller.nullspace.posture": "q0",
+    "disturbance[].amplitude": 0.0,
+    "disturbance[].value": 0.0,
+    "disturbance[].std": 0.0,
+}
+
+
+def _per_joint_paths(data: Dict[str, Any]) -> List[str]:
+    """The PER_JOINT_KEYS present in ``data``, disturbance terms numbered."""
+    out = []
+    terms = data.get("disturbance")
+    for key in PER_JOINT_KEYS:
+        if key.startswith("disturbance[]."):
+            if isinstance(terms, list):
+                out += [key.replace("[]", f"[{i}]") for i in range(len(terms))]
+        else:
+            out.append(key)
+    return out
+
+
+def _parent(data: Any, path: str):
+    """(the mapping that holds the last key of ``path``, that key), or (None, key)."""
+    parts = re.split(r"\.", path)
+    for part in parts[:-1]:
+        match = re.fullmatch(r"(\w+)\[(\d+)\]", part)
+        if match:
+            data = data.get(match.group(1)) if isinstance(data, dict) else None
+            index = int(match.group(2))
+            data = data[index] if isinstance(data, list) and index < len(data) else None
+        else:
+            data = data.get(part) if isinstance(data, dict) else None
+    return data, parts[-1]
+
+
+def joint_order(joint_names: List[str]) -> str:
+    """How a per-joint list is read, for error messages."""
+    return (f"one per joint in Drake's velocity order ({', '.join(joint_names)}; the tree's "
+            f"order, not necessarily the URDF's), or a mapping {{joint: value}}")
+
+
+#: Tagged mappings (key path -> (tag key, default tag)): a case that changes the tag
+#: replaces the mapping instead of merging into it (a step's keys are not a sinusoid's).
+TAGGED = {"reference": ("type", "lissajous"), "disturbance": ("type", "sinusoid")}
+
+
+def _merge(base: Any, override: Any, path: str = "") -> Any:
+    """Key-by-key merge of mappings; ``None`` and non-mappings replace, and so does a tagged
+    mapping (TAGGED) whose tag the override changes."""
     if isinstance(base, dict) and isinstance(override, dict):
+        if path in TAGGED:
+            tag, default = TAGGED[path]
+            if tag in override and override[tag] != base.get(tag, default):
+                return copy.deepcopy(override)
         out = copy.deepcopy(base)
         for k, v in override.items():
-            out[k] = _merge(base.get(k), v) if k in base else copy.deepcopy(v)
+            sub = f"{path}.{k}" if path else str(k)
+            out[k] = _merge(base.get(k), v, sub) if k in base else copy.deepcopy(v)
         return out
     return copy.deepcopy(override)
 
@@ -315,8 +440,11 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
     label = label or (str(path) if path is not None else "<scenario>")
 
     def err(key: str, msg: str):
+        if single_term:         # ``disturbance: {...}`` is read as a list of one term
+            key = re.sub(r"^((?:cases\.[^.]+\.)?)disturbance\[0\]", r"\1disturbance", key)
         raise ScenarioError(f"{label}: {key}: {msg}" if key else f"{label}: {msg}")
 
+    single_term = False
     try:
         if text is None:
             text = Path(path).read_text()
@@ -334,11 +462,14 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
 
     base = {k: v for k, v in raw.items() if k not in ("cases", "baseline")}
     cases_raw = raw.get("cases") or {}
+    single_term = isinstance(base.get("disturbance"), dict) or any(
+        isinstance(o, dict) and isinstance(o.get("disturbance"), dict)
+        for o in (cases_raw.values() if isinstance(cases_raw, dict) else ()))
     if not isinstance(cases_raw, dict):
         err("cases", f"expected a mapping of case names to overrides, got {_describe(cases_raw)}")
     if not cases_raw:
         cases_raw = {"main": {}}
-    _check(_normalize(copy.deepcopy(base))[0], Scenario, "", err)
+    _check(_normalize(copy.deepcopy(base))[0], Scenario, "", err, complete=False)
     cases: Dict[str, Scenario] = {}
     for case_name, override in cases_raw.items():
         override = override or {}
@@ -346,8 +477,13 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
         if not isinstance(override, dict):
             err(prefix, f"expected a mapping of overrides, got {_describe(override)}")
         merged, deferred = _normalize(_merge(base, override))
-        _check(_normalize(copy.deepcopy(override))[0], Scenario, prefix, err)
-        merged = _check(merged, Scenario, prefix, err)
+        normalized = _normalize(copy.deepcopy(override))[0]
+        _check(normalized, Scenario, prefix, err, complete=False)
+
+        def case_err(key: str, msg: str, _o=normalized, _p=prefix):
+            err(f"{_p}.{key}" if _has_path(_o, key) else key, msg)
+
+        merged = _check(merged, Scenario, "", case_err)
         if duration is not None:
             merged["duration"] = float(duration)
         try:
@@ -355,9 +491,6 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
                                        defaults=Scenario())
         except Exception as e:  # noqa: BLE001 - re-raised with the file named
             err(prefix, " ".join(str(e).split()))
-
-        def case_err(key: str, msg: str, _o=override, _p=prefix):
-            err(f"{_p}.{key}" if _has_path(_o, key) else key, msg)
 
         _validate(scenario, case_err, Path(path).parent if path else Path(base_dir or Path.cwd()),
                   deferred)
@@ -383,10 +516,17 @@ def resolve_urdf(urdf: str, base_dir: Path) -> Path:
 
 
 def _has_path(data: Any, key: str) -> bool:
+    """Whether ``data`` holds the key path ``key`` (``a.b[2].c``)."""
     for part in key.split("."):
-        if not isinstance(data, dict) or part not in data:
+        match = re.fullmatch(r"(.+?)((?:\[\d+\])*)", part)
+        name, indices = match.group(1), re.findall(r"\d+", match.group(2))
+        if not isinstance(data, dict) or name not in data:
             return False
-        data = data[part]
+        data = data[name]
+        for i in map(int, indices):
+            if not isinstance(data, list) or i >= len(data):
+                return False
+            data = data[i]
     return True
 
 
@@ -457,6 +597,10 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
         bad("robot.end_effector_frame", f"no frame {s.robot.end_effector_frame!r} in "
             f"{label} (frames: "
             f"{', '.join(f for f in info.frames if not f.endswith('_parent'))})")
+    deferred = deferred or {}
+    joints = info.robot.joint_names
+    order = joint_order(joints)
+    _resolve_joint_maps(s, deferred.get("joint_maps", {}), info, bad)
     if s.robot.initial_positions is None:
         s.robot.initial_positions = [float(v) for v in octagon_configuration(n)]
     for key, vec in (("robot.initial_positions", s.robot.initial_positions),
@@ -464,9 +608,7 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
                      ("controller.nullspace.posture",
                       c.nullspace.posture if c.nullspace else None)):
         if vec is not None and (len(vec) != n or not finite(vec)):
-            bad(key, f"needs {n} finite values (one per joint of {label}: "
-                f"{', '.join(info.robot.joint_names)}), got {len(vec)}")
-    deferred = deferred or {}
+            bad(key, f"needs {n} finite values ({order}), got {len(vec)}")
     if "mass_scale" in deferred:            # {link: scale} -> one per body
         scales = [1.0] * info.num_bodies
         for link, scale in deferred["mass_scale"].items():
@@ -493,7 +635,8 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
     if c.torque_limits is not None:
         if len(c.torque_limits) not in (1, n) or not finite(c.torque_limits) \
                 or min(c.torque_limits) <= 0:
-            bad("controller.torque_limits", f"needs 1 or {n} positive values [N m] (or urdf)")
+            bad("controller.torque_limits", f"needs 1 or {n} positive values [N m] ({order}), "
+                f"or urdf")
         c.torque_limits = broadcast(c.torque_limits, n)
     aw = c.anti_windup
     if aw.ismc not in ("none", "freeze", "reset"):
@@ -514,7 +657,8 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
         for k in ("viscous", "coulomb"):
             vec = getattr(fr, k)
             if len(vec) not in (1, n) or not finite(vec) or min(vec) < 0:
-                bad(f"robot.joint_friction.{k}", f"needs 1 or {n} values >= 0, got {vec}")
+                bad(f"robot.joint_friction.{k}", f"needs 1 or {n} values >= 0 ({order}), got "
+                    f"{vec}")
         if not (finite(fr.stribeck_velocity) and fr.stribeck_velocity > 0):
             bad("robot.joint_friction.stribeck_velocity", "must be positive [rad/s]")
     ns = c.nullspace
@@ -522,24 +666,13 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
         for k in ("stiffness", "damping"):
             vec = getattr(ns, k)
             if len(vec) not in (1, n):
-                bad(f"controller.nullspace.{k}", f"needs 1 or {n} values (one per joint), "
-                    f"got {len(vec)}")
-        from .robot import make_controller_model
-        from .config import nullspace_gains
-        model, ctx = make_controller_model(robot_description(s.robot), None,
-                                           c.model.mass_scale, c.model.payload_mass,
-                                           s.robot.end_effector_frame)
-        model.SetPositions(ctx, np.asarray(s.robot.initial_positions, dtype=float))
-        A = model.CalcMassMatrix(ctx)
-        kp, kd = nullspace_gains(ns, A)
-        ratio = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(kd))).real)) * c.period
-        if ratio >= 2.0:
-            diag = np.diag(A)
-            bad("controller.nullspace.damping",
-                f"max eig(A(q0)^-1 Kd) T = {ratio:.2f} >= 2: the posture loop is unstable at "
-                f"this period (PAPER.md); use smaller gains, e.g. nullspace: "
-                f"{{natural_frequency: 20, damping_ratio: 1}} (Kd_i = 2 zeta w A_ii(q0) = "
-                f"{', '.join(f'{2 * 20 * a:.3g}' for a in diag)} N m s/rad)")
+                bad(f"controller.nullspace.{k}", f"needs 1 or {n} values ({order}), got "
+                    f"{len(vec)}")
+    _check_robot_at_q0(s, info, bad)
+    if s.plant_config.contact_model == "hydroelastic" and (s.environment or s.robot.tool):
+        bad("plant_config.contact_model", "hydroelastic (strict) needs hydroelastic "
+            "properties on every contact geometry, and the environment and tool have point-"
+            "contact materials only; use point or hydroelastic_with_fallback")
 
     r = s.reference
     linear = [a for a in c.task_axes if a in ("x", "y", "z")]
@@ -616,7 +749,7 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
 
         def per_joint(k, values):
             if len(values) not in (1, n) or not finite(values):
-                bad(f"{key}.{k}", f"needs 1 or {n} finite values (one per joint), got {values}")
+                bad(f"{key}.{k}", f"needs 1 or {n} finite values ({order}), got {values}")
         if d.type == "sinusoid":
             per_joint("amplitude", d.amplitude)
             if not (finite(d.angular_frequency) and finite(d.phase)):
@@ -639,6 +772,114 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
         else:
             bad(f"{key}.type", f"unknown {d.type!r} (known: sinusoid, step, pulse, noise, "
                 f"wrench)")
+
+
+def _resolve_joint_maps(s: Scenario, maps: Dict[str, Dict[str, Any]], info, bad) -> None:
+    """{joint: value} mappings of per-joint keys -> lists in velocity order (PER_JOINT_KEYS
+    says what the joints a mapping leaves out get)."""
+    joints = info.robot.joint_names
+    for path, mapping in maps.items():
+        generic = re.sub(r"\[\d+\]", "[]", path)
+        shown = path if not path.startswith("disturbance[") or len(s.disturbance or []) > 1 \
+            else path.replace("disturbance[0]", "disturbance")
+        default = PER_JOINT_KEYS[generic]
+        values = []
+        for name, value in mapping.items():
+            if str(name) not in joints:
+                bad(f"{shown}.{name}", f"no joint named {name!r} (joints, in velocity order: "
+                    f"{', '.join(joints)})")
+            number = _as_number(value)
+            if number is None or not math.isfinite(number):
+                bad(f"{shown}.{name}", f"expected a finite number, got {_describe(value)}")
+        for i, joint in enumerate(joints):
+            if joint in mapping:
+                values.append(_as_number(mapping[joint]))
+            elif default is None:
+                bad(shown, f"a mapping must name every joint; missing: "
+                    f"{', '.join(j for j in joints if j not in mapping)}")
+            elif default == "q0":
+                values.append(float(s.robot.initial_positions[i]) if s.robot.initial_positions
+                              else 0.0)
+            elif default == "urdf":
+                limit = float(info.robot.effort_limits[i])
+                if not math.isfinite(limit):
+                    bad(shown, f"joint {joint!r} is not named and its URDF gives no <limit "
+                        f"effort>")
+                values.append(limit)
+            else:
+                values.append(float(default))
+        obj = s
+        *parts, key = path.split(".")
+        for part in parts:
+            match = re.fullmatch(r"(\w+)\[(\d+)\]", part)
+            obj = getattr(obj, match.group(1))[int(match.group(2))] if match \
+                else getattr(obj, part)
+        setattr(obj, key, values)
+
+
+def _check_robot_at_q0(s: Scenario, info, bad) -> None:
+    """The controller's model at q0: the end effector moves, the task Jacobian has full row
+    rank, the mass matrix is not singular, and the posture loop is discretely stable (else
+    gains that are)."""
+    from .config import nullspace_gains
+    from .robot import make_controller_model
+    from .systems.task_state import ROTATION_AXES, axis_rows
+    from pydrake.multibody.tree import JacobianWrtVariable
+    c = s.controller
+    model, ctx = make_controller_model(robot_description(s.robot), None, c.model.mass_scale,
+                                       c.model.payload_mass, s.robot.end_effector_frame)
+    joints = info.robot.joint_names
+    q0 = np.asarray(s.robot.initial_positions, dtype=float)
+    model.SetPositions(ctx, q0)
+    ee = model.GetFrameByName(s.robot.end_effector_frame)
+    moving = [i for i in model.GetJointIndices() if model.get_joint(i).num_velocities() > 0]
+    if ee.body().index() not in set(model.GetBodiesKinematicallyAffectedBy(moving)):
+        bad("robot.end_effector_frame", f"no joint moves frame {ee.name()!r} (it is on link "
+            f"{ee.body().name()!r}, welded to the world)")
+    A = model.CalcMassMatrix(ctx)
+    eig, vec = np.linalg.eigh(A)
+    if not eig[0] > 1e-7 * max(eig[-1], 1e-300):       # cond(A) > 1e7: singular
+        names = [joints[i] for i in np.argsort(-np.abs(vec[:, 0])) if abs(vec[i, 0]) > 0.2]
+        bad("robot.urdf", f"the mass matrix is singular at q0 (smallest eigenvalue "
+            f"{eig[0]:.2g}, largest {eig[-1]:.3g}) along joints {', '.join(names)}: links "
+            f"without mass or inertia; lock those joints (robot.locked_joints) or give the "
+            f"links inertia")
+    axes = list(c.task_axes)
+    rows = axis_rows(axes)
+    world = model.world_frame()
+    if any(a in ROTATION_AXES for a in axes):
+        J = model.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee, np.zeros(3),
+                                              world, world)[rows, :]
+    else:
+        J = model.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kV, ee,
+                                                    np.zeros(3), world, world)[rows, :]
+    dead = [a for a, row in zip(axes, J) if not np.any(np.abs(row) > 1e-12)]
+    if dead:
+        bad("controller.task_axes", f"no joint moves {ee.name()!r} along {', '.join(dead)} at "
+            f"q0 (an axis the arm cannot move, or a singular pose); control fewer axes or "
+            f"start elsewhere (robot.initial_positions)")
+    sv = np.linalg.svd(J, compute_uv=False)
+    if len(sv) < len(axes) or sv[-1] <= 1e-6 * sv[0]:
+        bad("robot.initial_positions", f"the task Jacobian at q0 has rank < {len(axes)} "
+            f"(singular values {', '.join(f'{v:.2g}' for v in sv)}): q0 is a singular pose "
+            f"for the axes {', '.join(axes)}; start elsewhere or control fewer axes")
+    ns = c.nullspace
+    if ns is None:
+        return
+    kp, kd = nullspace_gains(ns, A)
+    T = c.period
+    ratio = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(kd))).real)) * T
+    if ratio >= 2.0:
+        # Kd = 2 zeta w diag(A): ratio(w) = 2 zeta w T max eig(A^-1 diag(A)).
+        zeta = float(ns.damping_ratio) if ns.natural_frequency is not None else 1.0
+        lam = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(np.diag(A)))).real))
+        w_max = 2.0 / (2.0 * max(zeta, 1e-12) * T * lam)
+        w = float(f"{0.8 * w_max:.2g}")
+        bad("controller.nullspace.damping" if ns.natural_frequency is None else
+            "controller.nullspace.natural_frequency",
+            f"max eig(A(q0)^-1 Kd) T = {ratio:.3g} >= 2: the posture loop is unstable at this "
+            f"period; gains that meet it: nullspace: {{natural_frequency: {w:g}, "
+            f"damping_ratio: {zeta:g}}} (stable below {w_max:.3g} rad/s)")
 
 
 def robot_description(robot: RobotConfig):
