@@ -39,7 +39,7 @@ class ModelConfig:
     """
     mass_scale: Vector = field(default_factory=lambda: [1.0])
     payload_mass: float = 0.0
-    com_offset: Dict[str, List[float]] = field(default_factory=dict)
+    com_offset: Dict[str, list[float]] = field(default_factory=dict)
 
 
 @dataclass

@@ -435,6 +435,21 @@ def _model_info_cached(key: tuple) -> ModelInfo:
                      plant.num_bodies() - 1, frames, info, bodies)
 
 
+@lru_cache(maxsize=16)
+def _model_plant_cached(key: tuple) -> MultibodyPlant:
+    urdf, _, _, packages, position, rpy, locked, gravity = key
+    plant = MultibodyPlant(0.0)
+    parse_robot(plant, RobotDescription(urdf, gravity, dict(packages), position, rpy,
+                                        dict(locked)))
+    return plant
+
+
+def shared_model_plant(robot: RobotDescription) -> MultibodyPlant:
+    """make_model_plant, parsed once per file and mounting and shared: for read-only use
+    through contexts of one's own (load-time checks). A controller gets a plant of its own."""
+    return _model_plant_cached(_key(robot))
+
+
 def load_model_info(robot: "RobotDescription | str | Path") -> ModelInfo:
     """Parse a robot once (cached by file, mtime and mounting) and report its sizes, frame
     names, joints and limits."""

@@ -496,6 +496,8 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
                   deferred)
         cases[str(case_name)] = scenario
     baseline = raw.get("baseline", next(iter(cases)))
+    if not isinstance(baseline, str):
+        err("baseline", f"expected a case name, got {_describe(baseline)}")
     if baseline not in cases:
         err("baseline", f"no case named {baseline!r} (cases: {', '.join(cases)})")
     name = next(iter(cases.values())).name if "name" in raw else (
@@ -558,13 +560,7 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             bad("controller.period", f"must be an integer multiple of plant_config.time_step "
                 f"({ts}), got {c.period}")
-    else:
-        if s.simulator_config.integration_scheme not in GetIntegrationSchemes():
-            bad("simulator_config.integration_scheme",
-                f"unknown {s.simulator_config.integration_scheme!r} (known: "
-                f"{', '.join(GetIntegrationSchemes())})")
-        if not s.simulator_config.max_step_size > 0:
-            bad("simulator_config.max_step_size", "must be positive")
+    _check_drake_configs(s, bad)
 
     # Robot: URDF, end effector, initial state.
     from .robot import RobotModelError
@@ -774,6 +770,33 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
                 f"wrench)")
 
 
+def _check_drake_configs(s: Scenario, bad) -> None:
+    """Drake's own config dataclasses: what Drake would refuse later, refused now."""
+    sc = s.simulator_config
+    if sc.integration_scheme not in GetIntegrationSchemes():
+        bad("simulator_config.integration_scheme", f"unknown {sc.integration_scheme!r} "
+            f"(known: {', '.join(GetIntegrationSchemes())})")
+    for key in ("max_step_size", "accuracy"):
+        if not getattr(sc, key) > 0:
+            bad(f"simulator_config.{key}", f"must be positive, got {getattr(sc, key)}")
+    if not sc.target_realtime_rate >= 0:
+        bad("simulator_config.target_realtime_rate", "must not be negative")
+    pc = s.plant_config
+    for key in ("penetration_allowance", "stiction_tolerance", "sap_near_rigid_threshold"):
+        if not getattr(pc, key) >= 0:
+            bad(f"plant_config.{key}", f"must not be negative, got {getattr(pc, key)}")
+    from pydrake.multibody.plant import AddMultibodyPlant
+    from pydrake.systems.framework import DiagramBuilder
+    try:                        # Drake checks its enumerations when it builds the plant
+        AddMultibodyPlant(pc, DiagramBuilder())[0].Finalize()
+    except Exception as e:  # noqa: BLE001 - Drake raises RuntimeError / ValueError
+        msg = " ".join(str(e).split())
+        key = next((k for k in ("contact_model", "discrete_contact_approximation",
+                                "contact_surface_representation") if k in msg
+                    or str(getattr(pc, k)) in msg), "")
+        bad(f"plant_config.{key}" if key else "plant_config", msg[:300])
+
+
 def _resolve_joint_maps(s: Scenario, maps: Dict[str, Dict[str, Any]], info, bad) -> None:
     """{joint: value} mappings of per-joint keys -> lists in velocity order (PER_JOINT_KEYS
     says what the joints a mapping leaves out get)."""
@@ -822,12 +845,14 @@ def _check_robot_at_q0(s: Scenario, info, bad) -> None:
     rank, the mass matrix is not singular, and the posture loop is discretely stable (else
     gains that are)."""
     from .config import nullspace_gains
-    from .robot import make_controller_model
+    from .robot import apply_model_errors, shared_model_plant
     from .systems.task_state import ROTATION_AXES, axis_rows
     from pydrake.multibody.tree import JacobianWrtVariable
     c = s.controller
-    model, ctx = make_controller_model(robot_description(s.robot), None, c.model.mass_scale,
-                                       c.model.payload_mass, s.robot.end_effector_frame)
+    model = shared_model_plant(robot_description(s.robot))
+    ctx = model.CreateDefaultContext()
+    apply_model_errors(model, ctx, c.model.mass_scale, c.model.payload_mass,
+                       s.robot.end_effector_frame, c.model.com_offset)
     joints = info.robot.joint_names
     q0 = np.asarray(s.robot.initial_positions, dtype=float)
     model.SetPositions(ctx, q0)
