@@ -63,7 +63,7 @@ def scenario_for(links: int, tmp: Path):
         s.controller.nullspace.posture = None
         # Link inertia scales as m L^2 ~ (8/n)^3: scale the disturbance (same per-link angular
         # acceleration as 500 N m on the 1 m, 1 kg links) and the joint-torque posture gains
-        # (same Kd T / A_min, PAPER.md's stability criterion).
+        # (same Kd T / A_min, the stability criterion of docs/paper.md).
         scale = (8.0 / links) ** 3
         s.disturbance[0].amplitude = [500.0 * scale]
         s.controller.nullspace.stiffness = [v * scale for v in s.controller.nullspace.stiffness]

@@ -58,7 +58,7 @@ class ImpedanceConfig:
 
 @dataclass
 class NullspaceConfig:
-    """Posture PD projected by N^T: tau0 = -Kp sat(q - q_post) - Kd q' [N m] (PAPER.md).
+    """Posture PD projected by N^T: tau0 = -Kp sat(q - q_post) - Kd q' [N m] (docs/paper.md).
 
     stiffness: Kp [N m/rad], one value or one per joint, default 100.
     damping: Kd [N m s/rad], one value or one per joint, default 20.

@@ -15,7 +15,7 @@ controller:
   task_axes: [x, y]
   model: {mass_scale: 1.0}
   impedance: {stiffness: 400.0, damping: 40.0}   # K, B: omega_n = 20 rad/s, critically damped
-  # Posture PD through N^T, plus a joint-space DOB through N^T (PAPER.md: needed at 500 N m).
+  # Posture PD through N^T, plus a joint-space DOB through N^T (docs/paper.md: needed at 500 N m).
   nullspace: {stiffness: 100.0, damping: 20.0, dob_time_constant: 0.005}
   dob: {time_constant: 0.005, order: 2}          # task-space DOB, Q = 1/(tau s + 1)^2
   ismc: {d_max: 92.0, boundary_layer: 0.0}       # m/s^2; phi = 0: unit-vector control

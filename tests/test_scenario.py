@@ -37,7 +37,7 @@ BAD = [
     ("controller: {task_axes: [x, q]}", "controller.task_axes"),
     ("reference: {amplitude: [1, 2, 3]}", "reference.amplitude: needs 1 or 2"),
     ("name: [", "not valid YAML"),
-    # PAPER.md: joint damping with Kd T / A_min >= 2 is unstable at 1 kHz (A_min = 0.036 here)
+    # docs/paper.md: joint damping with Kd T / A_min >= 2 is unstable at 1 kHz (A_min = 0.036 here)
     ("controller: {nullspace: {damping: 100.0}}", "controller.nullspace.damping: max eig(A(q0)^-1 Kd) T"),
 ]
 

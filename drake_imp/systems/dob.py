@@ -15,7 +15,7 @@ from ..control_math import DiscreteQFilter
 
 #: Port names of the task-space DOB: (velocity input, applied-command input, estimate output).
 PORTS = ("task_velocity", "u_applied", "disturbance_estimate")
-#: The same observer on the joints (PAPER.md, null space): x = q, u = q''_cmd, d in rad/s^2.
+#: The same observer on the joints (docs/paper.md, null space): x = q, u = q''_cmd, d in rad/s^2.
 JOINT_PORTS = ("joint_velocity", "joint_acceleration_command",
                "joint_acceleration_disturbance_estimate")
 

@@ -1,6 +1,6 @@
 """Task-space actuator: commanded task acceleration u -> joint torques (with null space).
 
-tau_0 = -Kp sat(q - q_post) - Kd q'  [N m]           (posture PD, PAPER.md; sat: clip to +-pi)
+tau_0 = -Kp sat(q - q_post) - Kd q'  [N m]           (posture PD, docs/paper.md; sat: clip to +-pi)
 a_0 = A^-1 tau_0 - d_hat_q                            [rad/s^2]
 q''_cmd = Jbar (u - J'q') + (I - Jbar J) a_0
 tau = A q''_cmd + C(q,q') q' + g(q)
@@ -9,7 +9,7 @@ tau = A q''_cmd + C(q,q') q' + g(q)
 every model term from the controller's model (the ``task_dynamics`` input). ``d_hat_q`` is the
 optional joint-space DOB estimate, acting only through the null space, so that (with an exact
 model, J A^-1 N^T = 0) it leaves the task-space response to the task-space DOB and ISMC.
-Discrete-time stability of the posture PD needs Kd T / A_min < 2 (PAPER.md; checked when the
+Discrete-time stability of the posture PD needs Kd T / A_min < 2 (docs/paper.md; checked when the
 scenario is loaded).
 """
 from __future__ import annotations
