@@ -110,7 +110,8 @@ class ControllerConfigError(ValueError):
 
 class RobustImpedanceController(Diagram):
     """Task-space impedance control made robust by a task-space DOB and an integral sliding
-    mode (Kim & Park; PAPER.md), with null-space posture control and an optional joint DOB.
+    mode ("Robust Impedance Control of High-DOF Robot Based on ISMC and DOB"; docs/paper.md),
+    with null-space posture control and an optional joint DOB.
 
     Args:
         model_plant: a finalized MultibodyPlant with q' = v whose *default* parameters are the
