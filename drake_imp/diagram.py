@@ -29,14 +29,14 @@ from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOut
 
 from .controller import IMPLEMENTATIONS, RobustImpedanceController
 from .robot import add_simulated_plant, make_model_plant
-from .scenario import Scenario, broadcast, robot_description
+from .scenario import Scenario, broadcast, robot_description, tool_material
 from .systems.disturbance import (DisturbanceSource, PushWrench, ScaledSine, WrenchDisturbance,
                                   make_sine_disturbance)
 from .systems.joint_friction import JointFriction
 from .systems.reference import (MinimumJerkReference, lissajous_reference,
                                 setpoint_reference)
 from .environment import ContactMaterial, ContactSetup, StaticObject, Tool
-from .systems.ft_sensor import ForceTorqueSensor
+from .systems.ft_sensor import EnvironmentForces, ForceTorqueSensor
 from .systems.task_state import ROTATION_AXES
 
 
@@ -59,6 +59,7 @@ class ClosedLoop:
     notices: List[str] = field(default_factory=list)   # what loading the robot changed
     velocity_limits: Optional[List[float]] = None      # URDF joint velocity limits [rad/s]
     measured_wrench: bool = False                      # the wrench disturbance is measured
+    objects: List[str] = field(default_factory=list)   # environment objects (f_objects order)
 
 
 #: An add-on wires extra systems into the builder: f(builder, plant, scene_graph, systems) ->
@@ -127,19 +128,58 @@ def check_same_actuators(model, plant) -> None:
                          f"simulated plant {order(plant)}")
 
 
+def material(ct) -> ContactMaterial:
+    """A scenario ``contact:`` mapping (ContactConfig) as a ContactMaterial."""
+    return ContactMaterial(stiffness=ct.stiffness, dissipation=ct.dissipation,
+                           friction=ct.friction, model=ct.model,
+                           hydroelastic_modulus=ct.hydroelastic_modulus,
+                           resolution_hint=ct.resolution_hint,
+                           slab_thickness=ct.slab_thickness,
+                           relaxation_time=ct.relaxation_time)
+
+
 def contact_setup(s: Scenario) -> Optional[ContactSetup]:
-    """The scenario's environment objects and tool sphere (None when it has neither)."""
-    if not s.environment and s.robot.tool is None:
+    """The scenario's environment objects, tool sphere and (``collision: links``) the links'
+    material (None when it has none of them)."""
+    links = s.robot.collision == "links"
+    if not s.environment and s.robot.tool is None and not links:
         return None
     objects = [StaticObject(o.name, o.shape, o.size, o.radius, o.length, o.pose.position,
-                            o.pose.rpy, ContactMaterial(o.contact.stiffness,
-                                                        o.contact.dissipation,
-                                                        o.contact.friction))
-               for o in s.environment]
+                            o.pose.rpy, material(o.contact)) for o in s.environment]
     t = s.robot.tool
     tool = None if t is None else Tool(t.frame or s.robot.end_effector_frame, t.radius,
-                                       ContactMaterial(t.stiffness, t.dissipation, t.friction))
-    return ContactSetup(objects, tool)
+                                       material(tool_material(t)))
+    return ContactSetup(objects, tool, material(s.robot.link_contact) if links else None)
+
+
+def scenario_materials(s: Scenario, keys: bool = False):
+    """The scenario's contact materials (ContactConfig), or (key path, material) pairs."""
+    materials = [(f"environment[{i}]", o.contact) for i, o in enumerate(s.environment)]
+    if s.robot.tool is not None:
+        materials.append(("robot.tool", tool_material(s.robot.tool)))
+    if s.robot.collision == "links":
+        materials.append(("robot.link_contact", s.robot.link_contact))
+    return materials if keys else [ct for _, ct in materials]
+
+
+def contact_notices(s: Scenario) -> List[str]:
+    """Material parameters that have no effect under the scenario's contact settings."""
+    materials = scenario_materials(s, keys=True)
+    pc = s.plant_config
+    sap = pc.time_step > 0 and pc.discrete_contact_approximation == "sap"
+    out = []
+    unused = [k for k, ct in materials if ct.dissipation is not None] if sap else \
+        [k for k, ct in materials if ct.relaxation_time is not None]
+    if unused:
+        out.append((f"Hunt-Crossley dissipation has no effect under SAP (it uses "
+                    f"relaxation_time): " if sap else "relaxation_time has no effect except "
+                    "under a discrete plant with discrete_contact_approximation: sap: ")
+                   + ", ".join(unused))
+    hydro = [k for k, ct in materials if ct.model != "point"]
+    if hydro and pc.contact_model == "point":
+        out.append("hydroelastic materials have no effect under plant_config.contact_model: "
+                   "point: " + ", ".join(hydro))
+    return out
 
 
 def joint_disturbance(d, n: int, period: float, fast: bool = True) -> System:
@@ -300,10 +340,19 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         log(friction.get_output_port(), {"tau_friction": (0, n)}, "tau_friction")
     if wrench is not None:
         log(wrench.GetOutputPort("wrench"), {"wrench": (0, 6)}, "wrench")
+    if contact is not None and contact.environment_geometry:
+        k = len(contact.environment_geometry)
+        forces = add("environment_forces", EnvironmentForces(contact.environment_geometry))
+        b.Connect(plant.get_contact_results_output_port(), forces.get_input_port())
+        log(forces.get_output_port(), {"f_objects": (0, 3 * k)}, "object_forces")
     if sensor is not None:
         log(sensor.GetOutputPort("external_wrench"), {"f_ext": (0, m)}, "f_ext")
         log(sensor.GetOutputPort("wrench"), {"ft_wrench": (0, 6)}, "ft_wrench")
         log(sensor.GetOutputPort("penetration"), {"penetration": (0, 1)}, "penetration")
+        if s.plant_config.contact_model != "point" and any(
+                ct.model != "point" for ct in scenario_materials(s)):
+            log(sensor.GetOutputPort("hydroelastic_contact"),
+                {"contact_area": (0, 1), "peak_pressure": (1, 2)}, "hydroelastic_contact")
     if ctrl.has["torque_limits"] or s.robot.effort_limits == "urdf":
         log(ctrl.GetOutputPort("generalized_force_raw"), {"tau_raw": (0, n)}, "tau_raw")
         log(ctrl.GetOutputPort("saturation"), {"saturated": (0, n)}, "saturation")
@@ -323,7 +372,7 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
         log(ctrl.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")
     diagram = b.Build()
     diagram.set_name(s.name)
-    notices = list(robot_info.notices)
+    notices = list(robot_info.notices) + contact_notices(s)
     if ctrl.uncompensated_damping:
         notices.append("URDF joint damping left to the DOB (D T / A_ii >= 0.5, compensating it "
                        "from sampled velocities would be unstable) on " + ", ".join(
@@ -331,4 +380,5 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     return ClosedLoop(diagram=diagram, plant=plant, systems=sys, controller=ctrl, signals=signals,
                       n=n, m=m, notices=notices,
                       velocity_limits=[float(v) for v in robot_info.velocity_limits],
-                      measured_wrench=measured and live is None)
+                      measured_wrench=measured and live is None,
+                      objects=[o.name for o in s.environment])

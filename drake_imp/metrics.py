@@ -68,13 +68,20 @@ def baseline_metrics(r: Result, baseline: Result) -> Dict[str, Optional[float]]:
 
 def force_metrics(r: Result, impact_window_s: float = 0.1) -> Dict[str, float]:
     """Contact metrics from the F/T sensor's raw wrench (force rows, world axes):
-    force_mean_N / force_max_N of |F| over the samples in contact (penetration > 0),
-    impact_peak_N (max |F| in the first ``impact_window_s`` of contact), max_penetration_m."""
+    force_mean_N / force_max_N of |F| over the samples in contact (penetration > 0, or a
+    hydroelastic contact area > 0), impact_peak_N (max |F| in the first ``impact_window_s``
+    of contact), max_penetration_m (point pairs); with hydroelastic contact also
+    max_contact_area_m2 and max_pressure_Pa."""
     F = r["ft_wrench"][:, 3:]
     mag = np.linalg.norm(F, axis=1)
     depth = r["penetration"][:, 0] if "penetration" in r else np.zeros(len(mag))
     touching = depth > 0
     out: Dict[str, float] = {"max_penetration_m": float(depth.max())}
+    if "contact_area" in r:
+        area = r["contact_area"][:, 0]
+        touching = touching | (area > 0)
+        out["max_contact_area_m2"] = float(area.max())
+        out["max_pressure_Pa"] = float(r["peak_pressure"][:, 0].max())
     if touching.any():
         first = r.t[np.flatnonzero(touching)[0]]
         out["force_mean_N"] = float(mag[touching].mean())
@@ -85,6 +92,10 @@ def force_metrics(r: Result, impact_window_s: float = 0.1) -> Dict[str, float]:
 
 def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Optional[float]]:
     """Tracking, deviation-from-baseline, torque and DOB metrics of one case.
+
+    - max_force_<object>_N, mean_force_<object>_N: max and mean (over the samples in
+      contact) |F| the robot applies to each environment object (from Drake's contact
+      results; the links' contact included)
 
     - rms_error_m / max_error_m: |x - x_d| (Euclidean, over the task axes) [m]
     - rms_dev_m / max_dev_m: |x - x_baseline| over the common samples [m]
@@ -149,6 +160,13 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
         out["peak_demand_ratio"] = float((np.abs(r["tau_raw"]) / limits).max())
     if "ft_wrench" in r:
         out.update(force_metrics(r))
+    if "f_objects" in r:
+        names = r.meta.get("objects") or [str(i) for i in range(r["f_objects"].shape[1] // 3)]
+        for i, name in enumerate(names):
+            mag = np.linalg.norm(r["f_objects"][:, 3 * i:3 * i + 3], axis=1)
+            out[f"max_force_{name}_N"] = float(mag.max())
+            if np.any(mag > 0):
+                out[f"mean_force_{name}_N"] = float(mag[mag > 0].mean())
     if baseline is not None:
         out.update(baseline_metrics(r, baseline))
     for key, value in out.items():

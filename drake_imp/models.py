@@ -16,7 +16,7 @@ import numpy as np
 REPO_ROOT = Path(__file__).resolve().parent.parent
 MODELS_DIR = REPO_ROOT / "models"
 
-#: Visual radius of the rods [m]; visual only, no collision geometry.
+#: Radius of the rods [m] (visual; and collision with ``collision=True``).
 _ROD_RADIUS = 0.04
 _JOINT_RADIUS = 0.07
 
@@ -33,7 +33,8 @@ def _transmission(i: int) -> list:
 
 def planar_arm_urdf(lengths: Sequence[float], masses: Sequence[float],
                     name: str = "planar_arm",
-                    actuator_order: Optional[Sequence[int]] = None) -> str:
+                    actuator_order: Optional[Sequence[int]] = None,
+                    collision: bool = False) -> str:
     """URDF text of a planar arm with ``len(lengths)`` revolute joints about z.
 
     Args:
@@ -44,6 +45,8 @@ def planar_arm_urdf(lengths: Sequence[float], masses: Sequence[float],
             are declared, which is Drake's actuator order; default root first (B = I).
             E.g. ``[7, 6, ..., 0]`` declares the actuators tip first, as some published
             URDFs do, so that Drake's actuation matrix B is a reversal.
+        collision: give each link a collision cylinder (the rod of its visual), for
+            ``robot.collision: links``; default none.
     """
     lengths = [float(v) for v in lengths]
     masses = [float(v) for v in masses]
@@ -80,6 +83,16 @@ def planar_arm_urdf(lengths: Sequence[float], masses: Sequence[float],
             f'      <geometry><cylinder radius="{_ROD_RADIUS}" length="{length!r}"/></geometry>',
             '      <material name="link"/>',
             '    </visual>',
+        ]
+        if collision:
+            out += [
+                '    <collision>',
+                f'      <origin xyz="{length / 2!r} 0 0" rpy="0 1.5707963267948966 0"/>',
+                f'      <geometry><cylinder radius="{_ROD_RADIUS}" length="{length!r}"/>'
+                '</geometry>',
+                '    </collision>',
+            ]
+        out += [
             '    <visual>',
             '      <origin xyz="0 0 0" rpy="0 0 0"/>',
             f'      <geometry><sphere radius="{_JOINT_RADIUS}"/></geometry>',
@@ -137,9 +150,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--links", type=int, default=8)
     p.add_argument("--length", type=float, default=1.0)
     p.add_argument("--mass", type=float, default=1.0)
+    p.add_argument("--collision", action="store_true", help="collision cylinders per link")
     a = p.parse_args(argv)
     a.out.write_text(planar_arm_urdf([a.length] * a.links, [a.mass] * a.links,
-                                     name=f"planar_{a.links}link"))
+                                     name=f"planar_{a.links}link", collision=a.collision))
     return 0
 
 

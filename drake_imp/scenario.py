@@ -57,10 +57,31 @@ class FrictionConfig:
 
 @dataclass
 class ContactConfig:
-    """Drake point-contact material: stiffness [N/m], Hunt-Crossley dissipation [s/m], Coulomb
-    friction coefficient (static = dynamic). Two geometries' stiffnesses combine in series."""
+    """A contact material (environment objects, the tool, the links), on Drake's own property
+    functions:
+    - ``model``: point (Drake point contact: ``stiffness`` [N/m]; two geometries' stiffnesses
+      combine in series), hydroelastic (compliant: ``hydroelastic_modulus`` [Pa], and a
+      ``resolution_hint`` [m] for spheres and cylinders or a ``slab_thickness`` [m] for a
+      halfspace) or rigid_hydroelastic (``resolution_hint`` for spheres and cylinders);
+    - ``dissipation``: Hunt-Crossley [s/m] (default 2; TAMSI, similar, lagged and continuous
+      plants), ``relaxation_time``: [s] (SAP's dissipation; Drake's default when unset);
+    - ``friction``: Coulomb coefficient (static = dynamic).
+    ``stiffness`` also serves a hydroelastic geometry in a pair that falls back to point
+    contact (``contact_model: hydroelastic_with_fallback``)."""
+    VARIANT_KEY: typing.ClassVar[str] = "model"
+    VARIANTS: typing.ClassVar[Dict[str, tuple]] = {
+        "point": ((), ()),
+        "hydroelastic": (("hydroelastic_modulus",), ("resolution_hint", "slab_thickness")),
+        "rigid_hydroelastic": ((), ("resolution_hint",))}
+    COMMON_KEYS: typing.ClassVar[tuple] = ("stiffness", "dissipation", "relaxation_time",
+                                          "friction")
+    model: str = "point"
     stiffness: float = 1.0e5
-    dissipation: float = 2.0
+    hydroelastic_modulus: Optional[float] = None
+    resolution_hint: Optional[float] = None
+    slab_thickness: Optional[float] = None
+    dissipation: Optional[float] = None         # None = 2.0 s/m
+    relaxation_time: Optional[float] = None     # None = Drake's default
     friction: float = 0.0
 
 
@@ -74,12 +95,16 @@ class ForceSensorConfig:
 
 @dataclass
 class ToolConfig:
-    """A collision sphere at the end-effector point: the robot's only contact geometry."""
+    """A collision sphere at the end-effector point. Flat keys: the point-contact shorthand;
+    ``contact`` (a ContactConfig) replaces them when given (e.g. a hydroelastic tool)."""
+    EXCLUSIVE: typing.ClassVar[Dict[str, tuple]] = {
+        "contact": ("stiffness", "dissipation", "friction")}
     frame: Optional[str] = None      # default: the end-effector frame
     radius: float = 0.05             # m
     stiffness: float = 1.0e9         # N/m (much stiffer than the environment: series springs)
-    dissipation: float = 2.0         # s/m
+    dissipation: Optional[float] = None     # s/m, None = 2.0
     friction: float = 0.0
+    contact: Optional[ContactConfig] = None
 
 
 @dataclass
@@ -98,6 +123,11 @@ class RobotConfig:
     joint_friction: Optional[FrictionConfig] = None    # plant only
     tool: Optional[ToolConfig] = None
     ft_sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
+    # What of the robot collides with the environment: "tool" (only the tool sphere) or
+    # "links" (the URDF's collision geometry too, with ``link_contact``; the links never
+    # collide with each other). Contact on links before the F/T sensor is not measured.
+    collision: str = "tool"
+    link_contact: ContactConfig = field(default_factory=ContactConfig)
 
 
 @dataclass
@@ -292,6 +322,11 @@ def _check(data, tp, path: str, err, complete: bool = True) -> Any:
             out[key] = _check(value, fields[key], sub, err, complete)
         if complete and hasattr(tp, "VARIANTS"):
             _check_variant(data, tp, path, err)
+        for key, excluded in getattr(tp, "EXCLUSIVE", {}).items():
+            clash = [k for k in excluded if key in data and k in data]
+            if clash:
+                err(f"{path}.{clash[0]}" if path else clash[0],
+                    f"does not apply when {key} is given (set it in {key})")
         return out
     if origin is dict:
         key_tp, item = typing.get_args(tp)
@@ -411,7 +446,8 @@ def joint_order(joint_names: List[str]) -> str:
 
 #: Tagged mappings (key path -> (tag key, default tag)): a case that changes the tag
 #: replaces the mapping instead of merging into it (a step's keys are not a sinusoid's).
-TAGGED = {"reference": ("type", "lissajous"), "disturbance": ("type", "sinusoid")}
+TAGGED = {"reference": ("type", "lissajous"), "disturbance": ("type", "sinusoid"),
+          "robot.tool.contact": ("model", "point"), "robot.link_contact": ("model", "point")}
 
 
 def _merge(base: Any, override: Any, path: str = "") -> Any:
@@ -665,10 +701,6 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
                 bad(f"controller.nullspace.{k}", f"needs 1 or {n} values ({order}), got "
                     f"{len(vec)}")
     _check_robot_at_q0(s, info, bad)
-    if s.plant_config.contact_model == "hydroelastic" and (s.environment or s.robot.tool):
-        bad("plant_config.contact_model", "hydroelastic (strict) needs hydroelastic "
-            "properties on every contact geometry, and the environment and tool have point-"
-            "contact materials only; use point or hydroelastic_with_fallback")
 
     r = s.reference
     linear = [a for a in c.task_axes if a in ("x", "y", "z")]
@@ -720,16 +752,20 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
             vec = getattr(obj.pose, k)
             if len(vec) != 3 or not finite(vec):
                 bad(f"{key}.pose.{k}", f"needs 3 finite values, got {vec}")
-        ct = obj.contact
-        if not (ct.stiffness > 0 and ct.dissipation >= 0 and ct.friction >= 0):
-            bad(f"{key}.contact", "needs stiffness > 0, dissipation >= 0, friction >= 0")
+        _check_material(obj.contact, obj.shape, f"{key}.contact", bad)
     tool = s.robot.tool
     if tool is not None:
         if tool.frame is not None and tool.frame not in info.frames:
             bad("robot.tool.frame", f"no frame {tool.frame!r}")
-        if not (tool.radius > 0 and tool.stiffness > 0 and tool.dissipation >= 0
-                and tool.friction >= 0):
-            bad("robot.tool", "needs radius > 0, stiffness > 0, dissipation >= 0, friction >= 0")
+        if not tool.radius > 0:
+            bad("robot.tool.radius", f"must be positive, got {tool.radius}")
+        _check_material(tool_material(tool), "sphere",
+                        "robot.tool.contact" if tool.contact else "robot.tool", bad)
+    if s.robot.collision not in ("tool", "links"):
+        bad("robot.collision", f"must be tool or links, got {s.robot.collision!r}")
+    if s.robot.collision == "links":
+        _check_material(s.robot.link_contact, "mesh", "robot.link_contact", bad)
+    _check_contact_model(s, bad)
     fs = s.robot.ft_sensor
     if len(fs.noise_std) not in (1, len(c.task_axes)) or min(fs.noise_std) < 0 \
             or not fs.time_constant >= 0:
@@ -768,6 +804,61 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
         else:
             bad(f"{key}.type", f"unknown {d.type!r} (known: sinusoid, step, pulse, noise, "
                 f"wrench)")
+
+
+def tool_material(tool: ToolConfig) -> ContactConfig:
+    """The tool's material: its ``contact`` mapping, or the flat point-contact keys."""
+    if tool.contact is not None:
+        return tool.contact
+    return ContactConfig(model="point", stiffness=tool.stiffness, dissipation=tool.dissipation,
+                         friction=tool.friction)
+
+
+def _check_material(ct: ContactConfig, shape: str, key: str, bad) -> None:
+    """One contact material on one shape (sphere, cylinder, box, halfspace, or "mesh" for
+    a URDF's link geometry)."""
+    if ct.model not in ContactConfig.VARIANTS:
+        bad(f"{key}.model", f"unknown {ct.model!r} (known: {', '.join(ContactConfig.VARIANTS)})")
+    for name, low in (("stiffness", "positive"), ("hydroelastic_modulus", "positive"),
+                      ("resolution_hint", "positive"), ("slab_thickness", "positive"),
+                      ("dissipation", ">= 0"), ("relaxation_time", ">= 0"),
+                      ("friction", ">= 0")):
+        v = getattr(ct, name)
+        if v is not None and not (v > 0 if low == "positive" else v >= 0):
+            bad(f"{key}.{name}", f"must be {low}, got {v}")
+    if ct.model == "point":
+        return
+    if ct.model == "hydroelastic" and shape == "halfspace" and ct.slab_thickness is None:
+        bad(f"{key}.slab_thickness", "a compliant hydroelastic halfspace needs a slab "
+            "thickness [m] (the depth of its compliant layer)")
+    if shape in ("sphere", "cylinder") and ct.resolution_hint is None:
+        bad(f"{key}.resolution_hint", f"a hydroelastic {shape} needs a resolution_hint [m] "
+            f"(its mesh's edge length; the forces depend on it)")
+    if shape == "mesh":
+        bad(f"{key}.model", "the links' URDF geometry takes point contact only here (use "
+            "model: point and plant_config.contact_model: hydroelastic_with_fallback)")
+
+
+def _check_contact_model(s: Scenario, bad) -> None:
+    """Combinations Drake would refuse at the first contact, refused at load."""
+    if s.plant_config.contact_model != "hydroelastic":
+        return
+    robot = []
+    if s.robot.tool is not None:
+        robot.append(("robot.tool", tool_material(s.robot.tool)))
+    if s.robot.collision == "links":
+        robot.append(("robot.link_contact", s.robot.link_contact))
+    world = [(f"environment[{i}].contact", o.contact) for i, o in enumerate(s.environment)]
+    for key, ct in robot + world:
+        if ct.model == "point":
+            bad("plant_config.contact_model", f"hydroelastic (strict) needs hydroelastic "
+                f"properties on every contact geometry; {key} is point contact (use "
+                f"hydroelastic_with_fallback, or give it model: hydroelastic)")
+    for rkey, rct in robot:
+        for wkey, wct in world:
+            if rct.model == wct.model == "rigid_hydroelastic":
+                bad("plant_config.contact_model", f"hydroelastic (strict) cannot make contact "
+                    f"between two rigid geometries ({rkey}, {wkey}); make one compliant")
 
 
 def _check_drake_configs(s: Scenario, bad) -> None:

@@ -112,7 +112,7 @@ def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: floa
                   meta={"n": loop.n, "m": loop.m, "period": s.controller.period,
                         "task_axes": list(s.controller.task_axes), "notices": loop.notices,
                         "torque_limits": s.controller.torque_limits,
-                        "velocity_limits": loop.velocity_limits})
+                        "velocity_limits": loop.velocity_limits, "objects": loop.objects})
 
 
 def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> np.ndarray:

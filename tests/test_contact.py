@@ -59,7 +59,7 @@ def test_sensor_holds_the_force_the_plant_applied_over_the_last_period():
     for k in range(5):
         pc = plant.GetMyContextFromRoot(ctx)
         p_WE = plant.CalcPointsPositions(pc, ee, np.zeros(3), plant.world_frame())[:, 0]
-        w, _ = contact_wrench_on_robot(plant.get_contact_results_output_port().Eval(pc),
+        w, *_ = contact_wrench_on_robot(plant.get_contact_results_output_port().Eval(pc),
                                        ee.body().index(), p_WE)
         assert np.linalg.norm(w[3:]) > 10.0                      # really pushing
         sim.AdvanceTo(ctx.get_time() + T)
@@ -67,7 +67,7 @@ def test_sensor_holds_the_force_the_plant_applied_over_the_last_period():
         np.testing.assert_allclose(held, w[3:5], rtol=1e-12, atol=1e-12)
         # ... and not the force of the step that starts now.
         pc = plant.GetMyContextFromRoot(ctx)
-        w_next, _ = contact_wrench_on_robot(plant.get_contact_results_output_port().Eval(pc),
+        w_next, *_ = contact_wrench_on_robot(plant.get_contact_results_output_port().Eval(pc),
                                             ee.body().index(), p_WE)
         assert not np.allclose(held, w_next[3:5], rtol=1e-9, atol=0)
 

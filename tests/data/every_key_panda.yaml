@@ -10,14 +10,25 @@ robot:
   locked_joints: {panda_finger_joint1: 0.0, panda_finger_joint2: 0.0}
   initial_positions: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
   effort_limits: urdf
-  tool: {frame: panda_hand, radius: 0.05, stiffness: 1.0e9, dissipation: 2.0, friction: 0.1}
+  tool: {frame: panda_hand, radius: 0.05,
+         contact: {model: rigid_hydroelastic, resolution_hint: 0.01, friction: 0.1,
+                   stiffness: 1.0e9, dissipation: 2.0}}
   ft_sensor: {noise_std: [0.1], seed: 2, time_constant: 0.002}
+  collision: links
+  link_contact: {model: point, stiffness: 1.0e6, dissipation: 2.0, friction: 0.2}
+plant_config: {time_step: 0.001, contact_model: hydroelastic_with_fallback,
+               discrete_contact_approximation: lagged}
 environment:
   - {name: table, shape: box, size: [0.6, 0.6, 0.1], pose: {position: [0.5, 0.0, 0.1], rpy: [0.0, 0.0, 0.0]},
-     contact: {stiffness: 1.0e5, dissipation: 2.0, friction: 0.1}}
-  - {name: ball, shape: sphere, radius: 0.05, pose: {position: [0.0, 0.6, 0.3], rpy: [0.0, 0.0, 0.0]}}
+     contact: {model: hydroelastic, hydroelastic_modulus: 1.0e6, stiffness: 1.0e5,
+               dissipation: 2.0, friction: 0.1}}
+  - {name: ball, shape: sphere, radius: 0.05, pose: {position: [0.0, 0.6, 0.3], rpy: [0.0, 0.0, 0.0]},
+     contact: {model: hydroelastic, hydroelastic_modulus: 1.0e6, resolution_hint: 0.02}}
   - {name: post, shape: cylinder, radius: 0.03, length: 0.4, pose: {position: [0.0, -0.6, 0.2], rpy: [0.0, 0.0, 0.0]}}
-  - {name: floor, shape: halfspace, pose: {position: [0.0, 0.0, -0.5], rpy: [0.0, 0.0, 0.0]}}
+  - {name: floor, shape: halfspace, pose: {position: [0.0, 0.0, -0.5], rpy: [0.0, 0.0, 0.0]},
+     contact: {model: hydroelastic, hydroelastic_modulus: 1.0e6, slab_thickness: 0.1}}
+  - {name: block, shape: box, size: [0.1, 0.1, 0.1], pose: {position: [0.0, 0.8, 0.3], rpy: [0.0, 0.0, 0.0]},
+     contact: {model: point, relaxation_time: 0.1}}
 controller:
   task_axes: [x, y, z]
   nullspace: {natural_frequency: 20.0, damping_ratio: 1.0, dob_time_constant: 0.005}

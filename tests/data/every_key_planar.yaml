@@ -14,6 +14,7 @@ robot:
   base_pose: {position: [0.0, 0.0, 0.0], rpy: [0.0, 0.0, 0.0]}
   payload: {body: link8, mass: 0.5, com: [0.5, 0.0, 0.0]}
   joint_friction: {viscous: [0.1], coulomb: [0.2], stribeck_velocity: 0.01}
+  tool: {radius: 0.05, stiffness: 1.0e9, dissipation: 2.0, friction: 0.0}
 plant_config: {time_step: 0.001, use_sampled_output_ports: false, penetration_allowance: 0.001,
                stiction_tolerance: 0.0001, contact_model: point,
                discrete_contact_approximation: sap, sap_near_rigid_threshold: 1.0,

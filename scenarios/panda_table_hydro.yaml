@@ -1,0 +1,45 @@
+# The Panda presses and slides on a compliant table, in Drake's hydroelastic contact: the
+# table is a compliant hydroelastic box (modulus 0.5 MPa, 5 cm thick), the fingertip a rigid
+# hydroelastic sphere (2 cm, meshed at 5 mm). The hand presses 1 cm below first contact while
+# sliding +-5 cm at 1 rad/s, orientation held (6-D task), with friction (mu 0.3). Joint
+# disturbance: 10 % of each effort limit, sin 2t. The F/T sensor reads the hydroelastic
+# contact surfaces (the force at the centroid, shifted to the hand point), so the force-aware
+# proposed controller keeps the plain impedance's force; the naive one presses on.
+name: panda_table_hydro
+duration: 4.0
+robot:
+  urdf: package://example-robot-data/robots/panda_description/urdf/panda_collision.urdf
+  end_effector_frame: panda_hand_tcp
+  gravity: [0.0, 0.0, -9.81]
+  locked_joints: {panda_finger_joint1: 0.0, panda_finger_joint2: 0.0}
+  initial_positions: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+  tool:
+    radius: 0.02
+    contact: {model: rigid_hydroelastic, resolution_hint: 0.005, friction: 0.3}
+plant_config: {time_step: 0.001, contact_model: hydroelastic, discrete_contact_approximation: lagged}
+controller:
+  task_axes: [x, y, z, rx, ry, rz]
+  nullspace: {natural_frequency: 20.0, damping_ratio: 1.0, dob_time_constant: 0.005}
+  dob: {time_constant: 0.005}
+  ismc: {d_max: 10.0, boundary_layer: 0.05}
+  external_force: {dob: true, ismc: true}
+environment:
+  - name: table
+    shape: box
+    size: [0.6, 0.8, 0.05]
+    pose: {position: [0.45, 0.0, 0.425]}        # top at z = 0.45 m
+    contact: {model: hydroelastic, hydroelastic_modulus: 5.0e5, dissipation: 2.0, friction: 0.3}
+# tcp at q0: (0.30702, 0, 0.48687); the sphere's bottom is 1.7 cm above the table. The
+# reference holds z 1 cm below first contact and slides x by +-5 cm.
+reference:
+  type: lissajous
+  amplitude: [0.05, 0.0, 0.0]
+  angular_frequency: [1.0, 0.0, 0.0]
+  center: [0.30701957, 0.0, 0.46]
+disturbance: {type: sinusoid, amplitude: [8.7, 8.7, 8.7, 8.7, 1.2, 1.2, 1.2], angular_frequency: 2.0}
+baseline: impedance
+cases:
+  impedance:           {disturbance: null, controller: {dob: null, ismc: null, nullspace: {dob_time_constant: null}}}
+  impedance_dist:      {controller: {dob: null, ismc: null, nullspace: {dob_time_constant: null}}}
+  proposed_naive_dist: {controller: {external_force: {dob: false, ismc: false}}}
+  proposed_aware_dist: {}
