@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast bench sysdeps clean
+.PHONY: demo test test-fast lint check-install bench sysdeps clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,13 @@ test: $(STAMP) sysdeps
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
+
+lint: $(STAMP)
+	$(BIN)/ruff check drake_imp tests examples benchmarks tools
+
+# pip install . (not editable) into a fresh venv, run a scenario from another folder.
+check-install:
+	PYTHON=$(PYTHON) bash tools/check_install.sh
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_closed_loop.py

@@ -28,9 +28,9 @@ from pydrake.systems.primitives import VectorLogSink
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-import drake_imp.diagram as diagram  # noqa: E402
-from drake_imp.scenario import load_experiment  # noqa: E402
-from drake_imp.systems import ismc, task_space_actuator, task_state  # noqa: E402
+import drake_imp.sim.diagram as diagram  # noqa: E402
+from drake_imp.control.blocks import ismc, task_space_actuator, task_state  # noqa: E402
+from drake_imp.sim.scenario import load_experiment  # noqa: E402
 
 
 def time_loop(s, duration: float) -> float:

@@ -34,12 +34,15 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from drake_imp.diagram import build_diagram, contact_setup  # noqa: E402
-from drake_imp.models import octagon_configuration, planar_arm_urdf  # noqa: E402
-from drake_imp.robot import add_simulated_plant  # noqa: E402
-from drake_imp.robot import example_robot_data_root  # noqa: E402
-from drake_imp.scenario import load_experiment, robot_description  # noqa: E402
 from floor import time_floor  # noqa: E402
+
+from drake_imp.sim.diagram import build_diagram, contact_setup  # noqa: E402
+from drake_imp.sim.models import octagon_configuration, planar_arm_urdf  # noqa: E402
+from drake_imp.sim.robot import (
+    add_simulated_plant,  # noqa: E402
+    example_robot_data_root,  # noqa: E402
+)
+from drake_imp.sim.scenario import load_experiment, robot_description  # noqa: E402
 
 
 def panda_scenario():

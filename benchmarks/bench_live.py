@@ -15,8 +15,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from drake_imp.live import run_live  # noqa: E402
-from drake_imp.scenario import load_experiment  # noqa: E402
+from drake_imp.apps.live import run_live  # noqa: E402
+from drake_imp.sim.scenario import load_experiment  # noqa: E402
 
 
 def main(argv=None) -> int:

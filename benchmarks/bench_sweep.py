@@ -21,8 +21,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from drake_imp.engine import DaskEngine, SerialEngine  # noqa: E402
-from drake_imp.sweep import load_study, run_study  # noqa: E402
+from drake_imp.studies.engine import DaskEngine, SerialEngine  # noqa: E402
+from drake_imp.studies.sweep import load_study, run_study  # noqa: E402
 
 STUDY = """name: bench16
 scenario: {scenario}
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         serial = run_study(study, Path(tmp) / "serial", SerialEngine(), figures=False)
         t_serial = time.perf_counter() - t0
-        from drake_imp.plots import study_figures
+        from drake_imp.results.figures import study_figures
         t3 = time.perf_counter()
         study_figures(study, serial.rows, Path(tmp) / "serial")
         t_fig = time.perf_counter() - t3

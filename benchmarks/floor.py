@@ -35,10 +35,10 @@ from pydrake.systems.primitives import ConstantVectorSource
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from drake_imp.config import nullspace_gains, per_item  # noqa: E402
-from drake_imp.diagram import contact_setup  # noqa: E402
-from drake_imp.robot import add_simulated_plant, make_model_plant  # noqa: E402
-from drake_imp.scenario import load_experiment, robot_description  # noqa: E402
+from drake_imp.control.config import nullspace_gains, per_item  # noqa: E402
+from drake_imp.sim.diagram import contact_setup  # noqa: E402
+from drake_imp.sim.robot import add_simulated_plant, make_model_plant  # noqa: E402
+from drake_imp.sim.scenario import load_experiment, robot_description  # noqa: E402
 
 LEVELS = {None: "plant alone", 0: "+ 1 Python callback", 1: "+ model quantities",
           2: "+ Lambda, OSC torque"}

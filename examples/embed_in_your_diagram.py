@@ -20,8 +20,14 @@ from pydrake.systems.framework import DiagramBuilder, System
 from pydrake.systems.primitives import LogVectorOutput, Sine
 from pydrake.trajectories import PiecewisePolynomial
 
-from drake_imp import (ControllerConfig, DobConfig, IsmcConfig, NullspaceConfig,
-                       RobustImpedanceController, trajectory_reference)
+from drake_imp import (
+    ControllerConfig,
+    DobConfig,
+    IsmcConfig,
+    NullspaceConfig,
+    RobustImpedanceController,
+    trajectory_reference,
+)
 
 URDF = Path(__file__).resolve().parent.parent / "models" / "planar_8link.urdf"
 #: The paper's initial configuration: a regular octagon below the base (end effector at 0, 0).

@@ -18,9 +18,14 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, Multibody
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_imp import (ControllerConfig, DobConfig, IsmcConfig, RobustImpedanceController,
-                       setpoint_reference)
-from drake_imp.models import octagon_configuration, planar_arm_urdf
+from drake_imp import (
+    ControllerConfig,
+    DobConfig,
+    IsmcConfig,
+    RobustImpedanceController,
+    setpoint_reference,
+)
+from drake_imp.sim.models import octagon_configuration, planar_arm_urdf
 
 LENGTHS, MASSES = [0.5, 0.4, 0.3], [2.0, 1.5, 1.0]
 

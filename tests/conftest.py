@@ -1,12 +1,14 @@
 """Shared helpers: scenarios written inline, as a user would write them."""
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from drake_imp.scenario import load_experiment
+from drake_imp.sim.scenario import load_experiment
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tools"))         # the headless-browser client (tools/browser.py)
 OCTAGON = [-7 * np.pi / 8] + [np.pi / 4] * 7
 
 

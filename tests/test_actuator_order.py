@@ -6,15 +6,14 @@ actuation matrix B is a reversal; the controller must send u = B^+ tau.
 """
 import numpy as np
 import pytest
+from conftest import scenario
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_imp import ControllerConfig, RobustImpedanceController
-from drake_imp.models import octagon_configuration, planar_arm_urdf
-from drake_imp.robot import RobotDescription, make_model_plant
-from drake_imp.simulate import run_case
-
-from conftest import scenario
+from drake_imp.sim.models import octagon_configuration, planar_arm_urdf
+from drake_imp.sim.robot import RobotDescription, make_model_plant
+from drake_imp.sim.simulate import run_case
 
 N = 4
 REVERSED = list(range(N - 1, -1, -1))

@@ -1,20 +1,19 @@
 """Real actuators and plant-side model errors: torque limits, anti-windup, friction, payload."""
 import numpy as np
 import pytest
+from conftest import OCTAGON, REPO, scenario
 from pydrake.multibody.tree import BodyIndex
+from test_controller import paper_plant, torque_at_rest
 
 from drake_imp import ControllerConfig, ModelConfig, NullspaceConfig, RobustImpedanceController
-from drake_imp.diagram import build_diagram
-from drake_imp.robot import example_robot_data_root, make_controller_model
-from drake_imp.scenario import ScenarioError, load_experiment
-from drake_imp.simulate import run_case
-from drake_imp.systems.disturbance import DisturbanceSource
-from drake_imp.systems.ismc import IntegralSlidingMode
-from drake_imp.systems.joint_friction import JointFriction, friction_torque
-from drake_imp.systems.torque_limits import TorqueLimiter
-
-from conftest import OCTAGON, REPO, scenario
-from test_controller import paper_plant, torque_at_rest
+from drake_imp.control.blocks.ismc import IntegralSlidingMode
+from drake_imp.control.blocks.torque_limits import TorqueLimiter
+from drake_imp.sim.diagram import build_diagram
+from drake_imp.sim.robot import example_robot_data_root, make_controller_model
+from drake_imp.sim.scenario import ScenarioError, load_experiment
+from drake_imp.sim.simulate import run_case
+from drake_imp.sim.systems.disturbance import DisturbanceSource
+from drake_imp.sim.systems.joint_friction import JointFriction, friction_torque
 
 needs_erd = pytest.mark.skipif(example_robot_data_root() is None,
                                reason="example-robot-data is not installed")

@@ -3,12 +3,11 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import REPO
 from pydrake.systems.analysis import Simulator
 
-from drake_imp.robot import example_robot_data_root
-from drake_imp.scenario import load_experiment
-
-from conftest import REPO
+from drake_imp.sim.robot import example_robot_data_root
+from drake_imp.sim.scenario import load_experiment
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 

@@ -1,12 +1,11 @@
 """Whole diagram, short simulations, against analytic impedance responses."""
 import numpy as np
 import pytest
-
-from drake_imp.diagram import build_diagram
-from drake_imp.robot import make_controller_model
-from drake_imp.simulate import run_case
-
 from conftest import scenario
+
+from drake_imp.sim.diagram import build_diagram
+from drake_imp.sim.robot import make_controller_model
+from drake_imp.sim.simulate import run_case
 
 OMEGA = 20.0   # sqrt(K) for K = 400, B = 40 (critically damped)
 

@@ -1,17 +1,16 @@
 """Contact with the environment, the F/T sensor, and force-aware DOB / ISMC."""
 import numpy as np
 import pytest
+from conftest import REPO, scenario
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import Simulator
 
-from drake_imp.diagram import build_diagram
-from drake_imp.robot import make_controller_model
-from drake_imp.scenario import ScenarioError, load_experiment, robot_description
-from drake_imp.simulate import run_case
-from drake_imp.systems.ft_sensor import contact_wrench_on_robot
-from drake_imp.systems.reference import minimum_jerk
-
-from conftest import REPO, scenario
+from drake_imp.sim.diagram import build_diagram
+from drake_imp.sim.reference import minimum_jerk
+from drake_imp.sim.robot import make_controller_model
+from drake_imp.sim.scenario import ScenarioError, load_experiment, robot_description
+from drake_imp.sim.simulate import run_case
+from drake_imp.sim.systems.ft_sensor import contact_wrench_on_robot
 
 WALL = REPO / "scenarios/contact_wall.yaml"
 PUSH = REPO / "scenarios/push_compliance.yaml"
@@ -136,7 +135,7 @@ def test_measured_push_compliance():
 
 @pytest.mark.slow
 def test_panda_table_force_aware_keeps_the_impedance_force_with_friction():
-    from drake_imp.robot import example_robot_data_root
+    from drake_imp.sim.robot import example_robot_data_root
     if example_robot_data_root() is None:
         pytest.skip("example-robot-data is not installed")
     exp = load_experiment(REPO / "scenarios/panda_table.yaml", duration=3.0)

@@ -4,18 +4,26 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import OCTAGON, REPO, scenario
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex
-
-from drake_imp import (OUTPUT_PORTS, ControllerConfig, ControllerConfigError, DobConfig,
-                       ImpedanceConfig, IsmcConfig, ModelConfig, NullspaceConfig,
-                       RobustImpedanceController, lissajous_reference)
-from drake_imp.models import octagon_configuration, planar_arm_urdf
-from drake_imp.simulate import run_case
-
-from conftest import OCTAGON, REPO, scenario
 from test_model import planar_chain
+
+from drake_imp import (
+    OUTPUT_PORTS,
+    ControllerConfig,
+    ControllerConfigError,
+    DobConfig,
+    ImpedanceConfig,
+    IsmcConfig,
+    ModelConfig,
+    NullspaceConfig,
+    RobustImpedanceController,
+    lissajous_reference,
+)
+from drake_imp.sim.models import octagon_configuration, planar_arm_urdf
+from drake_imp.sim.simulate import run_case
 
 PAPER_URDF = REPO / "models/planar_8link.urdf"
 

@@ -5,15 +5,13 @@ no other exception), except the few that the docs call meaningful (MEANINGFUL be
 import copy
 import math
 import re
-from pathlib import Path
 
 import pytest
 import yaml
-
-from drake_imp.robot import example_robot_data_root
-from drake_imp.scenario import ScenarioError, load_experiment
-
 from conftest import REPO
+
+from drake_imp.sim.robot import example_robot_data_root
+from drake_imp.sim.scenario import ScenarioError, load_experiment
 
 DATA = REPO / "tests/data"
 WRONG_LENGTH = 5        # no per-joint (7, 8), per-axis (1-3, 6) or 3-vector list has 5

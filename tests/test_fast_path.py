@@ -1,14 +1,18 @@
 """The fast implementation computes the same physics as the straightforward one."""
 import numpy as np
 import pytest
-
-from drake_imp.control_math import (impedance_command, impedance_gain_matrix, spd_inverse,
-                                    task_space_terms, task_space_terms_reference,
-                                    DiscreteQFilter)
-from drake_imp.scenario import load_experiment
-from drake_imp.simulate import run_case
-
 from conftest import REPO
+
+from drake_imp.control.control_math import (
+    DiscreteQFilter,
+    impedance_command,
+    impedance_gain_matrix,
+    spd_inverse,
+    task_space_terms,
+    task_space_terms_reference,
+)
+from drake_imp.sim.scenario import load_experiment
+from drake_imp.sim.simulate import run_case
 
 
 @pytest.mark.parametrize("case", ["proposed_bl", "impedance"])
@@ -85,7 +89,7 @@ def test_fast_ismc_steps_like_the_python_one(known, phi):
     """The fast ISMC (C++ LinearSystem integral + one Python output) against the plain
     IntegralSlidingMode, tick by tick on random error states (and known accelerations):
     s(0) = 0 exactly in both, then equal to round-off (the integral is summed differently)."""
-    from drake_imp.systems.ismc import make_integral_sliding_mode, IntegralSlidingMode
+    from drake_imp.control.blocks.ismc import IntegralSlidingMode, make_integral_sliding_mode
     fast = make_integral_sliding_mode([400.0, 100.0], [40.0, 20.0], 50.0, phi, 0.001,
                                       known_acceleration=known)
     ref = IntegralSlidingMode([400.0, 100.0], [40.0, 20.0], 50.0, phi, 0.001,
@@ -127,17 +131,17 @@ def test_fast_actuator_is_the_textbook_operational_space_torque():
     """[tau; q''_cmd] of the fast actuator (shared A^-1, regrouped null-space term, posture on
     the whole state) = J^T Lambda (u - J'q') + C q' + g + N^T (tau_0 - A d_hat) and
     A^-1 (tau - C q' - g), from the reference math (Cholesky Lambda, textbook formula)."""
-    from drake_imp.control_math import operational_space_torque
-    from drake_imp.robot import make_controller_model
-    from drake_imp.systems.task_space_actuator import make_task_space_actuator
-    from drake_imp.systems.task_state import compute_task_dynamics
+    from drake_imp.control.blocks.task_space_actuator import make_task_space_actuator
+    from drake_imp.control.blocks.task_state import compute_task_dynamics
+    from drake_imp.control.control_math import operational_space_torque
+    from drake_imp.sim.robot import make_controller_model
     plant, ctx = make_controller_model(REPO / "models/planar_8link.urdf", [0, -9.81, 0])
     rng = np.random.default_rng(4)
     q0 = rng.normal(size=8)
     kp, kd = rng.uniform(1, 5, 8), rng.uniform(0.1, 1, 8)
     act = make_task_space_actuator(8, 2, posture=q0, stiffness=kp, damping=kd, joint_dob=True)
     actx = act.CreateDefaultContext()
-    from drake_imp.systems.task_state import ModelScratch
+    from drake_imp.control.blocks.task_state import ModelScratch
     for _ in range(5):
         state = np.concatenate([q0 + rng.normal(scale=4.0, size=8), rng.normal(size=8)])
         d = compute_task_dynamics(plant, ctx, plant.GetFrameByName("ee"), slice(0, 2), state,
@@ -164,9 +168,11 @@ def test_fast_bias_carries_only_the_compensated_damping(tmp_path):
     = CalcBiasTerm - gravity + D_comp q', with D_comp the URDF damping where it is
     compensated and 0 elsewhere (the context's joint damping is set to exactly that)."""
     import re
-    from pydrake.multibody.plant import MultibodyPlant
+
     from pydrake.multibody.parsing import Parser
-    from drake_imp.systems.task_state import TaskSpaceModel
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from drake_imp.control.blocks.task_state import TaskSpaceModel
     text = (REPO / "models/planar_8link.urdf").read_text()
     for j, D in (("joint2", 3.0), ("joint5", 0.7)):
         text = re.sub(rf'(<joint name="{j}"[^>]*>)', rf'\1<dynamics damping="{D}"/>', text)
@@ -215,7 +221,7 @@ def test_spd_inverse_of_larger_matrices_floors_only_when_ill_conditioned():
 def test_dob_reading_the_state_equals_the_dob_reading_the_velocity():
     """make_disturbance_observer(state_port=...) (x' selected by its matrices) gives the same
     estimate as the observer fed x' (bitwise: the zero columns add exact zeros)."""
-    from drake_imp.systems.dob import make_disturbance_observer
+    from drake_imp.control.blocks.dob import make_disturbance_observer
     a = make_disturbance_observer(2, 0.005, 2, 0.001)
     b = make_disturbance_observer(2, 0.005, 2, 0.001, state_port="task_state")
     ca, cb = a.CreateDefaultContext(), b.CreateDefaultContext()
@@ -247,7 +253,7 @@ def test_fast_equals_reference_with_contact_limits_and_orientation(path, case, d
     anti-windup, force-aware blocks on A^-1) against the reference math where the paper's
     case does not go: force-aware contact, torque saturation with both ISMC anti-windups,
     and the Panda's 6-D task."""
-    from drake_imp.robot import example_robot_data_root
+    from drake_imp.sim.robot import example_robot_data_root
     if "panda" in path and example_robot_data_root() is None:
         pytest.skip("example-robot-data is not installed")
     s = load_experiment(REPO / path, duration=duration).cases[case]

@@ -3,16 +3,15 @@ surfaces, and the arm's own links in contact (robot.collision: links)."""
 import numpy as np
 import pytest
 import yaml
+from conftest import REPO
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import Simulator
-
-from drake_imp.diagram import build_diagram
-from drake_imp.robot import example_robot_data_root
-from drake_imp.scenario import ScenarioError, load_experiment
-from drake_imp.simulate import run_case
-
-from conftest import REPO
 from test_contact import K, task_inertia
+
+from drake_imp.sim.diagram import build_diagram
+from drake_imp.sim.robot import example_robot_data_root
+from drake_imp.sim.scenario import ScenarioError, load_experiment
+from drake_imp.sim.simulate import run_case
 
 WALL = REPO / "scenarios/contact_wall.yaml"
 HYDRO = {"plant_config": {"time_step": 0.001, "contact_model": "hydroelastic"},
@@ -140,7 +139,7 @@ def test_elbow_bump_the_joint_dob_pushes_the_post_harder():
     keeps the hand's path at the same post force; the null-space joint DOB reads the post's
     push as a disturbance and cancels it: a far larger force on the post."""
     exp = load_experiment(REPO / "scenarios/elbow_bump.yaml")
-    from drake_imp.metrics import case_metrics
+    from drake_imp.results.metrics import case_metrics
     m = {c: case_metrics(run_case(s, c)) for c, s in exp.cases.items()}
     assert m["free"].get("max_force_post_N", 0.0) == 0.0
     for case in ("impedance", "dob", "proposed"):

@@ -7,14 +7,13 @@ import xml.etree.ElementTree as ET
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from browser import screenshot
+from conftest import REPO
 from pydrake.systems.framework import Diagram
 
-from drake_imp.browser import screenshot
-from drake_imp.cli import main
-from drake_imp.diagram import build_diagram
-from drake_imp.scenario import load_experiment
-
-from conftest import REPO
+from drake_imp.apps.cli import main
+from drake_imp.sim.diagram import build_diagram
+from drake_imp.sim.scenario import load_experiment
 
 IN_CI = os.environ.get("CI") == "true"
 PAPER = REPO / "scenarios/paper_fig2_3.yaml"

@@ -4,14 +4,13 @@ import shutil
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
-
-from drake_imp.cli import main
-from drake_imp.live import LiveSession
-from drake_imp.scenario import load_experiment
-
 from conftest import REPO
 from test_contact import task_inertia
 from test_inspection import require
+
+from drake_imp.apps.cli import main
+from drake_imp.apps.live import LiveSession
+from drake_imp.sim.scenario import load_experiment
 
 PUSH = REPO / "scenarios/push_compliance.yaml"
 K = 400.0
@@ -94,7 +93,7 @@ def test_changing_the_stiffness_changes_the_compliance(session):
 
 def test_the_live_page_renders_in_headless_chromium(session):
     require("chromium")
-    from drake_imp.browser import screenshot
+    from browser import screenshot
     session.advance(0.2)
     shot = screenshot(session.meshcat.web_url(), frames=60)
     assert all(a.seconds <= 15.0 for a in shot.attempts)

@@ -1,12 +1,11 @@
 """The controller's model against an independent planar-chain computation (numpy, no Drake)."""
 import numpy as np
 import pytest
-
-from drake_imp.models import paper_arm_urdf, planar_arm_urdf, octagon_configuration
-from drake_imp.robot import make_controller_model
-from drake_imp.systems.task_state import TaskSpaceModel
-
 from conftest import REPO
+
+from drake_imp.control.blocks.task_state import TaskSpaceModel
+from drake_imp.sim.models import octagon_configuration, paper_arm_urdf, planar_arm_urdf
+from drake_imp.sim.robot import make_controller_model
 
 G = np.array([0.0, -9.81])
 

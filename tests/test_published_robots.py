@@ -5,12 +5,11 @@ import sys
 
 import numpy as np
 import pytest
-
-from drake_imp.robot import RobotDescription, example_robot_data_root, make_model_plant
-from drake_imp.scenario import ScenarioError, load_experiment
-from drake_imp.simulate import run_case
-
 from conftest import REPO
+
+from drake_imp.sim.robot import RobotDescription, example_robot_data_root, make_model_plant
+from drake_imp.sim.scenario import ScenarioError, load_experiment
+from drake_imp.sim.simulate import run_case
 
 needs_erd = pytest.mark.skipif(example_robot_data_root() is None,
                                reason="example-robot-data is not installed")
@@ -28,7 +27,7 @@ def step_deviation(r, step) -> float:
 
 
 def cli(*args, cwd=REPO):
-    return subprocess.run([sys.executable, "-m", "drake_imp.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", *map(str, args)],
                           capture_output=True, text=True, cwd=cwd, timeout=300)
 
 
@@ -123,7 +122,7 @@ def test_load_time_refusals_name_the_key_and_the_cause(text, expected):
 
 def test_singular_mass_matrix_is_refused_naming_the_joint(tmp_path):
     """A link without mass or inertia (as icub's neck at q0: smallest eigenvalue 2e-17)."""
-    from drake_imp.models import paper_arm_urdf
+    from drake_imp.sim.models import paper_arm_urdf
     text = paper_arm_urdf()
     start = text.index('<link name="link8">')
     stop = text.index("</inertial>", start) + len("</inertial>")
@@ -158,7 +157,7 @@ def test_posture_gain_advice_is_a_setting_that_loads():
 
 @needs_erd
 def test_pinned_joints_are_reported():
-    from drake_imp.robot import load_model_info
+    from drake_imp.sim.robot import load_model_info
     info = load_model_info(RobotDescription(
         f"{ERD}/double_pendulum_description/urdf/double_pendulum.urdf"))
     assert any("lower = upper pin joint1 (at 0), joint2 (at 0)" in n
@@ -196,7 +195,8 @@ def test_length_errors_say_the_order_they_read():
 
 def test_a_case_that_raises_during_the_run_is_failed_not_diverged():
     from pydrake.systems.framework import LeafSystem
-    from drake_imp.simulate import SimulationDiverged, SimulationFailed
+
+    from drake_imp.sim.simulate import SimulationDiverged, SimulationFailed
 
     class Fuse(LeafSystem):
         def __init__(self):
@@ -228,7 +228,7 @@ def test_a_case_that_raises_during_the_run_is_failed_not_diverged():
 ], ids=["ee_unmoved", "rank", "strict_hydroelastic", "nan_lock", "inf_radius", "empty_object",
         "posture_gains"])
 def test_each_refusal_is_exit_2_one_line_no_results(tmp_path, capsys, text):
-    from drake_imp.cli import main
+    from drake_imp.apps.cli import main
     f = tmp_path / "bad.yaml"
     f.write_text(text.replace("models/planar_8link.urdf", str(REPO / "models/planar_8link.urdf")))
     out = tmp_path / "out"

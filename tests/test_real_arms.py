@@ -3,18 +3,21 @@ import math
 
 import numpy as np
 import pytest
+from conftest import REPO, scenario
 from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_imp.diagram import build_diagram
-from drake_imp.robot import (RobotDescription, add_simulated_plant,
-                             example_robot_data_root, load_model_info)
-from drake_imp.scenario import ScenarioError, load_experiment
-from drake_imp.simulate import run_case
-
-from conftest import REPO, scenario
+from drake_imp.sim.diagram import build_diagram
+from drake_imp.sim.robot import (
+    RobotDescription,
+    add_simulated_plant,
+    example_robot_data_root,
+    load_model_info,
+)
+from drake_imp.sim.scenario import ScenarioError, load_experiment
+from drake_imp.sim.simulate import run_case
 
 pytestmark = pytest.mark.skipif(example_robot_data_root() is None,
                                 reason="example-robot-data is not installed")

@@ -16,11 +16,10 @@ import sys
 
 import numpy as np
 import pytest
-
-from drake_imp.scenario import load_experiment
-from drake_imp.simulate import run_case
-
 from conftest import REPO
+
+from drake_imp.sim.scenario import load_experiment
+from drake_imp.sim.simulate import run_case
 
 sys.path.insert(0, str(REPO / "tools"))
 from store_trajectories import DURATION, OUT, SCENARIO, STABLE_CASES  # noqa: E402
@@ -76,8 +75,8 @@ CHILD = """
 import hashlib, json, sys
 sys.path[:0] = [{tests!r}]
 from test_regression import check_against_stored, check_physical_bounds
-from drake_imp.scenario import load_experiment
-from drake_imp.simulate import run_case
+from drake_imp.sim.scenario import load_experiment
+from drake_imp.sim.simulate import run_case
 exp = load_experiment({scenario!r}, duration={duration!r})
 runs = {{c: run_case(s, c) for c, s in exp.cases.items()}}
 worst = check_against_stored(runs)

@@ -1,22 +1,32 @@
 """DOB, ISMC and the proposed controller: against known disturbances and the nominal loop."""
 import numpy as np
 import pytest
+from conftest import REPO, scenario
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import (Adder, ConstantVectorSource, LinearSystem,
-                                        LogVectorOutput, Sine, ZeroOrderHold)
+from pydrake.systems.primitives import (
+    Adder,
+    ConstantVectorSource,
+    LinearSystem,
+    LogVectorOutput,
+    Sine,
+    ZeroOrderHold,
+)
 
-from drake_imp.control_math import (DiscreteQFilter, ismc_control, operational_space_acceleration,
-                                    operational_space_torque, task_space_terms_reference)
-from drake_imp.robot import make_controller_model
-from drake_imp.scenario import load_experiment
-from drake_imp.simulate import run_case
-from drake_imp.study import dmax_study
-from drake_imp.systems.dob import DisturbanceObserver, make_disturbance_observer
-from drake_imp.systems.ismc import IntegralSlidingMode
-from drake_imp.systems.tracking_error import make_tracking_error
-
-from conftest import REPO, scenario
+from drake_imp.control.blocks.dob import DisturbanceObserver, make_disturbance_observer
+from drake_imp.control.blocks.ismc import IntegralSlidingMode
+from drake_imp.control.blocks.tracking_error import make_tracking_error
+from drake_imp.control.control_math import (
+    DiscreteQFilter,
+    ismc_control,
+    operational_space_acceleration,
+    operational_space_torque,
+    task_space_terms_reference,
+)
+from drake_imp.sim.robot import make_controller_model
+from drake_imp.sim.scenario import load_experiment
+from drake_imp.sim.simulate import run_case
+from drake_imp.studies.dmax import dmax_study
 
 T = 0.001
 

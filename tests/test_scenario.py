@@ -6,11 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from drake_imp.cli import main
-from drake_imp.scenario import ScenarioError, load_experiment
-
 from conftest import REPO
+
+from drake_imp.apps.cli import main
+from drake_imp.sim.scenario import ScenarioError, load_experiment
 
 BAD = [
     ("controller: {bogus: 1}", "controller.bogus: unknown key"),
@@ -38,7 +37,8 @@ BAD = [
     ("reference: {amplitude: [1, 2, 3]}", "reference.amplitude: needs 1 or 2"),
     ("name: [", "not valid YAML"),
     # docs/paper.md: joint damping with Kd T / A_min >= 2 is unstable at 1 kHz (A_min = 0.036 here)
-    ("controller: {nullspace: {damping: 100.0}}", "controller.nullspace.damping: max eig(A(q0)^-1 Kd) T"),
+    ("controller: {nullspace: {damping: 100.0}}",
+     "controller.nullspace.damping: max eig(A(q0)^-1 Kd) T"),
 ]
 
 

@@ -10,12 +10,11 @@ import time
 from pathlib import Path
 
 import pytest
-
-from drake_imp.cli import main
-from drake_imp.engine import DaskEngine, SerialEngine
-from drake_imp.sweep import FINISHED, draw_random, load_study, run_study
-
 from conftest import REPO
+
+from drake_imp.apps.cli import main
+from drake_imp.studies.engine import DaskEngine, SerialEngine
+from drake_imp.studies.sweep import FINISHED, draw_random, load_study, run_study
 
 PAPER = REPO / "scenarios/paper_fig2_3.yaml"
 VOLATILE = {"wall_s", "realtime_factor", "message"}
@@ -214,7 +213,7 @@ def test_sweep_on_an_external_dask_cluster(tmp_path, capsys):
 
 
 def test_run_jobs_equals_serial_and_an_interrupted_run_says_so(tmp_path):
-    assert main(["run", str(PAPER), "--duration", "0.3", "--jobs", "2", "--out",
+    assert main(["run", str(PAPER), "--duration", "0.3", "--workers", "2", "--out",
                  str(tmp_path / "par"), "--quiet"]) == 0
     assert main(["run", str(PAPER), "--duration", "0.3", "--out", str(tmp_path / "ser"),
                  "--quiet"]) == 0

@@ -14,8 +14,8 @@ import sys
 
 import numpy as np
 
-from drake_imp.scenario import load_experiment
-from drake_imp.simulate import run_case
+from drake_imp.sim.scenario import load_experiment
+from drake_imp.sim.simulate import run_case
 
 
 def signal_digests(result) -> dict:

@@ -25,8 +25,8 @@ OUT = REPO / "tests/data/paper_fig2_3_1s.npz"
 
 
 def trajectories(cases=STABLE_CASES) -> dict:
-    from drake_imp.scenario import load_experiment
-    from drake_imp.simulate import run_case
+    from drake_imp.sim.scenario import load_experiment
+    from drake_imp.sim.simulate import run_case
     exp = load_experiment(REPO / SCENARIO, duration=DURATION)
     out = {}
     for case in cases:

@@ -1,0 +1,481 @@
+"""Command line: ``drake-imp run SCENARIO.yaml [--out DIR] [--case NAME ...] [--duration T]``."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import yaml
+
+from drake_imp.results.files import TEMP_GLOB, atomic_write_bytes, atomic_write_text, save_npz
+from drake_imp.sim.scenario import Experiment, ScenarioError, load_experiment
+
+EXIT_USAGE = 2      # bad input: scenario, arguments
+EXIT_FAILED = 1     # the simulation diverged / could not run
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit status ``code``."""
+
+    def __init__(self, msg: str, code: int = EXIT_USAGE):
+        super().__init__(msg)
+        self.code = code
+
+
+# --------------------------------------------------------------------------- helpers
+class Progress:
+    """Simulated time of total and speed, on one refreshed line (a TTY) or a few lines."""
+
+    def __init__(self, label: str, quiet: bool = False, stream=None):
+        self.label, self.quiet = label, quiet
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._next_report = 0.25
+
+    def __call__(self, t: float, duration: float, wall: float) -> None:
+        if self.quiet:
+            return
+        frac = t / duration if duration > 0 else 1.0
+        speed = t / wall if wall > 0 else float("inf")
+        line = (f"  {self.label}: {t:7.2f} / {duration:.2f} s simulated "
+                f"({100 * frac:3.0f}%), {speed:5.1f}x real time")
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if frac >= 1.0 else ""))
+            self.stream.flush()
+        elif frac + 1e-9 >= self._next_report:
+            self.stream.write(line + "\n")
+            self.stream.flush()
+            self._next_report += 0.25
+
+
+def _select_cases(exp: Experiment, cases: Optional[Sequence[str]]) -> List[str]:
+    if not cases:
+        return list(exp.cases)
+    unknown = [c for c in cases if c not in exp.cases]
+    if unknown:
+        raise CliError(f"{exp.path}: no case named {', '.join(map(repr, unknown))} "
+                       f"(cases: {', '.join(exp.cases)})")
+    selected = list(dict.fromkeys(cases))
+    if exp.baseline not in selected:
+        selected.insert(0, exp.baseline)      # deviations need the baseline
+    return selected
+
+
+def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
+    cols = [("rms_error_m", "rms err [mm]", 1e3), ("max_error_m", "max err [mm]", 1e3),
+            ("rms_dev_m", "rms dev [mm]", 1e3), ("max_dev_m", "max dev [mm]", 1e3),
+            ("peak_torque_Nm", "peak tau [Nm]", 1.0),
+            ("chatter_Nm_per_step", "chatter [Nm/step]", 1.0),
+            ("net_chatter_Nm_per_step", "net chatter", 1.0),
+            ("dob_rms_error_mps2", "DOB err [m/s2]", 1.0), ("wall_s", "wall [s]", 1.0)]
+    if any("clipped_fraction" in mt for mt in metrics.values()):
+        cols[4:4] = [("peak_demand_ratio", "demand/limit", 1.0),
+                     ("recovery_s", "recovery [s]", 1.0), ("peak_d_hat_mps2", "max|d_hat|", 1.0)]
+    if any("force_mean_N" in mt for mt in metrics.values()):
+        cols[4:4] = [("force_mean_N", "mean |F| [N]", 1.0), ("max_force_dev_N", "max dF [N]", 1.0),
+                     ("max_penetration_m", "max pen. [mm]", 1e3)]
+    if any("max_dev_rad" in mt for mt in metrics.values()):
+        cols[4:4] = [("rms_error_rad", "rms err [mrad]", 1e3),
+                     ("max_dev_rad", "max dev [mrad]", 1e3)]
+    width = max(len(c) for c in metrics) + 2
+    head = "case".ljust(width) + "".join(h.rjust(18) for _, h, _ in cols)
+    lines = [head, "-" * len(head)]
+    for case, mt in metrics.items():
+        if mt.get("diverged") or mt.get("failed"):
+            word = "DIVERGED" if mt.get("diverged") else "FAILED"
+            lines.append(case.ljust(width) + f"  {word}: " + mt["message"])
+            continue
+        cells = []
+        for key, _, scale in cols:
+            if key in mt and mt[key] is None:
+                cells.append("never".rjust(18))
+            else:
+                cells.append(f"{mt[key] * scale:18.4g}" if key in mt else "-".rjust(18))
+        lines.append(case.ljust(width) + "".join(cells))
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- commands
+def _run_cases_parallel(exp: Experiment, cases: List[str], args, finished, failed) -> None:
+    """The cases of one experiment as tasks on a Dask LocalCluster of ``args.workers`` workers."""
+    from drake_imp.studies.engine import DaskEngine
+    from drake_imp.studies.sweep import case_text, run_case_task
+
+    base_dir = str(Path(args.scenario).resolve().parent)
+    with DaskEngine(args.workers) as engine:
+        if not args.quiet:
+            print(f"engine: {engine.description}", file=sys.stderr)
+        futures = [engine.submit(run_case_task, case_text(exp, c, args.duration), base_dir, c,
+                                 key=f"run-{c}") for c in cases]
+        by_key = {f"run-{c}": c for c in cases}
+        for f in engine.as_completed(futures):
+            case = by_key[f.key]
+            status, value = f.result()
+            if status == "ok":
+                finished(case, value)
+                if not args.quiet:
+                    print(f"  {case}: done", file=sys.stderr)
+            else:
+                failed(case, value, status)
+
+
+def cmd_run(args) -> int:
+    from drake_imp.results.figures import make_figures
+    from drake_imp.results.metrics import case_metrics
+    from drake_imp.sim.simulate import SimulationFailed, run_case
+
+    exp = load_experiment(args.scenario, duration=args.duration)
+    cases = _select_cases(exp, args.case)
+    out = Path(args.out) if args.out else Path("results") / exp.name
+    out.mkdir(parents=True, exist_ok=True)
+    # A stale metrics.json from an earlier run must not look like this run's result.
+    (out / "metrics.json").unlink(missing_ok=True)
+    raw = dict(exp.raw)
+    if args.duration is not None:
+        raw["duration"] = args.duration
+    raw["cases"] = {c: (exp.raw.get("cases") or {}).get(c) or {} for c in cases}
+    atomic_write_text(out / "scenario.yaml", yaml.safe_dump(raw, sort_keys=False))
+    if not args.quiet:
+        print(f"{exp.name}: {len(cases)} case(s), {exp.cases[cases[0]].duration:g} s each "
+              f"-> {out}/", file=sys.stderr)
+    results = {}
+    diverged: Dict[str, Tuple[str, str]] = {}      # case -> (status, why)
+    meshcat, add_ons = None, []
+    if getattr(args, "meshcat", False):
+        from drake_imp.apps.replay import make_meshcat, visualizer_add_on
+        meshcat = make_meshcat()        # one local server for the run, cleared per case
+        add_ons.append(visualizer_add_on(meshcat))
+    marker = out / "INCOMPLETE"
+    marker.write_text("this run has not finished (interrupted or still running)\n")
+
+    def finished(case: str, r) -> None:
+        if not args.quiet and not results and not diverged:
+            for notice in r.meta.get("notices", []):
+                print(f"note: {notice}", file=sys.stderr)
+        save_npz(out / f"{case}.npz", r)
+        if meshcat is not None:
+            from drake_imp.apps.replay import save_replay
+            save_replay(meshcat, r, out / f"{case}.html", exp.cases[case].controller.task_axes)
+        results[case] = r
+
+    def failed(case: str, why: str, status: str = "failed") -> None:
+        # Keep going with the other cases; this one gets no numbers, only the reason.
+        diverged[case] = (status, why)
+        print(f"drake-imp: warning: {why}", file=sys.stderr)
+        (out / f"{case}.npz").unlink(missing_ok=True)
+
+    try:
+        if args.workers > 1 and meshcat is None:
+            _run_cases_parallel(exp, cases, args, finished, failed)
+        else:
+            for case in cases:
+                if meshcat is not None:
+                    meshcat.Delete()
+                    meshcat.DeleteAddedControls()
+                try:
+                    r = run_case(exp.cases[case], case, progress=Progress(case, args.quiet),
+                                 add_ons=add_ons)
+                except SimulationFailed as e:
+                    failed(case, str(e), e.status)
+                    continue
+                finished(case, r)
+    except KeyboardInterrupt:
+        for tmp in out.glob(TEMP_GLOB):
+            tmp.unlink(missing_ok=True)
+        marker.write_text("interrupted: this folder is incomplete (no metrics.json). Finished "
+                          f"cases: {', '.join(results) or 'none'}. Run the command again.\n")
+        raise
+    if not results:
+        words = {status for status, _ in diverged.values()}
+        raise CliError(f"every case {' or '.join(sorted(words))}: "
+                       + "; ".join(why for _, why in diverged.values()), EXIT_FAILED)
+    results = {c: results[c] for c in cases if c in results}     # the file's case order
+    metrics: Dict[str, dict] = {c: case_metrics(r, results.get(exp.baseline))
+                                for c, r in results.items()}
+    for case, (status, why) in diverged.items():
+        metrics[case] = {status: True, "message": why}
+    metrics = {c: metrics[c] for c in cases}
+    first = exp.cases[cases[0]]
+    figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
+    from drake_imp.apps.replay import write_diagram_files
+    if write_diagram_files(first, out) is None and not args.quiet:
+        print("note: diagram.svg skipped (graphviz 'dot' is not installed: apt-get install "
+              "graphviz); diagram.dot written", file=sys.stderr)
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    marker.unlink(missing_ok=True)
+    print(format_table(metrics))
+    if not args.quiet:
+        print(f"wrote {out}/: metrics.json, {len(results)} .npz, "
+              f"{len(figures)} figures", file=sys.stderr)
+    if diverged:
+        print(f"drake-imp: error: {len(diverged)} case(s) did not finish: " + ", ".join(
+            f"{c} ({status})" for c, (status, _) in diverged.items()), file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+class TaskProgress:
+    """done/total, rate and ETA of a study, on one refreshed line (TTY) or every ~10 %."""
+
+    def __init__(self, label: str, quiet: bool = False, stream=None):
+        self.label, self.quiet = label, quiet
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._next = 0.0
+
+    def __call__(self, done: int, total: int, wall: float) -> None:
+        if self.quiet or total == 0:
+            return
+        rate = done / wall if wall > 0 else 0.0
+        eta = (total - done) / rate if rate > 0 else float("inf")
+        line = (f"  {self.label}: {done}/{total} runs, {rate * 60:5.1f} runs/min, "
+                f"ETA {eta:6.0f} s")
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if done == total else ""))
+            self.stream.flush()
+        elif done / total + 1e-9 >= self._next or done == total:
+            self.stream.write(line + "\n")
+            self.stream.flush()
+            self._next = done / total + 0.1
+
+
+def cmd_sweep(args) -> int:
+    from drake_imp.studies.engine import make_engine
+    from drake_imp.studies.sweep import load_study, run_study
+
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers must be >= 1, got {args.workers}")
+    study = load_study(args.study)
+    out = Path(args.out) if args.out else Path("results") / study.name
+    unique = len({t.key for t in study.tasks})
+    if not args.quiet:
+        print(f"{study.name}: {len(study.points)} point(s) x {len(study.cases)} case(s) = "
+              f"{len(study.tasks)} runs ({unique} distinct) -> {out}/", file=sys.stderr)
+        for notice in study.notices:
+            print(f"note: {notice}", file=sys.stderr)
+    try:
+        engine = make_engine(args.workers, args.scheduler)
+    except OSError as e:
+        raise CliError(f"cannot reach the Dask scheduler {args.scheduler}: {e}", EXIT_FAILED)
+    with engine:
+        if not args.quiet:
+            print(f"engine: {engine.description}", file=sys.stderr)
+        try:
+            result = run_study(study, out, engine, resume=args.resume,
+                               save_signals=args.save_signals,
+                               progress=TaskProgress(study.name, args.quiet))
+        except KeyboardInterrupt:
+            print(f"drake-imp: interrupted; finished runs are kept in {out}/ "
+                  f"(complete it with --resume)", file=sys.stderr)
+            return 130
+    print(f"{study.name}: ran {result.ran}, reused {result.reused}, failed {result.failed} "
+          f"in {result.wall_s:.1f} s -> {out}/points.csv")
+    if result.failed:
+        from drake_imp.studies.sweep import FINISHED
+        lost = [r for r in result.rows if r["status"] not in FINISHED]
+        for r in lost:
+            print(f"drake-imp: error: point {r['point']} case {r['case']}: {r['status']}: "
+                  f"{r['message']}", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def cmd_live(args) -> int:
+    from drake_imp.apps.live import run_live
+
+    exp, case = _one_case(args)
+    s = exp.cases[case]
+    if s.controller.dob is None or s.controller.ismc is None:
+        raise CliError(f"{exp.path}: case {case!r}: a live session needs a case with both "
+                       "controller.dob and controller.ismc (the panel switches them off)")
+    out = Path(args.out) if args.out else Path("results") / f"{exp.name}_live"
+    run_live(s, case, out, duration=args.duration, quiet=args.quiet)
+    return 0
+
+
+def cmd_dmax_study(args) -> int:
+    from drake_imp.studies.dmax import dmax_study
+
+    exp = load_experiment(args.scenario, duration=args.duration)
+    case = args.case or ("proposed" if "proposed" in exp.cases else None)
+    if case not in exp.cases:
+        raise CliError(f"{exp.path}: no case named {case!r} (cases: {', '.join(exp.cases)}); "
+                       "pick one with --case")
+    if not (np.isfinite(args.threshold) and args.threshold > 0):
+        raise CliError(f"--threshold must be a positive number of metres, got {args.threshold}")
+    log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    phi = None if args.keep_boundary_layer else 1.0
+    if exp.cases[case].controller.dob is None:
+        raise CliError(f"{exp.path}: case {case!r}: the d_max study needs a case with a DOB "
+                       "(controller.dob)")
+    try:
+        if args.workers > 1:
+            from drake_imp.studies.dmax import dmax_study_parallel
+            from drake_imp.studies.engine import DaskEngine
+            from drake_imp.studies.sweep import case_text
+            with DaskEngine(args.workers) as engine:
+                if log:
+                    log(f"engine: {engine.description} (the two searches in parallel)")
+                study = dmax_study_parallel(
+                    case_text(exp, case, args.duration),
+                    case_text(exp, exp.baseline, args.duration),
+                    str(Path(args.scenario).resolve().parent), args.threshold, engine,
+                    boundary_layer_periods=phi)
+        else:
+            study = dmax_study(exp.cases[case], exp.cases[exp.baseline], args.threshold,
+                               log=log, boundary_layer_periods=phi)
+    except ValueError as e:
+        raise CliError(f"{exp.path}: case {case!r}: {e}") from None
+    except RuntimeError as e:
+        raise CliError(str(e), EXIT_FAILED) from None
+    duration = exp.cases[case].duration
+    print(f"d_max study: {exp.name}/{case} vs {exp.baseline}, {duration:g} s, max deviation "
+          f"< {args.threshold * 1e3:g} mm")
+    print(f"  smallest d_max without DOB: {study.without_dob.d_max:10.3f} m/s^2 "
+          f"(max dev {study.without_dob.max_dev_m * 1e3:.4f} mm)")
+    print(f"  smallest d_max with DOB:    {study.with_dob.d_max:10.3f} m/s^2 "
+          f"(max dev {study.with_dob.max_dev_m * 1e3:.4f} mm)")
+    print(f"  reduction by the DOB:       {100 * study.reduction:9.1f} %  (paper: about 70 %)")
+    if args.json:
+        atomic_write_text(Path(args.json), json.dumps({
+            "scenario": str(exp.path), "case": case, "duration_s": duration,
+            "threshold_m": args.threshold, "d_max_without_dob": study.without_dob.d_max,
+            "d_max_with_dob": study.with_dob.d_max, "reduction": study.reduction,
+            "evaluations": {"with_dob": study.with_dob.evaluations,
+                            "without_dob": study.without_dob.evaluations}}, indent=2) + "\n")
+    return 0
+
+
+def _one_case(args):
+    exp = load_experiment(args.scenario)
+    case = args.case or exp.baseline
+    if case not in exp.cases:
+        raise CliError(f"{exp.path}: no case named {case!r} (cases: {', '.join(exp.cases)})")
+    return exp, case
+
+
+def cmd_graph(args) -> int:
+    from drake_imp.apps.replay import GraphvizMissing, diagram_dot, render_dot
+
+    exp, case = _one_case(args)
+    out = Path(args.output or f"{exp.name}_{case}.svg")
+    fmt = out.suffix.lstrip(".").lower()
+    if fmt not in ("svg", "png", "dot"):
+        raise CliError(f"-o {out}: the file must end in .svg, .png or .dot")
+    text = diagram_dot(exp.cases[case], max_depth=args.depth)
+    try:
+        data = text.encode() if fmt == "dot" else render_dot(text, fmt)
+    except GraphvizMissing as e:
+        raise CliError(str(e), EXIT_FAILED) from None
+    atomic_write_bytes(out, data)
+    print(f"wrote {out} (diagram of {exp.name}/{case})")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from drake_imp.apps.inspection import describe_diagram, format_description
+    from drake_imp.sim.diagram import build_diagram
+
+    exp, case = _one_case(args)
+    loop = build_diagram(exp.cases[case])
+    periods = {sig.logger.get_name(): exp.cases[case].controller.period
+               for sig in loop.signals.values()}
+    desc = describe_diagram(loop.diagram, periods)
+    print(json.dumps(desc, indent=2) if args.json else format_description(desc))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="drake-imp", description=(
+        "Robust task-space impedance control (ISMC + DOB) on Drake: run scenario files."))
+    from drake_imp import __version__
+    p.add_argument("--version", action="version", version=f"drake-imp {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="simulate every case of a scenario file")
+    r.add_argument("scenario", help="experiment YAML (see scenarios/)")
+    r.add_argument("--out", help="results folder (default results/<name>/)")
+    r.add_argument("--case", action="append", help="run only this case (repeatable); the "
+                   "baseline case is always added")
+    r.add_argument("--duration", type=float, help="override every case's duration [s]")
+    r.add_argument("--meshcat", action="store_true", help="record a 3-D replay <case>.html")
+    r.add_argument("--workers", "--jobs", dest="workers", type=int, default=1,
+                   help="run the cases in parallel on a local Dask cluster of this many "
+                   "worker processes (default 1: serial, in-process)")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.set_defaults(func=cmd_run)
+    g = sub.add_parser("graph", help="draw the closed-loop Diagram with graphviz")
+    g.add_argument("scenario")
+    g.add_argument("--case", help="case to draw (default: the baseline)")
+    g.add_argument("-o", "--output", help="FILE.svg, FILE.png or FILE.dot")
+    g.add_argument("--depth", type=int, default=2, help="levels of nested diagrams to expand "
+                   "(default 2: the controller with its blocks inside)")
+    g.set_defaults(func=cmd_graph)
+    i = sub.add_parser("inspect", help="list systems, ports, state, events and connections")
+    i.add_argument("scenario")
+    i.add_argument("--case", help="case to inspect (default: the baseline)")
+    i.add_argument("--json", action="store_true", help="machine-readable output")
+    i.set_defaults(func=cmd_inspect)
+    d = sub.add_parser("dmax-study", help="bisect the smallest ISMC gain with and without "
+                       "the DOB")
+    d.add_argument("scenario")
+    d.add_argument("--case", help="case with DOB + ISMC (default: proposed)")
+    d.add_argument("--threshold", type=float, default=0.01,
+                   help="max deviation from the baseline case [m] (default 0.01)")
+    d.add_argument("--duration", type=float, help="override the duration [s]")
+    d.add_argument("--keep-boundary-layer", action="store_true", help="use the case's own "
+                   "boundary layer instead of phi = d_max * period")
+    d.add_argument("--json", help="also write the study to this JSON file")
+    d.add_argument("--workers", type=int, default=1, help="> 1: run the searches with and "
+                   "without the DOB in parallel on a local Dask cluster")
+    d.add_argument("--quiet", action="store_true")
+    d.set_defaults(func=cmd_dmax_study)
+    lv = sub.add_parser("live", help="run a case in real time with Meshcat: push the hand, "
+                        "switch the DOB / ISMC / force awareness, change the impedance")
+    lv.add_argument("scenario")
+    lv.add_argument("--case", help="case to run (default: the baseline; it needs a DOB and "
+                    "an ISMC)")
+    lv.add_argument("--duration", type=float, help="stop after this many simulated seconds "
+                    "(default: until Ctrl-C or the Stop button)")
+    lv.add_argument("--out", help="where the session is written (default results/<name>_live/)")
+    lv.add_argument("--quiet", action="store_true")
+    lv.set_defaults(func=cmd_live)
+    w = sub.add_parser("sweep", help="run a study (grid / Monte Carlo over a scenario) on Dask")
+    w.add_argument("study", help="study YAML (see studies/)")
+    w.add_argument("--workers", type=int, help="worker processes of the local cluster "
+                   "(default: one per core); 1 = in-process, serial, without Dask")
+    w.add_argument("--scheduler", help="use an existing Dask cluster, e.g. tcp://host:8786")
+    w.add_argument("--out", help="results folder (default results/<study name>/)")
+    w.add_argument("--resume", action="store_true", help="skip runs whose results exist")
+    w.add_argument("--save-signals", action="store_true", help="keep each run's npz")
+    w.add_argument("--quiet", action="store_true")
+    w.set_defaults(func=cmd_sweep)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "duration", None) is not None and not (
+            np.isfinite(args.duration) and args.duration > 0):
+        print(f"drake-imp: error: --duration must be a positive number of seconds, got "
+              f"{args.duration}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        return args.func(args)
+    except ScenarioError as e:
+        print(f"drake-imp: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except CliError as e:
+        print(f"drake-imp: error: {e}", file=sys.stderr)
+        return e.code
+    except KeyboardInterrupt:
+        print("drake-imp: interrupted (the results folder says so: INCOMPLETE)",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

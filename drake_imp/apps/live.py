@@ -1,0 +1,300 @@
+"""A live session: the case runs in real time with Meshcat, and a person pushes the hand,
+turns the DOB, the ISMC and force awareness on and off and changes the impedance.
+
+    drake-imp live scenarios/paper_fig2_3.yaml --case proposed
+
+Every control is a Meshcat slider (on/off switches are 0/1 sliders, so that a test, or a
+script, drives a session with ``meshcat.SetSliderValue`` exactly as a person would in the
+browser). ``LiveControls`` samples the panel into its state every ``poll`` seconds and feeds
+the controller's run-time inputs (``switches``, ``impedance_gains``), the push on the hand
+and the joint-disturbance amplitude: the diagram is never rebuilt. ``LiveScene`` draws the
+reference, the hand's trail and the measured force as an arrow. On exit the session is
+written like a run (npz with the control signals, metrics, figures, a replay HTML).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+from drake_imp.control.blocks.switches import SWITCHES
+from drake_imp.control.config import per_item
+from drake_imp.sim.scenario import Scenario
+
+LINEAR = ("x", "y", "z")
+STOP = "Stop"
+
+
+@dataclass
+class Panel:
+    """The slider names of a session (what a person sees in the Meshcat panel)."""
+    push: Dict[str, str] = field(default_factory=lambda: {a: f"push {a} [N]" for a in LINEAR})
+    measured: str = "push measured by F/T (0/1)"
+    amplitude: str = "joint disturbance [N m]"
+    switches: Dict[str, str] = field(default_factory=lambda: {
+        "dob": "DOB on (0/1)", "ismc": "ISMC on (0/1)", "force_aware": "force aware (0/1)"})
+    stiffness: str = "stiffness K [1/s^2]"
+    damping_ratio: str = "damping ratio"
+
+
+class LiveControls(LeafSystem):
+    """Outputs ``switches`` (3: DOB, ISMC, force awareness), ``impedance_gains`` (2m: K,
+    B = 2 zeta sqrt(K)), ``push`` (3, N, world axes), ``push_measured`` (1),
+    ``joint_amplitude`` (1, N m) and, for setpoint scenarios, ``reference`` (3m) from
+    MeshcatPoseSliders' target. The panel is read into discrete state every ``poll`` s."""
+
+    def __init__(self, meshcat, s: Scenario, case: str, poll: float = 0.01,
+                 panel: Optional[Panel] = None):
+        super().__init__()
+        self.meshcat, self.panel = meshcat, panel or Panel()
+        c = s.controller
+        self.axes = list(c.task_axes)
+        m = self.m = len(self.axes)
+        K0 = float(per_item(c.impedance.stiffness, m)[0])
+        B0 = float(per_item(c.impedance.damping, m)[0])
+        zeta0 = B0 / (2.0 * math.sqrt(K0)) if K0 > 0 else 1.0
+        sines = [d for d in (s.disturbance or []) if d.type == "sinusoid"]
+        a0 = float(sines[0].amplitude[0]) if sines else 0.0
+        p = self.panel
+        meshcat.AddButton(f"case: {case}")
+        meshcat.AddButton(STOP)
+        for a in LINEAR:
+            if a in self.axes:
+                meshcat.AddSlider(p.push[a], -100.0, 100.0, 0.5, 0.0)
+        meshcat.AddSlider(p.measured, 0.0, 1.0, 1.0, 1.0)
+        meshcat.AddSlider(p.amplitude, 0.0, max(1000.0, 2 * a0), 1.0, a0)
+        defaults = {"dob": c.dob is not None, "ismc": c.ismc is not None,
+                    "force_aware": c.external_force.dob or c.external_force.ismc}
+        for k in SWITCHES:
+            meshcat.AddSlider(p.switches[k], 0.0, 1.0, 1.0, float(defaults[k]))
+        meshcat.AddSlider(p.stiffness, 10.0, 2000.0, 10.0, K0)
+        meshcat.AddSlider(p.damping_ratio, 0.1, 3.0, 0.05, round(zeta0, 2))
+        self._pose_sliders = None
+        if s.reference.type == "setpoint":
+            from pydrake.math import RigidTransform
+            from pydrake.visualization import MeshcatPoseSliders
+            goal = np.zeros(3)
+            lin = [a for a in self.axes if a in LINEAR]
+            for a, v in zip(lin, per_item(s.reference.position, len(lin))):
+                goal[LINEAR.index(a)] = v
+            visible = [False, False, False] + [a in lin for a in LINEAR]
+            self._pose_sliders = MeshcatPoseSliders(
+                meshcat, initial_pose=RigidTransform(goal), prefix="target",
+                lower_limit=[-np.pi] * 3 + list(goal - 1.0),
+                upper_limit=[np.pi] * 3 + list(goal + 1.0),
+                step=[0.01] * 3 + [0.005] * 3, visible=visible)
+            self._goal = goal
+        # State: switches 3, gains 2m, push 3, measured 1, amplitude 1, target 3.
+        self._n = 3 + 2 * m + 3 + 1 + 1 + 3
+        self.DeclareDiscreteState(self._read())
+        self.DeclarePeriodicDiscreteUpdateEvent(poll, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        o = 0
+        for name, size in (("switches", 3), ("impedance_gains", 2 * m), ("push", 3),
+                           ("push_measured", 1), ("joint_amplitude", 1)):
+            self.DeclareVectorOutputPort(name, size, self._slice(o, size),
+                                         prerequisites_of_calc={self.xd_ticket()})
+            o += size
+        if self._pose_sliders is not None:
+            self.DeclareVectorOutputPort("reference", 3 * m, self._calc_reference,
+                                         prerequisites_of_calc={self.xd_ticket()})
+
+    def _read(self) -> np.ndarray:
+        mc, p, m = self.meshcat, self.panel, self.m
+        sw = [mc.GetSliderValue(p.switches[k]) for k in SWITCHES]
+        K = max(mc.GetSliderValue(p.stiffness), 1e-6)
+        B = 2.0 * mc.GetSliderValue(p.damping_ratio) * math.sqrt(K)
+        push = [mc.GetSliderValue(p.push[a]) if a in self.axes else 0.0 for a in LINEAR]
+        target = np.zeros(3)
+        if self._pose_sliders is not None:
+            names = set(mc.GetSliderNames())
+            target = np.array([mc.GetSliderValue(f"target_{a}") if f"target_{a}" in names
+                               else self._goal[i] for i, a in enumerate(LINEAR)])
+        return np.concatenate([sw, [K] * m, [B] * m, push,
+                               [mc.GetSliderValue(p.measured)],
+                               [mc.GetSliderValue(p.amplitude)], target])
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        discrete_state.set_value(0, self._read())
+
+    def _slice(self, start: int, size: int):
+        def calc(context: Context, output: BasicVector) -> None:
+            output.SetFromVector(context.get_discrete_state(0).get_value()[start:start + size])
+        return calc
+
+    def _calc_reference(self, context: Context, output: BasicVector) -> None:
+        target = context.get_discrete_state(0).get_value()[-3:]
+        xd = [target[LINEAR.index(a)] if a in LINEAR else 0.0 for a in self.axes]
+        output.SetFromVector(np.concatenate([xd, np.zeros(2 * self.m)]))
+
+
+class LiveScene(LeafSystem):
+    """Publishes to Meshcat every ``period``: the reference as a green ball, the hand's last
+    ``trail_s`` seconds as a line, the measured force as a red arrow (1 cm per N)."""
+
+    def __init__(self, meshcat, task_axes, m: int, period: float = 1 / 30, trail_s: float = 3.0,
+                 scale: float = 1.0):
+        super().__init__()
+        from pydrake.geometry import Rgba, Sphere
+        self.meshcat, self.axes, self.m = meshcat, list(task_axes), m
+        self._x = self.DeclareVectorInputPort("task_state", 2 * m)
+        self._r = self.DeclareVectorInputPort("reference", 3 * m)
+        self._f = self.DeclareVectorInputPort("external_wrench", m)
+        self._trail: List[np.ndarray] = []
+        self._keep = max(2, int(trail_s / period))
+        self._scale = scale
+        meshcat.SetObject("/live/reference", Sphere(0.05 * scale), Rgba(0.1, 0.7, 0.2, 1))
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
+
+    def _to3(self, v) -> np.ndarray:
+        p = np.zeros(3)
+        for j, a in enumerate(self.axes):
+            if a in LINEAR:
+                p[LINEAR.index(a)] = v[j]
+        return p
+
+    def _publish(self, context: Context) -> None:
+        from pydrake.geometry import Rgba
+        from pydrake.math import RigidTransform
+        x = self._to3(self._x.Eval(context)[:self.m])
+        self.meshcat.SetTransform("/live/reference",
+                                  RigidTransform(self._to3(self._r.Eval(context)[:self.m])))
+        self._trail = (self._trail + [x])[-self._keep:]
+        if len(self._trail) > 1:
+            self.meshcat.SetLine("/live/trail", np.asfortranarray(np.array(self._trail).T), 2.0,
+                                 Rgba(0.1, 0.4, 0.9, 1))
+        f = self._to3(self._f.Eval(context))
+        tip = x + 0.01 * self._scale * f
+        self.meshcat.SetLine("/live/force", np.asfortranarray(np.stack([x, tip], axis=1)),
+                             4.0, Rgba(0.9, 0.1, 0.1, 1))
+
+
+@dataclass
+class LiveSession:
+    """A case built for live control: ``advance(t)`` runs it (in real time if the rate is
+    set); ``result()`` collects the logs; ``meshcat.web_url()`` is the page."""
+    scenario: Scenario
+    case: str
+    meshcat: object
+    loop: object = None
+    simulator: object = None
+    controls: Optional[LiveControls] = None
+    panel: Panel = field(default_factory=Panel)
+
+    @classmethod
+    def build(cls, s: Scenario, case: str, meshcat=None, realtime_rate: float = 1.0,
+              poll: float = 0.01) -> "LiveSession":
+        from drake_imp.apps.replay import make_meshcat, visualizer_add_on
+        from drake_imp.sim.diagram import build_diagram
+        meshcat = meshcat or make_meshcat()
+        self = cls(scenario=s, case=case, meshcat=meshcat)
+        self.controls = LiveControls(meshcat, s, case, poll, self.panel)
+        m = len(s.controller.task_axes)
+        scale = 0.3 if "z" in s.controller.task_axes else 1.0
+
+        def scene(builder, plant, scene_graph, systems):
+            drawing = builder.AddSystem(LiveScene(meshcat, s.controller.task_axes, m,
+                                                  scale=scale))
+            drawing.set_name("live_scene")
+            builder.Connect(systems["controller"].GetOutputPort("task_state"),
+                            drawing.GetInputPort("task_state"))
+            builder.Connect(systems["reference_port"], drawing.GetInputPort("reference"))
+            builder.Connect(systems["ft_sensor"].GetOutputPort("external_wrench"),
+                            drawing.GetInputPort("external_wrench"))
+            return {"live_scene": drawing}
+        self.loop = build_diagram(s, add_ons=[visualizer_add_on(meshcat), scene],
+                                  live=self.controls)
+        self.simulator = Simulator(self.loop.diagram)
+        ApplySimulatorConfig(s.simulator_config, self.simulator)
+        self.simulator.set_target_realtime_rate(realtime_rate)
+        ctx = self.simulator.get_mutable_context()
+        plant_ctx = self.loop.plant.GetMyMutableContextFromRoot(ctx)
+        self.loop.plant.SetPositions(plant_ctx, np.asarray(s.robot.initial_positions))
+        if s.robot.initial_velocities is not None:
+            self.loop.plant.SetVelocities(plant_ctx, np.asarray(s.robot.initial_velocities))
+        vis = self.loop.systems.get("meshcat_visualizer")
+        if vis is not None:
+            vis.StartRecording(True)      # record for the replay and show it live
+        self.simulator.Initialize()
+        from drake_imp.apps.replay import set_camera
+        x0 = self.loop.controller.GetOutputPort("task_state").Eval(
+            self.loop.controller.GetMyContextFromRoot(ctx))[:m]
+        hand = np.zeros(3)
+        for j, a in enumerate(s.controller.task_axes):
+            if a in LINEAR:
+                hand[LINEAR.index(a)] = x0[j]
+        set_camera(meshcat, s.controller.task_axes, hand)
+        return self
+
+    def set(self, name: str, value: float) -> None:
+        """Set a panel slider, as a person would (takes effect at the next poll)."""
+        self.meshcat.SetSliderValue(name, float(value))
+
+    def advance(self, t: float) -> None:
+        self.simulator.AdvanceTo(t)
+
+    def stop_requested(self) -> bool:
+        return self.meshcat.GetButtonClicks(STOP) > 0
+
+    def result(self):
+        from drake_imp.sim.simulate import collect_result
+        ctx = self.simulator.get_context()
+        return collect_result(self.loop, ctx, self.scenario, self.case, 0.0)
+
+
+def run_live(s: Scenario, case: str, out: Path, duration: Optional[float] = None,
+             quiet: bool = False, meshcat=None) -> Dict[str, float]:
+    """Run a live session until Ctrl-C, the Stop button or ``duration``; write it like a run.
+    Returns the achieved real-time factor and the simulated time."""
+    import sys
+    session = LiveSession.build(s, case, meshcat)
+    url = session.meshcat.web_url()
+    print(f"live session of {case!r}: open {url} (Stop button or Ctrl-C to end)",
+          file=sys.stderr, flush=True)
+    ctx = session.simulator.get_context()
+    wall0, t = time.perf_counter(), 0.0
+    try:
+        while duration is None or t < duration - 1e-9:
+            t = min(t + 0.05, duration) if duration is not None else t + 0.05
+            session.advance(t)
+            if session.stop_requested():
+                break
+    except KeyboardInterrupt:
+        pass
+    wall = time.perf_counter() - wall0
+    sim_t = ctx.get_time()
+    r = session.result()
+    r.wall_s = wall
+    write_session(session, r, out)
+    rtf = sim_t / wall if wall > 0 else 0.0
+    if not quiet:
+        print(f"ran {sim_t:.2f} s in {wall:.2f} s (real-time factor {rtf:.3f}); wrote {out}/",
+              file=sys.stderr)
+    return {"realtime_factor": rtf, "simulated_s": sim_t, "wall_s": wall}
+
+
+def write_session(session: LiveSession, r, out: Path) -> None:
+    """npz (with the control signals), metrics.json, figures and a replay HTML."""
+    import json
+
+    from drake_imp.apps.replay import save_replay
+    from drake_imp.results.figures import make_figures
+    from drake_imp.results.files import atomic_write_text, save_npz
+    from drake_imp.results.metrics import case_metrics
+    out.mkdir(parents=True, exist_ok=True)
+    save_npz(out / f"{session.case}.npz", r)
+    metrics = {session.case: case_metrics(r)}
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    make_figures({session.case: r}, session.scenario.controller.task_axes, session.case, out)
+    vis = session.loop.systems.get("meshcat_visualizer")
+    if vis is not None:
+        vis.StopRecording()
+        vis.PublishRecording()
+        save_replay(session.meshcat, r, out / f"{session.case}.html",
+                    session.scenario.controller.task_axes)

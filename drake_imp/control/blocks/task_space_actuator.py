@@ -1,0 +1,151 @@
+"""Task-space actuator: commanded task acceleration u -> joint torques (with null space).
+
+tau_0 = -Kp sat(q - q_post) - Kd q'  [N m]           (posture PD, docs/paper.md; sat: clip to +-pi)
+a_0 = A^-1 tau_0 - d_hat_q                            [rad/s^2]
+q''_cmd = Jbar (u - J'q') + (I - Jbar J) a_0
+tau = A q''_cmd + C(q,q') q' + g(q)
+    = J^T Lambda (u - J'q') + C q' + g + N^T (tau_0 - A d_hat_q)
+
+every model term from the controller's model (the ``task_dynamics`` input). ``d_hat_q`` is the
+optional joint-space DOB estimate, acting only through the null space, so that (with an exact
+model, J A^-1 N^T = 0) it leaves the task-space response to the task-space DOB and ISMC.
+Discrete-time stability of the posture PD needs Kd T / A_min < 2 (docs/paper.md; checked when the
+scenario is loaded).
+"""
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, Context, LeafSystem
+
+from drake_imp.control.blocks.task_state import TaskDynamics
+from drake_imp.control.control_math import operational_space_acceleration
+
+#: The posture error is saturated at this magnitude [rad] (see posture_error).
+POSTURE_ERROR_LIMIT = np.pi
+
+
+def posture_error(q: np.ndarray, q_post: np.ndarray) -> np.ndarray:
+    """q - q_post saturated at +-pi: continuous (no flip, unlike wrapping to (-pi, pi], which
+    reverses the restoring torque of a joint pushed past pi and makes it spin a full turn), and
+    a link that has been spun k turns by a disturbance is not pulled back with k turns' force."""
+    # np.minimum/np.maximum: same as np.clip, several times cheaper on small arrays.
+    return np.minimum(np.maximum(q - q_post, -POSTURE_ERROR_LIMIT), POSTURE_ERROR_LIMIT)
+
+
+class TaskSpaceActuator(LeafSystem):
+    """Posture gains: ``stiffness`` Kp [N m/rad], ``damping`` Kd [N m s/rad], scalars or one
+    per joint.
+
+    Inputs ``task_dynamics`` (abstract TaskDynamics), ``u_command`` (m) [m/s^2] and, when
+    ``joint_dob`` is set, ``joint_acceleration_disturbance_estimate`` (n) [rad/s^2]. Outputs
+    ``joint_torque`` (n) [N m] and ``joint_acceleration_command`` (n) [rad/s^2, q''_cmd, for the
+    joint DOB]. Stateless, direct feedthrough: the torque at a controller tick uses the state
+    sampled at that tick (the zero-order hold is the plant's step or a ZeroOrderHold).
+
+    ``fast``: one output ``actuation`` = [tau; q''_cmd] (2n) from one callback, with A^-1
+    shared from the task model and q''_cmd = Jbar (u - J'q' - J a_0) + a_0 (the same
+    expression regrouped); make_task_space_actuator splits it into the two ports above in C++.
+    """
+
+    def __init__(self, n: int, m: int, *, posture: Optional[Sequence[float]],
+                 stiffness=0.0, damping=0.0, joint_dob: bool = False, fast: bool = False):
+        super().__init__()
+        self.n, self.m = n, m
+        self._posture = None if posture is None else np.asarray(posture, dtype=float)
+        # Per-joint gains (a scalar is used for every joint).
+        self._kp = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
+        self._kd = np.broadcast_to(np.asarray(damping, dtype=float), (n,)).copy()
+        self._dyn = self.DeclareAbstractInputPort("task_dynamics",
+                                                  AbstractValue.Make(TaskDynamics()))
+        self._u = self.DeclareVectorInputPort("u_command", m)
+        self._dhat = (self.DeclareVectorInputPort("joint_acceleration_disturbance_estimate", n)
+                      if joint_dob else None)
+        deps = {p.ticket() for p in (self._dyn, self._u, self._dhat) if p is not None}
+        # The posture PD on the whole state in one product: tau_0 = G sat([q - q_post; v]),
+        # G = -[diag(Kp) diag(Kd)], sat clipping only the position half to +-pi.
+        if self._posture is not None:
+            inf = np.full(n, np.inf)
+            self._offset = np.concatenate([self._posture, np.zeros(n)])
+            self._hi = np.concatenate([np.full(n, POSTURE_ERROR_LIMIT), inf])
+            self._lo = -self._hi
+            self._G = -np.hstack([np.diag(self._kp), np.diag(self._kd)])
+        if fast:
+            self.DeclareVectorOutputPort("actuation", 2 * n, self._calc_actuation,
+                                         prerequisites_of_calc=deps)
+            return
+        # q''_cmd is an output port (cached by Drake); the torque port reads it.
+        self.DeclareVectorOutputPort("joint_torque", n, self._calc_tau,
+                                     prerequisites_of_calc=deps)
+        self._qdd = self.DeclareVectorOutputPort("joint_acceleration_command", n, self._calc_qdd,
+                                                 prerequisites_of_calc=deps)
+
+    def _null_acceleration(self, context: Context, d: TaskDynamics, fast: bool = False):
+        """a_0 = A^-1 tau_0 - d_hat_q [rad/s^2] (None without posture and joint DOB)."""
+        a0 = None
+        if self._posture is not None:
+            if fast:
+                tau0 = self._G.dot(np.minimum(np.maximum(d.state - self._offset, self._lo),
+                                              self._hi))
+            else:
+                tau0 = -self._kp * posture_error(d.q, self._posture) - self._kd * d.v
+            a0 = d.solve_mass(tau0)
+        if self._dhat is not None:
+            dhat = self._dhat.Eval(context)
+            if a0 is None:
+                a0 = -dhat
+            else:
+                a0 -= dhat
+        return a0
+
+    def _calc_actuation(self, context: Context, output: BasicVector) -> None:
+        d: TaskDynamics = self._dyn.Eval(context)
+        r = self._u.Eval(context) - d.Jdot_v
+        a0 = self._null_acceleration(context, d, fast=True)
+        if a0 is None:
+            qdd = d.Jbar.dot(r)
+        else:
+            r -= d.J.dot(a0)
+            qdd = d.Jbar.dot(r)
+            qdd += a0
+        tau = d.M.dot(qdd)
+        tau += d.bias
+        output.SetFromVector(np.concatenate((tau, qdd)))
+
+    def _calc_qdd(self, context: Context, output: BasicVector) -> None:
+        d: TaskDynamics = self._dyn.Eval(context)
+        output.SetFromVector(operational_space_acceleration(
+            d.terms, self._u.Eval(context), d.Jdot_v, self._null_acceleration(context, d)))
+
+    def _calc_tau(self, context: Context, output: BasicVector) -> None:
+        d: TaskDynamics = self._dyn.Eval(context)
+        output.SetFromVector(d.M @ self._qdd.Eval(context) + d.bias)
+
+
+def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float]],
+                             stiffness=0.0, damping=0.0, joint_dob: bool = False,
+                             name: str = "task_space_actuator"):
+    """The fast TaskSpaceActuator (one Python callback per tick) with a C++ Demultiplexer
+    splitting its ``actuation`` into the ports of the plain one: inputs ``task_dynamics``,
+    ``u_command`` (and ``joint_acceleration_disturbance_estimate``), outputs ``joint_torque``,
+    ``joint_acceleration_command``."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Demultiplexer
+
+    b = DiagramBuilder()
+    leaf = b.AddSystem(TaskSpaceActuator(n, m, posture=posture, stiffness=stiffness,
+                                         damping=damping, joint_dob=joint_dob, fast=True))
+    leaf.set_name("actuator")
+    split = b.AddSystem(Demultiplexer([n, n]))
+    split.set_name("split")
+    b.Connect(leaf.get_output_port(), split.get_input_port())
+    for i in range(leaf.num_input_ports()):
+        port = leaf.get_input_port(i)
+        b.ExportInput(port, port.get_name())
+    b.ExportOutput(split.get_output_port(0), "joint_torque")
+    b.ExportOutput(split.get_output_port(1), "joint_acceleration_command")
+    diagram = b.Build()
+    diagram.set_name(name)
+    return diagram

@@ -1,0 +1,247 @@
+"""Task state and task-space dynamics of the end effector, through the controller's own model.
+
+One system computes, once per plant state, every model quantity the controller needs: x,
+x' = J q', J, J'q', A(q), A^-1 (one LU inverse, shared by everything downstream),
+C(q,q')q' + g(q) and Khatib's Lambda, Jbar. They are the value of the abstract
+``task_dynamics`` output port, which Drake caches until the plant state changes (refilled in
+place); the other outputs and the actuator read that cached value instead of recomputing.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import inv
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces_
+from pydrake.systems.framework import BasicVector, Context, LeafSystem
+
+from drake_imp.control.control_math import (
+    TaskSpaceTerms,
+    lambda_and_jbar,
+    orientation_error,
+    task_space_terms_reference,
+)
+
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
+#: Rows of the task axes in Drake's spatial vectors [angular; translational].
+SPATIAL_INDEX = {"rx": 0, "ry": 1, "rz": 2, "x": 3, "y": 4, "z": 5}
+ROTATION_AXES = ("rx", "ry", "rz")
+_ORIGIN = np.zeros(3)
+_KV = JacobianWrtVariable.kV
+
+
+def axis_rows(task_axes: Sequence[str]):
+    """Row selector of the task axes: in a 3-vector (position-only tasks) or in a spatial
+    6-vector [w; v] (tasks with rotation axes); a slice when contiguous (cheaper)."""
+    index = SPATIAL_INDEX if any(a in ROTATION_AXES for a in task_axes) else AXIS_INDEX
+    idx = [index[a] for a in task_axes]
+    if idx == list(range(idx[0], idx[0] + len(idx))):
+        return slice(idx[0], idx[0] + len(idx))
+    return idx
+
+
+class TaskDynamics:
+    """Model quantities at one (q, v), n joints and m task axes:
+
+        state = [q; v], q, v (n) [rad, rad/s];
+        x, xdot (m) [m or rad, m/s or rad/s]; task_state = [x; xdot];
+        M = A(q) (n x n) [kg m^2]; M_inv = A^-1 (None in the reference math, which solves);
+        bias = C(q, q') q' + g(q) (n) [N m]; J (m x n); Jdot_v = J'q' (m) [m/s^2];
+        Lambda = (J A^-1 J^T)^-1 (m x m) [kg]; Jbar = A^-1 J^T Lambda (n x m).
+
+    TaskSpaceModel's cached value, refilled in place when the plant state changes (no object
+    is allocated per tick); read it through the ``task_dynamics`` port, do not keep it.
+    """
+    __slots__ = ("state", "q", "v", "x", "xdot", "task_state", "M", "M_inv", "bias", "J",
+                 "Jdot_v", "Lambda", "Jbar")
+
+    def __init__(self):
+        for name in ("state", "q", "v", "x", "xdot", "task_state", "bias", "Jdot_v"):
+            setattr(self, name, np.zeros(0))
+        for name in ("M", "J", "Lambda", "Jbar"):
+            setattr(self, name, np.zeros((0, 0)))
+        self.M_inv = None
+
+    @property
+    def terms(self) -> TaskSpaceTerms:
+        return TaskSpaceTerms(Lambda=self.Lambda, Jbar=self.Jbar, J=self.J)
+
+    def solve_mass(self, b: np.ndarray) -> np.ndarray:
+        """A^-1 b (with the shared inverse; an LU solve in the reference math)."""
+        return np.linalg.solve(self.M, b) if self.M_inv is None else self.M_inv.dot(b)
+
+
+class ModelScratch:
+    """What the fast path reuses every tick for one model plant (no per-tick allocation):
+    a MultibodyForces, a zero acceleration, the world frame."""
+    __slots__ = ("forces", "zero", "world")
+
+    def __init__(self, plant: MultibodyPlant):
+        self.forces = MultibodyForces_[float](plant)
+        self.zero = np.zeros(plant.num_velocities())
+        self.world = plant.world_frame()
+
+
+@dataclass
+class Orientation:
+    """What rotation task axes need: which task components are rotations, and the base
+    orientation R_base of the reference (R_d = exp(r_d) R_base, r_d from the reference)."""
+    task_index: np.ndarray          # positions in the task vector of rx/ry/rz axes
+    component: np.ndarray           # 0, 1, 2 for rx, ry, rz
+    R_base: np.ndarray              # (3, 3)
+
+
+def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
+                          state: np.ndarray, reference_math: bool = False,
+                          orientation: "Orientation | None" = None,
+                          r_d: "np.ndarray | None" = None,
+                          damping: "np.ndarray | None" = None,
+                          out: "TaskDynamics | None" = None,
+                          scratch: "ModelScratch | None" = None,
+                          copy_state: bool = True) -> TaskDynamics:
+    """Evaluate the model at ``state`` = [q; v] (writes ``context``; fills ``out`` in place
+    when given, else a new TaskDynamics).
+
+    Position-only tasks use the translational Jacobian; with rotation axes (``orientation``)
+    the spatial-velocity Jacobian [w; v] and the bias spatial acceleration. For a rotation axis
+    the task coordinate is x = r_d + log(R R_d^T), so that x - x_d is exactly the SO(3) error
+    (``r_d``: the reference's rotation vector, one per rotation axis). ``damping``: joint
+    damping D [N m s/rad] that the model compensates (bias += D v). ``scratch``: the
+    ModelScratch of ``plant``; then the bias is one inverse dynamics with the context's
+    force elements, C v - g + D_ctx v, where D_ctx is the joint damping *in the context*
+    (TaskSpaceModel sets it to the compensated D; ``damping`` is not read). ``copy_state``:
+    False when ``state`` is a fresh array the result may keep (an input port's Eval).
+
+    Lambda and Jbar: one inverse A^-1 per state (pydrake.math.inv, Eigen's LU), shared with
+    the blocks downstream; ``reference_math``: the straightforward Cholesky/eigen computation
+    (task_space_terms_reference), no A^-1 kept.
+    """
+    d = TaskDynamics() if out is None else out
+    n = len(state) // 2
+    if copy_state:
+        state = np.array(state, dtype=float)     # own copy: q and v are views of it
+    q, v = state[:n], state[n:]
+    plant.SetPositionsAndVelocities(context, state)
+    world = plant.world_frame() if scratch is None else scratch.world
+    origin = _ORIGIN
+    M = plant.CalcMassMatrix(context)
+    if scratch is not None:
+        plant.CalcForceElementsContribution(context, scratch.forces)  # gravity, joint damping
+        bias = plant.CalcInverseDynamics(context, scratch.zero, scratch.forces)
+    else:
+        bias = plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)
+        if damping is not None:
+            bias += damping * v
+    if orientation is None:
+        x = plant.CalcPointsPositions(context, frame, origin, world)[rows, 0]
+        J = plant.CalcJacobianTranslationalVelocity(context, _KV, frame, origin, world,
+                                                    world)[rows]
+        Jdv = plant.CalcBiasTranslationalAcceleration(context, _KV, frame, origin, world,
+                                                      world)[rows, 0]
+    else:
+        X = plant.CalcRelativeTransform(context, world, frame)
+        J = plant.CalcJacobianSpatialVelocity(context, _KV, frame, origin, world, world)[rows]
+        A = plant.CalcBiasSpatialAcceleration(context, _KV, frame, origin, world, world)
+        Jdv = np.concatenate((A.rotational(), A.translational()))[rows]
+        x = np.concatenate((np.zeros(3), X.translation()))[rows]
+        full = np.zeros(3)
+        full[orientation.component] = r_d
+        e = orientation_error(X.rotation().matrix(), full, orientation.R_base)
+        x[orientation.task_index] = r_d + e[orientation.component]
+    xdot = J.dot(v)
+    if reference_math:
+        t = task_space_terms_reference(M, J)
+        d.M_inv, d.Lambda, d.Jbar = None, t.Lambda, t.Jbar
+    else:
+        d.M_inv = inv(M)
+        d.Lambda, d.Jbar = lambda_and_jbar(d.M_inv, J, inverse=inv)
+    d.state, d.q, d.v, d.x, d.xdot = state, q, v, x, xdot
+    d.task_state = np.concatenate((x, xdot))
+    d.M, d.bias, d.J, d.Jdot_v = M, bias, J, Jdv
+    return d
+
+
+class TaskSpaceModel(LeafSystem):
+    """Input ``plant_state`` (2n). Outputs ``task_state`` (2m: x [m or rad], x' [m/s or
+    rad/s]), ``task_velocity`` (m) and the abstract ``task_dynamics`` (TaskDynamics).
+
+    Rotation axes (rx, ry, rz: about the world axes) add an input ``reference`` (3m, only the
+    rotation vectors r_d of the rotation axes are read): the task coordinate of a rotation axis
+    is r_d + log(R R_d^T), R_d = exp(r_d) R_base, so downstream blocks see x - x_d = the SO(3)
+    error. ``orientation_base``: R_base (3 x 3), default the frame's orientation at the
+    context's positions.
+
+    Owns the controller's model plant and its context; never reads the simulated plant.
+    ``reference_math``: use the straightforward Cholesky/eigen computation of Lambda and
+    C v - g from CalcBiasTerm and the gravity forces.
+    ``damping``: per-joint damping D that the model compensates (bias += D v), or None. The
+    context's joint damping is set to it (0 where None), so that the fast path's single
+    inverse dynamics with the force elements compensates exactly that.
+    """
+
+    def __init__(self, model: MultibodyPlant, model_context: Context, end_effector_frame: str,
+                 task_axes: Sequence[str], reference_math: bool = False,
+                 orientation_base: "np.ndarray | None" = None,
+                 damping: "np.ndarray | None" = None):
+        super().__init__()
+        self._plant = model
+        self._ctx = model_context
+        self._frame = model.GetFrameByName(end_effector_frame)
+        self._rows = self.rows = axis_rows(task_axes)
+        self.end_effector_frame = end_effector_frame
+        self._reference_math = reference_math
+        n = self.n = model.num_velocities()
+        m = self.m = len(task_axes)
+        self._input = self.DeclareVectorInputPort("plant_state", 2 * n)
+        state = {self._input.ticket()}
+        self._damping = None if damping is None or not np.any(damping) else np.asarray(
+            damping, dtype=float)
+        D = np.zeros(n) if self._damping is None else self._damping
+        for i in model.GetJointIndices():
+            joint = model.get_joint(i)
+            if joint.num_velocities() > 0:
+                k = joint.velocity_start()
+                joint.SetDampingVector(model_context, D[k:k + joint.num_velocities()])
+        self._scratch = None if reference_math else ModelScratch(model)
+        rot = [i for i, a in enumerate(task_axes) if a in ROTATION_AXES]
+        self.orientation = None
+        if rot:
+            if orientation_base is None:
+                orientation_base = model.CalcRelativeTransform(
+                    model_context, model.world_frame(), self._frame).rotation().matrix()
+            self.orientation = Orientation(
+                task_index=np.array(rot), component=np.array(
+                    [ROTATION_AXES.index(task_axes[i]) for i in rot]),
+                R_base=np.asarray(orientation_base, dtype=float))
+            self._ref = self.DeclareVectorInputPort("reference", 3 * m)
+            state.add(self._ref.ticket())
+        self.DeclareVectorOutputPort("task_state", 2 * m, self._calc_task_state,
+                                     prerequisites_of_calc=state)
+        self.DeclareVectorOutputPort("task_velocity", m, self._calc_task_velocity,
+                                     prerequisites_of_calc=state)
+        self._dyn = self.DeclareAbstractOutputPort(
+            "task_dynamics", lambda: AbstractValue.Make(TaskDynamics()), self._calc_dynamics,
+            prerequisites_of_calc=state)
+
+    def _calc_dynamics(self, context: Context, value: AbstractValue) -> None:
+        r_d = None
+        if self.orientation is not None:
+            r_d = self._ref.Eval(context)[self.orientation.task_index]
+        compute_task_dynamics(self._plant, self._ctx, self._frame, self._rows,
+                              self._input.Eval(context), self._reference_math,
+                              self.orientation, r_d, self._damping,
+                              out=value.get_mutable_value(), scratch=self._scratch,
+                              copy_state=False)
+
+    def dynamics(self, context: Context) -> TaskDynamics:
+        """The cached TaskDynamics of the current plant state."""
+        return self._dyn.Eval(context)
+
+    def _calc_task_state(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._dyn.Eval(context).task_state)
+
+    def _calc_task_velocity(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._dyn.Eval(context).xdot)

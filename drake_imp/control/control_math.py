@@ -1,0 +1,270 @@
+"""Pure math of the controller: operational-space terms, impedance, Q filter, ISMC.
+
+No Drake imports: every function here is testable with numpy alone. Units are SI; task
+accelerations (u, u_nom, u_ismc, d_hat, d_max) in m/s^2, torques in N m.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from math import factorial
+
+import numpy as np
+
+
+@dataclass
+class TaskSpaceTerms:
+    """Khatib's operational-space quantities at one (q, v).
+
+    Lambda = (J A^-1 J^T)^-1            task-space inertia [kg]
+    Jbar   = A^-1 J^T Lambda            dynamically consistent generalized inverse
+    N^T    = I - J^T Jbar^T             null-space projector for joint torques
+    """
+    Lambda: np.ndarray
+    Jbar: np.ndarray
+    J: np.ndarray
+
+    @property
+    def NT(self) -> np.ndarray:
+        return np.eye(self.J.shape[1]) - self.J.T @ self.Jbar.T
+
+    def project_null(self, tau0: np.ndarray) -> np.ndarray:
+        """N^T tau0 = tau0 - J^T (Jbar^T tau0), without forming N^T."""
+        return tau0 - self.J.T @ (self.Jbar.T @ tau0)
+
+
+def spd_inverse(G: np.ndarray, max_condition: float = 1e4, inverse=np.linalg.inv
+                ) -> np.ndarray:
+    """Inverse of a small SPD matrix G = V diag(w) V^T, eigenvalues below w_max / max_condition
+    raised to that floor (singularity-robust). Closed form for 1 x 1 and 2 x 2; larger G are
+    inverted by ``inverse`` when tr(G) tr(G^-1) <= max_condition (a bound on the condition
+    number, so no eigenvalue is below the floor), else through the eigen-decomposition."""
+    m = G.shape[0]
+    if m == 1:
+        return np.array([[1.0 / max(G[0, 0], 1e-300)]])
+    if m == 2:
+        a, b, c, d = G.ravel().tolist()         # plain floats: scalar math is cheapest here
+        b = 0.5 * (b + c)
+        half_tr = 0.5 * (a + d)
+        root = ((0.5 * (a - d)) ** 2 + b * b) ** 0.5
+        w_max, w_min = half_tr + root, half_tr - root
+        if w_min >= w_max / max_condition:
+            det = a * d - b * b
+            return np.array(((d / det, -b / det), (-b / det, a / det)))
+    else:
+        Gi = inverse(G)
+        if G.trace() * Gi.trace() <= max_condition:     # False for NaN (singular G)
+            return Gi
+    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    w = np.maximum(w, w[-1] / max_condition)
+    return (V / w) @ V.T
+
+
+def lambda_and_jbar(M_inv: np.ndarray, J: np.ndarray, max_condition: float = 1e4,
+                    inverse=np.linalg.inv):
+    """(Lambda, Jbar) from A^-1 (n x n) and J (m x n): X = A^-1 J^T, Lambda = (J X)^-1 by
+    ``spd_inverse``, Jbar = X Lambda. Plain ndarray.dot products (cheaper than ``@`` on
+    small arrays), no allocation beyond the results."""
+    X = M_inv.dot(J.T)
+    Lambda = spd_inverse(J.dot(X), max_condition, inverse)
+    return Lambda, X.dot(Lambda)
+
+
+def task_space_terms(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4,
+                     M_inv: np.ndarray | None = None, inverse=np.linalg.inv) -> TaskSpaceTerms:
+    """Lambda and Jbar from the joint inertia M (n x n, SPD) and task Jacobian J (m x n).
+
+    One inverse A^-1 per state (``M_inv`` when the caller already has it), shared by Lambda,
+    Jbar and everything else that needs A^-1 (the posture term, the DOBs' applied
+    acceleration); Lambda = (J A^-1 J^T)^-1 by ``spd_inverse``: near a kinematic singularity,
+    where J A^-1 J^T loses rank and Lambda would blow up, eigenvalues below w_max /
+    ``max_condition`` are raised to that floor. Away from singularities the result is exact.
+    """
+    Lambda, Jbar = lambda_and_jbar(inverse(M) if M_inv is None else M_inv, J, max_condition,
+                                   inverse)
+    return TaskSpaceTerms(Lambda=Lambda, Jbar=Jbar, J=J)
+
+
+def task_space_terms_reference(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4
+                               ) -> TaskSpaceTerms:
+    """The straightforward computation (Cholesky of M, eigen-decomposition of J M^-1 J^T),
+    kept to pin that the fast path computes the same thing."""
+    L = np.linalg.cholesky(M)
+    X = np.linalg.solve(L, J.T)
+    w, V = np.linalg.eigh(X.T @ X)
+    w = np.maximum(w, w[-1] / max_condition)
+    Lambda = (V / w) @ V.T
+    return TaskSpaceTerms(Lambda=Lambda, Jbar=np.linalg.solve(L.T, X) @ Lambda, J=J)
+
+
+def operational_space_torque(J: np.ndarray, terms: TaskSpaceTerms, u: np.ndarray,
+                             Jdot_v: np.ndarray, bias: np.ndarray,
+                             tau_null: np.ndarray | None = None) -> np.ndarray:
+    """tau = J^T Lambda (u - J'q') + bias + N^T tau_null.
+
+    ``bias`` = C(q, q') q' + g(q) (the torque that cancels Coriolis and gravity), ``u`` the
+    commanded task acceleration [m/s^2], ``Jdot_v`` = J'(q, q') q' [m/s^2].
+    """
+    tau = J.T @ (terms.Lambda @ (u - Jdot_v)) + bias
+    if tau_null is not None:
+        tau = tau + terms.project_null(tau_null)
+    return tau
+
+
+def operational_space_acceleration(terms: TaskSpaceTerms, u: np.ndarray, Jdot_v: np.ndarray,
+                                   a_null: np.ndarray | None = None) -> np.ndarray:
+    """Commanded joint acceleration q''_cmd = Jbar (u - J'q') + (I - Jbar J) a_null [rad/s^2].
+
+    The torque tau = A q''_cmd + C q' + g equals the textbook
+    J^T Lambda (u - J'q') + C q' + g + N^T A a_null (operational_space_torque), because
+    A Jbar = J^T Lambda and A (I - Jbar J) = N^T A; and A^-1 (tau - C q' - g) = q''_cmd, which
+    the joint DOB compares with the measured acceleration.
+    """
+    qdd = terms.Jbar @ (u - Jdot_v)
+    if a_null is not None:
+        qdd = qdd + a_null - terms.Jbar @ (terms.J @ a_null)
+    return qdd
+
+
+def impedance_gain_matrix(K: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """D with u_nom = D [x; x'; x_d; x_d'; x_d''] (the impedance law as one linear map)."""
+    m = len(K)
+    I = np.eye(m)
+    return np.hstack([-np.diag(K), -np.diag(B), np.diag(K), np.diag(B), I])
+
+
+def impedance_command(x: np.ndarray, xdot: np.ndarray, xd: np.ndarray, xd_dot: np.ndarray,
+                      xd_ddot: np.ndarray, K: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """u_nom = x_d'' - B e' - K e with e = x - x_d (paper Eq. 6, B_K e' not e'')."""
+    return xd_ddot - B * (xdot - xd_dot) - K * (x - xd)
+
+
+def ismc_control_floats(s2: list, d_max: float, boundary_layer: float = 0.0) -> list:
+    """ismc_control on plain Python floats (a list in, a list out): for the 2-6 task axes,
+    cheaper per tick than numpy calls, and the one place the law is written."""
+    denom = max(math.sqrt(sum(v * v for v in s2)), boundary_layer)
+    if denom == 0.0:
+        return [0.0] * len(s2)
+    return [-d_max * v / denom for v in s2]
+
+
+def ismc_control(s2: np.ndarray, d_max: float, boundary_layer: float = 0.0) -> np.ndarray:
+    """Unit-vector sliding-mode term u_ismc = -d_max s2 / max(|s2|, phi) (paper Eq. 21).
+
+    |.| is the Euclidean norm; with phi = 0 the result is 0 when s2 = 0.
+    """
+    return np.array(ismc_control_floats(np.asarray(s2, dtype=float).tolist(), d_max,
+                                        boundary_layer))
+
+
+def error_state_matrix(K: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A_z = [[0, I], [-K, -B]] of the error state e_z = [e; e'] (paper Eq. 15)."""
+    m = len(K)
+    A = np.zeros((2 * m, 2 * m))
+    A[:m, m:] = np.eye(m)
+    A[m:, :m] = -np.diag(K)
+    A[m:, m:] = -np.diag(B)
+    return A
+
+
+@dataclass
+class DiscreteQFilter:
+    """Exact ZOH discretisation of the binomial low-pass Q(s) = 1 / (tau s + 1)^r.
+
+    Realised as r identical first-order lags in series, xi_1' = (a - xi_1)/tau,
+    xi_i' = (xi_{i-1} - xi_i)/tau, output xi_r. With h = T/tau, for a piecewise-constant input:
+    xi[k+1] = Phi xi[k] + Gamma a[k], Phi_ij = e^-h h^(i-j)/(i-j)! (i >= j),
+    Gamma_i = 1 - e^-h sum_{j<=i} h^j/j!  (0-based i). Unity DC gain.
+    """
+    Phi: np.ndarray     # (r, r)
+    Gamma: np.ndarray   # (r,)
+    order: int
+    time_constant: float
+    period: float
+
+    @classmethod
+    def design(cls, time_constant: float, order: int, period: float) -> "DiscreteQFilter":
+        if order < 1 or time_constant <= 0 or period <= 0:
+            raise ValueError("Q filter needs order >= 1, time_constant > 0, period > 0")
+        h = period / time_constant
+        e = np.exp(-h)
+        Phi = np.zeros((order, order))
+        for i in range(order):
+            for j in range(i + 1):
+                Phi[i, j] = e * h ** (i - j) / factorial(i - j)
+        partial = np.cumsum([h ** j / factorial(j) for j in range(order)])
+        Gamma = 1.0 - e * partial
+        return cls(Phi=Phi, Gamma=Gamma, order=order, time_constant=time_constant,
+                   period=period)
+
+    def step(self, xi: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """One update for a vector signal: xi has shape (r, k), a shape (k,)."""
+        return self.Phi @ xi + self.Gamma[:, None] * a
+
+    def observer_matrices(self, m: int):
+        """The DOB of an m-axis double integrator as one linear discrete system.
+
+        State x = [xi (r m, row-major); v_prev (m); u_prev (m)], a = (v - v_prev)/T - u_prev:
+            x[k+1] = Ad x[k] + Bv v[k] + Bu u[k],   d_hat[k] = Cd x[k] + Dd v[k],
+        where d_hat[k] is the last row of xi after the step with a[k] (no feedthrough from u).
+        Returns (Ad, Bv, Bu, Cd, Dd).
+        """
+        r, T = self.order, self.period
+        I = np.eye(m)
+        KPhi = np.kron(self.Phi, I)                      # (r m, r m)
+        KGam = np.kron(self.Gamma[:, None], I)           # (r m, m)
+        row = np.hstack([KPhi, -KGam / T, -KGam])        # xi_new = row @ x + (KGam / T) v
+        nx = r * m + 2 * m
+        Ad = np.zeros((nx, nx))
+        Ad[:r * m] = row
+        Bv = np.vstack([KGam / T, I, np.zeros((m, m))])
+        Bu = np.vstack([np.zeros((r * m + m, m)), I])
+        sel = slice((r - 1) * m, r * m)
+        return Ad, Bv, Bu, row[sel], (KGam / T)[sel]
+
+    def known_acceleration_matrices(self, m: int):
+        """(Bw, Dw) of a known acceleration w[k] subtracted from the residual,
+        a = (v - v_prev)/T - u_prev - w: x[k+1] += Bw w[k], d_hat[k] += Dw w[k]."""
+        r = self.order
+        KGam = np.kron(self.Gamma[:, None], np.eye(m))
+        Bw = np.vstack([-KGam, np.zeros((2 * m, m))])
+        return Bw, -KGam[(r - 1) * m:r * m]
+
+
+def _vee(S: np.ndarray) -> np.ndarray:
+    """[S21 - S12, S02 - S20, S10 - S01] (twice the axial vector of S's skew part)."""
+    return np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector w (angle * unit axis, |w| <= pi) with exp([w]x) = R [rad]."""
+    cos = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    angle = math.acos(cos)
+    if angle < 1e-6:                        # small: w = vee(R - R^T) / 2 (+ O(angle^3))
+        return 0.5 * _vee(R)
+    if math.pi - angle > 1e-3:
+        return angle / (2.0 * math.sin(angle)) * _vee(R)
+    # Near pi (sin -> 0): a a^T = (sym(R) - cos I) / (1 - cos) exactly; sign from vee(R).
+    B = (0.5 * (R + R.T) - cos * np.eye(3)) / (1.0 - cos)
+    k = int(np.argmax(np.diag(B)))
+    axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+    v = _vee(R)
+    if v @ axis < 0:
+        axis = -axis
+    return angle * axis / np.linalg.norm(axis)
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    """Rodrigues: the rotation matrix of rotation vector w [rad]."""
+    angle = math.sqrt(float(w @ w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if angle < 1e-9:
+        return np.eye(3) + K
+    return (np.eye(3) + math.sin(angle) / angle * K
+            + (1.0 - math.cos(angle)) / angle ** 2 * K @ K)
+
+
+def orientation_error(R: np.ndarray, r_d: np.ndarray, R_base: np.ndarray) -> np.ndarray:
+    """SO(3) error e = log(R R_d^T) in world axes [rad], R_d = exp(r_d) R_base: the rotation
+    that takes the desired hand orientation to the actual one (no Euler angles)."""
+    return so3_log(R @ (so3_exp(r_d) @ R_base).T)

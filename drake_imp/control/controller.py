@@ -1,0 +1,436 @@
+"""RobustImpedanceController: the whole controller as one Drake Diagram, to put in any diagram.
+
+    estimated_state ─► task_model ─task_state─► impedance_law ─u_nominal──────┐
+    reference ───────► impedance_law, tracking_error ─► ismc (z) ─u_ismc─────►├ u_sum ─u─►
+    task_state ─x'─► dob (Q filter) ─(-)d_hat─────────────────────────────────┘
+    u, task_dynamics ─► task_space_actuator ─generalized_force─► B^+ ─actuation─►
+    estimated_state ─q'─► joint_dob ◄─q''_cmd (through the null space)
+
+It is used like Drake's ``InverseDynamicsController``: built from a MultibodyPlant (the
+controller's *model* of the robot), it reads ``estimated_state`` [q; v] and ``reference``
+[x_d; x_d'; x_d''] and outputs ``generalized_force`` (tau, in the model's *velocity* order)
+and ``actuation`` (u = B^+ tau, in the model's *actuator* order: what a MultibodyPlant's
+actuation input port takes). The two orders differ for many published URDFs (actuators
+declared in another order than the tree's joints); connect ``actuation`` to a plant's
+``actuation`` input, never ``generalized_force``. Every block is a LeafSystem (or a small C++
+diagram) of ``drake_imp.control.blocks``; ``GetSubsystemByName`` returns them.
+"""
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder, System
+from pydrake.systems.primitives import (
+    Adder,
+    ConstantVectorSource,
+    Demultiplexer,
+    Gain,
+    MatrixGain,
+    Multiplexer,
+)
+
+from drake_imp.control.blocks.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
+from drake_imp.control.blocks.external_force import ExternalForceAcceleration
+from drake_imp.control.blocks.impedance import ImpedanceLaw
+from drake_imp.control.blocks.ismc import IntegralSlidingMode, make_integral_sliding_mode
+from drake_imp.control.blocks.switches import SwitchGate
+from drake_imp.control.blocks.task_space_actuator import TaskSpaceActuator, make_task_space_actuator
+from drake_imp.control.blocks.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
+from drake_imp.control.blocks.torque_limits import AppliedAcceleration, TorqueLimiter
+from drake_imp.control.blocks.tracking_error import make_tracking_error, tracking_error_matrix
+from drake_imp.control.config import (
+    ControllerConfig,
+    check_controller_config,
+    nullspace_gains,
+    per_item,
+)
+from drake_imp.control.control_math import impedance_gain_matrix
+from drake_imp.control.model_errors import apply_model_errors
+
+IMPLEMENTATIONS = ("fast", "reference")
+
+#: Output ports: name -> what it carries (size in terms of n joints, m task axes).
+OUTPUT_PORTS = {
+    "actuation": "nu: u = B^+ tau [N m], in the model's actuator order (JointActuatorIndex): "
+                 "connect it to a plant's actuation input",
+    "generalized_force": "n: tau [N m], generalized forces in the model's velocity order",
+    "task_state": "2m: [x; x'] of the end-effector frame on the task axes [m, m/s]",
+    "u_nominal": "m: impedance law u_nom = x_d'' - B e' - K e [m/s^2]",
+    "u": "m: total task acceleration command u = u_nom + u_ismc - d_hat [m/s^2]",
+    "disturbance_estimate": "m: task DOB estimate d_hat [m/s^2] (0 without a DOB)",
+    "sliding_variable": "m: velocity half of the ISMC sliding variable s2 [m/s] (0 without)",
+    "u_ismc": "m: sliding-mode term [m/s^2] (0 without an ISMC)",
+    "joint_disturbance_estimate": "n: joint DOB estimate [rad/s^2] (0 without)",
+    "generalized_force_raw": "n: tau before clipping to torque_limits [N m], velocity order "
+                             "(= generalized_force without limits)",
+    "saturation": "n: 1 where the torque was clipped this tick, else 0 (velocity order)",
+}
+
+
+def joint_damping(plant: MultibodyPlant) -> np.ndarray:
+    """Per-velocity joint damping D [N m s/rad] of the plant's (default) joints."""
+    D = np.zeros(plant.num_velocities())
+    for i in plant.GetJointIndices():
+        j = plant.get_joint(i)
+        if j.num_velocities() > 0:
+            D[j.velocity_start():j.velocity_start() + j.num_velocities()] = \
+                j.default_damping_vector()
+    return D
+
+
+def joint_name(plant: MultibodyPlant, velocity_index: int) -> str:
+    for i in plant.GetJointIndices():
+        j = plant.get_joint(i)
+        if j.velocity_start() <= velocity_index < j.velocity_start() + j.num_velocities():
+            return j.name()
+    return str(velocity_index)
+
+
+def actuation_pseudoinverse(plant: MultibodyPlant) -> np.ndarray:
+    """B^+ (n x n) of the plant's actuation matrix B (tau = B u, checked square and invertible
+    by check_model_plant): maps generalized forces in velocity order to actuation in actuator
+    order. For the usual URDF (B a permutation) it is B^T, exactly; else B^-1. (Drake's
+    MakeActuationMatrixPseudoinverse gives the same but needs scipy.)"""
+    B = np.asarray(plant.MakeActuationMatrix(), dtype=float)
+    permutation = (np.isin(B, (0.0, 1.0)).all() and (B.sum(axis=0) == 1).all()
+                   and (B.sum(axis=1) == 1).all())
+    return B.T.copy() if permutation else np.linalg.inv(B)
+
+
+def check_model_plant(plant: MultibodyPlant) -> None:
+    """Refuse a model the controller cannot drive: a joint without an actuator (B is not
+    invertible on the controlled joints), more actuators than joints, or constraints it does
+    not model (e.g. a URDF mimic joint's coupler). Raises ValueError naming them."""
+    B = np.asarray(plant.MakeActuationMatrix(), dtype=float)
+    missing = sorted({joint_name(plant, i) for i in range(B.shape[0]) if not np.any(B[i])})
+    if missing and B.shape[1] == 0:
+        raise ValueError("the model has no actuators (a URDF without <transmission>); add one "
+                         "per joint, as drake_imp.load_robot does")
+    if missing:
+        raise ValueError(f"the model's joints {', '.join(missing)} have no actuator (B is not "
+                         f"invertible on the controlled joints); add actuators or weld them "
+                         f"(drake_imp.load_robot welds a scenario's locked_joints)")
+    if B.shape[1] != B.shape[0] or np.linalg.matrix_rank(B) < B.shape[0]:
+        raise ValueError(f"the model has {B.shape[1]} actuators on {B.shape[0]} velocities; "
+                         f"the controller needs exactly one actuator per joint")
+    if plant.num_constraints() > 0:
+        raise ValueError(f"the model has {plant.num_constraints()} constraint(s) (e.g. the "
+                         f"coupler of a URDF mimic joint), which the controller does not "
+                         f"model; weld or remove the constrained joints")
+
+
+class ControllerConfigError(ValueError):
+    """A ControllerConfig option is invalid; the message names the option."""
+
+
+class RobustImpedanceController(Diagram):
+    """Task-space impedance control made robust by a task-space DOB and an integral sliding
+    mode ("Robust Impedance Control of High-DOF Robot Based on ISMC and DOB"; docs/paper.md),
+    with null-space posture control and an optional joint DOB.
+
+    Args:
+        model_plant: a finalized MultibodyPlant with q' = v whose *default* parameters are the
+            controller's model of the robot. The controller creates and owns a context of it
+            (``config.model`` errors are applied there) and never reads any other context, in
+            particular not the simulated plant's. Pass a separately parsed plant when the
+            simulated one carries things the controller must not know (plant-only payloads).
+        config: ControllerConfig (period, task axes, impedance, null space, DOB, ISMC).
+        end_effector_frame: name of the frame whose origin is the task point.
+        initial_positions: q0 [rad]: the default null-space posture (when
+            ``config.nullspace.posture`` is None); default the plant's default positions.
+        initial_velocities: v0 [rad/s] at t = 0 (the C++ DOB's velocity memory; default 0).
+        orientation_base: R_base (3 x 3 or a pydrake RotationMatrix) of rotation task axes:
+            the reference's rotation vector r_d means R_d = exp(r_d) R_base; default the end
+            effector's orientation at ``initial_positions``.
+        implementation: "fast" (C++ primitives for the linear blocks) or "reference"
+            (all-Python LeafSystems; the straightforward computation the fast one is pinned to).
+        live: add run-time inputs ``switches`` (3: DOB, ISMC, force awareness on/off) and
+            ``impedance_gains`` (2m: [K; B]), for a live session. Needs config.dob, config.ismc
+            and an F/T sensor on ``external_wrench``; the parts run all the time and the
+            switches gate what they add (an ISMC switched on starts from s = 0).
+
+    Input ports: ``estimated_state`` (2n) [q; v]; ``reference`` (3m) [x_d; x_d'; x_d''];
+    with force awareness or a target inertia, ``external_wrench`` (m) [N, N m]: the measured
+    wrench the environment applies to the hand on the task axes (an F/T sensor's output,
+    held over the last period).
+    Output ports: see OUTPUT_PORTS (``actuation`` first). Every n-vector (generalized_force,
+    saturation, joint_disturbance_estimate, estimated_state) is in the model's velocity
+    order; only ``actuation`` is in actuator order.
+
+    Digital control: every block samples at ``config.period``; ``actuation`` is a direct
+    function of the state sampled at the tick (no extra delay). Hold it for one period: a
+    discrete plant with time step = period does that itself (connect it directly); otherwise
+    put a ``ZeroOrderHold(period, n)`` between the controller and the plant.
+    """
+
+    def __init__(self, model_plant: MultibodyPlant, config: ControllerConfig, *,
+                 end_effector_frame: str = "ee",
+                 initial_positions: Optional[Sequence[float]] = None,
+                 initial_velocities: Optional[Sequence[float]] = None,
+                 orientation_base=None,
+                 implementation: str = "fast", live: bool = False):
+        Diagram.__init__(self)
+        if implementation not in IMPLEMENTATIONS:
+            raise ValueError(f"implementation must be one of {IMPLEMENTATIONS}, "
+                             f"got {implementation!r}")
+        if not model_plant.is_finalized():
+            raise ValueError("model_plant must be finalized (call Finalize() first)")
+        n = model_plant.num_velocities()
+        if model_plant.num_positions() != n:
+            raise ValueError("only models with q' = v (revolute/prismatic joints) are "
+                             "supported; a floating base must be welded to the world")
+        if not model_plant.HasFrameNamed(end_effector_frame):
+            raise ValueError(f"the model has no frame named {end_effector_frame!r}")
+        check_model_plant(model_plant)
+
+        def bad(key: str, msg: str):
+            raise ControllerConfigError(f"config.{key}: {msg}")
+
+        check_controller_config(config, n, bad)
+        c = config
+        fast = implementation == "fast"
+        T = c.period
+        m = len(c.task_axes)
+        self.n, self.m, self.config = n, m, config
+        self.task_axes = list(c.task_axes)
+        self.task_rows = axis_rows(c.task_axes)
+        self.end_effector_frame = end_effector_frame
+        self.implementation = implementation
+
+        model_ctx = model_plant.CreateDefaultContext()
+        try:
+            apply_model_errors(model_plant, model_ctx, c.model.mass_scale,
+                               c.model.payload_mass, end_effector_frame, c.model.com_offset)
+        except ValueError as e:
+            raise ControllerConfigError(f"config.{e}") from None
+        self.model_plant, self._model_context = model_plant, model_ctx
+        q0 = (model_plant.GetDefaultPositions() if initial_positions is None
+              else np.asarray(initial_positions, dtype=float))
+        v0 = np.zeros(n) if initial_velocities is None else np.asarray(initial_velocities,
+                                                                          dtype=float)
+        if q0.shape != (n,) or v0.shape != (n,):
+            raise ValueError(f"initial_positions and initial_velocities need {n} values")
+
+        b = DiagramBuilder()
+        self.blocks: Dict[str, System] = {}
+
+        def add(name: str, system: System) -> System:
+            system.set_name(name)
+            self.blocks[name] = b.AddSystem(system)
+            return system
+
+        # URDF joint damping: compensated where D_i T / A_ii(q0) < 0.5 (discretely stable).
+        ctx0 = model_ctx.Clone()
+        model_plant.SetPositions(ctx0, q0)
+        A0 = model_plant.CalcMassMatrix(ctx0)
+        D = joint_damping(model_plant)
+        ratio = D * T / np.diag(A0)
+        compensate = (ratio < 0.5) & c.joint_damping_compensation
+        #: Joints whose URDF damping is left to the DOB: name -> D_i T / A_ii(q0).
+        self.uncompensated_damping = {
+            joint_name(model_plant, i): float(ratio[i]) for i in range(n)
+            if D[i] > 0 and not compensate[i]}
+        if orientation_base is not None and hasattr(orientation_base, "matrix"):
+            orientation_base = orientation_base.matrix()
+        model_plant.SetPositions(model_ctx, q0)      # default R_base: the pose at q0
+        task = add("task_model", TaskSpaceModel(
+            model_plant, model_ctx, end_effector_frame, c.task_axes, reference_math=not fast,
+            orientation_base=orientation_base, damping=np.where(compensate, D, 0.0)))
+        b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
+        #: Rotation-axis data of the task model (None for position-only tasks).
+        self.task_model_orientation = task.orientation
+        K = per_item(c.impedance.stiffness, m)
+        B = per_item(c.impedance.damping, m)
+        if live and (c.dob is None or c.ismc is None):
+            raise ControllerConfigError("config: a live controller needs both dob and ismc "
+                                        "(the switches turn them off)")
+        # Fast: the impedance law and the tracking error are MatrixGains on one shared
+        # Multiplexer [task_state; reference] (C++, no Python per tick).
+        stack = None
+        if fast and not live:
+            stack = add("task_and_reference", Multiplexer([2 * m, 3 * m]))
+            b.Connect(task.GetOutputPort("task_state"), stack.get_input_port(0))
+            b.ExportInput(stack.get_input_port(1), "reference")
+            imp = add("impedance_law", MatrixGain(impedance_gain_matrix(K, B)))
+            b.Connect(stack.get_output_port(), imp.get_input_port())
+            u_nominal = imp.get_output_port()
+        else:
+            imp = add("impedance_law", ImpedanceLaw(K, B, gains_input=live))
+            b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
+            b.ExportInput(imp.GetInputPort("reference"), "reference")
+            u_nominal = imp.GetOutputPort("u_nominal")
+        if live:
+            b.ExportInput(imp.GetInputPort("impedance_gains"), "impedance_gains")
+        if task.orientation is not None:
+            b.ConnectInput("reference", task.GetInputPort("reference"))
+
+        terms = [u_nominal]
+        ismc = None
+        if c.ismc is not None:
+            if stack is not None:
+                err = add("tracking_error", MatrixGain(tracking_error_matrix(m)))
+                b.Connect(stack.get_output_port(), err.get_input_port())
+                error_state = err.get_output_port()
+            else:
+                err = add("tracking_error", make_tracking_error(m))
+                b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
+                b.ConnectInput("reference", err.GetInputPort("reference"))
+                error_state = err.GetOutputPort("error_state")
+            limited = c.torque_limits is not None
+            ismc = add("ismc", (make_integral_sliding_mode if fast else IntegralSlidingMode)(
+                K, B, c.ismc.d_max, c.ismc.boundary_layer, T,
+                anti_windup=c.anti_windup.ismc if limited else "none",
+                known_acceleration=c.external_force.ismc or live, live=live))
+            b.Connect(error_state, ismc.GetInputPort("error_state"))
+            terms.append(ismc.GetOutputPort("u_ismc"))
+        dob = None
+        if c.dob is not None:
+            if fast:
+                xdot0 = compute_task_dynamics(
+                    model_plant, model_ctx.Clone(), model_plant.GetFrameByName(
+                        end_effector_frame), self.task_rows, np.concatenate([q0, v0]),
+                    orientation=task.orientation,
+                    r_d=None if task.orientation is None else np.zeros(
+                        len(task.orientation.task_index))).xdot
+                dob = add("dob", make_disturbance_observer(
+                    m, c.dob.time_constant, c.dob.order, T, initial_velocity=xdot0,
+                    known_acceleration=c.external_force.dob or live, state_port="task_state"))
+            else:
+                dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T,
+                                                     known_acceleration=c.external_force.dob
+                                                     or live))
+            neg = add("negate_d_hat", Gain(-1.0, m))
+            if fast:    # the fast DOB reads x' out of task_state itself
+                b.Connect(task.GetOutputPort("task_state"), dob.GetInputPort("task_state"))
+            else:
+                b.Connect(task.GetOutputPort("task_velocity"), dob.GetInputPort("task_velocity"))
+            b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
+            if live:
+                gate = add("dob_switch", SwitchGate(m, "dob"))
+                b.Connect(neg.get_output_port(), gate.GetInputPort("signal"))
+                b.ExportInput(gate.GetInputPort("switches"), "switches")
+                terms.append(gate.GetOutputPort("gated"))
+            else:
+                terms.append(neg.get_output_port())
+        # A measured external wrench (F/T sensor): force-aware DOB / ISMC, target inertia.
+        aware = (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None
+                 or live)
+        force = None
+        if aware:
+            force = add("external_force", ExternalForceAcceleration(
+                m, None if c.impedance.inertia is None else per_item(c.impedance.inertia, m)))
+            b.Connect(task.GetOutputPort("task_dynamics"), force.GetInputPort("task_dynamics"))
+            b.ExportInput(force.GetInputPort("external_wrench"), "external_wrench")
+            if c.impedance.inertia is not None:
+                terms.append(force.GetOutputPort("u_force"))
+            known = force.GetOutputPort("target_inv_f" if c.impedance.inertia is not None
+                                        else "lambda_inv_f")
+            if live:                    # force awareness switched at run time
+                fgate = add("force_aware_switch", SwitchGate(m, "force_aware"))
+                b.Connect(force.GetOutputPort("lambda_inv_f"), fgate.GetInputPort("signal"))
+                b.ConnectInput("switches", fgate.GetInputPort("switches"))
+                b.Connect(fgate.GetOutputPort("gated"), dob.GetInputPort("known_acceleration"))
+                b.Connect(fgate.GetOutputPort("gated"), ismc.GetInputPort("known_acceleration"))
+                b.ConnectInput("switches", ismc.GetInputPort("switches"))
+                b.ConnectInput("impedance_gains", ismc.GetInputPort("impedance_gains"))
+            else:
+                if dob is not None and c.external_force.dob:
+                    b.Connect(force.GetOutputPort("lambda_inv_f"),
+                              dob.GetInputPort("known_acceleration"))
+                if ismc is not None and c.external_force.ismc:
+                    b.Connect(known, ismc.GetInputPort("known_acceleration"))
+        usum = add("u_sum", Adder(len(terms), m))
+        for i, port in enumerate(terms):
+            b.Connect(port, usum.get_input_port(i))
+
+        ns = c.nullspace
+        joint_dob = ns is not None and ns.dob_time_constant is not None
+        posture = None
+        if ns is not None:
+            posture = q0 if ns.posture is None else np.asarray(ns.posture, dtype=float)
+        kp = kd = 0.0
+        if ns is not None:
+            kp, kd = nullspace_gains(ns, A0)
+        self.nullspace_gains = (kp, kd)
+        act = add("task_space_actuator", (make_task_space_actuator if fast else
+                                          TaskSpaceActuator)(
+            n, m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob))
+        b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
+        b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
+        # Torque limits: clip, and (anti-windup) tell the DOBs what the clipped torque does.
+        tau_raw = act.GetOutputPort("joint_torque")
+        tau, saturation, applied = tau_raw, None, None
+        if c.torque_limits is not None:
+            lim = add("torque_limits", TorqueLimiter(per_item(c.torque_limits, n)))
+            b.Connect(tau_raw, lim.GetInputPort("joint_torque_raw"))
+            tau, saturation = lim.GetOutputPort("joint_torque"), lim.GetOutputPort("saturation")
+            if ismc is not None and c.anti_windup.ismc != "none":
+                b.Connect(lim.GetOutputPort("saturated"), ismc.GetInputPort("saturated"))
+            if c.anti_windup.dob and (dob is not None or joint_dob):
+                applied = add("applied_acceleration", AppliedAcceleration(n, m))
+                b.Connect(task.GetOutputPort("task_dynamics"),
+                          applied.GetInputPort("task_dynamics"))
+                b.Connect(tau, applied.GetInputPort("joint_torque"))
+        if dob is not None:
+            b.Connect(usum.get_output_port() if applied is None else
+                      applied.GetOutputPort("task_acceleration_applied"),
+                      dob.GetInputPort("u_applied"))
+        jdob = None
+        if joint_dob:
+            if fast:    # reads v out of the estimated state [q; v] itself
+                jdob = add("joint_dob", make_disturbance_observer(
+                    n, ns.dob_time_constant, 2, T, initial_velocity=v0, ports=JOINT_PORTS,
+                    state_port="estimated_state"))
+                b.ConnectInput("estimated_state", jdob.GetInputPort("estimated_state"))
+            else:
+                joint_v = add("state_split", Demultiplexer([n, n]))
+                b.ConnectInput("estimated_state", joint_v.get_input_port())
+                jdob = add("joint_dob", DisturbanceObserver(n, ns.dob_time_constant, 2, T,
+                                                            ports=JOINT_PORTS))
+                b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
+            b.Connect(act.GetOutputPort("joint_acceleration_command") if applied is None else
+                      applied.GetOutputPort("joint_acceleration_applied"),
+                      jdob.GetInputPort("joint_acceleration_command"))
+            b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
+                      act.GetInputPort("joint_acceleration_disturbance_estimate"))
+
+        def zeros(name: str, size: int):
+            return add(name, ConstantVectorSource(np.zeros(size))).get_output_port()
+
+        # Velocity order -> actuator order: u = B^+ tau (exact for a permutation; the same
+        # port when B = I, as for the planar arms).
+        Bplus = actuation_pseudoinverse(model_plant)
+        if Bplus.shape == (n, n) and np.array_equal(Bplus, np.eye(n)):
+            actuation = tau
+        else:
+            order = add("to_actuator_order", MatrixGain(Bplus))
+            b.Connect(tau, order.get_input_port())
+            actuation = order.get_output_port()
+        b.ExportOutput(actuation, "actuation")
+        b.ExportOutput(tau, "generalized_force")
+        b.ExportOutput(task.GetOutputPort("task_state"), "task_state")
+        b.ExportOutput(u_nominal, "u_nominal")
+        b.ExportOutput(usum.get_output_port(), "u")
+        b.ExportOutput(dob.GetOutputPort("disturbance_estimate") if dob is not None
+                       else zeros("no_dob", m), "disturbance_estimate")
+        b.ExportOutput(ismc.GetOutputPort("sliding_variable") if ismc is not None
+                       else zeros("no_ismc_s", m), "sliding_variable")
+        b.ExportOutput(ismc.GetOutputPort("u_ismc") if ismc is not None
+                       else zeros("no_ismc_u", m), "u_ismc")
+        b.ExportOutput(jdob.GetOutputPort("joint_acceleration_disturbance_estimate")
+                       if jdob is not None else zeros("no_joint_dob", n),
+                       "joint_disturbance_estimate")
+        b.ExportOutput(tau_raw, "generalized_force_raw")
+        b.ExportOutput(saturation if saturation is not None else zeros("no_limits", n),
+                       "saturation")
+        b.BuildInto(self)
+        self.set_name("controller")
+        #: Which optional parts this instance has (the diagnostics of the others are 0).
+        self.has = {"dob": dob is not None, "ismc": ismc is not None,
+                    "joint_dob": jdob is not None, "torque_limits": saturation is not None}
+
+    def model_context(self):
+        """The controller's own context of the model plant (with the model errors applied):
+        read it, e.g. to evaluate Lambda(q) as the controller sees it; do not share it. Its
+        joint damping is the damping the controller compensates (0 on the other joints)."""
+        return self._model_context

@@ -1,0 +1,175 @@
+"""Metrics of a run, computed from Results only."""
+from __future__ import annotations
+
+from typing import Dict, Optional
+
+import numpy as np
+
+from drake_imp.results.result import Result
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x ** 2))) if len(x) else 0.0
+
+
+def recovery_time(r: Result, baseline: Result, clipped: np.ndarray,
+                  tolerance_m: float = 1e-3) -> float:
+    """Time from the last clipped sample until the position deviation from the baseline
+    stays below ``tolerance_m`` to the end of the run [s] (inf if it never does)."""
+    k = min(len(r.t), len(baseline.t))
+    axes = r.meta.get("task_axes") or ["x"] * r["x"].shape[1]
+    lin = [i for i, a in enumerate(axes) if not a.startswith("r")]
+    dev = np.linalg.norm(r["x"][:k, lin] - baseline["x"][:k, lin], axis=1)
+    last = int(np.flatnonzero(clipped[:k])[-1])
+    above = np.flatnonzero(dev[last:] >= tolerance_m)
+    if len(above) == 0:
+        return 0.0
+    settle = last + int(above[-1]) + 1
+    if settle >= k:
+        return float("inf")
+    return float(r.t[settle] - r.t[last])
+
+
+def baseline_metrics(r: Result, baseline: Result) -> Dict[str, Optional[float]]:
+    """What compares a case with the baseline case: rms/max_dev_m (linear axes), _rad
+    (rotation axes), recovery_s (with torque limits) and max/rms_force_dev_N (with an F/T
+    sensor). Needs only t, x (and saturated, ft_wrench) of both, so a study can compute it
+    after the two runs, wherever they ran."""
+    axes = r.meta.get("task_axes") or [f"a{i}" for i in range(r["x"].shape[1])]
+    base_axes = baseline.meta.get("task_axes") or axes
+    # The axes both control (a 6-D case against a 3-D baseline compares positions).
+    shared = [a for a in axes if a in base_axes]
+    lin = [a for a in shared if a not in ("rx", "ry", "rz")]
+    ang = [a for a in shared if a in ("rx", "ry", "rz")]
+    k = min(len(r.t), len(baseline.t))
+
+    def columns(names):
+        return (r["x"][:k, [axes.index(a) for a in names]]
+                - baseline["x"][:k, [base_axes.index(a) for a in names]])
+    out: Dict[str, Optional[float]] = {}
+    dev = np.linalg.norm(columns(lin), axis=1)
+    out["rms_dev_m"] = _rms(dev)
+    out["max_dev_m"] = float(dev.max())
+    if ang:
+        dev_rad = np.linalg.norm(columns(ang), axis=1)
+        out["rms_dev_rad"] = _rms(dev_rad)
+        out["max_dev_rad"] = float(dev_rad.max())
+    if "saturated" in r and r.meta.get("torque_limits") is not None:
+        clipped = np.any(r["saturated"] > 0.5, axis=1)
+        if clipped.any():
+            rec = recovery_time(r, baseline, clipped)
+            out["recovery_s"] = rec if np.isfinite(rec) else None     # null: never recovered
+    if "ft_wrench" in r and "ft_wrench" in baseline:
+        fdev = np.linalg.norm(r["ft_wrench"][:k, 3:] - baseline["ft_wrench"][:k, 3:], axis=1)
+        out["max_force_dev_N"] = float(fdev.max())
+        out["rms_force_dev_N"] = _rms(fdev)
+    return out
+
+
+def force_metrics(r: Result, impact_window_s: float = 0.1) -> Dict[str, float]:
+    """Contact metrics from the F/T sensor's raw wrench (force rows, world axes):
+    force_mean_N / force_max_N of |F| over the samples in contact (penetration > 0, or a
+    hydroelastic contact area > 0), impact_peak_N (max |F| in the first ``impact_window_s``
+    of contact), max_penetration_m (point pairs); with hydroelastic contact also
+    max_contact_area_m2 and max_pressure_Pa."""
+    F = r["ft_wrench"][:, 3:]
+    mag = np.linalg.norm(F, axis=1)
+    depth = r["penetration"][:, 0] if "penetration" in r else np.zeros(len(mag))
+    touching = depth > 0
+    out: Dict[str, float] = {"max_penetration_m": float(depth.max())}
+    if "contact_area" in r:
+        area = r["contact_area"][:, 0]
+        touching = touching | (area > 0)
+        out["max_contact_area_m2"] = float(area.max())
+        out["max_pressure_Pa"] = float(r["peak_pressure"][:, 0].max())
+    if touching.any():
+        first = r.t[np.flatnonzero(touching)[0]]
+        out["force_mean_N"] = float(mag[touching].mean())
+        out["force_max_N"] = float(mag[touching].max())
+        out["impact_peak_N"] = float(mag[(r.t >= first) & (r.t < first + impact_window_s)].max())
+    return out
+
+
+def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Optional[float]]:
+    """Tracking, deviation-from-baseline, torque and DOB metrics of one case.
+
+    - max_force_<object>_N, mean_force_<object>_N: max and mean (over the samples in
+      contact) |F| the robot applies to each environment object (from Drake's contact
+      results; the links' contact included)
+
+    - rms_error_m / max_error_m: |x - x_d| (Euclidean, over the task axes) [m]
+    - rms_dev_m / max_dev_m: |x - x_baseline| over the common samples [m]
+    - peak_torque_Nm: max |tau| over joints and time
+    - chatter_Nm_per_step: mean |tau[k+1] - tau[k]| over steps and joints
+    - torque_tv_Nm_per_s: total variation sum |delta tau| over steps and joints, per second
+    - net_chatter_Nm_per_step: mean |delta (tau + tau_dist)|: the torque variation beyond
+      cancelling the disturbance (a controller that rejects 500 sin t must vary its torque by
+      500 T 2/pi = 0.32 N m per step on average just to cancel it)
+    - dob_rms_error_mps2 / dob_max_error_mps2: |d_hat - J A^-1 tau_dist| (true plant) [m/s^2]
+    - with torque limits: clipped_fraction (samples with any joint clipped),
+      peak_demand_ratio (max |tau_raw| / limit), recovery_s (recovery_time);
+      max_joint_rate_ratio (max |q'| / URDF velocity limit, when the URDF has them)
+    - with rotation task axes: the ``_m`` metrics are over the linear axes only, and
+      rms_error_rad / max_error_rad / rms_dev_rad / max_dev_rad over the rotation axes
+      (x - x_d there is the SO(3) error log(R R_d^T); deviations compare those errors)
+    """
+    axes = r.meta.get("task_axes") or ["x"] * r["x"].shape[1]
+    lin = [i for i, a in enumerate(axes) if not a.startswith("r")]
+    ang = [i for i, a in enumerate(axes) if a.startswith("r")]
+    if not ang:
+        lin = slice(None)
+    err = np.linalg.norm(r["x"][:, lin] - r["xd"][:, lin], axis=1)
+    tau = r["tau"]
+    dtau = np.abs(np.diff(tau, axis=0))
+    duration = float(r.t[-1] - r.t[0]) if len(r.t) > 1 else 0.0
+    dnet = np.abs(np.diff(tau + r["tau_dist"], axis=0))
+    out: Dict[str, float] = {
+        "rms_error_m": _rms(err),
+        "max_error_m": float(err.max()),
+        "peak_torque_Nm": float(np.abs(tau).max()),
+        "chatter_Nm_per_step": float(dtau.mean()) if dtau.size else 0.0,
+        "torque_tv_Nm_per_s": float(dtau.sum() / duration) if duration > 0 else 0.0,
+        "net_chatter_Nm_per_step": float(dnet.mean()) if dnet.size else 0.0,
+        "wall_s": float(r.wall_s),
+        "realtime_factor": float(duration / r.wall_s) if r.wall_s > 0 else 0.0,
+    }
+    if ang:
+        err_rad = np.linalg.norm(r["x"][:, ang] - r["xd"][:, ang], axis=1)
+        out["rms_error_rad"] = _rms(err_rad)
+        out["max_error_rad"] = float(err_rad.max())
+    if "d_hat" in r:
+        derr = np.linalg.norm(r["d_hat"] - r["d_true"], axis=1)
+        out["dob_rms_error_mps2"] = _rms(derr)
+        out["dob_max_error_mps2"] = float(derr.max())
+        out["true_disturbance_rms_mps2"] = _rms(np.linalg.norm(r["d_true"], axis=1))
+    if "u_ismc" in r:
+        out["peak_u_ismc_mps2"] = float(np.linalg.norm(r["u_ismc"], axis=1).max())
+    if "d_hat" in r:
+        out["peak_d_hat_mps2"] = float(np.linalg.norm(r["d_hat"], axis=1).max())
+    if "s" in r:
+        out["peak_s_mps"] = float(np.linalg.norm(r["s"], axis=1).max())
+    out["max_joint_rate_radps"] = float(np.abs(r["v"]).max())
+    vel = r.meta.get("velocity_limits")
+    if vel is not None and np.all(np.isfinite(vel)):
+        out["max_joint_rate_ratio"] = float((np.abs(r["v"]) / np.asarray(vel)).max())
+    limits = r.meta.get("torque_limits")
+    if "tau_raw" in r and limits is not None:
+        limits = np.asarray(limits, dtype=float)
+        clipped = np.any(r["saturated"] > 0.5, axis=1)
+        out["clipped_fraction"] = float(clipped.mean())
+        out["peak_demand_ratio"] = float((np.abs(r["tau_raw"]) / limits).max())
+    if "ft_wrench" in r:
+        out.update(force_metrics(r))
+    if "f_objects" in r:
+        names = r.meta.get("objects") or [str(i) for i in range(r["f_objects"].shape[1] // 3)]
+        for i, name in enumerate(names):
+            mag = np.linalg.norm(r["f_objects"][:, 3 * i:3 * i + 3], axis=1)
+            out[f"max_force_{name}_N"] = float(mag.max())
+            if np.any(mag > 0):
+                out[f"mean_force_{name}_N"] = float(mag[mag > 0].mean())
+    if baseline is not None:
+        out.update(baseline_metrics(r, baseline))
+    for key, value in out.items():
+        if value is not None and not np.isfinite(value):
+            raise ValueError(f"metric {key} of case {r.case!r} is not finite")
+    return out

@@ -1,0 +1,133 @@
+"""Run one scenario case with Drake's Simulator and collect its loggers into a Result."""
+from __future__ import annotations
+
+import time
+from typing import Callable, Dict, Optional, Sequence
+
+import numpy as np
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+from drake_imp.results.result import Result
+from drake_imp.sim.diagram import AddOn, ClosedLoop, build_diagram
+from drake_imp.sim.scenario import Scenario
+
+#: A joint speed above this [rad/s] (or any non-finite state) counts as divergence.
+MAX_JOINT_SPEED = 1e3
+
+
+class SimulationFailed(RuntimeError):
+    """A case could not be simulated to its end: Drake raised during the run (``status``
+    "failed"); the message names the case and the simulated time."""
+    status = "failed"
+
+
+class SimulationDiverged(SimulationFailed):
+    """The closed loop blew up (non-finite state or |q'| > MAX_JOINT_SPEED)."""
+    status = "diverged"
+
+
+ProgressFn = Callable[[float, float, float], None]   # (t, duration, wall seconds)
+
+
+def _check_state(loop: ClosedLoop, context, case: str) -> None:
+    plant_ctx = loop.plant.GetMyContextFromRoot(context)
+    x = loop.plant.GetPositionsAndVelocities(plant_ctx)
+    n = loop.n
+    if not np.all(np.isfinite(x)) or np.max(np.abs(x[n:])) > MAX_JOINT_SPEED:
+        raise SimulationDiverged(
+            f"case {case!r} diverged at t = {context.get_time():.3f} s "
+            f"(max |q'| = {np.nanmax(np.abs(x[n:])):.3g} rad/s)")
+
+
+def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = None,
+             chunks: int = 100, add_ons: Sequence[AddOn] = (),
+             implementation: str = "fast") -> Result:
+    """Simulate ``s`` for ``s.duration`` seconds; raise SimulationDiverged on blow-up.
+    ``add_ons``: see build_diagram (a system named ``meshcat_visualizer`` is recorded)."""
+    loop = build_diagram(s, add_ons=add_ons, implementation=implementation)
+    simulator = Simulator(loop.diagram)
+    ApplySimulatorConfig(s.simulator_config, simulator)
+    context = simulator.get_mutable_context()
+    context.SetTime(0.0)
+    plant_ctx = loop.plant.GetMyMutableContextFromRoot(context)
+    loop.plant.SetPositions(plant_ctx, np.asarray(s.robot.initial_positions, dtype=float))
+    if s.robot.initial_velocities is not None:
+        loop.plant.SetVelocities(plant_ctx, np.asarray(s.robot.initial_velocities, dtype=float))
+    visualizer = loop.systems.get("meshcat_visualizer")
+    if visualizer is not None:
+        visualizer.StartRecording()
+    wall0 = time.perf_counter()
+    try:
+        simulator.Initialize()
+        for k in range(1, chunks + 1):
+            simulator.AdvanceTo(s.duration * k / chunks)
+            _check_state(loop, context, case)
+            if progress is not None:
+                progress(context.get_time(), s.duration, time.perf_counter() - wall0)
+    except SimulationDiverged:
+        raise
+    except (RuntimeError, ValueError, ArithmeticError) as e:
+        raise SimulationFailed(f"case {case!r} failed at t = {context.get_time():.3f} s: "
+                               + " ".join(str(e).split())[:300]) from None
+    wall = time.perf_counter() - wall0
+    if visualizer is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+    return collect_result(loop, context, s, case, wall)
+
+
+def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: float) -> Result:
+    """The loggers of ``loop`` (in ``context``) as a Result; raise SimulationDiverged on
+    non-finite values."""
+    signals: Dict[str, np.ndarray] = {}
+    t = None
+    for name, sig in loop.signals.items():
+        log = sig.logger.FindLog(context)
+        data = log.data()[sig.start:sig.stop, :].T.copy()
+        if t is None:
+            t = log.sample_times().copy()
+        signals[name] = data
+    signals["d_true"] = true_task_disturbance(loop, signals)
+    for name, arr in signals.items():
+        if not np.all(np.isfinite(arr)):
+            raise SimulationDiverged(f"case {case!r}: non-finite values in logged {name!r}")
+    return Result(case=case, t=t, signals=signals, wall_s=wall,
+                  meta={"n": loop.n, "m": loop.m, "period": s.controller.period,
+                        "task_axes": list(s.controller.task_axes), "notices": loop.notices,
+                        "torque_limits": s.controller.torque_limits,
+                        "velocity_limits": loop.velocity_limits, "objects": loop.objects})
+
+
+def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> np.ndarray:
+    """J A^-1 (tau_dist + tau_friction + J_w^T wrench) [m/s^2] from the *simulated* plant
+    (ground truth for the DOB): the task acceleration that what the controller does not know
+    causes (model errors excluded)."""
+    plant = loop.plant
+    ctx = plant.CreateDefaultContext()
+    axes = loop.controller.task_rows
+    ee = plant.GetFrameByName(loop.controller.end_effector_frame)
+    world = plant.world_frame()
+    q, tau_d = signals["q"], signals["tau_dist"]
+    if "tau_friction" in signals:
+        tau_d = tau_d + signals["tau_friction"]
+    wrench = None if loop.measured_wrench else signals.get("wrench")   # measured: known
+    out = np.zeros((len(q), loop.m))
+    if not np.any(tau_d) and (wrench is None or not np.any(wrench)):
+        return out
+    spatial = loop.controller.task_model_orientation is not None
+    for k in range(len(q)):
+        plant.SetPositions(ctx, q[k])
+        if spatial:
+            J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee,
+                                                  np.zeros(3), world, world)[axes, :]
+        else:
+            J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kV, ee,
+                                                        np.zeros(3), world, world)[axes, :]
+        tau = tau_d[k]
+        if wrench is not None and np.any(wrench[k]):
+            Jw = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee, np.zeros(3),
+                                                   world, world)
+            tau = tau + Jw.T @ wrench[k]
+        out[k] = J @ np.linalg.solve(plant.CalcMassMatrix(ctx), tau)
+    return out

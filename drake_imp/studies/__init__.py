@@ -1,0 +1,2 @@
+"""Studies: engines (serial, Dask), study files and sweeps, the d_max search, study
+figures."""
