@@ -241,4 +241,3 @@ def check_controller_config(c: ControllerConfig, n: int,
         bad("anti_windup.ismc", f"must be none, freeze or reset, got {c.anti_windup.ismc!r}")
     if not (_finite(c.model.payload_mass) and c.model.payload_mass >= 0):
         bad("model.payload_mass", f"must not be negative, got {c.model.payload_mass}")
-from drake_imp.sim import scenario  # planted: an upward import
