@@ -178,14 +178,32 @@ def test_hardware_loop_example_equals_the_closed_diagram(tmp_path):
     np.testing.assert_array_equal(states[0, :3], octagon_configuration(3))
 
 
-def test_readme_snippet_runs(monkeypatch):
-    """The README's Python API snippet, as written, builds a loop that tracks its path."""
-    text = (REPO / "README.md").read_text()
-    section = text[text.index("## Python API"):]
-    code = section[section.index("```python") + len("```python"):section.index("```\n\n")]
+def first_python_block(path, heading: str) -> str:
+    text = path.read_text()
+    section = text[text.index(heading):]
+    return section[section.index("```python") + len("```python"):section.index("```\n\n")]
+
+
+def test_readme_snippet_builds_a_scenarios_parts(monkeypatch):
+    """The README's snippet, as written: the Panda scenario's robot, controller, reference."""
+    from drake_imp.sim.robot import example_robot_data_root
+    if example_robot_data_root() is None:
+        pytest.skip("needs example-robot-data")
+    monkeypatch.chdir(REPO)
+    scope = {}
+    exec(compile(first_python_block(REPO / "README.md", "## Python API"), "README.md",
+                 "exec"), scope)
+    assert scope["plant"].num_velocities() == 7 and scope["controller"].m == 6
+    assert scope["controller"].HasOutputPort("actuation")
+    assert scope["reference"].get_output_port().size() == 18
+
+
+def test_api_page_snippet_runs(monkeypatch):
+    """docs/api.md's snippet, as written, builds a loop that tracks its path."""
+    code = first_python_block(REPO / "docs/api.md", "# Python API")
     monkeypatch.chdir(REPO)
     scope = {"q0": np.asarray(OCTAGON)}
-    exec(compile(code, "README.md", "exec"), scope)
+    exec(compile(code, "docs/api.md", "exec"), scope)
     diagram = scope["builder"].Build()
     sim = scope["Simulator"](diagram)
     ctx = sim.get_mutable_context()
