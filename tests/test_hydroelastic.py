@@ -175,7 +175,7 @@ def test_elbow_bump_the_joint_dob_pushes_the_post_harder():
                                                        "hydroelastic_modulus": 1e6}}},
      "robot.link_contact.model: the links' URDF geometry takes point contact only"),
     ({"robot": {"tool": {"radius": 0.05, "contact": {"model": "point",
-                                                     "resolution_hint": -1.0}}}},
+                                                     "resolution_hint": 0.01}}}},
      "robot.tool.contact.resolution_hint: does not apply to a point"),
 ])
 def test_new_contact_keys_are_validated(change, expected):

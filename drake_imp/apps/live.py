@@ -25,7 +25,9 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 
 from drake_imp.control.blocks.switches import SWITCHES
 from drake_imp.control.config import per_item
+from drake_imp.sim.diagram import Wiring
 from drake_imp.sim.scenario import Scenario
+from drake_imp.sim.systems.disturbance import PushWrench, ScaledSine
 
 LINEAR = ("x", "y", "z")
 STOP = "Stop"
@@ -175,6 +177,55 @@ class LiveScene(LeafSystem):
                              4.0, Rgba(0.9, 0.1, 0.1, 1))
 
 
+class LiveWiring(Wiring):
+    """The live session's changes to the scenario's loop: the panel (LiveControls) drives
+    the controller's run-time inputs (switches, impedance gains), the reference (pose
+    target, when it has one), the joint disturbance's amplitude (A sin(w t), w the scenario's
+    first sinusoid's) and a push on the hand that the F/T sensor measures or not."""
+    live_controller = True
+    measured_wrench = True
+
+    def __init__(self, controls: LeafSystem):
+        self.controls = controls
+
+    def connect_controller(self, b, ctrl) -> None:
+        controls = self.controls
+        controls.set_name("live_controls")
+        b.AddSystem(controls)
+        b.Connect(controls.GetOutputPort("switches"), ctrl.GetInputPort("switches"))
+        b.Connect(controls.GetOutputPort("impedance_gains"),
+                  ctrl.GetInputPort("impedance_gains"))
+
+    def reference_port(self, b):
+        if self.controls.HasOutputPort("reference"):
+            return self.controls.GetOutputPort("reference")
+        return None
+
+    def joint_disturbance(self, s: Scenario, n: int):
+        sines = [d for d in (s.disturbance or []) if d.type == "sinusoid"]
+        return ScaledSine(n, sines[0].angular_frequency if sines else 1.0)
+
+    def connect_joint_disturbance(self, b, source) -> None:
+        b.Connect(self.controls.GetOutputPort("joint_amplitude"),
+                  source.GetInputPort("amplitude"))
+
+    def wrench(self, b, plant, s: Scenario):
+        push = PushWrench(plant, s.robot.end_effector_frame)
+        push.set_name("push")
+        b.AddSystem(push)
+        b.Connect(self.controls.GetOutputPort("push"), push.GetInputPort("push"))
+        b.Connect(self.controls.GetOutputPort("push_measured"), push.GetInputPort("measured"))
+        return push
+
+    def log(self, log, m: int) -> None:
+        c = self.controls               # the control changes, as signals
+        log(c.GetOutputPort("switches"), {"switches": (0, 3)}, "switches")
+        log(c.GetOutputPort("impedance_gains"), {"impedance_gains": (0, 2 * m)}, "gains")
+        log(c.GetOutputPort("push"), {"push": (0, 3)}, "push")
+        log(c.GetOutputPort("push_measured"), {"push_measured": (0, 1)}, "push_measured")
+        log(c.GetOutputPort("joint_amplitude"), {"joint_amplitude": (0, 1)}, "amplitude")
+
+
 @dataclass
 class LiveSession:
     """A case built for live control: ``advance(t)`` runs it (in real time if the rate is
@@ -209,7 +260,7 @@ class LiveSession:
                             drawing.GetInputPort("external_wrench"))
             return {"live_scene": drawing}
         self.loop = build_diagram(s, add_ons=[visualizer_add_on(meshcat), scene],
-                                  live=self.controls)
+                                  wiring=LiveWiring(self.controls))
         self.simulator = Simulator(self.loop.diagram)
         ApplySimulatorConfig(s.simulator_config, self.simulator)
         self.simulator.set_target_realtime_rate(realtime_rate)

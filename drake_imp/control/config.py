@@ -236,7 +236,8 @@ def check_controller_config(c: ControllerConfig, n: int,
     if c.torque_limits is not None and n:
         lim = np.atleast_1d(np.asarray(c.torque_limits, dtype=float))
         if len(lim) not in (1, n) or not _finite(lim) or lim.min() <= 0:
-            bad("torque_limits", f"needs 1 or {n} positive values [N m]")
+            bad("torque_limits", f"needs 1 or {n} positive values [N m] (one per joint), got "
+                f"{len(lim)}")
     if c.anti_windup.ismc not in ("none", "freeze", "reset"):
         bad("anti_windup.ismc", f"must be none, freeze or reset, got {c.anti_windup.ismc!r}")
     if not (_finite(c.model.payload_mass) and c.model.payload_mass >= 0):

@@ -170,6 +170,38 @@ class RobustImpedanceController(Diagram):
                  orientation_base=None,
                  implementation: str = "fast", live: bool = False):
         Diagram.__init__(self)
+        self._check_arguments(model_plant, config, end_effector_frame, implementation, live)
+        self._setup_model(model_plant, initial_positions, initial_velocities)
+        self._b = DiagramBuilder()
+        self.blocks: Dict[str, System] = {}
+        self._terms = []            # what u_sum adds: u_nom, u_ismc, -d_hat, u_force
+        task = self._add_task_model(orientation_base)
+        stack, u_nominal = self._add_impedance_law(task)
+        ismc = self._add_ismc(task, stack)
+        dob = self._add_dob(task)
+        self._add_force_awareness(task, dob, ismc)
+        usum = self._add("u_sum", Adder(len(self._terms), self.m))
+        for i, port in enumerate(self._terms):
+            self._b.Connect(port, usum.get_input_port(i))
+        act = self._add_actuator(task, usum)
+        tau_raw = act.GetOutputPort("joint_torque")
+        tau, saturation, applied = self._add_torque_limits(task, tau_raw, ismc, dob)
+        if dob is not None:
+            self._b.Connect(usum.get_output_port() if applied is None else
+                            applied.GetOutputPort("task_acceleration_applied"),
+                            dob.GetInputPort("u_applied"))
+        jdob = self._add_joint_dob(act, applied)
+        self._export(task, u_nominal, usum, dob, ismc, jdob, tau, tau_raw, saturation)
+        self._b.BuildInto(self)
+        del self._b
+        self.set_name("controller")
+        #: Which optional parts this instance has (the diagnostics of the others are 0).
+        self.has = {"dob": dob is not None, "ismc": ismc is not None,
+                    "joint_dob": jdob is not None, "torque_limits": saturation is not None}
+
+    # ---------------------------------------------------------------- construction steps
+    def _check_arguments(self, model_plant, config, end_effector_frame, implementation,
+                         live) -> None:
         if implementation not in IMPLEMENTATIONS:
             raise ValueError(f"implementation must be one of {IMPLEMENTATIONS}, "
                              f"got {implementation!r}")
@@ -187,20 +219,24 @@ class RobustImpedanceController(Diagram):
             raise ControllerConfigError(f"config.{key}: {msg}")
 
         check_controller_config(config, n, bad)
-        c = config
-        fast = implementation == "fast"
-        T = c.period
-        m = len(c.task_axes)
-        self.n, self.m, self.config = n, m, config
-        self.task_axes = list(c.task_axes)
-        self.task_rows = axis_rows(c.task_axes)
+        if live and (config.dob is None or config.ismc is None):
+            raise ControllerConfigError("config: a live controller needs both dob and ismc "
+                                        "(the switches turn them off)")
+        self.n, self.m, self.config = n, len(config.task_axes), config
+        self.task_axes = list(config.task_axes)
+        self.task_rows = axis_rows(config.task_axes)
         self.end_effector_frame = end_effector_frame
         self.implementation = implementation
+        self._fast, self._live = implementation == "fast", live
 
+    def _setup_model(self, model_plant, initial_positions, initial_velocities) -> None:
+        """The controller's own model context (model errors applied), q0, v0 and A(q0)."""
+        c, n = self.config, self.n
         model_ctx = model_plant.CreateDefaultContext()
         try:
             apply_model_errors(model_plant, model_ctx, c.model.mass_scale,
-                               c.model.payload_mass, end_effector_frame, c.model.com_offset)
+                               c.model.payload_mass, self.end_effector_frame,
+                               c.model.com_offset)
         except ValueError as e:
             raise ControllerConfigError(f"config.{e}") from None
         self.model_plant, self._model_context = model_plant, model_ctx
@@ -210,200 +246,227 @@ class RobustImpedanceController(Diagram):
                                                                           dtype=float)
         if q0.shape != (n,) or v0.shape != (n,):
             raise ValueError(f"initial_positions and initial_velocities need {n} values")
-
-        b = DiagramBuilder()
-        self.blocks: Dict[str, System] = {}
-
-        def add(name: str, system: System) -> System:
-            system.set_name(name)
-            self.blocks[name] = b.AddSystem(system)
-            return system
-
-        # URDF joint damping: compensated where D_i T / A_ii(q0) < 0.5 (discretely stable).
+        self._q0, self._v0 = q0, v0
         ctx0 = model_ctx.Clone()
         model_plant.SetPositions(ctx0, q0)
-        A0 = model_plant.CalcMassMatrix(ctx0)
-        D = joint_damping(model_plant)
-        ratio = D * T / np.diag(A0)
+        self._A0 = model_plant.CalcMassMatrix(ctx0)
+
+    def _add(self, name: str, system: System) -> System:
+        system.set_name(name)
+        self.blocks[name] = self._b.AddSystem(system)
+        return system
+
+    def _add_task_model(self, orientation_base):
+        """The task model on the controller's model; URDF joint damping compensated where
+        D_i T / A_ii(q0) < 0.5 (discretely stable)."""
+        c, plant, b = self.config, self.model_plant, self._b
+        D = joint_damping(plant)
+        ratio = D * c.period / np.diag(self._A0)
         compensate = (ratio < 0.5) & c.joint_damping_compensation
         #: Joints whose URDF damping is left to the DOB: name -> D_i T / A_ii(q0).
         self.uncompensated_damping = {
-            joint_name(model_plant, i): float(ratio[i]) for i in range(n)
+            joint_name(plant, i): float(ratio[i]) for i in range(self.n)
             if D[i] > 0 and not compensate[i]}
         if orientation_base is not None and hasattr(orientation_base, "matrix"):
             orientation_base = orientation_base.matrix()
-        model_plant.SetPositions(model_ctx, q0)      # default R_base: the pose at q0
-        task = add("task_model", TaskSpaceModel(
-            model_plant, model_ctx, end_effector_frame, c.task_axes, reference_math=not fast,
-            orientation_base=orientation_base, damping=np.where(compensate, D, 0.0)))
+        plant.SetPositions(self._model_context, self._q0)   # default R_base: the pose at q0
+        task = self._add("task_model", TaskSpaceModel(
+            plant, self._model_context, self.end_effector_frame, c.task_axes,
+            reference_math=not self._fast, orientation_base=orientation_base,
+            damping=np.where(compensate, D, 0.0)))
         b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
         #: Rotation-axis data of the task model (None for position-only tasks).
         self.task_model_orientation = task.orientation
-        K = per_item(c.impedance.stiffness, m)
-        B = per_item(c.impedance.damping, m)
-        if live and (c.dob is None or c.ismc is None):
-            raise ControllerConfigError("config: a live controller needs both dob and ismc "
-                                        "(the switches turn them off)")
-        # Fast: the impedance law and the tracking error are MatrixGains on one shared
-        # Multiplexer [task_state; reference] (C++, no Python per tick).
+        return task
+
+    def _add_impedance_law(self, task):
+        """u_nom = x_d'' - B e' - K e. Fast: a MatrixGain on one shared Multiplexer
+        [task_state; reference] (C++, no Python per tick), which the tracking error reuses.
+        Returns (that Multiplexer or None, the u_nominal port)."""
+        c, b, m = self.config, self._b, self.m
+        K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
         stack = None
-        if fast and not live:
-            stack = add("task_and_reference", Multiplexer([2 * m, 3 * m]))
+        if self._fast and not self._live:
+            stack = self._add("task_and_reference", Multiplexer([2 * m, 3 * m]))
             b.Connect(task.GetOutputPort("task_state"), stack.get_input_port(0))
             b.ExportInput(stack.get_input_port(1), "reference")
-            imp = add("impedance_law", MatrixGain(impedance_gain_matrix(K, B)))
+            imp = self._add("impedance_law", MatrixGain(impedance_gain_matrix(K, B)))
             b.Connect(stack.get_output_port(), imp.get_input_port())
             u_nominal = imp.get_output_port()
         else:
-            imp = add("impedance_law", ImpedanceLaw(K, B, gains_input=live))
+            imp = self._add("impedance_law", ImpedanceLaw(K, B, gains_input=self._live))
             b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
             b.ExportInput(imp.GetInputPort("reference"), "reference")
             u_nominal = imp.GetOutputPort("u_nominal")
-        if live:
+        if self._live:
             b.ExportInput(imp.GetInputPort("impedance_gains"), "impedance_gains")
         if task.orientation is not None:
             b.ConnectInput("reference", task.GetInputPort("reference"))
+        self._terms.append(u_nominal)
+        return stack, u_nominal
 
-        terms = [u_nominal]
-        ismc = None
-        if c.ismc is not None:
-            if stack is not None:
-                err = add("tracking_error", MatrixGain(tracking_error_matrix(m)))
-                b.Connect(stack.get_output_port(), err.get_input_port())
-                error_state = err.get_output_port()
-            else:
-                err = add("tracking_error", make_tracking_error(m))
-                b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
-                b.ConnectInput("reference", err.GetInputPort("reference"))
-                error_state = err.GetOutputPort("error_state")
-            limited = c.torque_limits is not None
-            ismc = add("ismc", (make_integral_sliding_mode if fast else IntegralSlidingMode)(
-                K, B, c.ismc.d_max, c.ismc.boundary_layer, T,
-                anti_windup=c.anti_windup.ismc if limited else "none",
-                known_acceleration=c.external_force.ismc or live, live=live))
-            b.Connect(error_state, ismc.GetInputPort("error_state"))
-            terms.append(ismc.GetOutputPort("u_ismc"))
-        dob = None
-        if c.dob is not None:
-            if fast:
-                xdot0 = compute_task_dynamics(
-                    model_plant, model_ctx.Clone(), model_plant.GetFrameByName(
-                        end_effector_frame), self.task_rows, np.concatenate([q0, v0]),
-                    orientation=task.orientation,
-                    r_d=None if task.orientation is None else np.zeros(
-                        len(task.orientation.task_index))).xdot
-                dob = add("dob", make_disturbance_observer(
-                    m, c.dob.time_constant, c.dob.order, T, initial_velocity=xdot0,
-                    known_acceleration=c.external_force.dob or live, state_port="task_state"))
-            else:
-                dob = add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order, T,
-                                                     known_acceleration=c.external_force.dob
-                                                     or live))
-            neg = add("negate_d_hat", Gain(-1.0, m))
-            if fast:    # the fast DOB reads x' out of task_state itself
-                b.Connect(task.GetOutputPort("task_state"), dob.GetInputPort("task_state"))
-            else:
-                b.Connect(task.GetOutputPort("task_velocity"), dob.GetInputPort("task_velocity"))
-            b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
-            if live:
-                gate = add("dob_switch", SwitchGate(m, "dob"))
-                b.Connect(neg.get_output_port(), gate.GetInputPort("signal"))
-                b.ExportInput(gate.GetInputPort("switches"), "switches")
-                terms.append(gate.GetOutputPort("gated"))
-            else:
-                terms.append(neg.get_output_port())
-        # A measured external wrench (F/T sensor): force-aware DOB / ISMC, target inertia.
-        aware = (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None
-                 or live)
-        force = None
-        if aware:
-            force = add("external_force", ExternalForceAcceleration(
-                m, None if c.impedance.inertia is None else per_item(c.impedance.inertia, m)))
-            b.Connect(task.GetOutputPort("task_dynamics"), force.GetInputPort("task_dynamics"))
-            b.ExportInput(force.GetInputPort("external_wrench"), "external_wrench")
-            if c.impedance.inertia is not None:
-                terms.append(force.GetOutputPort("u_force"))
-            known = force.GetOutputPort("target_inv_f" if c.impedance.inertia is not None
-                                        else "lambda_inv_f")
-            if live:                    # force awareness switched at run time
-                fgate = add("force_aware_switch", SwitchGate(m, "force_aware"))
-                b.Connect(force.GetOutputPort("lambda_inv_f"), fgate.GetInputPort("signal"))
-                b.ConnectInput("switches", fgate.GetInputPort("switches"))
-                b.Connect(fgate.GetOutputPort("gated"), dob.GetInputPort("known_acceleration"))
-                b.Connect(fgate.GetOutputPort("gated"), ismc.GetInputPort("known_acceleration"))
-                b.ConnectInput("switches", ismc.GetInputPort("switches"))
-                b.ConnectInput("impedance_gains", ismc.GetInputPort("impedance_gains"))
-            else:
-                if dob is not None and c.external_force.dob:
-                    b.Connect(force.GetOutputPort("lambda_inv_f"),
-                              dob.GetInputPort("known_acceleration"))
-                if ismc is not None and c.external_force.ismc:
-                    b.Connect(known, ismc.GetInputPort("known_acceleration"))
-        usum = add("u_sum", Adder(len(terms), m))
-        for i, port in enumerate(terms):
-            b.Connect(port, usum.get_input_port(i))
+    def _add_ismc(self, task, stack):
+        """The integral sliding mode on the tracking error e_z = [e; e'] (None without)."""
+        c, b, m = self.config, self._b, self.m
+        if c.ismc is None:
+            return None
+        if stack is not None:
+            err = self._add("tracking_error", MatrixGain(tracking_error_matrix(m)))
+            b.Connect(stack.get_output_port(), err.get_input_port())
+            error_state = err.get_output_port()
+        else:
+            err = self._add("tracking_error", make_tracking_error(m))
+            b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
+            b.ConnectInput("reference", err.GetInputPort("reference"))
+            error_state = err.GetOutputPort("error_state")
+        K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
+        limited = c.torque_limits is not None
+        ismc = self._add("ismc", (make_integral_sliding_mode if self._fast
+                                  else IntegralSlidingMode)(
+            K, B, c.ismc.d_max, c.ismc.boundary_layer, c.period,
+            anti_windup=c.anti_windup.ismc if limited else "none",
+            known_acceleration=c.external_force.ismc or self._live, live=self._live))
+        b.Connect(error_state, ismc.GetInputPort("error_state"))
+        self._terms.append(ismc.GetOutputPort("u_ismc"))
+        return ismc
 
-        ns = c.nullspace
-        joint_dob = ns is not None and ns.dob_time_constant is not None
-        posture = None
+    def _add_dob(self, task):
+        """The task-space DOB, d_hat = Q(s) (x'' - u_applied), subtracted from u (None
+        without); in a live controller behind its switch."""
+        c, b, m = self.config, self._b, self.m
+        if c.dob is None:
+            return None
+        known = c.external_force.dob or self._live
+        if self._fast:
+            plant = self.model_plant
+            orientation = task.orientation
+            xdot0 = compute_task_dynamics(
+                plant, self._model_context.Clone(),
+                plant.GetFrameByName(self.end_effector_frame), self.task_rows,
+                np.concatenate([self._q0, self._v0]), orientation=orientation,
+                r_d=None if orientation is None else np.zeros(
+                    len(orientation.task_index))).xdot
+            dob = self._add("dob", make_disturbance_observer(
+                m, c.dob.time_constant, c.dob.order, c.period, initial_velocity=xdot0,
+                known_acceleration=known, state_port="task_state"))
+        else:
+            dob = self._add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order,
+                                                       c.period, known_acceleration=known))
+        neg = self._add("negate_d_hat", Gain(-1.0, m))
+        if self._fast:    # the fast DOB reads x' out of task_state itself
+            b.Connect(task.GetOutputPort("task_state"), dob.GetInputPort("task_state"))
+        else:
+            b.Connect(task.GetOutputPort("task_velocity"), dob.GetInputPort("task_velocity"))
+        b.Connect(dob.GetOutputPort("disturbance_estimate"), neg.get_input_port())
+        if self._live:
+            gate = self._add("dob_switch", SwitchGate(m, "dob"))
+            b.Connect(neg.get_output_port(), gate.GetInputPort("signal"))
+            b.ExportInput(gate.GetInputPort("switches"), "switches")
+            self._terms.append(gate.GetOutputPort("gated"))
+        else:
+            self._terms.append(neg.get_output_port())
+        return dob
+
+    def _add_force_awareness(self, task, dob, ismc) -> None:
+        """A measured external wrench (F/T sensor): force-aware DOB / ISMC, target inertia."""
+        c, b, m = self.config, self._b, self.m
+        inertia = c.impedance.inertia
+        if not (c.external_force.dob or c.external_force.ismc or inertia is not None
+                or self._live):
+            return
+        force = self._add("external_force", ExternalForceAcceleration(
+            m, None if inertia is None else per_item(inertia, m)))
+        b.Connect(task.GetOutputPort("task_dynamics"), force.GetInputPort("task_dynamics"))
+        b.ExportInput(force.GetInputPort("external_wrench"), "external_wrench")
+        if inertia is not None:
+            self._terms.append(force.GetOutputPort("u_force"))
+        known = force.GetOutputPort("target_inv_f" if inertia is not None else "lambda_inv_f")
+        if self._live:                    # force awareness switched at run time
+            fgate = self._add("force_aware_switch", SwitchGate(m, "force_aware"))
+            b.Connect(force.GetOutputPort("lambda_inv_f"), fgate.GetInputPort("signal"))
+            b.ConnectInput("switches", fgate.GetInputPort("switches"))
+            b.Connect(fgate.GetOutputPort("gated"), dob.GetInputPort("known_acceleration"))
+            b.Connect(fgate.GetOutputPort("gated"), ismc.GetInputPort("known_acceleration"))
+            b.ConnectInput("switches", ismc.GetInputPort("switches"))
+            b.ConnectInput("impedance_gains", ismc.GetInputPort("impedance_gains"))
+            return
+        if dob is not None and c.external_force.dob:
+            b.Connect(force.GetOutputPort("lambda_inv_f"), dob.GetInputPort("known_acceleration"))
+        if ismc is not None and c.external_force.ismc:
+            b.Connect(known, ismc.GetInputPort("known_acceleration"))
+
+    def _add_actuator(self, task, usum):
+        """tau = J^T Lambda (u - J'q') + C q' + g + N^T tau_0, with the posture PD tau_0."""
+        ns = self.config.nullspace
+        posture, kp, kd = None, 0.0, 0.0
         if ns is not None:
-            posture = q0 if ns.posture is None else np.asarray(ns.posture, dtype=float)
-        kp = kd = 0.0
-        if ns is not None:
-            kp, kd = nullspace_gains(ns, A0)
+            posture = self._q0 if ns.posture is None else np.asarray(ns.posture, dtype=float)
+            kp, kd = nullspace_gains(ns, self._A0)
         self.nullspace_gains = (kp, kd)
-        act = add("task_space_actuator", (make_task_space_actuator if fast else
-                                          TaskSpaceActuator)(
-            n, m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob))
-        b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
-        b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
-        # Torque limits: clip, and (anti-windup) tell the DOBs what the clipped torque does.
-        tau_raw = act.GetOutputPort("joint_torque")
-        tau, saturation, applied = tau_raw, None, None
-        if c.torque_limits is not None:
-            lim = add("torque_limits", TorqueLimiter(per_item(c.torque_limits, n)))
-            b.Connect(tau_raw, lim.GetInputPort("joint_torque_raw"))
-            tau, saturation = lim.GetOutputPort("joint_torque"), lim.GetOutputPort("saturation")
-            if ismc is not None and c.anti_windup.ismc != "none":
-                b.Connect(lim.GetOutputPort("saturated"), ismc.GetInputPort("saturated"))
-            if c.anti_windup.dob and (dob is not None or joint_dob):
-                applied = add("applied_acceleration", AppliedAcceleration(n, m))
-                b.Connect(task.GetOutputPort("task_dynamics"),
-                          applied.GetInputPort("task_dynamics"))
-                b.Connect(tau, applied.GetInputPort("joint_torque"))
-        if dob is not None:
-            b.Connect(usum.get_output_port() if applied is None else
-                      applied.GetOutputPort("task_acceleration_applied"),
-                      dob.GetInputPort("u_applied"))
-        jdob = None
-        if joint_dob:
-            if fast:    # reads v out of the estimated state [q; v] itself
-                jdob = add("joint_dob", make_disturbance_observer(
-                    n, ns.dob_time_constant, 2, T, initial_velocity=v0, ports=JOINT_PORTS,
-                    state_port="estimated_state"))
-                b.ConnectInput("estimated_state", jdob.GetInputPort("estimated_state"))
-            else:
-                joint_v = add("state_split", Demultiplexer([n, n]))
-                b.ConnectInput("estimated_state", joint_v.get_input_port())
-                jdob = add("joint_dob", DisturbanceObserver(n, ns.dob_time_constant, 2, T,
-                                                            ports=JOINT_PORTS))
-                b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
-            b.Connect(act.GetOutputPort("joint_acceleration_command") if applied is None else
-                      applied.GetOutputPort("joint_acceleration_applied"),
-                      jdob.GetInputPort("joint_acceleration_command"))
-            b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
-                      act.GetInputPort("joint_acceleration_disturbance_estimate"))
+        joint_dob = ns is not None and ns.dob_time_constant is not None
+        act = self._add("task_space_actuator", (make_task_space_actuator if self._fast else
+                                                TaskSpaceActuator)(
+            self.n, self.m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob))
+        self._b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
+        self._b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
+        return act
+
+    def _add_torque_limits(self, task, tau_raw, ismc, dob):
+        """Clip to torque_limits and (anti-windup) tell the DOBs what the clipped torque
+        does. Returns (tau, saturation port or None, applied-acceleration block or None)."""
+        c, b = self.config, self._b
+        if c.torque_limits is None:
+            return tau_raw, None, None
+        lim = self._add("torque_limits", TorqueLimiter(per_item(c.torque_limits, self.n)))
+        b.Connect(tau_raw, lim.GetInputPort("joint_torque_raw"))
+        tau, saturation = lim.GetOutputPort("joint_torque"), lim.GetOutputPort("saturation")
+        if ismc is not None and c.anti_windup.ismc != "none":
+            b.Connect(lim.GetOutputPort("saturated"), ismc.GetInputPort("saturated"))
+        applied = None
+        joint_dob = c.nullspace is not None and c.nullspace.dob_time_constant is not None
+        if c.anti_windup.dob and (dob is not None or joint_dob):
+            applied = self._add("applied_acceleration", AppliedAcceleration(self.n, self.m))
+            b.Connect(task.GetOutputPort("task_dynamics"), applied.GetInputPort("task_dynamics"))
+            b.Connect(tau, applied.GetInputPort("joint_torque"))
+        return tau, saturation, applied
+
+    def _add_joint_dob(self, act, applied):
+        """The null-space joint DOB on q'' = q''_cmd + d (None without)."""
+        ns, b, n, T = self.config.nullspace, self._b, self.n, self.config.period
+        if ns is None or ns.dob_time_constant is None:
+            return None
+        if self._fast:    # reads v out of the estimated state [q; v] itself
+            jdob = self._add("joint_dob", make_disturbance_observer(
+                n, ns.dob_time_constant, 2, T, initial_velocity=self._v0, ports=JOINT_PORTS,
+                state_port="estimated_state"))
+            b.ConnectInput("estimated_state", jdob.GetInputPort("estimated_state"))
+        else:
+            joint_v = self._add("state_split", Demultiplexer([n, n]))
+            b.ConnectInput("estimated_state", joint_v.get_input_port())
+            jdob = self._add("joint_dob", DisturbanceObserver(n, ns.dob_time_constant, 2, T,
+                                                              ports=JOINT_PORTS))
+            b.Connect(joint_v.get_output_port(1), jdob.GetInputPort("joint_velocity"))
+        b.Connect(act.GetOutputPort("joint_acceleration_command") if applied is None else
+                  applied.GetOutputPort("joint_acceleration_applied"),
+                  jdob.GetInputPort("joint_acceleration_command"))
+        b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
+                  act.GetInputPort("joint_acceleration_disturbance_estimate"))
+        return jdob
+
+    def _export(self, task, u_nominal, usum, dob, ismc, jdob, tau, tau_raw, saturation):
+        """The output ports of OUTPUT_PORTS; an absent part's diagnostics are zeros."""
+        b, n, m = self._b, self.n, self.m
 
         def zeros(name: str, size: int):
-            return add(name, ConstantVectorSource(np.zeros(size))).get_output_port()
+            return self._add(name, ConstantVectorSource(np.zeros(size))).get_output_port()
 
         # Velocity order -> actuator order: u = B^+ tau (exact for a permutation; the same
         # port when B = I, as for the planar arms).
-        Bplus = actuation_pseudoinverse(model_plant)
+        Bplus = actuation_pseudoinverse(self.model_plant)
         if Bplus.shape == (n, n) and np.array_equal(Bplus, np.eye(n)):
             actuation = tau
         else:
-            order = add("to_actuator_order", MatrixGain(Bplus))
+            order = self._add("to_actuator_order", MatrixGain(Bplus))
             b.Connect(tau, order.get_input_port())
             actuation = order.get_output_port()
         b.ExportOutput(actuation, "actuation")
@@ -423,11 +486,6 @@ class RobustImpedanceController(Diagram):
         b.ExportOutput(tau_raw, "generalized_force_raw")
         b.ExportOutput(saturation if saturation is not None else zeros("no_limits", n),
                        "saturation")
-        b.BuildInto(self)
-        self.set_name("controller")
-        #: Which optional parts this instance has (the diagnostics of the others are 0).
-        self.has = {"dob": dob is not None, "ismc": ismc is not None,
-                    "joint_dob": jdob is not None, "torque_limits": saturation is not None}
 
     def model_context(self):
         """The controller's own context of the model plant (with the model errors applied):

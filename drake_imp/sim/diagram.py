@@ -39,8 +39,6 @@ from drake_imp.sim.robot import add_simulated_plant
 from drake_imp.sim.scenario import Scenario, broadcast, robot_description, tool_material
 from drake_imp.sim.systems.disturbance import (
     DisturbanceSource,
-    PushWrench,
-    ScaledSine,
     WrenchDisturbance,
     make_sine_disturbance,
 )
@@ -150,15 +148,41 @@ def joint_disturbance(d, n: int, period: float, fast: bool = True) -> System:
         std=broadcast(d.std, n), seed=d.seed, period=period)
 
 
-def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
-                  implementation: str = "fast", live: Optional[System] = None) -> ClosedLoop:
-    """Wire the scenario's closed loop. ``s.robot.urdf`` must be resolved (load_experiment
-    does that). ``add_ons``: callables that add systems (visualizers, ...) to the builder.
+class Wiring:
+    """How an app changes the scenario's closed loop beyond adding systems (an add-on adds;
+    a wiring replaces): apps/live.LiveWiring drives the run from a Meshcat panel. Every hook
+    is called at its step of build_diagram; the defaults change nothing."""
+    live_controller = False           # the controller gets run-time inputs (switches, gains)
+    measured_wrench = False           # the wrench source's push is behind the F/T sensor
 
-    ``live``: a controls system (live.LiveControls) whose outputs ``switches``,
-    ``impedance_gains``, ``push``, ``push_measured``, ``joint_amplitude`` (and, optionally,
-    ``reference``) drive the run: the controller gets its run-time inputs, the joint
-    disturbance is A sin(w t) with A from the controls, and a push acts on the hand.
+    def connect_controller(self, b: DiagramBuilder, ctrl) -> None:
+        """Connect the controller's run-time inputs (with live_controller)."""
+
+    def reference_port(self, b: DiagramBuilder):
+        """A reference output port to use instead of the scenario's (None: the scenario's)."""
+        return None
+
+    def joint_disturbance(self, s: Scenario, n: int) -> Optional[System]:
+        """A joint-torque source to use instead of the scenario's terms (None: those)."""
+        return None
+
+    def connect_joint_disturbance(self, b: DiagramBuilder, source: System) -> None:
+        """Connect the inputs of the source joint_disturbance returned."""
+
+    def wrench(self, b: DiagramBuilder, plant, s: Scenario) -> Optional[System]:
+        """A wrench source on the hand (outputs spatial_forces, wrench, measured_wrench) to
+        use instead of the scenario's wrench term (None: that)."""
+        return None
+
+    def log(self, log: Callable, m: int) -> None:
+        """Log the app's own signals: log(port, {name: (start, stop)}, logger_name)."""
+
+
+def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
+                  implementation: str = "fast", wiring: Optional[Wiring] = None) -> ClosedLoop:
+    """Wire the scenario's closed loop. ``s.robot.urdf`` must be resolved (load_experiment
+    does that). ``add_ons``: callables that add systems (visualizers, ...) to the builder;
+    ``wiring``: an app's changes (Wiring).
 
     ``implementation``: "fast" builds the linear parts (reference, impedance law, sinusoidal
     disturbance) from Drake's C++ primitives and uses the closed-form Lambda; "reference" uses
@@ -166,178 +190,225 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     that a test pins the fast path against."""
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(f"implementation must be one of {IMPLEMENTATIONS}")
-    fast = implementation == "fast"
-    b = DiagramBuilder()
-    c = s.controller
-    T = c.period
-    contact = contact_setup(s)
-    plant, scene_graph, robot_info = add_simulated_plant(b, robot_description(s.robot),
-                                                         s.plant_config,
-                                                         before_finalize=contact)
-    n = plant.num_velocities()
-    m = len(c.task_axes)
-    sys: Dict[str, System] = {"plant": plant}
+    loop = _LoopBuilder(s, implementation, wiring or Wiring())
+    loop.add_plant()
+    loop.add_controller()
+    loop.add_reference()
+    loop.connect_actuation()
+    loop.add_joint_disturbances()
+    loop.add_wrench()
+    loop.add_sensor()
+    for add_on in add_ons:
+        loop.systems.update(add_on(loop.b, loop.plant, loop.scene_graph,
+                                   dict(loop.systems, reference_port=loop.ref_port)))
+    loop.add_loggers()
+    return loop.finish()
 
-    def add(name: str, system: System) -> System:
+
+class _LoopBuilder:
+    """The steps of build_diagram, sharing one DiagramBuilder."""
+
+    def __init__(self, s: Scenario, implementation: str, wiring: Wiring):
+        self.s, self.implementation, self.wiring = s, implementation, wiring
+        self.fast = implementation == "fast"
+        self.b = DiagramBuilder()
+        self.T = s.controller.period
+        self.m = len(s.controller.task_axes)
+        self.systems: Dict[str, System] = {}
+        self.signals: Dict[str, LoggedSignal] = {}
+        self.friction = self.wrench = self.sensor = None
+        self.measured = False
+
+    def add(self, name: str, system: System) -> System:
         system.set_name(name)
-        sys[name] = b.AddSystem(system)
+        self.systems[name] = self.b.AddSystem(system)
         return system
 
-    ctrl = add("controller", make_controller(s, implementation, live=live is not None))
-    b.Connect(plant.get_state_output_port(), ctrl.GetInputPort("estimated_state"))
-    if live is not None:
-        add("live_controls", live)
-        b.Connect(live.GetOutputPort("switches"), ctrl.GetInputPort("switches"))
-        b.Connect(live.GetOutputPort("impedance_gains"), ctrl.GetInputPort("impedance_gains"))
-    if live is not None and live.HasOutputPort("reference"):
-        ref = live
-    else:
-        ref = add("reference", make_reference(s, m, fast))
-    ref_port = ref.GetOutputPort("reference") if ref is live else ref.get_output_port()
-    b.Connect(ref_port, ctrl.GetInputPort("reference"))
-    ts = s.plant_config.time_step
-    # The controller computes tau in velocity order; the plant's actuation input is in
-    # actuator order (u = B^+ tau). Both plants come from one URDF, so their B agree.
-    check_same_actuators(ctrl.model_plant, plant)
-    torque = ctrl.GetOutputPort("generalized_force")
-    actuation = ctrl.GetOutputPort("actuation")
-    if ts > 0 and abs(ts - T) <= 1e-12 * T:
-        b.Connect(actuation, plant.get_actuation_input_port())
-    else:
-        zoh = add("zero_order_hold", ZeroOrderHold(T, plant.num_actuators()))
-        b.Connect(actuation, zoh.get_input_port())
-        b.Connect(zoh.get_output_port(), plant.get_actuation_input_port())
+    def add_plant(self) -> None:
+        """The simulated plant (with its environment, tool and link contact)."""
+        s = self.s
+        self.contact = contact_setup(s)
+        self.plant, self.scene_graph, self.robot_info = add_simulated_plant(
+            self.b, robot_description(s.robot), s.plant_config, before_finalize=self.contact)
+        self.systems["plant"] = self.plant
+        self.n = self.plant.num_velocities()
 
-    # Joint-torque disturbance terms (+ plant-only friction) -> applied_generalized_force;
-    # wrench terms -> applied_spatial_force. The controller sees none of them.
-    terms = [d for d in (s.disturbance or []) if d.type != "wrench"]
-    wrenches = [d for d in (s.disturbance or []) if d.type == "wrench"]
-    sources = [joint_disturbance(d, n, T, fast) for d in terms]
-    if live is not None:            # the slider's amplitude, the scenario's frequency
-        sines = [d for d in terms if d.type == "sinusoid"]
-        sources = [ScaledSine(n, sines[0].angular_frequency if sines else 1.0)]
-    if not sources:
-        sources = [ConstantVectorSource(np.zeros(n))]
-    if len(sources) == 1:
-        dist = add("disturbance", sources[0])
-    else:
-        for i, src in enumerate(sources):
-            add(f"disturbance_{i}", src)
-        dist = add("disturbance", Adder(len(sources), n))
-        for i, src in enumerate(sources):
-            b.Connect(src.get_output_port(0), dist.get_input_port(i))
-    generalized = dist.get_output_port(0)
-    fr = s.robot.joint_friction
-    if fr is not None:
-        friction = add("joint_friction", JointFriction(
-            n, broadcast(fr.viscous, n), broadcast(fr.coulomb, n), fr.stribeck_velocity))
-        b.Connect(plant.get_state_output_port(), friction.get_input_port())
-        total = add("applied_joint_torque", Adder(2, n))
-        b.Connect(generalized, total.get_input_port(0))
-        b.Connect(friction.get_output_port(), total.get_input_port(1))
-        generalized = total.get_output_port()
-    b.Connect(generalized, plant.get_applied_generalized_force_input_port())
-    if live is not None:
-        b.Connect(live.GetOutputPort("joint_amplitude"), dist.GetInputPort("amplitude"))
-    wrench = None
-    if len(wrenches) > 1:
-        raise ValueError("one wrench disturbance term at a time")
-    if live is not None:
-        wrench = add("push", PushWrench(plant, s.robot.end_effector_frame))
-        b.Connect(live.GetOutputPort("push"), wrench.GetInputPort("push"))
-        b.Connect(live.GetOutputPort("push_measured"), wrench.GetInputPort("measured"))
-        b.Connect(wrench.GetOutputPort("spatial_forces"),
-                  plant.get_applied_spatial_force_input_port())
-    elif wrenches:
-        w = wrenches[0]
-        wrench = add("wrench_disturbance", WrenchDisturbance(
-            plant, s.robot.end_effector_frame, w.force, w.moment, w.start, w.stop))
-        b.Connect(wrench.GetOutputPort("spatial_forces"),
-                  plant.get_applied_spatial_force_input_port())
-    measured = live is not None or (wrench is not None and wrenches[0].measured)
-    # F/T sensor: contact on the tool plus a measured push, held per period.
-    sensor = None
-    if s.robot.tool is not None or measured:
+    def add_controller(self) -> None:
+        self.ctrl = self.add("controller", make_controller(
+            self.s, self.implementation, live=self.wiring.live_controller))
+        self.b.Connect(self.plant.get_state_output_port(),
+                       self.ctrl.GetInputPort("estimated_state"))
+        self.wiring.connect_controller(self.b, self.ctrl)
+
+    def add_reference(self) -> None:
+        port = self.wiring.reference_port(self.b)
+        if port is None:
+            port = self.add("reference", make_reference(self.s, self.m, self.fast)
+                            ).get_output_port()
+        self.ref_port = port
+        self.b.Connect(port, self.ctrl.GetInputPort("reference"))
+
+    def connect_actuation(self) -> None:
+        """The controller computes tau in velocity order; the plant's actuation input is in
+        actuator order (u = B^+ tau). Both plants come from one URDF, so their B agree."""
+        b, plant, T = self.b, self.plant, self.T
+        check_same_actuators(self.ctrl.model_plant, plant)
+        actuation = self.ctrl.GetOutputPort("actuation")
+        ts = self.s.plant_config.time_step
+        if ts > 0 and abs(ts - T) <= 1e-12 * T:
+            b.Connect(actuation, plant.get_actuation_input_port())
+        else:
+            zoh = self.add("zero_order_hold", ZeroOrderHold(T, plant.num_actuators()))
+            b.Connect(actuation, zoh.get_input_port())
+            b.Connect(zoh.get_output_port(), plant.get_actuation_input_port())
+
+    def add_joint_disturbances(self) -> None:
+        """Joint-torque disturbance terms (+ plant-only friction) ->
+        applied_generalized_force. The controller sees none of them."""
+        b, n, s = self.b, self.n, self.s
+        terms = [d for d in (s.disturbance or []) if d.type != "wrench"]
+        replaced = self.wiring.joint_disturbance(s, n)
+        sources = [replaced] if replaced is not None else \
+            [joint_disturbance(d, n, self.T, self.fast) for d in terms]
+        if not sources:
+            sources = [ConstantVectorSource(np.zeros(n))]
+        if len(sources) == 1:
+            dist = self.add("disturbance", sources[0])
+        else:
+            for i, src in enumerate(sources):
+                self.add(f"disturbance_{i}", src)
+            dist = self.add("disturbance", Adder(len(sources), n))
+            for i, src in enumerate(sources):
+                b.Connect(src.get_output_port(0), dist.get_input_port(i))
+        generalized = dist.get_output_port(0)
+        fr = s.robot.joint_friction
+        if fr is not None:
+            self.friction = self.add("joint_friction", JointFriction(
+                n, broadcast(fr.viscous, n), broadcast(fr.coulomb, n), fr.stribeck_velocity))
+            b.Connect(self.plant.get_state_output_port(), self.friction.get_input_port())
+            total = self.add("applied_joint_torque", Adder(2, n))
+            b.Connect(generalized, total.get_input_port(0))
+            b.Connect(self.friction.get_output_port(), total.get_input_port(1))
+            generalized = total.get_output_port()
+        b.Connect(generalized, self.plant.get_applied_generalized_force_input_port())
+        if replaced is not None:
+            self.wiring.connect_joint_disturbance(b, dist)
+        self.dist = dist
+
+    def add_wrench(self) -> None:
+        """A wrench term (or the app's push) -> applied_spatial_force."""
+        b, s, plant = self.b, self.s, self.plant
+        wrenches = [d for d in (s.disturbance or []) if d.type == "wrench"]
+        if len(wrenches) > 1:
+            raise ValueError("one wrench disturbance term at a time")
+        wrench = self.wiring.wrench(b, plant, s)
+        if wrench is not None:
+            self.systems["push"] = wrench
+            self.measured = self.wiring.measured_wrench
+        elif wrenches:
+            w = wrenches[0]
+            wrench = self.add("wrench_disturbance", WrenchDisturbance(
+                plant, s.robot.end_effector_frame, w.force, w.moment, w.start, w.stop))
+            self.measured = w.measured
+        if wrench is not None:
+            b.Connect(wrench.GetOutputPort("spatial_forces"),
+                      plant.get_applied_spatial_force_input_port())
+        self.wrench = wrench
+
+    def add_sensor(self) -> None:
+        """F/T sensor: contact on the bodies beyond it plus a measured push, held per period."""
+        b, s, plant, m = self.b, self.s, self.plant, self.m
+        if s.robot.tool is None and not self.measured:
+            return
         fs = s.robot.ft_sensor
-        sensor = add("ft_sensor", ForceTorqueSensor(
-            plant, s.robot.end_effector_frame, c.task_axes, T, measured_wrench=measured,
-            noise_std=broadcast(fs.noise_std, m), seed=fs.seed, time_constant=fs.time_constant))
+        sensor = self.sensor = self.add("ft_sensor", ForceTorqueSensor(
+            plant, s.robot.end_effector_frame, s.controller.task_axes, self.T,
+            measured_wrench=self.measured, noise_std=broadcast(fs.noise_std, m), seed=fs.seed,
+            time_constant=fs.time_constant))
         b.Connect(plant.get_contact_results_output_port(), sensor.GetInputPort("contact_results"))
         b.Connect(plant.get_state_output_port(), sensor.GetInputPort("plant_state"))
-        if measured:
-            b.Connect(wrench.GetOutputPort("measured_wrench" if live is not None else "wrench"),
-                      sensor.GetInputPort("measured_wrench"))
-        if ctrl.HasInputPort("external_wrench"):
+        if self.measured:
+            port = "measured_wrench" if self.wrench.HasOutputPort("measured_wrench") else "wrench"
+            b.Connect(self.wrench.GetOutputPort(port), sensor.GetInputPort("measured_wrench"))
+        if self.ctrl.HasInputPort("external_wrench"):
             b.Connect(sensor.GetOutputPort("external_wrench"),
-                      ctrl.GetInputPort("external_wrench"))
+                      self.ctrl.GetInputPort("external_wrench"))
 
-    for add_on in add_ons:
-        sys.update(add_on(b, plant, scene_graph, dict(sys, reference_port=ref_port)))
-
-    # Loggers, all sampled at the controller period. (One logger on a Multiplexer of all the
-    # ports measured no faster.)
-    signals: Dict[str, LoggedSignal] = {}
-
-    def log(port, names_and_slices, name):
-        logger = LogVectorOutput(port, b, publish_period=T)
+    def log(self, port, names_and_slices, name) -> None:
+        """A logger on ``port`` sampled at the controller period, sliced into signals."""
+        logger = LogVectorOutput(port, self.b, publish_period=self.T)
         logger.set_name(f"log_{name}")
         for sig, (start, stop) in names_and_slices.items():
-            signals[sig] = LoggedSignal(logger, start, stop)
+            self.signals[sig] = LoggedSignal(logger, start, stop)
 
-    log(ctrl.GetOutputPort("task_state"), {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
-    log(ref_port, {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
-    if live is not None:            # the control changes, as signals
-        log(live.GetOutputPort("switches"), {"switches": (0, 3)}, "switches")
-        log(live.GetOutputPort("impedance_gains"), {"impedance_gains": (0, 2 * m)}, "gains")
-        log(live.GetOutputPort("push"), {"push": (0, 3)}, "push")
-        log(live.GetOutputPort("push_measured"), {"push_measured": (0, 1)}, "push_measured")
-        log(live.GetOutputPort("joint_amplitude"), {"joint_amplitude": (0, 1)}, "amplitude")
-    log(plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
-    log(torque, {"tau": (0, n)}, "tau")
-    log(dist.get_output_port(0), {"tau_dist": (0, n)}, "tau_dist")
-    if fr is not None:
-        log(friction.get_output_port(), {"tau_friction": (0, n)}, "tau_friction")
-    if wrench is not None:
-        log(wrench.GetOutputPort("wrench"), {"wrench": (0, 6)}, "wrench")
-    if contact is not None and contact.environment_geometry:
-        k = len(contact.environment_geometry)
-        forces = add("environment_forces", EnvironmentForces(contact.environment_geometry))
-        b.Connect(plant.get_contact_results_output_port(), forces.get_input_port())
-        log(forces.get_output_port(), {"f_objects": (0, 3 * k)}, "object_forces")
-    if sensor is not None:
-        log(sensor.GetOutputPort("external_wrench"), {"f_ext": (0, m)}, "f_ext")
+    def add_loggers(self) -> None:
+        """Every signal of a result, at the controller period. (One logger on a Multiplexer
+        of all the ports measured no faster.)"""
+        ctrl, plant, log, n, m = self.ctrl, self.plant, self.log, self.n, self.m
+        log(ctrl.GetOutputPort("task_state"), {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
+        log(self.ref_port, {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
+        self.wiring.log(log, m)
+        log(plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
+        log(ctrl.GetOutputPort("generalized_force"), {"tau": (0, n)}, "tau")
+        log(self.dist.get_output_port(0), {"tau_dist": (0, n)}, "tau_dist")
+        if self.friction is not None:
+            log(self.friction.get_output_port(), {"tau_friction": (0, n)}, "tau_friction")
+        if self.wrench is not None:
+            log(self.wrench.GetOutputPort("wrench"), {"wrench": (0, 6)}, "wrench")
+        self._log_contact()
+        if ctrl.has["torque_limits"] or self.s.robot.effort_limits == "urdf":
+            log(ctrl.GetOutputPort("generalized_force_raw"), {"tau_raw": (0, n)}, "tau_raw")
+            log(ctrl.GetOutputPort("saturation"), {"saturated": (0, n)}, "saturation")
+            # net_actuation is in actuator order: logged as B u, in velocity order like tau.
+            to_velocity = self.add("net_actuation_by_joint",
+                                   MatrixGain(np.asarray(plant.MakeActuationMatrix(),
+                                                         dtype=float)))
+            self.b.Connect(plant.get_net_actuation_output_port(), to_velocity.get_input_port())
+            log(to_velocity.get_output_port(), {"tau_net": (0, n)}, "net_actuation")
+        log(ctrl.GetOutputPort("u_nominal"), {"u_nom": (0, m)}, "u_nom")
+        log(ctrl.GetOutputPort("u"), {"u": (0, m)}, "u")
+        if ctrl.has["dob"]:
+            log(ctrl.GetOutputPort("disturbance_estimate"), {"d_hat": (0, m)}, "d_hat")
+        if ctrl.has["joint_dob"]:
+            log(ctrl.GetOutputPort("joint_disturbance_estimate"), {"d_hat_q": (0, n)},
+                "d_hat_q")
+        if ctrl.has["ismc"]:
+            log(ctrl.GetOutputPort("sliding_variable"), {"s": (0, m)}, "s")
+            log(ctrl.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")
+
+    def _log_contact(self) -> None:
+        """Per-object forces (environment objects) and the F/T sensor's readings."""
+        contact, sensor, log, s = self.contact, self.sensor, self.log, self.s
+        if contact is not None and contact.environment_geometry:
+            k = len(contact.environment_geometry)
+            forces = self.add("environment_forces",
+                              EnvironmentForces(contact.environment_geometry))
+            self.b.Connect(self.plant.get_contact_results_output_port(),
+                           forces.get_input_port())
+            log(forces.get_output_port(), {"f_objects": (0, 3 * k)}, "object_forces")
+        if sensor is None:
+            return
+        log(sensor.GetOutputPort("external_wrench"), {"f_ext": (0, self.m)}, "f_ext")
         log(sensor.GetOutputPort("wrench"), {"ft_wrench": (0, 6)}, "ft_wrench")
         log(sensor.GetOutputPort("penetration"), {"penetration": (0, 1)}, "penetration")
         if s.plant_config.contact_model != "point" and any(
                 ct.model != "point" for ct in scenario_materials(s)):
             log(sensor.GetOutputPort("hydroelastic_contact"),
                 {"contact_area": (0, 1), "peak_pressure": (1, 2)}, "hydroelastic_contact")
-    if ctrl.has["torque_limits"] or s.robot.effort_limits == "urdf":
-        log(ctrl.GetOutputPort("generalized_force_raw"), {"tau_raw": (0, n)}, "tau_raw")
-        log(ctrl.GetOutputPort("saturation"), {"saturated": (0, n)}, "saturation")
-        # net_actuation is in actuator order: logged as B u, in velocity order like tau.
-        to_velocity = add("net_actuation_by_joint",
-                          MatrixGain(np.asarray(plant.MakeActuationMatrix(), dtype=float)))
-        b.Connect(plant.get_net_actuation_output_port(), to_velocity.get_input_port())
-        log(to_velocity.get_output_port(), {"tau_net": (0, n)}, "net_actuation")
-    log(ctrl.GetOutputPort("u_nominal"), {"u_nom": (0, m)}, "u_nom")
-    log(ctrl.GetOutputPort("u"), {"u": (0, m)}, "u")
-    if ctrl.has["dob"]:
-        log(ctrl.GetOutputPort("disturbance_estimate"), {"d_hat": (0, m)}, "d_hat")
-    if ctrl.has["joint_dob"]:
-        log(ctrl.GetOutputPort("joint_disturbance_estimate"), {"d_hat_q": (0, n)}, "d_hat_q")
-    if ctrl.has["ismc"]:
-        log(ctrl.GetOutputPort("sliding_variable"), {"s": (0, m)}, "s")
-        log(ctrl.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")
-    diagram = b.Build()
-    diagram.set_name(s.name)
-    notices = list(robot_info.notices) + contact_notices(s)
-    if ctrl.uncompensated_damping:
-        notices.append("URDF joint damping left to the DOB (D T / A_ii >= 0.5, compensating it "
-                       "from sampled velocities would be unstable) on " + ", ".join(
-                           f"{j} ({r:.2g})" for j, r in ctrl.uncompensated_damping.items()))
-    return ClosedLoop(diagram=diagram, plant=plant, systems=sys, controller=ctrl, signals=signals,
-                      n=n, m=m, notices=notices,
-                      velocity_limits=[float(v) for v in robot_info.velocity_limits],
-                      measured_wrench=measured and live is None,
-                      objects=[o.name for o in s.environment])
+
+    def finish(self) -> ClosedLoop:
+        diagram = self.b.Build()
+        diagram.set_name(self.s.name)
+        ctrl = self.ctrl
+        notices = list(self.robot_info.notices) + contact_notices(self.s)
+        if ctrl.uncompensated_damping:
+            notices.append("URDF joint damping left to the DOB (D T / A_ii >= 0.5, "
+                           "compensating it from sampled velocities would be unstable) on "
+                           + ", ".join(f"{j} ({r:.2g})"
+                                       for j, r in ctrl.uncompensated_damping.items()))
+        return ClosedLoop(
+            diagram=diagram, plant=self.plant, systems=self.systems, controller=ctrl,
+            signals=self.signals, n=self.n, m=self.m, notices=notices,
+            velocity_limits=[float(v) for v in self.robot_info.velocity_limits],
+            measured_wrench=self.measured and "push" not in self.systems,   # app's: unknown
+            objects=[o.name for o in self.s.environment])

@@ -41,7 +41,13 @@ ERD_PACKAGE = "example-robot-data"
 
 
 class RobotModelError(ValueError):
-    """The URDF cannot be used as it is; the message names the joint or link and the fix."""
+    """The URDF cannot be used as it is. ``key``: the RobotDescription key it concerns
+    (``urdf``, ``locked_joints.<joint>``, ``packages.<name>``); ``reason``: one line naming the
+    joint or link and the fix."""
+
+    def __init__(self, key: str, reason: str):
+        super().__init__(f"{key}: {reason}")
+        self.key, self.reason = key, reason
 
 
 @dataclass
@@ -96,7 +102,7 @@ def example_robot_data_root() -> Optional[Path]:
 def configure_packages(package_map: PackageMap, packages: Dict[str, str]) -> None:
     for name, folder in packages.items():
         if not Path(folder, "package.xml").is_file() and not Path(folder).is_dir():
-            raise RobotModelError(f"robot.packages.{name}: no folder {folder}")
+            raise RobotModelError(f"packages.{name}", f"no folder {folder}")
         if package_map.Contains(name):
             package_map.Remove(name)
         package_map.Add(name, str(folder))
@@ -130,11 +136,11 @@ def resolve_url(url: str, packages: Dict[str, str]) -> Path:
     if not pm.Contains(name):
         hint = (" (pip install example-robot-data)" if name == ERD_PACKAGE else
                 f" (add it with robot.packages: {{{name}: FOLDER}})")
-        raise RobotModelError(f"robot.urdf: unknown package {name!r}{hint}")
+        raise RobotModelError("urdf", f"unknown package {name!r}{hint}")
     try:
         return Path(pm.ResolveUrl(url))
     except RuntimeError as e:
-        raise RobotModelError(f"robot.urdf: {' '.join(str(e).split())}") from None
+        raise RobotModelError("urdf", f"{' '.join(str(e).split())}") from None
 
 
 def urdf_joint_limits(text: str) -> Dict[str, Tuple[float, float]]:
@@ -201,7 +207,7 @@ def _prepared_text(text: str, base_dir: Path, drop_meshes: bool) -> Tuple[str, L
                                      and st[-2][0] == "joint"
                                      and st[-2][1].get("type") == "fixed")
     except Exception as e:  # noqa: BLE001 - expat's error: not well-formed XML
-        raise RobotModelError(f"robot.urdf: not a well-formed URDF: {e}") from None
+        raise RobotModelError("urdf", f"not a well-formed URDF: {e}") from None
     spans = []
     for begin, stop in collisions:
         element = ET.fromstring(data[begin:stop])
@@ -265,7 +271,7 @@ def _lock_transform(joint, position: float) -> RigidTransform:
                               np.zeros(3))
     if kind == "prismatic":
         return RigidTransform(position * np.asarray(joint.translation_axis()))
-    raise RobotModelError(f"robot.locked_joints.{joint.name()}: only revolute and prismatic "
+    raise RobotModelError(f"locked_joints.{joint.name()}", f"only revolute and prismatic "
                           f"joints can be locked at a position (this one is {kind})")
 
 
@@ -282,7 +288,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
     try:
         text = path.read_text()
     except OSError as e:
-        raise RobotModelError(f"robot.urdf: cannot read {path}: {e}") from None
+        raise RobotModelError("urdf", f"cannot read {path}: {e}") from None
     limits = urdf_joint_limits(text)
     parser = Parser(plant)
     configure_packages(parser.package_map(), robot.packages)
@@ -295,9 +301,9 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
             else:
                 models = parser.AddModels(str(path))
     except RuntimeError as e:
-        raise RobotModelError("robot.urdf: " + _parser_message(e, path)) from None
+        raise RobotModelError("urdf", "" + _parser_message(e, path)) from None
     if not models:
-        raise RobotModelError(f"robot.urdf: {path.name} holds no model")
+        raise RobotModelError("urdf", f"{path.name} holds no model")
     instance = models[0]
     joints = [plant.get_joint(i) for i in plant.GetJointIndices(instance)]
     # A URDF "floating" joint (Drake drops it, leaving a free body) is only a floating base.
@@ -305,7 +311,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
         parent = j.find("parent")
         if j.get("type") == "floating" and (parent is None or parent.get("link") != "world"):
             raise RobotModelError(
-                f"robot.urdf: joint {j.get('name')!r} is a floating joint (6 DOF) inside the "
+                "urdf", f"joint {j.get('name')!r} is a floating joint (6 DOF) inside the "
                 f"tree; only revolute/prismatic joints are supported")
     # Mimic joints (Drake: coupler constraints) are only supported locked, both of them.
     mimics = {j.get("name"): j.find("mimic").get("joint")
@@ -314,7 +320,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
         for name in (follower, leader):
             if name not in robot.locked_joints:
                 raise RobotModelError(
-                    f"robot.locked_joints: joint {follower!r} mimics {leader!r} (a coupler "
+                    "locked_joints", f"joint {follower!r} mimics {leader!r} (a coupler "
                     f"constraint the controller does not model); lock both, e.g. "
                     f"robot.locked_joints: {{{leader}: 0.0, {follower}: 0.0}}")
     if mimics:
@@ -324,7 +330,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
     names = {j.name(): j for j in joints}
     for name, position in robot.locked_joints.items():
         if name not in names:
-            raise RobotModelError(f"robot.locked_joints.{name}: no joint named {name!r} "
+            raise RobotModelError(f"locked_joints.{name}", f"no joint named {name!r} "
                                   f"(joints: {', '.join(names)})")
         joint = names.pop(name)
         X_FM = _lock_transform(joint, float(position))
@@ -340,7 +346,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
     roots = [plant.get_body(b) for b in plant.GetBodyIndices(instance) if b not in children]
     welded = None
     if len(roots) > 1:
-        raise RobotModelError(f"robot.urdf: {len(roots)} root links "
+        raise RobotModelError("urdf", f"{len(roots)} root links "
                               f"({', '.join(b.name() for b in roots)}); expected one tree")
     if roots:
         welded = roots[0].name()
@@ -355,7 +361,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
             continue
         if j.type_name() not in ("revolute", "prismatic"):
             raise RobotModelError(
-                f"robot.urdf: joint {j.name()!r} is a {j.type_name()} joint "
+                "urdf", f"joint {j.name()!r} is a {j.type_name()} joint "
                 f"({j.num_velocities()} DOF); only revolute/prismatic joints are supported "
                 f"(fix it with robot.locked_joints: {{{j.name()}: POSITION}} if it is 1-DOF)")
         if j.index() not in actuated:
@@ -377,10 +383,10 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
                      if j.num_velocities() == 1), key=lambda j: j.velocity_start())
     n = plant.num_velocities()
     if plant.num_positions() != n or len(moving) != n:
-        raise RobotModelError("robot.urdf: only models with q' = v (revolute/prismatic "
+        raise RobotModelError("urdf", "only models with q' = v (revolute/prismatic "
                               "joints, no floating base) are supported")
     if n == 0:
-        raise RobotModelError(f"robot.urdf: {path.name} has no joint to control (no revolute "
+        raise RobotModelError("urdf", f"{path.name} has no joint to control (no revolute "
                               f"or prismatic joint that is not fixed or locked)")
     pinned = [f"{j.name()} (at {j.position_lower_limits()[0]:g})" for j in moving
               if j.position_lower_limits()[0] == j.position_upper_limits()[0]]

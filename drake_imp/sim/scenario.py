@@ -14,11 +14,10 @@ import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Annotated, Any, Dict, List, Optional
 
 import numpy as np
 import yaml
-from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
@@ -41,26 +40,40 @@ class ScenarioError(ValueError):
 
 
 # --------------------------------------------------------------------------- schema
+@dataclass(frozen=True)
+class Rule:
+    """Schema metadata (``typing.Annotated``) that the key pass (_check) applies: a list's
+    length, and a bound on a number or on every number of a list."""
+    length: Optional[int] = None
+    gt: Optional[float] = None
+    ge: Optional[float] = None
+
+
+Vec3 = Annotated[List[float], Rule(length=3)]              # x, y, z (or roll, pitch, yaw)
+Positive = Annotated[float, Rule(gt=0.0)]
+NonNegative = Annotated[float, Rule(ge=0.0)]
+NonNegatives = Annotated[List[float], Rule(ge=0.0)]
+
 @dataclass
 class PoseConfig:
-    position: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m
-    rpy: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])        # rad
+    position: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m
+    rpy: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])        # rad
 
 
 @dataclass
 class PayloadConfig:
     """A point mass welded to ``body`` in the simulated plant only (unmodelled payload)."""
     body: str = ""
-    mass: float = 0.0                   # kg
-    com: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m, in the body frame
+    mass: float = 0.0                   # kg (required: > 0)
+    com: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m, in the body frame
 
 
 @dataclass
 class FrictionConfig:
     """Joint friction of the simulated plant only: tau_f = -(b q' + c tanh(q' / v_s))."""
-    viscous: List[float] = field(default_factory=lambda: [0.0])     # b [N m s/rad]
-    coulomb: List[float] = field(default_factory=lambda: [0.0])     # c [N m]
-    stribeck_velocity: float = 0.01                                 # v_s [rad/s]
+    viscous: NonNegatives = field(default_factory=lambda: [0.0])    # b [N m s/rad]
+    coulomb: NonNegatives = field(default_factory=lambda: [0.0])    # c [N m]
+    stribeck_velocity: Positive = 0.01                              # v_s [rad/s]
 
 
 @dataclass
@@ -84,21 +97,21 @@ class ContactConfig:
     COMMON_KEYS: typing.ClassVar[tuple] = ("stiffness", "dissipation", "relaxation_time",
                                           "friction")
     model: str = "point"
-    stiffness: float = 1.0e5
-    hydroelastic_modulus: Optional[float] = None
-    resolution_hint: Optional[float] = None
-    slab_thickness: Optional[float] = None
-    dissipation: Optional[float] = None         # None = 2.0 s/m
-    relaxation_time: Optional[float] = None     # None = Drake's default
-    friction: float = 0.0
+    stiffness: Positive = 1.0e5
+    hydroelastic_modulus: Optional[Positive] = None
+    resolution_hint: Optional[Positive] = None
+    slab_thickness: Optional[Positive] = None
+    dissipation: Optional[NonNegative] = None   # None = 2.0 s/m
+    relaxation_time: Optional[NonNegative] = None   # None = Drake's default
+    friction: NonNegative = 0.0
 
 
 @dataclass
 class ForceSensorConfig:
     """The F/T sensor at the tool: held over each period; optional noise and low-pass."""
-    noise_std: List[float] = field(default_factory=lambda: [0.0])   # N (N m), per task axis
+    noise_std: NonNegatives = field(default_factory=lambda: [0.0])  # N (N m), per task axis
     seed: int = 0
-    time_constant: float = 0.0       # s; first-order low-pass, 0 = none
+    time_constant: NonNegative = 0.0    # s; first-order low-pass, 0 = none
 
 
 @dataclass
@@ -108,10 +121,10 @@ class ToolConfig:
     EXCLUSIVE: typing.ClassVar[Dict[str, tuple]] = {
         "contact": ("stiffness", "dissipation", "friction")}
     frame: Optional[str] = None      # default: the end-effector frame
-    radius: float = 0.05             # m
-    stiffness: float = 1.0e9         # N/m (much stiffer than the environment: series springs)
-    dissipation: Optional[float] = None     # s/m, None = 2.0
-    friction: float = 0.0
+    radius: Positive = 0.05          # m
+    stiffness: Positive = 1.0e9         # N/m (much stiffer than the environment: series springs)
+    dissipation: Optional[NonNegative] = None     # s/m, None = 2.0
+    friction: NonNegative = 0.0
     contact: Optional[ContactConfig] = None
 
 
@@ -120,7 +133,7 @@ class RobotConfig:
     urdf: str = "models/planar_8link.urdf"   # path (relative to the scenario file, or the
     #                                          repo) or package:// URI
     end_effector_frame: str = "ee"
-    gravity: List[float] = field(default_factory=lambda: [0.0, -9.81, 0.0])   # m/s^2
+    gravity: Vec3 = field(default_factory=lambda: [0.0, -9.81, 0.0])   # m/s^2
     initial_positions: Optional[list[float]] = None    # rad; default: the octagon (n links)
     initial_velocities: Optional[list[float]] = None   # rad/s; default zeros
     packages: Dict[str, str] = field(default_factory=dict)   # package name -> folder
@@ -148,9 +161,10 @@ class EnvironmentObject:
     COMMON_KEYS: typing.ClassVar[tuple] = ("name", "pose", "contact")
     name: str = "object"
     shape: str = "box"               # box | sphere | cylinder | halfspace
-    size: List[float] = field(default_factory=lambda: [0.1, 0.1, 0.1])   # m (box)
-    radius: float = 0.1              # m (sphere, cylinder)
-    length: float = 0.1              # m (cylinder)
+    size: Annotated[List[float], Rule(length=3, gt=0.0)] = field(
+        default_factory=lambda: [0.1, 0.1, 0.1])   # m (box)
+    radius: Positive = 0.1           # m (sphere, cylinder)
+    length: Positive = 0.1           # m (cylinder)
     pose: PoseConfig = field(default_factory=PoseConfig)   # halfspace: its +z is the normal
     contact: ContactConfig = field(default_factory=ContactConfig)
 
@@ -158,8 +172,8 @@ class EnvironmentObject:
 @dataclass
 class OrientationReferenceConfig:
     """R_d(t) = Rot(axis, amplitude sin(angular_frequency t)) R(rpy) for rotation task axes."""
-    rpy: Optional[list[float]] = None    # rad; default: the hand orientation at q0
-    axis: List[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])   # world axes
+    rpy: Optional[Vec3] = None           # rad; default: the hand orientation at q0
+    axis: Vec3 = field(default_factory=lambda: [0.0, 0.0, 1.0])   # world axes
     amplitude: float = 0.0               # rad (0: hold)
     angular_frequency: float = 1.0       # rad/s
 
@@ -204,10 +218,10 @@ class DisturbanceConfig:
     value: List[float] = field(default_factory=lambda: [0.0])      # N m (step, pulse)
     start: float = 0.0              # s (step, pulse, wrench)
     stop: float = math.inf          # s (pulse, wrench)
-    std: List[float] = field(default_factory=lambda: [0.0])        # N m (noise)
+    std: NonNegatives = field(default_factory=lambda: [0.0])       # N m (noise)
     seed: int = 0                   # noise: held over each controller period, reproducible
-    force: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])    # N, world (wrench)
-    moment: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])   # N m, world
+    force: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])    # N, world (wrench)
+    moment: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # N m, world
     measured: bool = False          # wrench: behind the F/T sensor (a push on the handle)
 
 
@@ -222,7 +236,7 @@ def _default_simulator_config() -> SimulatorConfig:
 @dataclass
 class Scenario:
     name: str = "scenario"
-    duration: float = 10.0          # s
+    duration: Positive = 10.0       # s
     robot: RobotConfig = field(default_factory=RobotConfig)
     plant_config: MultibodyPlantConfig = field(default_factory=_default_plant_config)
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
@@ -246,7 +260,7 @@ class Experiment:
 # --------------------------------------------------------------------------- key checking
 def _fields(schema) -> Dict[str, Any]:
     if dataclasses.is_dataclass(schema):
-        hints = typing.get_type_hints(schema)
+        hints = typing.get_type_hints(schema, include_extras=True)
         return {f.name: hints[f.name] for f in dataclasses.fields(schema)}
     return {f.name: f.type for f in schema.__fields__}
 
@@ -305,12 +319,31 @@ def _check_variant(data: dict, tp, path: str, err) -> None:
             f"does not apply to a {tag} (a {tag} takes {', '.join(sorted(allowed))})")
 
 
+def _apply_rule(rule: Rule, value, path: str, err) -> None:
+    values = value if isinstance(value, list) else [value]
+    if rule.length is not None and isinstance(value, list) and len(value) != rule.length:
+        err(path, f"needs {rule.length} values, got {len(value)}")
+    for v in values:
+        if rule.gt is not None and not v > rule.gt:
+            err(path, "must be positive, got " + str(v) if rule.gt == 0 else
+                f"must be > {rule.gt}, got {v}")
+        if rule.ge is not None and not v >= rule.ge:
+            err(path, "must not be negative, got " + str(v) if rule.ge == 0 else
+                f"must be >= {rule.ge}, got {v}")
+
+
 def _check(data, tp, path: str, err, complete: bool = True) -> Any:
     """Check ``data`` against type ``tp``; return it normalised (scalars -> 1-element lists for
     list-of-number fields). ``err(path, msg)`` raises. Every number must be finite, except
     at INFINITE_OK keys. ``complete``: ``data`` is a whole scenario (not a case's partial
     override), so tagged variants are checked for their required keys too."""
     origin = typing.get_origin(tp)
+    if origin is Annotated:
+        inner, *rules = typing.get_args(tp)
+        out = _check(data, inner, path, err, complete)
+        for rule in rules:
+            _apply_rule(rule, out, path, err)
+        return out
     if origin is typing.Union:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if data is None:
@@ -367,6 +400,36 @@ def _check(data, tp, path: str, err, complete: bool = True) -> Any:
         if not isinstance(data, str):
             err(path, f"expected a string, got {_describe(data)}")
         return data
+    return data
+
+
+def _build(tp, data, default=None):
+    """The typed object of checked ``data`` (the output of _check): dataclasses and Drake's
+    config classes from their defaults with the given keys set, lists and mappings of
+    typed items, numbers as they are. No YAML round trip."""
+    origin = typing.get_origin(tp)
+    if origin is Annotated:
+        return _build(typing.get_args(tp)[0], data, default)
+    if origin is typing.Union:
+        if data is None:
+            return None
+        tp = next(a for a in typing.get_args(tp) if a is not type(None))
+        origin = typing.get_origin(tp)
+        if origin is Annotated:
+            return _build(typing.get_args(tp)[0], data, default)
+    if _is_config(tp):
+        out = copy.deepcopy(default) if default is not None else tp()
+        fields = _fields(tp)
+        for key, value in data.items():
+            setattr(out, key, _build(fields[key], value, getattr(out, key, None)
+                                     if _is_config(fields[key]) else None))
+        return out
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        return [_build(item, v) for v in data]
+    if origin is dict:
+        item = typing.get_args(tp)[1]
+        return {k: _build(item, v) for k, v in data.items()}
     return data
 
 
@@ -530,11 +593,7 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
         merged = _check(merged, Scenario, "", case_err)
         if duration is not None:
             merged["duration"] = float(duration)
-        try:
-            scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(merged),
-                                       defaults=Scenario())
-        except Exception as e:  # noqa: BLE001 - re-raised with the file named
-            err(prefix, " ".join(str(e).split()))
+        scenario = _build(Scenario, merged)
 
         _validate(scenario, case_err, Path(path).parent if path else Path(base_dir or Path.cwd()),
                   deferred)
@@ -581,77 +640,98 @@ def _has_path(data: Any, key: str) -> bool:
 
 def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any]] = None
               ) -> None:
-    """Semantic checks that the schema cannot express; ``bad(key, msg)`` raises. Loads the
-    URDF once."""
-    from drake_imp.sim.robot import load_model_info  # local import: robot needs Drake's parser
+    """The checks the schema cannot express (the key pass has checked types, finiteness,
+    bounds, lengths of 3-vectors and tagged variants), one function per section;
+    ``bad(key, msg)`` raises. Loads the URDF once."""
+    deferred = deferred or {}
+    _check_timing(s, bad)
+    _check_drake_configs(s, bad)
+    info = _check_robot(s, bad, base_dir)
+    _resolve_joint_maps(s, deferred.get("joint_maps", {}), info, bad)
+    _check_controller(s, info, bad, deferred)
+    _check_robot_at_q0(s, info, bad)
+    _check_reference(s, bad)
+    _check_environment(s, info, bad)
+    _check_disturbances(s, info, bad)
 
-    def finite(x) -> bool:
-        return all(math.isfinite(v) for v in (x if isinstance(x, list) else [x]))
 
-    if not (finite(s.duration) and s.duration > 0):
-        bad("duration", f"must be a positive number of seconds, got {s.duration}")
-    c = s.controller
-
-    def controller_bad(key: str, msg: str):
-        bad(f"controller.{key}", msg)
-
-    # Checks that need no robot (the posture length is checked below, with the URDF's n).
-    check_controller_config(c, len(c.nullspace.posture) if c.nullspace and
-                            c.nullspace.posture else 0, controller_bad)
-
-    ts = s.plant_config.time_step
-    if not (finite(ts) and ts >= 0):
+def _check_timing(s: Scenario, bad) -> None:
+    ts, period = s.plant_config.time_step, s.controller.period
+    if not ts >= 0:
         bad("plant_config.time_step", f"must be >= 0 (0 = continuous), got {ts}")
-    if ts > 0:
-        ratio = c.period / ts
+    if ts > 0 and period > 0:
+        ratio = period / ts
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             bad("controller.period", f"must be an integer multiple of plant_config.time_step "
-                f"({ts}), got {c.period}")
-    _check_drake_configs(s, bad)
+                f"({ts}), got {period}")
 
-    # Robot: URDF, end effector, initial state.
-    from drake_imp.sim.robot import RobotModelError
-    if not s.robot.urdf.startswith("package://"):
+
+def _check_robot(s: Scenario, bad, base_dir: Path):
+    """The URDF (resolved, parsed with geometry), packages, frames and plant-side keys;
+    returns the robot's ModelInfo."""
+    from drake_imp.sim.robot import RobotModelError, load_model_info
+    r = s.robot
+    if not r.urdf.startswith("package://"):
         try:
-            s.robot.urdf = str(resolve_urdf(s.robot.urdf, base_dir))
+            r.urdf = str(resolve_urdf(r.urdf, base_dir))
         except FileNotFoundError:
-            bad("robot.urdf", f"file not found: {s.robot.urdf}")
-    for name, folder in list(s.robot.packages.items()):
+            bad("robot.urdf", f"file not found: {r.urdf}")
+    for name, folder in list(r.packages.items()):
         folder_path = Path(folder) if Path(folder).is_absolute() else base_dir / folder
         if not folder_path.is_dir():
             bad(f"robot.packages.{name}", f"no folder {folder_path}")
-        s.robot.packages[name] = str(folder_path.resolve())
-    for key, vec in (("robot.base_pose.position", s.robot.base_pose.position),
-                     ("robot.base_pose.rpy", s.robot.base_pose.rpy)):
-        if len(vec) != 3 or not finite(vec):
-            bad(key, f"needs 3 finite values, got {vec}")
-    if len(s.robot.gravity) != 3 or not finite(s.robot.gravity):
-        bad("robot.gravity", f"needs 3 finite values, got {s.robot.gravity}")
-    label = Path(s.robot.urdf).name
+        r.packages[name] = str(folder_path.resolve())
     try:
-        info = load_model_info(robot_description(s.robot))
+        info = load_model_info(robot_description(r))
     except RobotModelError as e:
-        key, _, msg = str(e).partition(": ")
-        bad(key, msg)
+        bad(f"robot.{e.key}", e.reason)
     except Exception as e:  # noqa: BLE001 - Drake's parser raises RuntimeError
-        bad("robot.urdf", f"cannot parse {s.robot.urdf}: " + " ".join(str(e).split())[:300])
-    n = info.num_velocities
-    if s.robot.end_effector_frame not in info.frames:
-        bad("robot.end_effector_frame", f"no frame {s.robot.end_effector_frame!r} in "
-            f"{label} (frames: "
+        bad("robot.urdf", f"cannot parse {r.urdf}: " + " ".join(str(e).split())[:300])
+    if r.end_effector_frame not in info.frames:
+        bad("robot.end_effector_frame", f"no frame {r.end_effector_frame!r} in "
+            f"{Path(r.urdf).name} (frames: "
             f"{', '.join(f for f in info.frames if not f.endswith('_parent'))})")
-    deferred = deferred or {}
-    joints = info.robot.joint_names
-    order = joint_order(joints)
-    _resolve_joint_maps(s, deferred.get("joint_maps", {}), info, bad)
+    if r.effort_limits not in (None, "urdf"):
+        bad("robot.effort_limits", f"must be urdf or null, got {r.effort_limits!r}")
+    if r.effort_limits == "urdf" and not np.all(np.isfinite(info.robot.effort_limits)):
+        bad("robot.effort_limits", "the URDF does not give an effort limit for every joint")
+    if r.payload is not None:
+        if r.payload.body not in info.bodies:
+            bad("robot.payload.body", f"no link named {r.payload.body!r} (links: "
+                f"{', '.join(info.bodies)})")
+        if not r.payload.mass > 0:
+            bad("robot.payload.mass", f"must be positive [kg], got {r.payload.mass}")
+    if r.tool is not None and r.tool.frame is not None and r.tool.frame not in info.frames:
+        bad("robot.tool.frame", f"no frame {r.tool.frame!r}")
+    return info
+
+
+def _check_controller(s: Scenario, info, bad, deferred: Dict[str, Any]) -> None:
+    """The controller's keys against the robot: check_controller_config with the robot's n
+    (one check for YAML and Python), URDF limits, per-link model errors, initial state."""
+    c, n = s.controller, info.num_velocities
+    order = joint_order(info.robot.joint_names)
     if s.robot.initial_positions is None:
         s.robot.initial_positions = [float(v) for v in octagon_configuration(n)]
     for key, vec in (("robot.initial_positions", s.robot.initial_positions),
-                     ("robot.initial_velocities", s.robot.initial_velocities),
-                     ("controller.nullspace.posture",
-                      c.nullspace.posture if c.nullspace else None)):
-        if vec is not None and (len(vec) != n or not finite(vec)):
-            bad(key, f"needs {n} finite values ({order}), got {len(vec)}")
+                     ("robot.initial_velocities", s.robot.initial_velocities)):
+        if vec is not None and len(vec) != n:
+            bad(key, f"needs {n} values ({order}), got {len(vec)}")
+    if deferred.get("torque_limits") == "urdf":
+        limits = info.robot.effort_limits
+        if not np.all(np.isfinite(limits)):
+            missing = [j for j, v in zip(info.robot.joint_names, limits) if not math.isfinite(v)]
+            bad("controller.torque_limits", f"the URDF gives no <limit effort> for "
+                f"{', '.join(missing)}; give one limit per joint [N m] instead")
+        c.torque_limits = [float(v) for v in limits]
+
+    def controller_bad(key: str, msg: str):
+        if "per joint" in msg:          # say which order a per-joint list is read in
+            msg = msg.replace("(one per joint)", f"({order})")
+        bad(f"controller.{key}", msg)
+    check_controller_config(c, n, controller_bad)
+    if c.torque_limits is not None:
+        c.torque_limits = broadcast(c.torque_limits, n)
     if "mass_scale" in deferred:            # {link: scale} -> one per body
         scales = [1.0] * info.num_bodies
         for link, scale in deferred["mass_scale"].items():
@@ -660,116 +740,57 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
                     f"{', '.join(info.bodies)})")
             scales[info.bodies.index(link)] = float(scale)
         c.model.mass_scale = scales
-    if len(c.model.mass_scale) not in (1, info.num_bodies) or not finite(c.model.mass_scale) \
-            or min(c.model.mass_scale) <= 0:
+    if len(c.model.mass_scale) not in (1, info.num_bodies) or min(c.model.mass_scale) <= 0:
         bad("controller.model.mass_scale", f"needs 1 or {info.num_bodies} positive values")
     for link, offset in c.model.com_offset.items():
         if link not in info.bodies:
             bad(f"controller.model.com_offset.{link}", f"no link named {link!r}")
-        if len(offset) != 3 or not finite(offset):
-            bad(f"controller.model.com_offset.{link}", f"needs 3 finite values, got {offset}")
-    if deferred.get("torque_limits") == "urdf":
-        limits = info.robot.effort_limits
-        if not np.all(np.isfinite(limits)):
-            missing = [j for j, v in zip(info.robot.joint_names, limits) if not math.isfinite(v)]
-            bad("controller.torque_limits", f"the URDF gives no <limit effort> for "
-                f"{', '.join(missing)}; give one limit per joint [N m] instead")
-        c.torque_limits = [float(v) for v in limits]
-    if c.torque_limits is not None:
-        if len(c.torque_limits) not in (1, n) or not finite(c.torque_limits) \
-                or min(c.torque_limits) <= 0:
-            bad("controller.torque_limits", f"needs 1 or {n} positive values [N m] ({order}), "
-                f"or urdf")
-        c.torque_limits = broadcast(c.torque_limits, n)
-    aw = c.anti_windup
-    if aw.ismc not in ("none", "freeze", "reset"):
-        bad("controller.anti_windup.ismc", f"must be none, freeze or reset, got {aw.ismc!r}")
-    if s.robot.effort_limits not in (None, "urdf"):
-        bad("robot.effort_limits", f"must be urdf or null, got {s.robot.effort_limits!r}")
-    if s.robot.effort_limits == "urdf" and not np.all(np.isfinite(info.robot.effort_limits)):
-        bad("robot.effort_limits", "the URDF does not give an effort limit for every joint")
-    p = s.robot.payload
-    if p is not None:
-        if p.body not in info.bodies:
-            bad("robot.payload.body", f"no link named {p.body!r} (links: "
-                f"{', '.join(info.bodies)})")
-        if not (finite(p.mass) and p.mass > 0) or len(p.com) != 3 or not finite(p.com):
-            bad("robot.payload", "needs a positive mass [kg] and com [x, y, z] [m]")
+        if len(offset) != 3:
+            bad(f"controller.model.com_offset.{link}", f"needs 3 values, got {offset}")
     fr = s.robot.joint_friction
     if fr is not None:
         for k in ("viscous", "coulomb"):
-            vec = getattr(fr, k)
-            if len(vec) not in (1, n) or not finite(vec) or min(vec) < 0:
-                bad(f"robot.joint_friction.{k}", f"needs 1 or {n} values >= 0 ({order}), got "
-                    f"{vec}")
-        if not (finite(fr.stribeck_velocity) and fr.stribeck_velocity > 0):
-            bad("robot.joint_friction.stribeck_velocity", "must be positive [rad/s]")
-    ns = c.nullspace
-    if ns is not None:
-        for k in ("stiffness", "damping"):
-            vec = getattr(ns, k)
-            if len(vec) not in (1, n):
-                bad(f"controller.nullspace.{k}", f"needs 1 or {n} values ({order}), got "
-                    f"{len(vec)}")
-    _check_robot_at_q0(s, info, bad)
+            if len(getattr(fr, k)) not in (1, n):
+                bad(f"robot.joint_friction.{k}", f"needs 1 or {n} values ({order}), got "
+                    f"{getattr(fr, k)}")
+    if len(s.robot.ft_sensor.noise_std) not in (1, len(c.task_axes)):
+        bad("robot.ft_sensor.noise_std", "needs 1 value or one per task axis")
+    if (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None) \
+            and s.robot.tool is None and not any(d.type == "wrench" and d.measured
+                                                 for d in (s.disturbance or [])):
+        bad("controller.external_force", "needs a force sensor: give robot.tool (contact) or "
+            "a measured wrench disturbance")
 
+
+def _check_reference(s: Scenario, bad) -> None:
+    """Per-axis lists have 1 value or one per linear task axis."""
     r = s.reference
-    linear = [a for a in c.task_axes if a in ("x", "y", "z")]
-
-    def per_linear_axis(key: str, values: List[float]):
-        if len(values) not in (1, len(linear)) and linear:
-            bad(key, f"needs 1 or {len(linear)} values (one per linear task axis "
+    linear = [a for a in s.controller.task_axes if a in ("x", "y", "z")]
+    keys = {"lissajous": ("amplitude", "angular_frequency", "phase", "center"),
+            "setpoint": ("position",), "minimum_jerk": ("start", "goal")}[r.type]
+    for k in keys:
+        values = getattr(r, k)
+        if linear and len(values) not in (1, len(linear)):
+            bad(f"reference.{k}", f"needs 1 or {len(linear)} values (one per linear task axis "
                 f"{', '.join(linear)}), got {len(values)}")
-        if not finite(values):
-            bad(key, f"must be finite, got {values}")
+    if r.type == "minimum_jerk" and not r.end_time > r.start_time:
+        bad("reference.end_time", f"must be after start_time ({r.start_time}), got "
+            f"{r.end_time}")
+    if not np.any(r.orientation.axis):
+        bad("reference.orientation.axis", f"needs 3 finite values, not all 0, got "
+            f"{r.orientation.axis}")
 
-    if r.type == "lissajous":
-        for k in ("amplitude", "angular_frequency", "phase", "center"):
-            per_linear_axis(f"reference.{k}", getattr(r, k))
-    elif r.type == "setpoint":
-        per_linear_axis("reference.position", r.position)
-    elif r.type == "minimum_jerk":
-        per_linear_axis("reference.start", r.start)
-        per_linear_axis("reference.goal", r.goal)
-        if not (finite(r.start_time) and finite(r.end_time) and r.end_time > r.start_time):
-            bad("reference.end_time", f"must be after start_time ({r.start_time}), got "
-                f"{r.end_time}")
-    else:
-        bad("reference.type", f"unknown {r.type!r} (known: lissajous, setpoint, minimum_jerk)")
-    o = r.orientation
-    if o.rpy is not None and (len(o.rpy) != 3 or not finite(o.rpy)):
-        bad("reference.orientation.rpy", f"needs 3 finite values, got {o.rpy}")
-    if len(o.axis) != 3 or not finite(o.axis) or np.linalg.norm(o.axis) == 0:
-        bad("reference.orientation.axis", f"needs 3 finite values, not all 0, got {o.axis}")
-    if not (finite(o.amplitude) and finite(o.angular_frequency)):
-        bad("reference.orientation", "amplitude and angular_frequency must be finite")
 
+def _check_environment(s: Scenario, info, bad) -> None:
+    """Object names, every contact material on its shape, and the contact model."""
     names = set()
     for i, obj in enumerate(s.environment):
-        key = f"environment[{i}]"
         if obj.name in names:
-            bad(f"{key}.name", f"duplicate object name {obj.name!r}")
+            bad(f"environment[{i}].name", f"duplicate object name {obj.name!r}")
         names.add(obj.name)
-        if obj.shape not in ("box", "sphere", "cylinder", "halfspace"):
-            bad(f"{key}.shape", f"unknown {obj.shape!r} (known: box, sphere, cylinder, "
-                f"halfspace)")
-        if obj.shape == "box" and (len(obj.size) != 3 or min(obj.size) <= 0):
-            bad(f"{key}.size", f"needs 3 positive values [m], got {obj.size}")
-        if obj.shape in ("sphere", "cylinder") and not obj.radius > 0:
-            bad(f"{key}.radius", "must be positive")
-        if obj.shape == "cylinder" and not obj.length > 0:
-            bad(f"{key}.length", "must be positive")
-        for k in ("position", "rpy"):
-            vec = getattr(obj.pose, k)
-            if len(vec) != 3 or not finite(vec):
-                bad(f"{key}.pose.{k}", f"needs 3 finite values, got {vec}")
-        _check_material(obj.contact, obj.shape, f"{key}.contact", bad)
+        _check_material(obj.contact, obj.shape, f"environment[{i}].contact", bad)
     tool = s.robot.tool
     if tool is not None:
-        if tool.frame is not None and tool.frame not in info.frames:
-            bad("robot.tool.frame", f"no frame {tool.frame!r}")
-        if not tool.radius > 0:
-            bad("robot.tool.radius", f"must be positive, got {tool.radius}")
         _check_material(tool_material(tool), "sphere",
                         "robot.tool.contact" if tool.contact else "robot.tool", bad)
     if s.robot.collision not in ("tool", "links"):
@@ -777,44 +798,20 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
     if s.robot.collision == "links":
         _check_material(s.robot.link_contact, "mesh", "robot.link_contact", bad)
     _check_contact_model(s, bad)
-    fs = s.robot.ft_sensor
-    if len(fs.noise_std) not in (1, len(c.task_axes)) or min(fs.noise_std) < 0 \
-            or not fs.time_constant >= 0:
-        bad("robot.ft_sensor", "noise_std needs 1 value or one per task axis (>= 0), "
-            "time_constant >= 0")
-    if (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None) \
-            and tool is None and not any(d.type == "wrench" and d.measured
-                                         for d in (s.disturbance or [])):
-        bad("controller.external_force", "needs a force sensor: give robot.tool (contact) or "
-            "a measured wrench disturbance")
+
+
+def _check_disturbances(s: Scenario, info, bad) -> None:
+    """Per-joint lists of each term, and a pulse's or wrench's interval."""
+    n = info.num_velocities
+    order = joint_order(info.robot.joint_names)
     for i, d in enumerate(s.disturbance or []):
         key = "disturbance" if len(s.disturbance) == 1 else f"disturbance[{i}]"
-
-        def per_joint(k, values):
-            if len(values) not in (1, n) or not finite(values):
-                bad(f"{key}.{k}", f"needs 1 or {n} finite values ({order}), got {values}")
-        if d.type == "sinusoid":
-            per_joint("amplitude", d.amplitude)
-            if not (finite(d.angular_frequency) and finite(d.phase)):
-                bad(f"{key}.angular_frequency", "must be finite")
-        elif d.type in ("step", "pulse"):
-            per_joint("value", d.value)
-            if not finite(d.start) or (d.type == "pulse" and not d.stop > d.start):
-                bad(f"{key}.start", "needs a finite start (and, for a pulse, stop > start)")
-        elif d.type == "noise":
-            per_joint("std", d.std)
-            if min(d.std) < 0:
-                bad(f"{key}.std", f"must not be negative, got {d.std}")
-        elif d.type == "wrench":
-            for k in ("force", "moment"):
-                if len(getattr(d, k)) != 3 or not finite(getattr(d, k)):
-                    bad(f"{key}.{k}", f"needs 3 finite values (world axes), got "
-                        f"{getattr(d, k)}")
-            if not d.stop > d.start:
-                bad(f"{key}.stop", "must be after start")
-        else:
-            bad(f"{key}.type", f"unknown {d.type!r} (known: sinusoid, step, pulse, noise, "
-                f"wrench)")
+        for k in {"sinusoid": ("amplitude",), "step": ("value",), "pulse": ("value",),
+                  "noise": ("std",), "wrench": ()}[d.type]:
+            if len(getattr(d, k)) not in (1, n):
+                bad(f"{key}.{k}", f"needs 1 or {n} values ({order}), got {getattr(d, k)}")
+        if d.type in ("pulse", "wrench") and not d.stop > d.start:
+            bad(f"{key}.stop", f"must be after start ({d.start}), got {d.stop}")
 
 
 def tool_material(tool: ToolConfig) -> ContactConfig:
@@ -830,13 +827,6 @@ def _check_material(ct: ContactConfig, shape: str, key: str, bad) -> None:
     a URDF's link geometry)."""
     if ct.model not in ContactConfig.VARIANTS:
         bad(f"{key}.model", f"unknown {ct.model!r} (known: {', '.join(ContactConfig.VARIANTS)})")
-    for name, low in (("stiffness", "positive"), ("hydroelastic_modulus", "positive"),
-                      ("resolution_hint", "positive"), ("slab_thickness", "positive"),
-                      ("dissipation", ">= 0"), ("relaxation_time", ">= 0"),
-                      ("friction", ">= 0")):
-        v = getattr(ct, name)
-        if v is not None and not (v > 0 if low == "positive" else v >= 0):
-            bad(f"{key}.{name}", f"must be {low}, got {v}")
     if ct.model == "point":
         return
     if ct.model == "hydroelastic" and shape == "halfspace" and ct.slab_thickness is None:
