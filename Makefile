@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/anatomy.py
 	$(BIN)/python benchmarks/bench_sweep.py
 	$(BIN)/python benchmarks/bench_live.py
+	$(BIN)/python benchmarks/bench_robot_io.py
 
 clean:
 	rm -rf results .pytest_cache

@@ -349,6 +349,93 @@ def cmd_dmax_study(args) -> int:
     return 0
 
 
+def _robot_case(args):
+    """The case for a robot interface command, with the robot's own gravity compensation
+    (on for the Panda and IIWA drivers unless --no-robot-gravity)."""
+    from drake_imp.apps.robot_io import DEFAULT_URL
+    exp, case = _one_case(args)
+    s = exp.cases[case]
+    if args.duration is not None:
+        s.duration = args.duration
+    s.controller.robot_compensates_gravity = not args.no_robot_gravity
+    return exp, case, s, args.lcm or DEFAULT_URL
+
+
+def _write_session(out: Path, result, metrics: dict) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    save_npz(out / f"{result.case}.npz", result)
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+
+
+def cmd_station(args) -> int:
+    from pydrake.lcm import DrakeLcm
+
+    from drake_imp.apps.robot_io import ProtocolError, RobotStation
+    exp, case, s, url = _robot_case(args)
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    try:
+        station = RobotStation(s, args.driver, DrakeLcm(url), say=say,
+                               status_channel=args.status_channel,
+                               command_channel=args.command_channel)
+    except ProtocolError as e:
+        raise CliError(str(e)) from None
+    say(f"station: {exp.name}/{case} as a {args.driver} robot on {url} "
+        f"({station.status_channel} / {station.command_channel}), "
+        f"{'lockstep' if args.lockstep else 'real time'}, {s.duration:g} s")
+    code = 0
+    try:
+        station.run(s.duration, lockstep=args.lockstep, timeout=args.lockstep_timeout)
+    except ProtocolError as e:
+        print(f"drake-imp: error: {e}", file=sys.stderr)
+        code = EXIT_USAGE
+    except KeyboardInterrupt:
+        code = 130
+    r = station.result()
+    modes = r["station_mode"][:, 0] if len(r.t) else np.zeros(0)
+    out = Path(args.out) if args.out else Path("results") / f"{exp.name}_station"
+    _write_session(out, r, {"steps": int(len(r.t)), "held_steps": int((modes == 1).sum()),
+                            "damped_steps": int((modes == 2).sum())})
+    return code
+
+
+def cmd_control(args) -> int:
+    from pydrake.lcm import DrakeLcm
+
+    from drake_imp.apps.robot_io import ProtocolError, RobotControl, RobotStopped, latency_metrics
+    exp, case, s, url = _robot_case(args)
+    try:
+        control = RobotControl(s, args.driver, DrakeLcm(url),
+                               max_start_error=args.max_start_error,
+                               status_channel=args.status_channel,
+                               command_channel=args.command_channel)
+    except ProtocolError as e:
+        raise CliError(str(e)) from None
+    if not args.quiet:
+        print(f"control: {exp.name}/{case} on {url} ({control.status_channel} -> "
+              f"{control.command_channel})", file=sys.stderr)
+    code = 0
+    try:
+        control.run(args.duration, lockstep=args.lockstep)
+    except ProtocolError as e:
+        print(f"drake-imp: error: {e}", file=sys.stderr)
+        code = EXIT_USAGE
+    except RobotStopped as e:
+        print(f"drake-imp: stopped: {e}", file=sys.stderr)
+        code = EXIT_FAILED
+    except KeyboardInterrupt:
+        control.send(0, np.zeros(control.n))          # the last command is zero torque
+        code = 130
+    r = control.result()
+    out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
+    _write_session(out, r, latency_metrics(r))
+    if len(r.t) > 1:        # the usual figures of what the robot did (no ground truth)
+        from drake_imp.results.figures import make_figures
+        from drake_imp.results.result import Result
+        seen = Result(case, r.t, {k: r[k] for k in ("x", "xd", "q", "v", "tau")}, meta=r.meta)
+        make_figures({case: seen}, s.controller.task_axes, case, out)
+    return code
+
+
 def _one_case(args):
     exp = load_experiment(args.scenario)
     case = args.case or exp.baseline
@@ -432,6 +519,35 @@ def build_parser() -> argparse.ArgumentParser:
                    "without the DOB in parallel on a local Dask cluster")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_dmax_study)
+    for name, help_text in (("station", "run the scenario's plant as a robot behind Drake's "
+                             "Panda / IIWA driver messages over LCM"),
+                            ("control", "run the scenario's controller against a robot over "
+                             "LCM (Drake's Panda / IIWA driver messages)")):
+        rb = sub.add_parser(name, help=help_text)
+        rb.add_argument("scenario")
+        rb.add_argument("--case", help="case to run (default: the baseline)")
+        rb.add_argument("--lcm", help="LCM URL (default Drake's, UDP multicast with ttl=0: "
+                        "packets stay on this host; memq:// in one process)")
+        rb.add_argument("--driver", choices=("panda", "iiwa"), default="panda")
+        rb.add_argument("--duration", type=float, help="robot time to run [s] (default: the "
+                        "scenario's for the station, until stopped for the control)")
+        rb.add_argument("--status-channel", help="rename the status channel")
+        rb.add_argument("--command-channel", help="rename the command channel")
+        rb.add_argument("--no-robot-gravity", action="store_true", help="the robot does not "
+                        "add its own gravity compensation (the command is the whole torque)")
+        rb.add_argument("--out", help="where the session is written")
+        rb.add_argument("--quiet", action="store_true")
+        rb.add_argument("--lockstep", action="store_true", help="station: one plant step "
+                        "per received command (deterministic); control: the robot is a "
+                        "lockstep station (a status is missed after 1 s, not 2 periods)")
+        if name == "station":
+            rb.add_argument("--lockstep-timeout", type=float, default=1.0, help="lockstep: "
+                            "wall seconds to wait for a command before stepping without")
+            rb.set_defaults(func=cmd_station)
+        else:
+            rb.add_argument("--max-start-error", type=float, default=0.1, help="refuse to "
+                            "start if the robot is farther than this from q0 [rad]")
+            rb.set_defaults(func=cmd_control)
     lv = sub.add_parser("live", help="run a case in real time with Meshcat: push the hand, "
                         "switch the DOB / ISMC / force awareness, change the impedance")
     lv.add_argument("scenario")

@@ -148,6 +148,9 @@ class ControllerConfig:
     joint_damping_compensation: compensate the model's URDF joint damping D q' where that is
         discretely stable (D_i T / A_ii(q0) < 0.5); the other joints are left to the DOB and
         listed in ``RobustImpedanceController.uncompensated_damping``. Default True.
+    robot_compensates_gravity: the robot adds its own gravity compensation to the command
+        (libfranka, the KUKA FRI in torque mode), so the controller sends tau - g(q) with
+        g(q) from its model (default False: the command is the whole torque).
     model, impedance, nullspace: see their classes; nullspace None = no posture control.
     dob: None (default) = no task-space DOB. ismc: None (default) = no sliding mode.
     """
@@ -162,6 +165,7 @@ class ControllerConfig:
     torque_limits: Optional[list[float]] = None
     anti_windup: AntiWindupConfig = field(default_factory=AntiWindupConfig)
     external_force: ExternalForceConfig = field(default_factory=ExternalForceConfig)
+    robot_compensates_gravity: bool = False
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:

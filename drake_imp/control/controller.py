@@ -19,7 +19,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import Diagram, DiagramBuilder, System
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, System
 from pydrake.systems.primitives import (
     Adder,
     ConstantVectorSource,
@@ -95,6 +95,27 @@ def actuation_pseudoinverse(plant: MultibodyPlant) -> np.ndarray:
     permutation = (np.isin(B, (0.0, 1.0)).all() and (B.sum(axis=0) == 1).all()
                    and (B.sum(axis=1) == 1).all())
     return B.T.copy() if permutation else np.linalg.inv(B)
+
+
+class GravityTorque(LeafSystem):
+    """Input ``plant_state`` [q; v]; output ``gravity_generalized_force`` (n): sign tau_g(q)
+    of the plant in the given context (Drake's sign: the generalized force gravity applies,
+    so sign = -1 gives the torque that compensates it) [N m]."""
+
+    def __init__(self, plant: MultibodyPlant, context, sign: float = 1.0):
+        super().__init__()
+        self._plant, self._ctx, self._sign = plant, context.Clone(), float(sign)
+        self._nq = plant.num_positions()
+        self.DeclareVectorInputPort("plant_state", plant.num_positions() +
+                                    plant.num_velocities())
+        self.DeclareVectorOutputPort("gravity_generalized_force", plant.num_velocities(),
+                                     self._calc)
+
+    def _calc(self, context, output) -> None:
+        q = self.get_input_port().Eval(context)[:self._nq]
+        self._plant.SetPositions(self._ctx, q)
+        tau_g = self._plant.CalcGravityGeneralizedForces(self._ctx)
+        output.SetFromVector(tau_g if self._sign == 1.0 else self._sign * tau_g)
 
 
 def check_model_plant(plant: MultibodyPlant) -> None:
@@ -186,6 +207,7 @@ class RobustImpedanceController(Diagram):
         act = self._add_actuator(task, usum)
         tau_raw = act.GetOutputPort("joint_torque")
         tau, saturation, applied = self._add_torque_limits(task, tau_raw, ismc, dob)
+        tau = self._add_robot_gravity(tau)
         if dob is not None:
             self._b.Connect(usum.get_output_port() if applied is None else
                             applied.GetOutputPort("task_acceleration_applied"),
@@ -429,6 +451,20 @@ class RobustImpedanceController(Diagram):
             b.Connect(task.GetOutputPort("task_dynamics"), applied.GetInputPort("task_dynamics"))
             b.Connect(tau, applied.GetInputPort("joint_torque"))
         return tau, saturation, applied
+
+    def _add_robot_gravity(self, tau):
+        """With robot_compensates_gravity: the command is tau - g(q) (the robot adds g(q)
+        itself), g from the controller's model. The DOBs still see the whole torque."""
+        if not self.config.robot_compensates_gravity:
+            return tau
+        gravity = self._add("model_gravity", GravityTorque(self.model_plant,
+                                                           self._model_context))
+        self._b.ConnectInput("estimated_state", gravity.GetInputPort("plant_state"))
+        command = self._add("minus_gravity", Adder(2, self.n))
+        self._b.Connect(tau, command.get_input_port(0))
+        self._b.Connect(gravity.GetOutputPort("gravity_generalized_force"),
+                        command.get_input_port(1))
+        return command.get_output_port()
 
     def _add_joint_dob(self, act, applied):
         """The null-space joint DOB on q'' = q''_cmd + d (None without)."""

@@ -205,6 +205,39 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     return loop.finish()
 
 
+@dataclass
+class PlantSide:
+    """The scenario's robot as a robot: its plant with everything of the plant side
+    (disturbances, friction, payload, contact, effort limits, the robot's own gravity
+    compensation), and one exported input ``generalized_force`` [N m, velocity order] that
+    it holds over each step. No controller, no reference."""
+    diagram: Diagram
+    plant: System
+    signals: Dict[str, LoggedSignal]
+    n: int
+    notices: List[str]
+
+
+def build_plant_side(s: Scenario) -> PlantSide:
+    """The plant side of the scenario's loop, for a robot station (apps/robot_io)."""
+    loop = _LoopBuilder(s, "fast", Wiring())
+    loop.add_plant()
+    from drake_imp.control.controller import actuation_pseudoinverse
+    to_actuators = loop.add("to_actuator_order",
+                            MatrixGain(actuation_pseudoinverse(loop.plant)))
+    loop.b.ExportInput(to_actuators.get_input_port(), "generalized_force")
+    loop.b.Connect(to_actuators.get_output_port(), loop.plant.get_actuation_input_port())
+    loop.add_joint_disturbances()
+    loop.add_wrench()
+    n = loop.n
+    loop.log(loop.plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
+    loop.log(loop.dist.get_output_port(0), {"tau_dist": (0, n)}, "tau_dist")
+    diagram = loop.b.Build()
+    diagram.set_name(f"{s.name}_station")
+    return PlantSide(diagram, loop.plant, loop.signals, n,
+                     list(loop.robot_info.notices) + contact_notices(s))
+
+
 class _LoopBuilder:
     """The steps of build_diagram, sharing one DiagramBuilder."""
 
@@ -281,6 +314,8 @@ class _LoopBuilder:
             for i, src in enumerate(sources):
                 b.Connect(src.get_output_port(0), dist.get_input_port(i))
         generalized = dist.get_output_port(0)
+        if s.controller.robot_compensates_gravity:      # the robot's own firmware adds g(q)
+            generalized = self._add_robot_gravity(generalized)
         fr = s.robot.joint_friction
         if fr is not None:
             self.friction = self.add("joint_friction", JointFriction(
@@ -294,6 +329,20 @@ class _LoopBuilder:
         if replaced is not None:
             self.wiring.connect_joint_disturbance(b, dist)
         self.dist = dist
+
+    def _add_robot_gravity(self, generalized):
+        """+g(q) = -tau_g(q) from the robot's own model (its URDF, without plant-only
+        payloads), as libfranka and the KUKA FRI add it to a torque command."""
+        from drake_imp.control.controller import GravityTorque
+        from drake_imp.sim.robot import shared_model_plant
+        robot = shared_model_plant(robot_description(self.s.robot))
+        gravity = self.add("robot_gravity", GravityTorque(robot, robot.CreateDefaultContext(),
+                                                          sign=-1.0))
+        self.b.Connect(self.plant.get_state_output_port(), gravity.get_input_port())
+        total = self.add("with_robot_gravity", Adder(2, self.n))
+        self.b.Connect(generalized, total.get_input_port(0))
+        self.b.Connect(gravity.get_output_port(), total.get_input_port(1))
+        return total.get_output_port()
 
     def add_wrench(self) -> None:
         """A wrench term (or the app's push) -> applied_spatial_force."""

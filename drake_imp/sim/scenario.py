@@ -187,8 +187,11 @@ class ReferenceConfig:
         "lissajous": ((), ("amplitude", "angular_frequency", "phase", "center")),
         "setpoint": (("position",), ()),
         "minimum_jerk": (("start", "goal"), ("start_time", "end_time"))}
-    COMMON_KEYS: typing.ClassVar[tuple] = ("orientation",)
+    COMMON_KEYS: typing.ClassVar[tuple] = ("orientation", "anchor")
     type: str = "lissajous"         # lissajous | setpoint | minimum_jerk
+    # On a robot (drake-imp control): shift the position reference so that it starts where
+    # the hand is at the first status (a robot that does not start at q0 gets no step).
+    anchor: bool = False
     amplitude: List[float] = field(default_factory=lambda: [2.5, 2.5])         # m
     angular_frequency: List[float] = field(default_factory=lambda: [0.2, 0.37])  # rad/s
     phase: List[float] = field(default_factory=lambda: [0.0])                  # rad

@@ -1,0 +1,525 @@
+"""Drive a robot over LCM with Drake's own driver messages: a simulated robot station and the
+controller, each behind Drake's Panda (``lcmt_panda_status`` / ``lcmt_panda_command``, torque
+mode, 1 kHz) or IIWA (``lcmt_iiwa_status`` / ``lcmt_iiwa_command``, torque-only, status every
+``kIiwaLcmStatusPeriod`` = 5 ms) protocol, as drake-franka-driver and drake-iiwa-driver
+speak it.
+
+- ``RobotStation``: the scenario's true plant (disturbances, payload, friction, contact,
+  effort limits, and the robot's own gravity compensation) as a robot: status on the status
+  channel, torque commands from the command channel. Lockstep (one plant step per received
+  command: deterministic) or real time. A missing command (none for 2 periods) is held for at
+  most ``hold`` = 10 ms of robot time, then the robot applies zero torque plus joint damping,
+  and says so, as a real arm's communication reflex would.
+- ``RobotControl``: the scenario's controller against whatever answers on the channels: each
+  status gives the state (time is the robot's ``utime``), the command is computed and
+  published at once. A watchdog stops it (zero torque sent, one line) after 3 missed periods,
+  on a non-finite state or a joint speed above the URDF limit; a message with the wrong
+  ``num_joints`` or control mode is refused naming the field.
+
+The watchdog is not a safety controller: the robot's own limits stay on.
+Per-joint vectors in the messages are in the model's velocity order (the Panda's and the
+IIWA's joint order). Network hygiene: the default URL is Drake's (UDP multicast, ttl=0: no
+packet leaves the host); ``memq://`` serves one process.
+"""
+from __future__ import annotations
+
+import gc
+import math
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional
+
+import numpy as np
+
+#: Drake's default LCM URL: UDP multicast with ttl=0 (packets never leave this host).
+DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
+
+
+@contextmanager
+def _no_gc():
+    """No garbage-collector pause in a 1 kHz loop (a gen-2 collection takes milliseconds);
+    a collection runs after it."""
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+
+
+class ProtocolError(ValueError):
+    """A message does not fit the driver's protocol; the message names the field."""
+
+
+class RobotStopped(RuntimeError):
+    """The controller stopped on its watchdog (zero torque was sent); one line says why."""
+
+
+@dataclass(frozen=True)
+class Driver:
+    name: str
+    status_channel: str
+    command_channel: str
+    status_period: float            # s
+
+
+def drivers() -> Dict[str, Driver]:
+    from pydrake.manipulation import kIiwaLcmStatusPeriod
+    return {"panda": Driver("panda", "PANDA_STATUS", "PANDA_COMMAND", 0.001),
+            "iiwa": Driver("iiwa", "IIWA_STATUS", "IIWA_COMMAND", float(kIiwaLcmStatusPeriod))}
+
+
+# --------------------------------------------------------------------------- messages
+def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
+    from drake import lcmt_iiwa_status, lcmt_panda_status
+    n = len(q)
+    if driver == "panda":
+        msg = lcmt_panda_status()
+        msg.utime = msg.robot_utime = int(utime)
+        msg.num_joints = n
+        msg.joint_position = list(map(float, q))
+        msg.joint_velocity = list(map(float, v))
+        msg.joint_torque = list(map(float, tau))
+        for name in ("joint_position_desired", "joint_velocity_desired",
+                     "joint_acceleration_desired", "joint_torque_desired",
+                     "joint_torque_external"):
+            setattr(msg, name, [0.0] * n)
+        msg.control_mode = lcmt_panda_status.CONTROL_MODE_TORQUE
+        msg.robot_mode = lcmt_panda_status.kMove
+        msg.control_command_success_rate = 1.0
+        return msg.encode()
+    msg = lcmt_iiwa_status()
+    msg.utime = int(utime)
+    msg.num_joints = n
+    msg.joint_position_measured = list(map(float, q))
+    msg.joint_velocity_estimated = list(map(float, v))
+    msg.joint_torque_measured = list(map(float, tau))
+    for name in ("joint_position_commanded", "joint_position_ipo", "joint_torque_commanded",
+                 "joint_torque_external"):
+        setattr(msg, name, [0.0] * n)
+    return msg.encode()
+
+
+def decode_status(driver: str, data: bytes, n: int):
+    """(utime, q, v) of a status message for an n-joint robot; ProtocolError otherwise."""
+    from drake import lcmt_iiwa_status, lcmt_panda_status
+    if driver == "panda":
+        msg = lcmt_panda_status.decode(data)
+        if msg.num_joints != n:
+            raise ProtocolError(f"lcmt_panda_status.num_joints: expected {n}, got "
+                                f"{msg.num_joints}")
+        if msg.control_mode != lcmt_panda_status.CONTROL_MODE_TORQUE:
+            raise ProtocolError(f"lcmt_panda_status.control_mode: expected torque mode "
+                                f"({lcmt_panda_status.CONTROL_MODE_TORQUE}), got "
+                                f"{msg.control_mode}")
+        return msg.utime, np.array(msg.joint_position), np.array(msg.joint_velocity)
+    msg = lcmt_iiwa_status.decode(data)
+    if msg.num_joints != n:
+        raise ProtocolError(f"lcmt_iiwa_status.num_joints: expected {n}, got {msg.num_joints}")
+    return (msg.utime, np.array(msg.joint_position_measured),
+            np.array(msg.joint_velocity_estimated))
+
+
+def encode_command(driver: str, utime: int, tau, q=None) -> bytes:
+    from drake import lcmt_iiwa_command, lcmt_panda_command, lcmt_panda_status
+    n = len(tau)
+    if driver == "panda":
+        msg = lcmt_panda_command()
+        msg.utime = int(utime)
+        msg.control_mode_expected = lcmt_panda_status.CONTROL_MODE_TORQUE
+        msg.num_joint_position = msg.num_joint_velocity = 0
+        msg.joint_position, msg.joint_velocity = [], []
+        msg.num_joint_torque = n
+        msg.joint_torque = list(map(float, tau))
+        return msg.encode()
+    msg = lcmt_iiwa_command()              # torque-only: positions are not commanded
+    msg.utime = int(utime)
+    msg.num_joints = 0
+    msg.joint_position = []
+    msg.num_torques = n
+    msg.joint_torque = list(map(float, tau))
+    return msg.encode()
+
+
+def decode_command(driver: str, data: bytes, n: int):
+    """(utime, tau) of a torque command for an n-joint robot; ProtocolError otherwise."""
+    from drake import lcmt_iiwa_command, lcmt_panda_command, lcmt_panda_status
+    if driver == "panda":
+        msg = lcmt_panda_command.decode(data)
+        if msg.control_mode_expected != lcmt_panda_status.CONTROL_MODE_TORQUE:
+            raise ProtocolError(f"lcmt_panda_command.control_mode_expected: expected torque "
+                                f"mode, got {msg.control_mode_expected}")
+        if msg.num_joint_torque != n:
+            raise ProtocolError(f"lcmt_panda_command.num_joint_torque: expected {n}, got "
+                                f"{msg.num_joint_torque}")
+        return msg.utime, np.array(msg.joint_torque)
+    msg = lcmt_iiwa_command.decode(data)
+    if msg.num_torques != n:
+        raise ProtocolError(f"lcmt_iiwa_command.num_torques: expected {n}, got "
+                            f"{msg.num_torques}")
+    return msg.utime, np.array(msg.joint_torque)
+
+
+def check_period(s, driver: Driver) -> None:
+    if abs(s.controller.period - driver.status_period) > 1e-12:
+        raise ProtocolError(f"controller.period: the {driver.name} driver runs at "
+                            f"{driver.status_period * 1e3:g} ms, the scenario at "
+                            f"{s.controller.period * 1e3:g} ms")
+
+
+# --------------------------------------------------------------------------- the station
+@dataclass
+class StationLog:
+    t: List[float] = field(default_factory=list)
+    q: List[np.ndarray] = field(default_factory=list)
+    v: List[np.ndarray] = field(default_factory=list)
+    tau: List[np.ndarray] = field(default_factory=list)
+    mode: List[int] = field(default_factory=list)       # 0 command, 1 hold, 2 damp
+
+
+class RobotStation:
+    """The scenario's plant as a robot behind a driver's messages (module docstring)."""
+
+    HOLD, DAMP = 1, 2
+
+    def __init__(self, s, driver: str, lcm, hold: float = 0.010,
+                 status_channel: Optional[str] = None,
+                 command_channel: Optional[str] = None, say=print):
+        from pydrake.systems.analysis import Simulator
+
+        from drake_imp.sim.diagram import build_plant_side
+        self.s, self.driver = s, drivers()[driver]
+        self.lcm, self.hold, self.say = lcm, float(hold), say
+        self.status_channel = status_channel or self.driver.status_channel
+        self.command_channel = command_channel or self.driver.command_channel
+        check_period(s, self.driver)
+        self.T = s.controller.period
+        side = build_plant_side(s)
+        self.plant, self.n = side.plant, side.n
+        self.simulator = Simulator(side.diagram)
+        self.context = self.simulator.get_mutable_context()
+        self.plant_context = self.plant.GetMyMutableContextFromRoot(self.context)
+        self.plant.SetPositions(self.plant_context, np.asarray(s.robot.initial_positions))
+        if s.robot.initial_velocities is not None:
+            self.plant.SetVelocities(self.plant_context, np.asarray(s.robot.initial_velocities))
+        self._input = side.diagram.get_input_port(0)
+        self.simulator.Initialize()
+        A = self.plant.CalcMassMatrix(self.plant_context)
+        # The communication reflex's joint damping [N m s/rad]: D = k diag(A(q0)), k = 40/s
+        # or less, so that max eig(A^-1 D) T <= 0.5 (explicit damping from sampled
+        # velocities is discretely stable below 2).
+        lam = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(np.diag(A)))).real))
+        self.damping = min(40.0, 0.5 / (self.T * lam)) * np.diag(A)
+        self.commands: List[tuple] = []          # (utime, tau) received, oldest first
+        self.last_command: Optional[np.ndarray] = None
+        self.last_command_time = 0.0             # robot time of the last command's tick
+        self.applied = np.zeros(self.n)
+        self.mode = 0
+        self.steps = 0
+        self.log = StationLog()
+        self.error: Optional[str] = None
+        lcm.Subscribe(self.command_channel, self._on_command)
+
+    @property
+    def time(self) -> float:
+        return self.context.get_time()
+
+    def state(self):
+        x = self.plant.GetPositionsAndVelocities(self.plant_context)
+        return x[:self.n].copy(), x[self.n:].copy()
+
+    def _on_command(self, data: bytes) -> None:
+        try:
+            self.commands.append(decode_command(self.driver.name, data, self.n))
+        except ProtocolError as e:
+            self.error = str(e)
+
+    def publish_status(self) -> None:
+        q, v = self.state()
+        self.lcm.Publish(self.status_channel, encode_status(
+            self.driver.name, int(round(self.time * 1e6)), q, v, self.applied))
+
+    def step(self) -> None:
+        """Apply the newest command (or the watchdog's torque) over one period."""
+        q, v = self.state()
+        if self.commands:
+            _, tau = self.commands[-1]
+            self.commands.clear()
+            self.last_command, self.last_command_time = tau, self.time
+            mode = 0
+        elif self.last_command is not None and \
+                self.time - self.last_command_time <= self.hold + 1e-12:
+            tau, mode = self.last_command, self.HOLD
+        else:
+            tau, mode = -self.damping * v, self.DAMP
+        if mode != self.mode and mode == self.DAMP and self.last_command is not None:
+            self.say(f"station: no command for {(self.time - self.last_command_time) * 1e3:.0f}"
+                     f" ms: zero torque plus joint damping")
+        self.mode = mode
+        self.applied = np.asarray(tau, dtype=float)
+        self._input.FixValue(self.context, self.applied)
+        self.log.t.append(self.time)
+        self.log.q.append(q)
+        self.log.v.append(v)
+        self.log.tau.append(self.applied.copy())
+        self.log.mode.append(mode)
+        self.steps += 1
+        self.simulator.AdvanceTo(self.steps * self.T)     # on the period grid, no drift
+
+    def run(self, duration: float, lockstep: bool = False, timeout: float = 1.0) -> None:
+        """Until robot time ``duration``. Lockstep: wait (up to ``timeout`` s of wall time)
+        for a command before each step; real time: one step per period of wall time."""
+        with _no_gc():
+            self._run(duration, lockstep, timeout)
+
+    def _run(self, duration: float, lockstep: bool, timeout: float) -> None:
+        steps = int(round(duration / self.T))
+        # At rest (brakes on) until a controller answers: the first status again every
+        # 20 ms, for up to 30 s; robot time starts with the first command.
+        deadline = time.perf_counter() + max(timeout, 30.0)
+        while not self.commands and self.error is None and time.perf_counter() < deadline:
+            self.publish_status()
+            self.lcm.HandleSubscriptions(20)
+        start = time.perf_counter()
+        for k in range(steps):
+            if lockstep:            # the command that answers this step's status
+                now = int(round(self.time * 1e6))
+                deadline = time.perf_counter() + timeout
+                while self.error is None and time.perf_counter() < deadline:
+                    self.commands = [c for c in self.commands if c[0] >= now]
+                    if self.commands:
+                        break
+                    self.lcm.HandleSubscriptions(10)
+            else:                   # commands as they come, until this period's deadline
+                deadline = start + k * self.T
+                while True:
+                    left = deadline - time.perf_counter()
+                    if left <= 0:
+                        break
+                    self.lcm.HandleSubscriptions(max(0, int(left * 1e3)))
+                    if left < 1e-3:
+                        time.sleep(max(0.0, deadline - time.perf_counter()))
+                self.lcm.HandleSubscriptions(0)
+            if self.error is not None:
+                raise ProtocolError(self.error)
+            self.step()
+            self.publish_status()
+
+    def result(self):
+        from drake_imp.results.result import Result
+        log = self.log
+        return Result(case="station", t=np.array(log.t),
+                      signals={"q": np.array(log.q), "v": np.array(log.v),
+                               "tau": np.array(log.tau),
+                               "station_mode": np.array(log.mode, dtype=float)[:, None]},
+                      meta={"n": self.n, "driver": self.driver.name})
+
+
+# --------------------------------------------------------------------------- the control
+class RobotControl:
+    """The scenario's controller against a robot behind a driver's messages."""
+
+    MISSED_LIMIT = 3
+
+    def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
+                 status_channel: Optional[str] = None,
+                 command_channel: Optional[str] = None):
+        from pydrake.systems.analysis import Simulator
+        from pydrake.systems.framework import DiagramBuilder
+
+        from drake_imp.sim.parts import make_controller, make_reference
+        self.s, self.driver, self.lcm = s, drivers()[driver], lcm
+        self.status_channel = status_channel or self.driver.status_channel
+        self.command_channel = command_channel or self.driver.command_channel
+        check_period(s, self.driver)
+        self.T = s.controller.period
+        self.max_start_error = float(max_start_error)
+        from pydrake.systems.primitives import Adder, ConstantVectorSource
+        b = DiagramBuilder()
+        self.controller = b.AddSystem(make_controller(s))
+        m = self.controller.m
+        self.anchor = bool(s.reference.anchor)
+        reference = b.AddSystem(make_reference(s))
+        if self.anchor:         # x_d + [offset; 0; 0], the offset set at the first status
+            self._offset = b.AddSystem(ConstantVectorSource(np.zeros(3 * m)))
+            shifted = b.AddSystem(Adder(2, 3 * m))
+            b.Connect(reference.get_output_port(), shifted.get_input_port(0))
+            b.Connect(self._offset.get_output_port(), shifted.get_input_port(1))
+            reference = shifted
+        b.Connect(reference.get_output_port(), self.controller.GetInputPort("reference"))
+        b.ExportInput(self.controller.GetInputPort("estimated_state"), "estimated_state")
+        names = ("generalized_force", "task_state", "disturbance_estimate", "sliding_variable")
+        for name in names:
+            b.ExportOutput(self.controller.GetOutputPort(name), name)
+        b.ExportOutput(reference.get_output_port(), "reference")
+        self.diagram = b.Build()
+        self.simulator = Simulator(self.diagram)
+        self.context = self.simulator.get_mutable_context()
+        self._state_in = self.diagram.GetInputPort("estimated_state")
+        self._out = {name: self.diagram.GetOutputPort(name) for name in names + ("reference",)}
+        self.n, self.m = self.controller.n, self.controller.m
+        from drake_imp.sim.robot import load_model_info
+        from drake_imp.sim.scenario import robot_description
+        self.velocity_limits = load_model_info(robot_description(s.robot)
+                                               ).robot.velocity_limits
+        self.statuses: List[tuple] = []
+        self.error: Optional[str] = None
+        self.rows: Dict[str, list] = {k: [] for k in ("t", "q", "v", "tau", "x", "xd", "d_hat",
+                                                       "s", "latency", "missed")}
+        self.k = 0
+        self.t0: Optional[int] = None
+        lcm.Subscribe(self.status_channel, self._on_status)
+
+    def _on_status(self, data: bytes) -> None:
+        received = time.perf_counter()
+        try:
+            self.statuses.append((received, decode_status(self.driver.name, data, self.n)))
+        except ProtocolError as e:
+            self.error = str(e)
+
+    def send(self, utime: int, tau) -> None:
+        self.lcm.Publish(self.command_channel, encode_command(self.driver.name, utime, tau))
+
+    def stop(self, utime: int, why: str):
+        self.send(utime, np.zeros(self.n))
+        raise RobotStopped(why)
+
+    def handle(self, received: float, utime: int, q, v, missed: bool = False) -> None:
+        """One status: check it, compute and publish the command, log."""
+        if self.t0 is None:
+            self.t0 = utime
+            if self.anchor:
+                self._anchor(q, v)
+            error = np.abs(q - np.asarray(self.s.robot.initial_positions)).max()
+            if error > self.max_start_error and not self.anchor:
+                self.send(utime, np.zeros(self.n))
+                raise ProtocolError(f"joint_position: the robot is {error:.3g} rad from the "
+                                    f"scenario's initial positions (limit "
+                                    f"{self.max_start_error:g} rad, --max-start-error)")
+        # Robot time on the controller's period grid (utime is in microseconds).
+        tick = round((utime - self.t0) * 1e-6 / self.T)
+        t = tick * self.T
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            self.stop(utime, f"non-finite state at t = {t:.3f} s: zero torque sent")
+        fast = np.abs(v) > self.velocity_limits
+        if np.any(fast):
+            j = int(np.argmax(fast))
+            self.stop(utime, f"joint {j} at {v[j]:.3g} rad/s exceeds its URDF velocity limit "
+                      f"{self.velocity_limits[j]:g} at t = {t:.3f} s: zero torque sent")
+        if self.k > 0 and t > self.context.get_time():
+            self.simulator.AdvanceTo(t)                     # catch up after a missed status
+        self._state_in.FixValue(self.context, np.concatenate([q, v]))
+        if self.k == 0:
+            self.simulator.Initialize()                     # the ISMC seats s(0) = 0
+        tau = self._out["generalized_force"].Eval(self.context)
+        if not np.all(np.isfinite(tau)):
+            self.stop(utime, f"non-finite torque at t = {t:.3f} s: zero torque sent")
+        self.send(utime, tau)
+        latency = time.perf_counter() - received
+        m, r = self.m, self.rows
+        for key, value in (("t", t), ("q", q), ("v", v), ("tau", tau),
+                           ("x", self._out["task_state"].Eval(self.context)[:m]),
+                           ("xd", self._out["reference"].Eval(self.context)[:m]),
+                           ("d_hat", self._out["disturbance_estimate"].Eval(self.context)),
+                           ("s", self._out["sliding_variable"].Eval(self.context)),
+                           ("latency", latency), ("missed", float(missed))):
+            r[key].append(np.array(value, dtype=float).copy())
+        self.k += 1
+        # The DOB / ISMC update of this tick (it needs this status only), done now, in the
+        # idle time before the next status, instead of on its critical path.
+        self.simulator.AdvanceTo((tick + 1) * self.T)
+
+    def _anchor(self, q, v) -> None:
+        """Shift the position reference so that x_d(0) is the hand's position at the first
+        status (rotation axes keep the scenario's reference)."""
+        self._state_in.FixValue(self.context, np.concatenate([q, v]))
+        x = self._out["task_state"].Eval(self.context)[:self.m]
+        xd = self._out["reference"].Eval(self.context)[:self.m]
+        offset = np.zeros(3 * self.m)
+        for i, axis in enumerate(self.s.controller.task_axes):
+            if axis in ("x", "y", "z"):
+                offset[i] = x[i] - xd[i]
+        self._offset.get_mutable_source_value(
+            self._offset.GetMyMutableContextFromRoot(self.context)).SetFromVector(offset)
+
+    def run(self, duration: Optional[float] = None, first_timeout: float = 30.0,
+            lockstep: bool = False) -> None:
+        """Serve statuses until robot time ``duration`` (None: until stopped). Raises
+        RobotStopped (watchdog) or ProtocolError (a wrong message). ``lockstep``: the robot
+        steps only on commands (a station with --lockstep), so a status counts as missed
+        after 1 s of wall time instead of 2 periods."""
+        with _no_gc():
+            self._run(duration, first_timeout, lockstep)
+
+    def _run(self, duration, first_timeout, lockstep) -> None:
+        missed, last_utime = 0, None
+        wait = 1.0 if lockstep else 2 * self.T
+        while True:
+            timeout = first_timeout if self.t0 is None else wait
+            deadline = time.perf_counter() + timeout
+            while not self.statuses and self.error is None and time.perf_counter() < deadline:
+                self.lcm.HandleSubscriptions(max(1, int(math.ceil(
+                    (deadline - time.perf_counter()) * 1e3))) if self.t0 is None else 1)
+            if self.error is not None:
+                if last_utime is not None:
+                    self.send(last_utime, np.zeros(self.n))
+                raise ProtocolError(self.error)
+            if not self.statuses:
+                if self.t0 is None:
+                    raise RobotStopped(f"no status on {self.status_channel} within "
+                                       f"{first_timeout:g} s")
+                missed += 1
+                if missed >= self.MISSED_LIMIT:
+                    self.stop(last_utime, f"{missed} periods without a status on "
+                              f"{self.status_channel} (the robot is gone?): zero torque sent")
+                continue
+            received, (utime, q, v) = self.statuses.pop(0)
+            if self.statuses and not lockstep:      # behind: the newest counts
+                received, (utime, q, v) = self.statuses.pop()
+                self.statuses.clear()
+            if last_utime is not None and utime <= last_utime:
+                continue                            # a repeat of a status already answered
+            late = last_utime is not None and (utime - last_utime) * 1e-6 > 2 * self.T + 1e-9
+            missed = 0
+            last_utime = utime
+            self.handle(received, utime, q, v, missed=late)
+            if duration is not None and (utime - self.t0) * 1e-6 >= duration - 1e-9:
+                return
+
+    def result(self):
+        from drake_imp.results.result import Result
+        r = self.rows
+        signals = {k: np.array(v) for k, v in r.items() if k != "t"}
+        for k in ("latency", "missed"):
+            signals[k] = signals[k].reshape(-1, 1)
+        return Result(case="control", t=np.array(r["t"]), signals=signals,
+                      meta={"n": self.n, "m": self.m, "driver": self.driver.name,
+                            "task_axes": list(self.s.controller.task_axes)})
+
+
+def latency_metrics(result) -> Dict[str, float]:
+    lat = result["latency"][:, 0] if len(result.t) else np.zeros(1)
+    return {"latency_p50_s": float(np.percentile(lat, 50)),
+            "latency_p99_s": float(np.percentile(lat, 99)), "latency_max_s": float(lat.max()),
+            "missed_periods": int(result["missed"].sum()) if len(result.t) else 0,
+            "ticks": int(len(result.t))}
+
+
+def lockstep_in_process(s, driver: str = "panda", duration: Optional[float] = None,
+                        url: str = "memq://"):
+    """Station and control in one process over one LCM (``memq://``), in lockstep: each
+    status is answered before the plant steps. Returns (control Result, station Result)."""
+    from pydrake.lcm import DrakeLcm
+    lcm = DrakeLcm(url)
+    station = RobotStation(s, driver, lcm, say=lambda *_: None)
+    control = RobotControl(s, driver, lcm)
+    steps = int(round((s.duration if duration is None else duration) / station.T))
+    for _ in range(steps):
+        station.publish_status()
+        lcm.HandleSubscriptions(0)
+        received, (utime, q, v) = control.statuses.pop()
+        control.handle(received, utime, q, v)
+        lcm.HandleSubscriptions(0)
+        station.step()
+    return control.result(), station.result()

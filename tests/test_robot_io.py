@@ -1,0 +1,277 @@
+"""Drive a robot over LCM: the station (the scenario's plant behind Drake's Panda driver
+messages) and the control (the scenario's controller), in one process over memq:// and in two
+processes over UDP multicast on this host only (ttl=0, a test-only port)."""
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import REPO
+from pydrake.lcm import DrakeLcm
+
+from drake_imp.apps.robot_io import (
+    RobotControl,
+    RobotStopped,
+    decode_command,
+    encode_status,
+    lockstep_in_process,
+)
+from drake_imp.sim.robot import example_robot_data_root
+from drake_imp.sim.scenario import load_experiment
+from drake_imp.sim.simulate import run_case
+
+PAPER = (REPO / "scenarios/paper_fig2_3.yaml", "proposed_bl")
+PANDA = (REPO / "scenarios/panda_circle.yaml", "proposed")
+needs_erd = pytest.mark.skipif(example_robot_data_root() is None,
+                               reason="example-robot-data is not installed")
+_ports = itertools.count(7701 + (os.getpid() % 50) * 4)
+
+
+def url() -> str:
+    """A fresh test-only UDP multicast URL; ttl=0 keeps every packet on this host."""
+    return f"udpm://239.255.76.67:{next(_ports)}?ttl=0"
+
+
+def scenario(path, case, duration):
+    s = load_experiment(path, duration=duration).cases[case]
+    s.controller.robot_compensates_gravity = True     # as the drivers' robots do
+    return s
+
+
+def cli(*args):
+    return [sys.executable, "-m", "drake_imp.apps.cli", *map(str, args)]
+
+
+@pytest.mark.parametrize("which, duration", [
+    (PAPER, 1.0), pytest.param(PANDA, 0.5, marks=needs_erd)], ids=["paper_arm", "panda"])
+def test_lockstep_in_one_process_reproduces_run(which, duration):
+    """Same ordering, no extra delay: station + control over memq:// give run's x."""
+    s = scenario(*which, duration)
+    control, station = lockstep_in_process(s, "panda")
+    r = run_case(s)
+    k = len(control.t)
+    assert k == len(r.t) - 1
+    assert np.abs(control["x"] - r["x"][:k]).max() <= 1e-9
+    assert np.abs(station["q"] - r["q"][:k]).max() <= 1e-9
+
+
+@pytest.mark.parametrize("which", [PAPER, pytest.param(PANDA, marks=needs_erd)],
+                         ids=["paper_arm", "panda"])
+def test_lockstep_in_two_processes_over_udp_reproduces_run(tmp_path, which):
+    path, case = which
+    lcm = url()
+    station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm, "--lockstep",
+                                   "--duration", 0.5, "--out", tmp_path / "station",
+                                   "--quiet"), cwd=REPO)
+    try:
+        control = subprocess.run(cli("control", path, "--case", case, "--lcm", lcm,
+                                     "--lockstep", "--duration", 0.5, "--out",
+                                     tmp_path / "control", "--quiet"),
+                                 cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert control.returncode == 0, control.stderr
+        assert station.wait(timeout=60) == 0
+    finally:
+        station.kill()
+    logged = np.load(tmp_path / "control" / "control.npz")
+    r = run_case(scenario(path, case, 0.5))
+    k = len(logged["t"])
+    assert k >= 500
+    assert np.abs(logged["x"] - r["x"][:k]).max() <= 1e-9
+
+
+def test_killed_controller_gets_hold_then_damp_within_10_ms(tmp_path):
+    """The station (real time) holds the last command for at most 10 ms of robot time after
+    the controller dies, then applies zero torque plus joint damping, and says so."""
+    path, case = PAPER
+    lcm = url()
+    station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm,
+                                   "--duration", 4.0, "--out", tmp_path / "station"),
+                               cwd=REPO, stderr=subprocess.PIPE, text=True)
+    control = subprocess.Popen(cli("control", path, "--case", case, "--lcm", lcm,
+                                   "--quiet", "--out", tmp_path / "control"), cwd=REPO)
+    time.sleep(3.0)
+    control.kill()                                  # mid-run, no goodbye
+    control.wait()
+    _, err = station.communicate(timeout=120)
+    log = np.load(tmp_path / "station" / "station.npz")
+    t, mode = log["t"], log["station_mode"][:, 0]
+    commanded = np.nonzero(mode == 0)[0]
+    assert 0 < len(commanded) < len(t)
+    last = commanded[-1]
+    after = mode[last + 1:]
+    held = int((after == 1).sum())
+    assert np.all(after[:held] == 1) and np.all(after[held:] == 2)       # hold, then damp
+    assert t[last + held] - t[last] <= 0.010 + 1e-9                      # within 10 ms
+    assert held >= 1 and "zero torque plus joint damping" in err
+
+
+def test_killed_station_stops_the_control_with_one_line_and_a_log(tmp_path):
+    path, case = PAPER
+    lcm = url()
+    station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm,
+                                   "--duration", 20.0, "--quiet", "--out", tmp_path / "station"),
+                               cwd=REPO)
+    control = subprocess.Popen(cli("control", path, "--case", case, "--lcm", lcm, "--out",
+                                   tmp_path / "control"), cwd=REPO,
+                               stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    station.send_signal(signal.SIGKILL)
+    killed = time.perf_counter()
+    _, err = control.communicate(timeout=60)
+    lines = [line for line in err.strip().splitlines() if line.startswith("drake-imp")]
+    assert control.returncode == 1 and len(lines) == 1, err
+    assert "3 periods without a status" in lines[0] and "zero torque sent" in lines[0]
+    assert time.perf_counter() - killed < 5.0
+    log = np.load(tmp_path / "control" / "control.npz")
+    assert len(log["t"]) > 10 and (tmp_path / "control" / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("field, expected", [
+    ("num_joints", "lcmt_panda_status.num_joints: expected 8, got 7"),
+    ("control_mode", "lcmt_panda_status.control_mode: expected torque mode"),
+])
+def test_a_wrong_status_is_refused_with_one_line_and_exit_2(tmp_path, field, expected):
+    from drake import lcmt_panda_status
+    path, case = PAPER
+    lcm = url()
+    control = subprocess.Popen(cli("control", path, "--case", case, "--lcm", lcm, "--quiet",
+                                   "--out", tmp_path / "control"), cwd=REPO,
+                               stderr=subprocess.PIPE, text=True)
+    q0 = load_experiment(path).cases[case].robot.initial_positions
+    msg = lcmt_panda_status.decode(encode_status("panda", 0, q0, np.zeros(8), np.zeros(8)))
+    if field == "num_joints":
+        msg.num_joints = 7
+    else:
+        msg.control_mode = lcmt_panda_status.CONTROL_MODE_POSITION
+    publisher = DrakeLcm(lcm)
+    deadline = time.time() + 60
+    while control.poll() is None and time.time() < deadline:
+        publisher.Publish("PANDA_STATUS", msg.encode())
+        time.sleep(0.05)
+    _, err = control.communicate(timeout=10)
+    assert control.returncode == 2
+    assert err.strip().splitlines() == [f"drake-imp: error: {expected}"] or \
+        expected in err.strip().splitlines()[-1]
+
+
+def test_a_nan_in_a_status_stops_the_controller_with_zero_torque():
+    s = scenario(*PAPER, 1.0)
+    lcm = DrakeLcm("memq://")
+    control = RobotControl(s, "panda", lcm)
+    sent = []
+    lcm.Subscribe("PANDA_COMMAND", lambda data: sent.append(decode_command("panda", data, 8)))
+    q0 = np.asarray(s.robot.initial_positions)
+    for k in range(5):
+        lcm.Publish("PANDA_STATUS", encode_status("panda", k * 1000, q0, np.zeros(8),
+                                                  np.zeros(8)))
+        lcm.HandleSubscriptions(0)
+        control.handle(*(lambda r, m: (r, *m))(*control.statuses.pop()))
+        lcm.HandleSubscriptions(0)
+    assert len(sent) == 5 and np.abs(sent[-1][1]).max() > 1.0       # holding the arm up
+    bad = q0.copy()
+    bad[3] = np.nan
+    lcm.Publish("PANDA_STATUS", encode_status("panda", 5000, bad, np.zeros(8), np.zeros(8)))
+    lcm.HandleSubscriptions(0)
+    with pytest.raises(RobotStopped, match="non-finite state at t = 0.005 s"):
+        control.handle(*(lambda r, m: (r, *m))(*control.statuses.pop()))
+    lcm.HandleSubscriptions(0)
+    assert len(sent) == 6 and np.array_equal(sent[-1][1], np.zeros(8))
+
+
+@needs_erd
+@pytest.mark.slow
+def test_real_time_two_processes_panda_circle(tmp_path):
+    """10 s of panda_circle (proposed) at 1 kHz, station and control in real time; the
+    deviation from the in-process run is reported, and below 0.1 mm when no period was
+    missed (on a loaded 2-core machine some may be)."""
+    path, case = PANDA
+    lcm = url()
+    station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm,
+                                   "--duration", 10.5, "--quiet", "--out", tmp_path / "station"),
+                               cwd=REPO)
+    try:
+        control = subprocess.run(cli("control", path, "--case", case, "--lcm", lcm,
+                                     "--duration", 10.0, "--quiet", "--out",
+                                     tmp_path / "control"), cwd=REPO, capture_output=True,
+                                 text=True, timeout=120)
+        station.wait(timeout=60)
+    finally:
+        station.kill()
+    # On a loaded 2-core machine a > 6 ms gap can trip the watchdog (3 missed periods): that
+    # is the watchdog doing its job, reported, not a failure of the loop.
+    assert control.returncode in (0, 1), control.stderr
+    if control.returncode == 1:
+        assert "periods without a status" in control.stderr, control.stderr
+    logged = np.load(tmp_path / "control" / "control.npz")
+    r = run_case(scenario(path, case, 10.0))
+    # Align on robot time (a late status is skipped, so rows are not one per tick).
+    idx = np.round(logged["t"] / 1e-3).astype(int)
+    keep = idx < len(r.t)
+    n = int(keep.sum())
+    dev = np.abs(logged["x"][keep, :3] - r["x"][idx[keep], :3]).max()
+    missed = int(logged["missed"].sum())
+    lat = logged["latency"][:, 0]
+    print(f"real time: {n} ticks, missed {missed}, deviation {dev * 1e3:.4f} mm, latency "
+          f"p50 {np.percentile(lat, 50) * 1e3:.3f} ms p99 {np.percentile(lat, 99) * 1e3:.3f} "
+          f"ms max {lat.max() * 1e3:.3f} ms")
+    assert n >= (9000 if control.returncode == 0 else 500)
+    assert dev < 1e-3                                   # measured 0.018-0.024 mm
+    if missed == 0:
+        assert dev < 1e-4
+
+
+def test_an_anchored_reference_starts_where_the_robot_is():
+    """A robot 0.2 rad off q0 on every joint: refused unless the reference is anchored;
+    anchored, the hand's initial error is zero (no step)."""
+    s = scenario(*PAPER, 0.05)
+    lcm = DrakeLcm("memq://")
+    q = np.asarray(s.robot.initial_positions) + 0.2
+    control = RobotControl(s, "panda", lcm)
+    from drake_imp.apps.robot_io import ProtocolError
+    with pytest.raises(ProtocolError, match="joint_position: the robot is 0.2 rad from"):
+        control.handle(0.0, 0, q, np.zeros(8))
+    s.reference.anchor = True
+    control = RobotControl(s, "panda", DrakeLcm("memq://"))
+    control.handle(0.0, 0, q, np.zeros(8))
+    r = control.result()
+    assert np.abs(r["x"][0] - r["xd"][0]).max() < 1e-12
+    assert np.abs(r["x"][0]).max() > 0.05                   # far from the scenario's start
+
+
+def test_iiwa_layout_at_5_ms_in_lockstep_reproduces_run(tmp_path):
+    """The IIWA driver's messages (lcmt_iiwa_*, torque-only, status every 5 ms) on the
+    paper's arm with a 5 ms controller and plant step: run's trajectory, bitwise close."""
+    text = ("duration: 0.5\nplant_config: {time_step: 0.005}\ncontroller: {period: 0.005, "
+            "nullspace: {natural_frequency: 0.3}, "
+            "robot_compensates_gravity: true}\nreference: {type: setpoint, position: "
+            "[0.1, -0.05]}\n")
+    s = load_experiment(text=text, base_dir=REPO).cases["main"]
+    control, station = lockstep_in_process(s, "iiwa")
+    r = run_case(s)
+    k = len(control.t)
+    assert k == 100 and np.abs(control["x"] - r["x"][:k]).max() <= 1e-9
+    assert np.linalg.norm(control["x"][-1] - [0.1, -0.05]) < 2e-3     # it moved there
+    with pytest.raises(Exception, match="the iiwa driver runs at 5 ms, the scenario at 1 ms"):
+        lockstep_in_process(load_experiment(text="duration: 0.1\n").cases["main"], "iiwa")
+
+
+def test_control_session_writes_its_log_and_figures(tmp_path):
+    from drake_imp.apps.cli import main
+    path, case = PAPER
+    lcm = url()
+    station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm, "--lockstep",
+                                   "--duration", 0.2, "--quiet", "--out", tmp_path / "st"),
+                               cwd=REPO)
+    try:
+        assert main(["control", str(path), "--case", case, "--lcm", lcm, "--lockstep",
+                     "--duration", "0.2", "--quiet", "--out", str(tmp_path / "c")]) == 0
+        station.wait(timeout=60)
+    finally:
+        station.kill()
+    out = tmp_path / "c"
+    assert (out / "control.npz").exists() and (out / "metrics.json").exists()
+    assert any(p.suffix == ".png" for p in out.iterdir())
