@@ -32,10 +32,15 @@ from pydrake.systems.primitives import (
     ZeroOrderHold,
 )
 
-from drake_imp.control.controller import IMPLEMENTATIONS, RobustImpedanceController
+from drake_imp.control.controller import (
+    IMPLEMENTATIONS,
+    GravityTorque,
+    RobustImpedanceController,
+    actuation_pseudoinverse,
+)
 from drake_imp.sim.environment import ContactMaterial, ContactSetup, StaticObject, Tool
 from drake_imp.sim.parts import make_controller, make_reference
-from drake_imp.sim.robot import add_simulated_plant
+from drake_imp.sim.robot import add_simulated_plant, shared_model_plant
 from drake_imp.sim.scenario import Scenario, broadcast, robot_description, tool_material
 from drake_imp.sim.systems.disturbance import (
     DisturbanceSource,
@@ -222,7 +227,6 @@ def build_plant_side(s: Scenario) -> PlantSide:
     """The plant side of the scenario's loop, for a robot station (apps/robot_io)."""
     loop = _LoopBuilder(s, "fast", Wiring())
     loop.add_plant()
-    from drake_imp.control.controller import actuation_pseudoinverse
     to_actuators = loop.add("to_actuator_order",
                             MatrixGain(actuation_pseudoinverse(loop.plant)))
     loop.b.ExportInput(to_actuators.get_input_port(), "generalized_force")
@@ -333,8 +337,6 @@ class _LoopBuilder:
     def _add_robot_gravity(self, generalized):
         """+g(q) = -tau_g(q) from the robot's own model (its URDF, without plant-only
         payloads), as libfranka and the KUKA FRI add it to a torque command."""
-        from drake_imp.control.controller import GravityTorque
-        from drake_imp.sim.robot import shared_model_plant
         robot = shared_model_plant(robot_description(self.s.robot))
         gravity = self.add("robot_gravity", GravityTorque(robot, robot.CreateDefaultContext(),
                                                           sign=-1.0))

@@ -215,10 +215,10 @@ def _prepared_text(text: str, base_dir: Path, drop_meshes: bool) -> Tuple[str, L
         if mesh is not None and Path(mesh.get("filename", "")).suffix.lower() \
                 not in CONTACT_MESH_FORMATS:
             spans.append((begin, stop))
-            dropped.append(_enclosing_link(data, begin))
+            dropped.append(_enclosing(data, begin, b"link"))
     for begin, stop in mimic_spans:
         spans.append((begin, stop))
-        mimics.append(_enclosing_joint(data, begin))
+        mimics.append(_enclosing(data, begin, b"joint"))
     notices = []
     if dropped:
         notices.append(f"dropped {len(dropped)} collision mesh(es) Drake cannot use for "
@@ -243,17 +243,10 @@ def _prepared_text(text: str, base_dir: Path, drop_meshes: bool) -> Tuple[str, L
 
 
 def _enclosing(data: bytes, before: int, tag: bytes) -> str:
+    """The name of the <tag> element that contains byte offset ``before``."""
     start = data.rfind(b"<" + tag, 0, before)
     match = re.search(rb'name\s*=\s*"([^"]*)"', data[start:before])
     return match.group(1).decode() if match else "?"
-
-
-def _enclosing_link(data: bytes, before: int) -> str:
-    return _enclosing(data, before, b"link")
-
-
-def _enclosing_joint(data: bytes, before: int) -> str:
-    return _enclosing(data, before, b"joint")
 
 
 def _parser_message(error: Exception, path: Path) -> str:

@@ -498,18 +498,38 @@ def _per_joint_paths(data: Dict[str, Any]) -> List[str]:
     return out
 
 
+_MISSING = object()
+
+
+def _steps(path: str) -> List[Any]:
+    """``a.b[2].c`` -> ["a", "b", 2, "c"]: mapping keys (or attributes) and list indices."""
+    return [int(t) if t.isdigit() else t for t in re.findall(r"[^.\[\]]+", path)]
+
+
+def _lookup(data: Any, steps: List[Any]) -> Any:
+    """The value at ``steps`` in nested mappings, lists and objects (attributes), or
+    _MISSING."""
+    for step in steps:
+        if isinstance(step, int):
+            if not isinstance(data, list) or step >= len(data):
+                return _MISSING
+            data = data[step]
+        elif isinstance(data, dict):
+            data = data.get(step, _MISSING)
+        elif _is_config(type(data)):
+            data = getattr(data, step, _MISSING)
+        else:
+            return _MISSING
+        if data is _MISSING:
+            return _MISSING
+    return data
+
+
 def _parent(data: Any, path: str):
     """(the mapping that holds the last key of ``path``, that key), or (None, key)."""
-    parts = re.split(r"\.", path)
-    for part in parts[:-1]:
-        match = re.fullmatch(r"(\w+)\[(\d+)\]", part)
-        if match:
-            data = data.get(match.group(1)) if isinstance(data, dict) else None
-            index = int(match.group(2))
-            data = data[index] if isinstance(data, list) and index < len(data) else None
-        else:
-            data = data.get(part) if isinstance(data, dict) else None
-    return data, parts[-1]
+    *parents, key = _steps(path)
+    holder = _lookup(data, parents)
+    return (None if holder is _MISSING else holder), key
 
 
 def joint_order(joint_names: List[str]) -> str:
@@ -627,18 +647,8 @@ def resolve_urdf(urdf: str, base_dir: Path) -> Path:
 
 
 def _has_path(data: Any, key: str) -> bool:
-    """Whether ``data`` holds the key path ``key`` (``a.b[2].c``)."""
-    for part in key.split("."):
-        match = re.fullmatch(r"(.+?)((?:\[\d+\])*)", part)
-        name, indices = match.group(1), re.findall(r"\d+", match.group(2))
-        if not isinstance(data, dict) or name not in data:
-            return False
-        data = data[name]
-        for i in map(int, indices):
-            if not isinstance(data, list) or i >= len(data):
-                return False
-            data = data[i]
-    return True
+    """Whether mappings ``data`` hold the key path ``key`` (``a.b[2].c``)."""
+    return isinstance(data, dict) and _lookup(data, _steps(key)) is not _MISSING
 
 
 def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any]] = None
@@ -926,13 +936,8 @@ def _resolve_joint_maps(s: Scenario, maps: Dict[str, Dict[str, Any]], info, bad)
                 values.append(limit)
             else:
                 values.append(float(default))
-        obj = s
-        *parts, key = path.split(".")
-        for part in parts:
-            match = re.fullmatch(r"(\w+)\[(\d+)\]", part)
-            obj = getattr(obj, match.group(1))[int(match.group(2))] if match \
-                else getattr(obj, part)
-        setattr(obj, key, values)
+        holder, key = _parent(s, path)
+        setattr(holder, key, values)
 
 
 def _check_robot_at_q0(s: Scenario, info, bad) -> None:

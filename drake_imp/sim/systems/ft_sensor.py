@@ -19,7 +19,9 @@ from typing import Sequence
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.geometry import HydroelasticContactRepresentation
 from pydrake.multibody.plant import ContactResults
+from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import Context, DiscreteStateIndex, DiscreteValues, LeafSystem
 
 #: Rows of the task axes in a [moment; force] 6-vector.
@@ -74,8 +76,8 @@ def contact_wrench_on_robot(contact_results: ContactResults, bodies, p_WE: np.nd
         force = (sign * F.translational()).tolist()
         _add_wrench(w, moment, force, surface.centroid().tolist(), p)
         area += surface.total_area()
-        field = surface.poly_e_MN() if surface.representation().name == "kPolygon" \
-            else surface.tri_e_MN()
+        field = surface.poly_e_MN() if surface.representation() == \
+            HydroelasticContactRepresentation.kPolygon else surface.tri_e_MN()
         peak = max(peak, max(field.EvaluateAtVertex(v) for v in range(surface.num_vertices())))
     return np.array(w), depth, area, peak
 
@@ -87,16 +89,12 @@ def bodies_beyond(plant, body_index) -> set:
         joint = plant.get_joint(j)
         parent[joint.child_body().index()] = joint.parent_body().index()
     out = set()
-    for b in range(plant.num_bodies()):
-        k = type(body_index)(b) if not isinstance(body_index, int) else b
-        chain = k
-        while True:
-            if chain == body_index:
-                out.add(k)
-                break
-            if chain not in parent:
-                break
+    for body in map(BodyIndex, range(plant.num_bodies())):
+        chain = body
+        while chain != body_index and chain in parent:
             chain = parent[chain]
+        if chain == body_index:
+            out.add(body)
     return out
 
 
