@@ -236,3 +236,20 @@ def test_each_refusal_is_exit_2_one_line_no_results(tmp_path, capsys, text):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"drake-imp: error: {f}: ")
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_singular_mass_matrix_is_exit_2_one_line_no_results(tmp_path, capsys):
+    from drake_imp.apps.cli import main
+    from drake_imp.sim.models import paper_arm_urdf
+    text = paper_arm_urdf()
+    start = text.index('<link name="link8">')
+    stop = text.index("</inertial>", start) + len("</inertial>")
+    urdf = tmp_path / "massless_tip.urdf"
+    urdf.write_text(text[:start] + '<link name="link8">' + text[stop:])
+    f = tmp_path / "bad.yaml"
+    f.write_text(f"robot: {{urdf: {urdf}}}\n")
+    out = tmp_path / "out"
+    assert main(["run", str(f), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "mass matrix is singular at q0" in err[0] and "joint8" in err[0]
+    assert not out.exists() or not any(out.iterdir())

@@ -370,7 +370,7 @@ def _write_session(out: Path, result, metrics: dict) -> None:
 def cmd_station(args) -> int:
     from pydrake.lcm import DrakeLcm
 
-    from drake_imp.apps.robot_io import ProtocolError, RobotStation
+    from drake_imp.apps.robot_io import ProtocolError, RobotStation, RobotStopped
     exp, case, s, url = _robot_case(args)
     say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
     try:
@@ -388,6 +388,9 @@ def cmd_station(args) -> int:
     except ProtocolError as e:
         print(f"drake-imp: error: {e}", file=sys.stderr)
         code = EXIT_USAGE
+    except RobotStopped as e:
+        print(f"drake-imp: stopped: {e}", file=sys.stderr)
+        code = EXIT_FAILED
     except KeyboardInterrupt:
         code = 130
     r = station.result()

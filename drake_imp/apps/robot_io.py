@@ -241,8 +241,14 @@ class RobotStation:
             self.driver.name, int(round(self.time * 1e6)), q, v, self.applied))
 
     def step(self) -> None:
-        """Apply the newest command (or the watchdog's torque) over one period."""
+        """Apply the newest command (or the watchdog's torque) over one period. Raises
+        RobotStopped when the simulated robot has blown up (as ``run`` calls divergence)."""
+        from drake_imp.sim.simulate import MAX_JOINT_SPEED
         q, v = self.state()
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or \
+                np.abs(v).max() > MAX_JOINT_SPEED:
+            raise RobotStopped(f"the simulated robot diverged at t = {self.time:.3f} s "
+                               f"(max |q'| = {np.nanmax(np.abs(v)):.3g} rad/s)")
         if self.commands:
             _, tau = self.commands[-1]
             self.commands.clear()
