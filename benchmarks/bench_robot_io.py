@@ -1,47 +1,80 @@
 """Real-time robot interface benchmark: station and control in two processes over UDP
 multicast on this host (ttl=0), the Panda of panda_circle (proposed) at 1 kHz.
 
-    .venv/bin/python benchmarks/bench_robot_io.py [--duration 60]
+    .venv/bin/python benchmarks/bench_robot_io.py [--duration 60] [--only normal|realtime]
 
-Prints the control's latency from status receipt to command publish (p50 / p99 / max) and the
-missed periods (a status more than two periods after the previous one). Target on a 2-core
-machine, otherwise idle: p99 < 0.5 ms and 0 missed periods in 60 s.
+Runs the pair twice: with normal scheduling, then with ``--realtime`` (SCHED_FIFO, memory
+locked) and a CPU each (station on CPU 0, control on CPU 1), when the system allows it.
+Prints, per run, the control's latency from status receipt to command publish (p50 / p99 /
+max), the missed periods (a status more than two periods after the previous one), and the
+commands late at the station (not there by its next step, so it held the last one). Target
+on a 2-core machine, otherwise idle: p99 < 0.5 ms and 0 missed periods in 60 s.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
+from drake_imp.apps.realtime import available
+
 REPO = Path(__file__).resolve().parent.parent
 URL = "udpm://239.255.76.67:7799?ttl=0"         # this host only
+SETUPS = {"normal": ([], []),
+          "realtime": (["--realtime", "--cpu", "0"], ["--realtime", "--cpu", "1"])}
+
+
+def run_pair(duration: float, station_flags, control_flags) -> dict:
+    scenario = REPO / "scenarios" / "panda_circle.yaml"
+    cli = [sys.executable, "-m", "drake_imp.apps.cli"]
+    common = [str(scenario), "--case", "proposed", "--lcm", URL, "--quiet"]
+    with tempfile.TemporaryDirectory() as tmp:
+        station = subprocess.Popen(cli + ["station"] + common + station_flags + [
+            "--duration", str(duration + 1.0), "--out", f"{tmp}/station"], cwd=REPO)
+        try:
+            control = subprocess.run(cli + ["control"] + common + control_flags + [
+                "--duration", str(duration), "--out", f"{tmp}/control"], cwd=REPO)
+            station.wait(timeout=120)
+        finally:
+            station.kill()
+        path = Path(f"{tmp}/control/metrics.json")
+        if not path.exists():
+            return {"exit": control.returncode}
+        m = {"exit": control.returncode, **json.loads(path.read_text())}
+        # The robot's view: periods in which no new command had arrived by the station's
+        # step (it held the last one), while the control ran.
+        log = np.load(f"{tmp}/station/station.npz")
+        during = log["t"] < duration - 1e-9
+        m["late_commands"] = int((log["station_mode"][during, 0] == 1).sum())
+        return m
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--duration", type=float, default=60.0, help="robot seconds")
+    p.add_argument("--only", choices=sorted(SETUPS), help="run one setup only")
     a = p.parse_args()
-    scenario = REPO / "scenarios" / "panda_circle.yaml"
-    cli = [sys.executable, "-m", "drake_imp.apps.cli"]
-    with tempfile.TemporaryDirectory() as tmp:
-        station = subprocess.Popen(cli + ["station", str(scenario), "--case", "proposed",
-                                          "--lcm", URL, "--duration", str(a.duration + 1.0),
-                                          "--quiet", "--out", f"{tmp}/station"], cwd=REPO)
-        try:
-            control = subprocess.run(cli + ["control", str(scenario), "--case", "proposed",
-                                            "--lcm", URL, "--duration", str(a.duration),
-                                            "--quiet", "--out", f"{tmp}/control"], cwd=REPO)
-            station.wait(timeout=120)
-        finally:
-            station.kill()
-        metrics = json.loads(Path(f"{tmp}/control/metrics.json").read_text())
-    print(f"robot interface, {a.duration:g} s of panda_circle at 1 kHz (exit {control.returncode}):"
-          f" latency p50 {metrics['latency_p50_s'] * 1e3:.3f} ms, p99 "
-          f"{metrics['latency_p99_s'] * 1e3:.3f} ms, max {metrics['latency_max_s'] * 1e3:.3f} ms;"
-          f" missed periods {metrics['missed_periods']} of {metrics['ticks']} ticks")
+    for name, (station_flags, control_flags) in SETUPS.items():
+        if a.only and name != a.only:
+            continue
+        if name == "realtime" and (len(os.sched_getaffinity(0)) < 2 or not available()):
+            print("realtime: skipped (SCHED_FIFO not permitted, or fewer than 2 CPUs)")
+            continue
+        m = run_pair(a.duration, station_flags, control_flags)
+        if "ticks" not in m:
+            print(f"{name}: the control wrote no metrics (exit {m['exit']})")
+            continue
+        print(f"{name} ({m['scheduling']}), {a.duration:g} s of panda_circle at 1 kHz "
+              f"(exit {m['exit']}): latency p50 {m['latency_p50_s'] * 1e3:.3f} ms, p99 "
+              f"{m['latency_p99_s'] * 1e3:.3f} ms, max {m['latency_max_s'] * 1e3:.3f} ms; "
+              f"missed periods {m['missed_periods']} of {m['ticks']} ticks; commands late at the "
+              f"station (last one held) {m['late_commands']}", flush=True)
     return 0
 
 

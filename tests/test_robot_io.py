@@ -13,6 +13,7 @@ import pytest
 from conftest import REPO
 from pydrake.lcm import DrakeLcm
 
+from drake_imp.apps.realtime import available as realtime_available
 from drake_imp.apps.robot_io import (
     RobotControl,
     RobotStopped,
@@ -191,14 +192,19 @@ def test_real_time_two_processes_panda_circle(tmp_path):
     missed (on a loaded 2-core machine some may be)."""
     path, case = PANDA
     lcm = url()
+    # A robot's control loop runs SCHED_FIFO on a CPU of its own: so do both here, when the
+    # system allows it (root or CAP_SYS_NICE) and there are two CPUs.
+    rt = realtime_available() and len(os.sched_getaffinity(0)) >= 2
+    cpus = sorted(os.sched_getaffinity(0))[-2:]
+    flags = [["--realtime", "--cpu", c] if rt else [] for c in cpus]
     station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm,
-                                   "--duration", 10.5, "--quiet", "--out", tmp_path / "station"),
-                               cwd=REPO)
+                                   "--duration", 10.5, "--quiet", "--out", tmp_path / "station",
+                                   *flags[0]), cwd=REPO)
     try:
         control = subprocess.run(cli("control", path, "--case", case, "--lcm", lcm,
                                      "--duration", 10.0, "--quiet", "--out",
-                                     tmp_path / "control"), cwd=REPO, capture_output=True,
-                                 text=True, timeout=120)
+                                     tmp_path / "control", *flags[1]), cwd=REPO,
+                                 capture_output=True, text=True, timeout=120)
         station.wait(timeout=60)
     finally:
         station.kill()
@@ -216,12 +222,13 @@ def test_real_time_two_processes_panda_circle(tmp_path):
     dev = np.abs(logged["x"][keep, :3] - r["x"][idx[keep], :3]).max()
     missed = int(logged["missed"].sum())
     lat = logged["latency"][:, 0]
-    print(f"real time: {n} ticks, missed {missed}, deviation {dev * 1e3:.4f} mm, latency "
+    print(f"real time ({'SCHED_FIFO' if rt else 'normal scheduling'}): {n} ticks, missed "
+          f"{missed}, deviation {dev * 1e3:.4f} mm, latency "
           f"p50 {np.percentile(lat, 50) * 1e3:.3f} ms p99 {np.percentile(lat, 99) * 1e3:.3f} "
           f"ms max {lat.max() * 1e3:.3f} ms")
     # Under load a late status is skipped (the newest counts), so count robot time, not rows.
     assert logged["t"][-1] >= (9.9 if control.returncode == 0 else 0.5)
-    if missed <= 20:                # an otherwise idle machine: 12-16 missed, 0.018-0.024 mm
+    if missed <= 20:                # an otherwise idle machine: 0-16 missed, 0.018-0.024 mm
         assert dev < 1e-3
     if missed == 0:
         assert dev < 1e-4

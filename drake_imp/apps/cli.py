@@ -4,12 +4,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import yaml
 
+from drake_imp.apps.realtime import DEFAULT_PRIORITY, RealtimeError, describe, realtime
 from drake_imp.results.files import TEMP_GLOB, atomic_write_bytes, atomic_write_text, save_npz
 from drake_imp.sim.scenario import Experiment, ScenarioError, load_experiment
 
@@ -361,6 +363,21 @@ def _robot_case(args):
     return exp, case, s, args.lcm or DEFAULT_URL
 
 
+def _priority(args) -> Optional[int]:
+    return args.rt_priority if args.realtime else None
+
+
+@contextmanager
+def _scheduling(args):
+    """The real-time scheduling of --realtime / --rt-priority / --cpu, yielding its
+    description (one line and exit status 2 when the system refuses it)."""
+    try:
+        with realtime(_priority(args), args.cpu) as how:
+            yield how
+    except RealtimeError as e:
+        raise CliError(str(e)) from None
+
+
 def _write_session(out: Path, result, metrics: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
     save_npz(out / f"{result.case}.npz", result)
@@ -379,12 +396,13 @@ def cmd_station(args) -> int:
                                command_channel=args.command_channel)
     except ProtocolError as e:
         raise CliError(str(e)) from None
-    say(f"station: {exp.name}/{case} as a {args.driver} robot on {url} "
-        f"({station.status_channel} / {station.command_channel}), "
-        f"{'lockstep' if args.lockstep else 'real time'}, {s.duration:g} s")
     code = 0
     try:
-        station.run(s.duration, lockstep=args.lockstep, timeout=args.lockstep_timeout)
+        with _scheduling(args) as how:
+            say(f"station: {exp.name}/{case} as a {args.driver} robot on {url} "
+                f"({station.status_channel} / {station.command_channel}), "
+                f"{'lockstep' if args.lockstep else 'real time'}, {s.duration:g} s, {how}")
+            station.run(s.duration, lockstep=args.lockstep, timeout=args.lockstep_timeout)
     except ProtocolError as e:
         print(f"drake-imp: error: {e}", file=sys.stderr)
         code = EXIT_USAGE
@@ -397,7 +415,8 @@ def cmd_station(args) -> int:
     modes = r["station_mode"][:, 0] if len(r.t) else np.zeros(0)
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_station"
     _write_session(out, r, {"steps": int(len(r.t)), "held_steps": int((modes == 1).sum()),
-                            "damped_steps": int((modes == 2).sum())})
+                            "damped_steps": int((modes == 2).sum()),
+                            "scheduling": describe(_priority(args), args.cpu)})
     return code
 
 
@@ -413,12 +432,13 @@ def cmd_control(args) -> int:
                                command_channel=args.command_channel)
     except ProtocolError as e:
         raise CliError(str(e)) from None
-    if not args.quiet:
-        print(f"control: {exp.name}/{case} on {url} ({control.status_channel} -> "
-              f"{control.command_channel})", file=sys.stderr)
     code = 0
     try:
-        control.run(args.duration, lockstep=args.lockstep)
+        with _scheduling(args) as how:
+            if not args.quiet:
+                print(f"control: {exp.name}/{case} on {url} ({control.status_channel} -> "
+                      f"{control.command_channel}), {how}", file=sys.stderr)
+            control.run(args.duration, lockstep=args.lockstep)
     except ProtocolError as e:
         print(f"drake-imp: error: {e}", file=sys.stderr)
         code = EXIT_USAGE
@@ -430,7 +450,8 @@ def cmd_control(args) -> int:
         code = 130
     r = control.result()
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
-    _write_session(out, r, latency_metrics(r))
+    _write_session(out, r, {**latency_metrics(r),
+                            "scheduling": describe(_priority(args), args.cpu)})
     if len(r.t) > 1:        # the usual figures of what the robot did (no ground truth)
         from drake_imp.results.figures import make_figures
         from drake_imp.results.result import Result
@@ -543,6 +564,13 @@ def build_parser() -> argparse.ArgumentParser:
         rb.add_argument("--lockstep", action="store_true", help="station: one plant step "
                         "per received command (deterministic); control: the robot is a "
                         "lockstep station (a status is missed after 1 s, not 2 periods)")
+        rb.add_argument("--realtime", action="store_true", help="SCHED_FIFO scheduling "
+                        "(--rt-priority) with memory locked, as a robot's control loop wants "
+                        "(Linux; needs root, CAP_SYS_NICE or an rtprio limit)")
+        rb.add_argument("--rt-priority", type=int, default=DEFAULT_PRIORITY,
+                        help=f"SCHED_FIFO priority with --realtime (default {DEFAULT_PRIORITY})")
+        rb.add_argument("--cpu", type=int, help="run the loop on this CPU only (give the "
+                        "station and the control one each)")
         if name == "station":
             rb.add_argument("--lockstep-timeout", type=float, default=1.0, help="lockstep: "
                             "wall seconds to wait for a command before stepping without")

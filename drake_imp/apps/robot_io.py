@@ -78,9 +78,9 @@ def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
         msg = lcmt_panda_status()
         msg.utime = msg.robot_utime = int(utime)
         msg.num_joints = n
-        msg.joint_position = list(map(float, q))
-        msg.joint_velocity = list(map(float, v))
-        msg.joint_torque = list(map(float, tau))
+        msg.joint_position = np.asarray(q, dtype=float).tolist()
+        msg.joint_velocity = np.asarray(v, dtype=float).tolist()
+        msg.joint_torque = np.asarray(tau, dtype=float).tolist()
         for name in ("joint_position_desired", "joint_velocity_desired",
                      "joint_acceleration_desired", "joint_torque_desired",
                      "joint_torque_external"):
@@ -92,9 +92,9 @@ def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
     msg = lcmt_iiwa_status()
     msg.utime = int(utime)
     msg.num_joints = n
-    msg.joint_position_measured = list(map(float, q))
-    msg.joint_velocity_estimated = list(map(float, v))
-    msg.joint_torque_measured = list(map(float, tau))
+    msg.joint_position_measured = np.asarray(q, dtype=float).tolist()
+    msg.joint_velocity_estimated = np.asarray(v, dtype=float).tolist()
+    msg.joint_torque_measured = np.asarray(tau, dtype=float).tolist()
     for name in ("joint_position_commanded", "joint_position_ipo", "joint_torque_commanded",
                  "joint_torque_external"):
         setattr(msg, name, [0.0] * n)
@@ -131,14 +131,14 @@ def encode_command(driver: str, utime: int, tau, q=None) -> bytes:
         msg.num_joint_position = msg.num_joint_velocity = 0
         msg.joint_position, msg.joint_velocity = [], []
         msg.num_joint_torque = n
-        msg.joint_torque = list(map(float, tau))
+        msg.joint_torque = np.asarray(tau, dtype=float).tolist()
         return msg.encode()
     msg = lcmt_iiwa_command()              # torque-only: positions are not commanded
     msg.utime = int(utime)
     msg.num_joints = 0
     msg.joint_position = []
     msg.num_torques = n
-    msg.joint_torque = list(map(float, tau))
+    msg.joint_torque = np.asarray(tau, dtype=float).tolist()
     return msg.encode()
 
 
@@ -189,6 +189,8 @@ class RobotStation:
         from pydrake.systems.analysis import Simulator
 
         from drake_imp.sim.diagram import build_plant_side
+        from drake_imp.sim.simulate import MAX_JOINT_SPEED
+        self.max_speed = MAX_JOINT_SPEED       # imported here: not in the first period
         self.s, self.driver = s, drivers()[driver]
         self.lcm, self.hold, self.say = lcm, float(hold), say
         self.status_channel = status_channel or self.driver.status_channel
@@ -243,10 +245,9 @@ class RobotStation:
     def step(self) -> None:
         """Apply the newest command (or the watchdog's torque) over one period. Raises
         RobotStopped when the simulated robot has blown up (as ``run`` calls divergence)."""
-        from drake_imp.sim.simulate import MAX_JOINT_SPEED
         q, v = self.state()
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or \
-                np.abs(v).max() > MAX_JOINT_SPEED:
+        if not (np.isfinite(q).all() and np.isfinite(v).all()) or \
+                np.abs(v).max() > self.max_speed:
             raise RobotStopped(f"the simulated robot diverged at t = {self.time:.3f} s "
                                f"(max |q'| = {np.nanmax(np.abs(v)):.3g} rad/s)")
         if self.commands:
@@ -406,20 +407,21 @@ class RobotControl:
         # Robot time on the controller's period grid (utime is in microseconds).
         tick = round((utime - self.t0) * 1e-6 / self.T)
         t = tick * self.T
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        state = np.concatenate((q, v))
+        if not np.isfinite(state).all():
             self.stop(utime, f"non-finite state at t = {t:.3f} s: zero torque sent")
         fast = np.abs(v) > self.velocity_limits
-        if np.any(fast):
+        if fast.any():
             j = int(np.argmax(fast))
             self.stop(utime, f"joint {j} at {v[j]:.3g} rad/s exceeds its URDF velocity limit "
                       f"{self.velocity_limits[j]:g} at t = {t:.3f} s: zero torque sent")
         if self.k > 0 and t > self.context.get_time():
             self.simulator.AdvanceTo(t)                     # catch up after a missed status
-        self._state_in.FixValue(self.context, np.concatenate([q, v]))
+        self._state_in.FixValue(self.context, state)
         if self.k == 0:
             self.simulator.Initialize()                     # the ISMC seats s(0) = 0
         tau = self._out["generalized_force"].Eval(self.context)
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau).all():
             self.stop(utime, f"non-finite torque at t = {t:.3f} s: zero torque sent")
         self.send(utime, tau)
         latency = time.perf_counter() - received
