@@ -215,10 +215,11 @@ class PlantSide:
     """The scenario's robot as a robot: its plant with everything of the plant side
     (disturbances, friction, payload, contact, effort limits, the robot's own gravity
     compensation), and one exported input ``generalized_force`` [N m, velocity order] that
-    it holds over each step. No controller, no reference."""
+    it holds over each step. No controller, no reference, and no logger: a VectorLogSink
+    doubles its storage when full (at 4, 8, 16, 32 s of 1 kHz samples), a copy of
+    milliseconds that a real-time station cannot afford; the station keeps its own log."""
     diagram: Diagram
     plant: System
-    signals: Dict[str, LoggedSignal]
     n: int
     notices: List[str]
 
@@ -233,12 +234,9 @@ def build_plant_side(s: Scenario) -> PlantSide:
     loop.b.Connect(to_actuators.get_output_port(), loop.plant.get_actuation_input_port())
     loop.add_joint_disturbances()
     loop.add_wrench()
-    n = loop.n
-    loop.log(loop.plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
-    loop.log(loop.dist.get_output_port(0), {"tau_dist": (0, n)}, "tau_dist")
     diagram = loop.b.Build()
     diagram.set_name(f"{s.name}_station")
-    return PlantSide(diagram, loop.plant, loop.signals, n,
+    return PlantSide(diagram, loop.plant, loop.n,
                      list(loop.robot_info.notices) + contact_notices(s))
 
 
