@@ -11,7 +11,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import yaml
 
-from drake_imp.apps.realtime import DEFAULT_PRIORITY, RealtimeError, describe, realtime
+from drake_imp.apps.realtime import DEFAULT_PRIORITY, RealtimeError, realtime
 from drake_imp.results.files import TEMP_GLOB, atomic_write_bytes, atomic_write_text, save_npz
 from drake_imp.sim.scenario import Experiment, ScenarioError, load_experiment
 
@@ -363,16 +363,12 @@ def _robot_case(args):
     return exp, case, s, args.lcm or DEFAULT_URL
 
 
-def _priority(args) -> Optional[int]:
-    return args.rt_priority if args.realtime else None
-
-
 @contextmanager
 def _scheduling(args):
     """The real-time scheduling of --realtime / --rt-priority / --cpu, yielding its
     description (one line and exit status 2 when the system refuses it)."""
     try:
-        with realtime(_priority(args), args.cpu) as how:
+        with realtime(args.rt_priority if args.realtime else None, args.cpu) as how:
             yield how
     except RealtimeError as e:
         raise CliError(str(e)) from None
@@ -396,7 +392,7 @@ def cmd_station(args) -> int:
                                command_channel=args.command_channel)
     except ProtocolError as e:
         raise CliError(str(e)) from None
-    code = 0
+    code, how = 0, None          # how: the scheduling granted
     try:
         with _scheduling(args) as how:
             say(f"station: {exp.name}/{case} as a {args.driver} robot on {url} "
@@ -416,7 +412,7 @@ def cmd_station(args) -> int:
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_station"
     _write_session(out, r, {"steps": int(len(r.t)), "held_steps": int((modes == 1).sum()),
                             "damped_steps": int((modes == 2).sum()),
-                            "scheduling": describe(_priority(args), args.cpu)})
+                            "scheduling": how})
     return code
 
 
@@ -432,7 +428,7 @@ def cmd_control(args) -> int:
                                command_channel=args.command_channel)
     except ProtocolError as e:
         raise CliError(str(e)) from None
-    code = 0
+    code, how = 0, None          # how: the scheduling granted
     try:
         with _scheduling(args) as how:
             if not args.quiet:
@@ -451,7 +447,7 @@ def cmd_control(args) -> int:
     r = control.result()
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
     _write_session(out, r, {**latency_metrics(r),
-                            "scheduling": describe(_priority(args), args.cpu)})
+                            "scheduling": how})
     if len(r.t) > 1:        # the usual figures of what the robot did (no ground truth)
         from drake_imp.results.figures import make_figures
         from drake_imp.results.result import Result

@@ -71,6 +71,11 @@ def drivers() -> Dict[str, Driver]:
 
 
 # --------------------------------------------------------------------------- messages
+def _floats(x) -> List[float]:
+    """A message's double array from a vector."""
+    return np.asarray(x, dtype=float).tolist()
+
+
 def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
     from drake import lcmt_iiwa_status, lcmt_panda_status
     n = len(q)
@@ -78,9 +83,9 @@ def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
         msg = lcmt_panda_status()
         msg.utime = msg.robot_utime = int(utime)
         msg.num_joints = n
-        msg.joint_position = np.asarray(q, dtype=float).tolist()
-        msg.joint_velocity = np.asarray(v, dtype=float).tolist()
-        msg.joint_torque = np.asarray(tau, dtype=float).tolist()
+        msg.joint_position = _floats(q)
+        msg.joint_velocity = _floats(v)
+        msg.joint_torque = _floats(tau)
         for name in ("joint_position_desired", "joint_velocity_desired",
                      "joint_acceleration_desired", "joint_torque_desired",
                      "joint_torque_external"):
@@ -92,9 +97,9 @@ def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
     msg = lcmt_iiwa_status()
     msg.utime = int(utime)
     msg.num_joints = n
-    msg.joint_position_measured = np.asarray(q, dtype=float).tolist()
-    msg.joint_velocity_estimated = np.asarray(v, dtype=float).tolist()
-    msg.joint_torque_measured = np.asarray(tau, dtype=float).tolist()
+    msg.joint_position_measured = _floats(q)
+    msg.joint_velocity_estimated = _floats(v)
+    msg.joint_torque_measured = _floats(tau)
     for name in ("joint_position_commanded", "joint_position_ipo", "joint_torque_commanded",
                  "joint_torque_external"):
         setattr(msg, name, [0.0] * n)
@@ -131,14 +136,14 @@ def encode_command(driver: str, utime: int, tau, q=None) -> bytes:
         msg.num_joint_position = msg.num_joint_velocity = 0
         msg.joint_position, msg.joint_velocity = [], []
         msg.num_joint_torque = n
-        msg.joint_torque = np.asarray(tau, dtype=float).tolist()
+        msg.joint_torque = _floats(tau)
         return msg.encode()
     msg = lcmt_iiwa_command()              # torque-only: positions are not commanded
     msg.utime = int(utime)
     msg.num_joints = 0
     msg.joint_position = []
     msg.num_torques = n
-    msg.joint_torque = np.asarray(tau, dtype=float).tolist()
+    msg.joint_torque = _floats(tau)
     return msg.encode()
 
 
