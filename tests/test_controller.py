@@ -90,6 +90,34 @@ def test_at_rest_the_torque_is_the_model_gravity(scale):
     np.testing.assert_allclose(tau, scale * g, rtol=1e-12, atol=1e-9)
 
 
+@pytest.mark.parametrize("scale", [1.0, 1.3])
+def test_with_robot_gravity_the_model_gravity_is_left_out_of_the_command(scale):
+    """robot_compensates_gravity: the robot adds g(q) itself, so at rest on the reference the
+    command is tau - g_model = 0 (g_model: the hand-derived planar chain's gravity times the
+    model's mass scale), and away from rest it differs from the plain command by g_model."""
+    q = np.asarray(OCTAGON) + np.linspace(-0.2, 0.3, 8)
+    _, g, _, _, _, _ = planar_chain(q, np.zeros(8), np.ones(8), np.ones(8))
+
+    def config(robot_gravity: bool) -> ControllerConfig:
+        return ControllerConfig(model=ModelConfig(mass_scale=scale),
+                                nullspace=NullspaceConfig(posture=list(q)),
+                                robot_compensates_gravity=robot_gravity)
+    robot = RobustImpedanceController(paper_plant(), config(True))
+    plain = RobustImpedanceController(paper_plant(), config(False))
+    np.testing.assert_allclose(torque_at_rest(robot, q), 0.0, atol=1e-9)
+    moved = q + 0.05                      # off the posture and the reference: u != 0
+
+    def command(c: RobustImpedanceController) -> np.ndarray:
+        ctx = c.CreateDefaultContext()
+        c.GetInputPort("estimated_state").FixValue(ctx, np.concatenate([moved, 0.1 + 0 * q]))
+        c.GetInputPort("reference").FixValue(ctx, np.zeros(3 * c.m))
+        return c.GetOutputPort("generalized_force").Eval(ctx).copy()
+    _, g_moved, _, _, _, _ = planar_chain(moved, np.zeros(8), np.ones(8), np.ones(8))
+    tau_plain, tau_robot = command(plain), command(robot)
+    assert np.abs(tau_plain - scale * g_moved).max() > 1.0        # a real command
+    np.testing.assert_allclose(tau_plain - tau_robot, scale * g_moved, rtol=1e-10, atol=1e-9)
+
+
 def test_model_errors_stay_in_the_controllers_own_context():
     """A perturbed model does not touch the plant it was built from, and changing the
     parameters in someone else's context of that plant does not reach the controller."""

@@ -207,7 +207,7 @@ class RobustImpedanceController(Diagram):
         act = self._add_actuator(task, usum)
         tau_raw = act.GetOutputPort("joint_torque")
         tau, saturation, applied = self._add_torque_limits(task, tau_raw, ismc, dob)
-        tau = self._add_robot_gravity(tau)
+        tau = self._add_robot_gravity(task, tau)
         if dob is not None:
             self._b.Connect(usum.get_output_port() if applied is None else
                             applied.GetOutputPort("task_acceleration_applied"),
@@ -295,7 +295,8 @@ class RobustImpedanceController(Diagram):
         task = self._add("task_model", TaskSpaceModel(
             plant, self._model_context, self.end_effector_frame, c.task_axes,
             reference_math=not self._fast, orientation_base=orientation_base,
-            damping=np.where(compensate, D, 0.0)))
+            damping=np.where(compensate, D, 0.0),
+            gravity_output=c.robot_compensates_gravity))
         b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
         #: Rotation-axis data of the task model (None for position-only tasks).
         self.task_model_orientation = task.orientation
@@ -452,17 +453,15 @@ class RobustImpedanceController(Diagram):
             b.Connect(tau, applied.GetInputPort("joint_torque"))
         return tau, saturation, applied
 
-    def _add_robot_gravity(self, tau):
+    def _add_robot_gravity(self, task, tau):
         """With robot_compensates_gravity: the command is tau - g(q) (the robot adds g(q)
-        itself), g from the controller's model. The DOBs still see the whole torque."""
+        itself), g from the controller's model (the task model's tau_g = -g, computed with
+        its other terms). The DOBs still see the whole torque."""
         if not self.config.robot_compensates_gravity:
             return tau
-        gravity = self._add("model_gravity", GravityTorque(self.model_plant,
-                                                           self._model_context))
-        self._b.ConnectInput("estimated_state", gravity.GetInputPort("plant_state"))
         command = self._add("minus_gravity", Adder(2, self.n))
         self._b.Connect(tau, command.get_input_port(0))
-        self._b.Connect(gravity.GetOutputPort("gravity_generalized_force"),
+        self._b.Connect(task.GetOutputPort("gravity_generalized_force"),
                         command.get_input_port(1))
         return command.get_output_port()
 

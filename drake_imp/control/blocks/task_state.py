@@ -50,16 +50,18 @@ class TaskDynamics:
         x, xdot (m) [m or rad, m/s or rad/s]; task_state = [x; xdot];
         M = A(q) (n x n) [kg m^2]; M_inv = A^-1 (None in the reference math, which solves);
         bias = C(q, q') q' + g(q) (n) [N m]; J (m x n); Jdot_v = J'q' (m) [m/s^2];
-        Lambda = (J A^-1 J^T)^-1 (m x m) [kg]; Jbar = A^-1 J^T Lambda (n x m).
+        Lambda = (J A^-1 J^T)^-1 (m x m) [kg]; Jbar = A^-1 J^T Lambda (n x m);
+        tau_g (n) [N m]: Drake's gravity generalized force (-g(q)), when asked for, else
+        empty.
 
     TaskSpaceModel's cached value, refilled in place when the plant state changes (no object
     is allocated per tick); read it through the ``task_dynamics`` port, do not keep it.
     """
     __slots__ = ("state", "q", "v", "x", "xdot", "task_state", "M", "M_inv", "bias", "J",
-                 "Jdot_v", "Lambda", "Jbar")
+                 "Jdot_v", "Lambda", "Jbar", "tau_g")
 
     def __init__(self):
-        for name in ("state", "q", "v", "x", "xdot", "task_state", "bias", "Jdot_v"):
+        for name in ("state", "q", "v", "x", "xdot", "task_state", "bias", "Jdot_v", "tau_g"):
             setattr(self, name, np.zeros(0))
         for name in ("M", "J", "Lambda", "Jbar"):
             setattr(self, name, np.zeros((0, 0)))
@@ -101,7 +103,7 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
                           damping: "np.ndarray | None" = None,
                           out: "TaskDynamics | None" = None,
                           scratch: "ModelScratch | None" = None,
-                          copy_state: bool = True) -> TaskDynamics:
+                          copy_state: bool = True, gravity: bool = False) -> TaskDynamics:
     """Evaluate the model at ``state`` = [q; v] (writes ``context``; fills ``out`` in place
     when given, else a new TaskDynamics).
 
@@ -114,6 +116,8 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
     force elements, C v - g + D_ctx v, where D_ctx is the joint damping *in the context*
     (TaskSpaceModel sets it to the compensated D; ``damping`` is not read). ``copy_state``:
     False when ``state`` is a fresh array the result may keep (an input port's Eval).
+    ``gravity``: also fill tau_g (Drake's gravity generalized force, from the kinematics
+    already computed at this state).
 
     Lambda and Jbar: one inverse A^-1 per state (pydrake.math.inv, Eigen's LU), shared with
     the blocks downstream; ``reference_math``: the straightforward Cholesky/eigen computation
@@ -161,12 +165,16 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
     d.state, d.q, d.v, d.x, d.xdot = state, q, v, x, xdot
     d.task_state = np.concatenate((x, xdot))
     d.M, d.bias, d.J, d.Jdot_v = M, bias, J, Jdv
+    if gravity:
+        d.tau_g = plant.CalcGravityGeneralizedForces(context)
     return d
 
 
 class TaskSpaceModel(LeafSystem):
     """Input ``plant_state`` (2n). Outputs ``task_state`` (2m: x [m or rad], x' [m/s or
-    rad/s]), ``task_velocity`` (m) and the abstract ``task_dynamics`` (TaskDynamics).
+    rad/s]), ``task_velocity`` (m) and the abstract ``task_dynamics`` (TaskDynamics);
+    with ``gravity_output``, also ``gravity_generalized_force`` (n) [N m]: Drake's tau_g(q) of
+    the model, from the same evaluation (no second kinematics pass).
 
     Rotation axes (rx, ry, rz: about the world axes) add an input ``reference`` (3m, only the
     rotation vectors r_d of the rotation axes are read): the task coordinate of a rotation axis
@@ -185,7 +193,7 @@ class TaskSpaceModel(LeafSystem):
     def __init__(self, model: MultibodyPlant, model_context: Context, end_effector_frame: str,
                  task_axes: Sequence[str], reference_math: bool = False,
                  orientation_base: "np.ndarray | None" = None,
-                 damping: "np.ndarray | None" = None):
+                 damping: "np.ndarray | None" = None, gravity_output: bool = False):
         super().__init__()
         self._plant = model
         self._ctx = model_context
@@ -225,6 +233,10 @@ class TaskSpaceModel(LeafSystem):
         self._dyn = self.DeclareAbstractOutputPort(
             "task_dynamics", lambda: AbstractValue.Make(TaskDynamics()), self._calc_dynamics,
             prerequisites_of_calc=state)
+        self._gravity = gravity_output
+        if gravity_output:
+            self.DeclareVectorOutputPort("gravity_generalized_force", n, self._calc_gravity,
+                                         prerequisites_of_calc=state)
 
     def _calc_dynamics(self, context: Context, value: AbstractValue) -> None:
         r_d = None
@@ -234,7 +246,7 @@ class TaskSpaceModel(LeafSystem):
                               self._input.Eval(context), self._reference_math,
                               self.orientation, r_d, self._damping,
                               out=value.get_mutable_value(), scratch=self._scratch,
-                              copy_state=False)
+                              copy_state=False, gravity=self._gravity)
 
     def dynamics(self, context: Context) -> TaskDynamics:
         """The cached TaskDynamics of the current plant state."""
@@ -242,6 +254,9 @@ class TaskSpaceModel(LeafSystem):
 
     def _calc_task_state(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._dyn.Eval(context).task_state)
+
+    def _calc_gravity(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._dyn.Eval(context).tau_g)
 
     def _calc_task_velocity(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._dyn.Eval(context).xdot)
