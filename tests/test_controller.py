@@ -5,6 +5,7 @@ import sys
 import numpy as np
 import pytest
 from conftest import OCTAGON, REPO, scenario
+from pydantic import ValidationError
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex
@@ -139,19 +140,42 @@ def test_model_errors_stay_in_the_controllers_own_context():
 
 
 @pytest.mark.parametrize("config, key", [
-    (ControllerConfig(task_axes=["x", "q"]), "config.task_axes"),
     (ControllerConfig(impedance=ImpedanceConfig(stiffness=[1.0, 2.0, 3.0])),
      "config.impedance.stiffness: needs 1 or 2 values"),
-    (ControllerConfig(ismc=IsmcConfig(d_max=-1.0)), "config.ismc.d_max"),
-    (ControllerConfig(dob=DobConfig(order=1)), "config.dob.order"),
+    (ControllerConfig(task_axes=["x", "x"]), "config.task_axes: must be distinct"),
     (ControllerConfig(nullspace=NullspaceConfig(posture=[0.0] * 3)), "config.nullspace.posture"),
     (ControllerConfig(model=ModelConfig(mass_scale=[1.0, 2.0])), "config.model.mass_scale"),
-    (ControllerConfig(period=0.0), "config.period"),
+    (ControllerConfig(torque_limits="urdf"), "config.torque_limits: 'urdf' is resolved"),
 ])
 def test_bad_python_config_names_the_option(config, key):
+    """What depends on the robot is refused by the controller."""
     with pytest.raises(ControllerConfigError) as info:
         RobustImpedanceController(paper_plant(), config, initial_positions=OCTAGON)
     assert key in str(info.value)
+
+
+@pytest.mark.parametrize("make, loc", [
+    (lambda: ControllerConfig(task_axes=["x", "q"]), ("task_axes", 1)),
+    (lambda: IsmcConfig(d_max=-1.0), ("d_max",)),
+    (lambda: IsmcConfig(d_max=float("nan")), ("d_max",)),
+    (lambda: DobConfig(order=1), ("order",)),
+    (lambda: ControllerConfig(period=0.0), ("period",)),
+    (lambda: ControllerConfig(dob={"time_constant": -1.0}), ("dob", "time_constant")),
+    (lambda: ControllerConfig(bogus=1), ("bogus",)),
+])
+def test_bad_python_config_is_refused_when_built_naming_the_field(make, loc):
+    """The schema the scenario loader validates YAML with checks Python objects too."""
+    with pytest.raises(ValidationError) as info:
+        make()
+    assert info.value.errors()[0]["loc"] == loc
+
+
+def test_a_field_set_later_is_validated_too():
+    config = ControllerConfig()
+    with pytest.raises(ValidationError):
+        config.period = -1.0
+    config.impedance.stiffness = 300.0              # one value for every axis
+    assert config.impedance.stiffness == [300.0]
 
 
 def test_model_plant_must_be_usable():

@@ -23,7 +23,7 @@ BAD = [
                                                   "finite"),
     ("controller: {impedance: {damping: -40}}", "controller.impedance.damping: must not be "
                                                "negative"),
-    ("controller: {ismc: {d_max: -1}}", "controller.ismc.d_max: must be finite and not negative"),
+    ("controller: {ismc: {d_max: -1}}", "controller.ismc.d_max: must not be negative, got -1.0"),
     ("controller: {nullspace: {stiffness: .inf}}", "controller.nullspace.stiffness"),
     ("controller: {period: 0}", "controller.period: must be positive"),
     ("controller: {period: -0.001}", "controller.period: must be positive"),

@@ -4,27 +4,85 @@
     config = ControllerConfig(task_axes=["x", "y"], dob=DobConfig(time_constant=0.005),
                               ismc=IsmcConfig(d_max=92.0, boundary_layer=0.1))
 
+The classes are pydantic dataclasses: types, bounds, finiteness and unknown keys are checked
+when an object is built or a field is set (pydantic's ``ValidationError``, a ``ValueError``,
+names the field). The scenario loader validates YAML against the same classes. What depends on
+the robot (lengths per joint) is ``check_controller_config``, run by RobustImpedanceController.
+
 Every vector option takes one value (used for every axis or joint) or one per axis or joint;
 a plain float is accepted too. Units are SI: task accelerations (u, d_hat, d_max) in m/s^2,
-gains per unit task error, torques in N m. ``check_controller_config`` reports the first bad
-option as ``(key path, message)``; the scenario loader and RobustImpedanceController both use it.
+gains per unit task error, torques in N m.
 """
 
-import math
-from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional
+from dataclasses import field
+from typing import Annotated, Callable, Dict, List, Literal, Optional, Union
 
 import numpy as np
+from pydantic import BeforeValidator, ConfigDict, Discriminator, Field, Strict, StrictBool, Tag
+from pydantic.dataclasses import dataclass as _pydantic_dataclass
 
 #: Task axes: the position of the end-effector frame along the world axes (m) and its
 #: rotation about them (rx, ry, rz: SO(3) error, rad).
 AXES = ("x", "y", "z", "rx", "ry", "rz")
 
-#: A list of floats in the schema (YAML); Python callers may also pass a plain float.
-Vector = List[float]
+#: What every config class checks: unknown keys, NaN and infinity (unless a field allows
+#: them), and the field types, on construction and on assignment.
+SCHEMA = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True,
+                    arbitrary_types_allowed=True)
 
 
-@dataclass
+def schema(cls):
+    """The decorator of every config class (a pydantic dataclass with SCHEMA)."""
+    return _pydantic_dataclass(cls, config=SCHEMA)
+
+
+def _one_or_list(value):
+    """A number stands for a list of one; a numpy array for its list."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return [value]
+    return value
+
+
+def tagged(key: Optional[str], variants: Dict[str, object], default: Optional[str] = None):
+    """A tagged union: ``key`` of a mapping (or attribute of an object) picks the variant
+    (``default`` when absent); key None: a mapping is the "map" variant, a string "word",
+    anything else "list". Tags read ``key=name`` in pydantic's error locations."""
+    def tag(value):
+        if key is None:
+            kind = "map" if isinstance(value, dict) else (
+                "word" if isinstance(value, str) else "list")
+        else:
+            kind = value.get(key, default) if isinstance(value, dict) else getattr(
+                value, key, default)
+        return f"{key or 'kind'}={kind}"
+    members = tuple(Annotated[tp, Tag(f"{key or 'kind'}={name}")] for name, tp in
+                    variants.items())
+    return Annotated[Union[members], Discriminator(tag)]
+
+
+Float = Annotated[float, Strict()]                  # a number: int or float, not bool or str
+Positive = Annotated[Float, Field(gt=0.0)]
+NonNegative = Annotated[Float, Field(ge=0.0)]
+Vector = Annotated[List[Float], BeforeValidator(_one_or_list)]      # 1 or one per axis/joint
+Positives = Annotated[List[Positive], BeforeValidator(_one_or_list)]
+NonNegatives = Annotated[List[NonNegative], BeforeValidator(_one_or_list)]
+Vec3 = Annotated[List[Float], Field(min_length=3, max_length=3)]     # x, y, z (or r, p, y)
+
+
+def per_joint(item=Float, word: Optional[str] = None):
+    """One value per joint (or one for all), or a mapping {joint: value}; with ``word``,
+    also that word (``torque_limits: urdf``). The loader resolves mappings and words
+    against the robot (a Python caller passes lists)."""
+    variants = {"list": Annotated[List[item], BeforeValidator(_one_or_list)],
+                "map": Dict[str, item]}
+    if word is not None:
+        variants["word"] = Literal[word]
+    return tagged(None, variants)
+
+
+@schema
 class ModelConfig:
     """The controller's model of the robot, as a perturbation of the model plant's default
     parameters (applied in the controller's own context; the plant itself is not changed).
@@ -37,12 +95,12 @@ class ModelConfig:
         this (body frame), keeping its central inertia. Default none.
     (In YAML, ``mass_scale`` may also be ``{link: scale}``.)
     """
-    mass_scale: Vector = field(default_factory=lambda: [1.0])
-    payload_mass: float = 0.0
-    com_offset: Dict[str, list[float]] = field(default_factory=dict)
+    mass_scale: per_joint(Positive) = field(default_factory=lambda: [1.0])   # or {link: s}
+    payload_mass: NonNegative = 0.0
+    com_offset: Dict[str, Vec3] = field(default_factory=dict)
 
 
-@dataclass
+@schema
 class ImpedanceConfig:
     """Desired error dynamics e'' + B e' + K e = 0 per task axis (paper Eq. 5).
 
@@ -51,12 +109,12 @@ class ImpedanceConfig:
     axis; None (default) keeps the natural Lambda(q) (the paper). With it, u gains
     (M_d^-1 - Lambda^-1) F_ext (the measured external wrench), so that
     M_d e'' + M_d B e' + M_d K e = F_ext."""
-    stiffness: Vector = field(default_factory=lambda: [400.0])
-    damping: Vector = field(default_factory=lambda: [40.0])
-    inertia: Optional[list[float]] = None
+    stiffness: NonNegatives = field(default_factory=lambda: [400.0])
+    damping: NonNegatives = field(default_factory=lambda: [40.0])
+    inertia: Optional[Positives] = None
 
 
-@dataclass
+@schema
 class NullspaceConfig:
     """Posture PD projected by N^T: tau0 = -Kp sat(q - q_post) - Kd q' [N m] (docs/paper.md).
 
@@ -71,12 +129,12 @@ class NullspaceConfig:
     dob_time_constant: tau [s] of a joint-space DOB acting only through the null space;
         None (default) = off.
     """
-    stiffness: Vector = field(default_factory=lambda: [100.0])
-    damping: Vector = field(default_factory=lambda: [20.0])
-    natural_frequency: Optional[float] = None
-    damping_ratio: float = 1.0
-    posture: Optional[list[float]] = None
-    dob_time_constant: Optional[float] = None
+    stiffness: per_joint(NonNegative) = field(default_factory=lambda: [100.0])
+    damping: per_joint(NonNegative) = field(default_factory=lambda: [20.0])
+    natural_frequency: Optional[NonNegative] = None
+    damping_ratio: NonNegative = 1.0
+    posture: Optional[per_joint()] = None
+    dob_time_constant: Optional[Positive] = None
 
 
 def nullspace_gains(ns: NullspaceConfig, A: np.ndarray):
@@ -89,26 +147,26 @@ def nullspace_gains(ns: NullspaceConfig, A: np.ndarray):
     return per_item(ns.stiffness, n), per_item(ns.damping, n)
 
 
-@dataclass
+@schema
 class DobConfig:
     """Task-space disturbance observer d_hat = Q(s) (x'' - u), Q(s) = 1/(tau s + 1)^order.
 
     time_constant: tau [s], default 0.005. order: relative degree r >= 2, default 2."""
-    time_constant: float = 0.005
-    order: int = 2
+    time_constant: Positive = 0.005
+    order: Annotated[int, Strict(), Field(ge=2)] = 2     # s^2 Q(s) proper
 
 
-@dataclass
+@schema
 class IsmcConfig:
     """Integral sliding mode u_ismc = -d_max s2 / max(|s2|, phi) (paper Eq. 21).
 
     d_max: gain [m/s^2], default 92. boundary_layer: phi [m/s], default 0 = the paper's pure
     unit-vector control; keep phi >= ~3 d_max T under model error."""
-    d_max: float = 92.0
-    boundary_layer: float = 0.0
+    d_max: NonNegative = 92.0
+    boundary_layer: NonNegative = 0.0
 
 
-@dataclass
+@schema
 class AntiWindupConfig:
     """What the robust parts do when the torque is clipped (only with torque_limits).
 
@@ -116,11 +174,11 @@ class AntiWindupConfig:
         J A^-1 (tau - C q' - g) + J' q', instead of the command u (default True).
     ismc: "reset" (default) re-seats the sliding surface (s = 0) on every clipped sample;
         "freeze" holds the integral; "none" lets it wind up."""
-    dob: bool = True
-    ismc: str = "reset"
+    dob: StrictBool = True
+    ismc: Literal["none", "freeze", "reset"] = "reset"
 
 
-@dataclass
+@schema
 class ExternalForceConfig:
     """Force-aware robust control with a measured external wrench (input external_wrench).
 
@@ -128,11 +186,11 @@ class ExternalForceConfig:
         measured force (default False = the paper: it does).
     ismc: the sliding surface is that of e'' + B e' + K e = Lambda^-1 F_ext (or M_d^-1 F_ext
         with a target inertia), so the ISMC does not fight it either (default False)."""
-    dob: bool = False
-    ismc: bool = False
+    dob: StrictBool = False
+    ismc: StrictBool = False
 
 
-@dataclass
+@schema
 class ControllerConfig:
     """The robust impedance controller (RobustImpedanceController).
 
@@ -154,18 +212,19 @@ class ControllerConfig:
     model, impedance, nullspace: see their classes; nullspace None = no posture control.
     dob: None (default) = no task-space DOB. ismc: None (default) = no sliding mode.
     """
-    period: float = 0.001
-    task_axes: List[str] = field(default_factory=lambda: ["x", "y"])
+    period: Positive = 0.001
+    task_axes: Annotated[List[Literal[AXES]], Field(min_length=1)] = field(
+        default_factory=lambda: ["x", "y"])
     model: ModelConfig = field(default_factory=ModelConfig)
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
     nullspace: Optional[NullspaceConfig] = field(default_factory=NullspaceConfig)
     dob: Optional[DobConfig] = None
     ismc: Optional[IsmcConfig] = None
-    joint_damping_compensation: bool = True
-    torque_limits: Optional[list[float]] = None
+    joint_damping_compensation: StrictBool = True
+    torque_limits: Optional[per_joint(Positive, word="urdf")] = None
     anti_windup: AntiWindupConfig = field(default_factory=AntiWindupConfig)
     external_force: ExternalForceConfig = field(default_factory=ExternalForceConfig)
-    robot_compensates_gravity: bool = False
+    robot_compensates_gravity: StrictBool = False
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:
@@ -176,73 +235,27 @@ def per_item(values: Vector, size: int) -> np.ndarray:
     return np.broadcast_to(arr, (size,)).copy()
 
 
-def _finite(x) -> bool:
-    return all(math.isfinite(v) for v in np.atleast_1d(np.asarray(x, dtype=float)))
-
-
 def check_controller_config(c: ControllerConfig, n: int,
                             bad: Callable[[str, str], None]) -> None:
-    """Semantic checks of ``c`` for a robot with ``n`` joints; ``bad(key, msg)`` is called
-    (and must raise) for the first problem, with the key path relative to the controller
-    (``controller.`` is prefixed by the caller's ``bad`` if it wants)."""
-    if not (_finite(c.period) and c.period > 0):
-        bad("period", f"must be positive, got {c.period}")
+    """What the schema cannot check: distinct task axes and the lengths per task axis and
+    per joint, for a robot with ``n`` joints. ``bad(key, msg)`` is called (and must raise)
+    for the first problem, with the key path relative to the controller."""
     axes = list(c.task_axes)
-    if not axes or len(set(axes)) != len(axes) or any(a not in AXES for a in axes):
+    if len(set(axes)) != len(axes):
         bad("task_axes", f"must be distinct axes out of {', '.join(AXES)}, got {axes}")
     m = len(axes)
-
-    def vector(key: str, values, size: int, what: str, positive=False):
-        try:
-            arr = per_item(values, size)
-        except (TypeError, ValueError):
-            bad(key, f"needs 1 or {size} values (one per {what}), got "
-                f"{len(np.atleast_1d(values))}")
-        if not _finite(arr):
-            bad(key, f"must be finite, got {list(arr)}")
-        if positive and arr.min() <= 0:
-            bad(key, f"must be positive, got {list(arr)}")
-        if arr.min() < 0:
-            bad(key, f"must not be negative, got {list(arr)}")
-
-    vector("impedance.stiffness", c.impedance.stiffness, m, "task axis")
-    if c.impedance.inertia is not None:
-        vector("impedance.inertia", c.impedance.inertia, m, "task axis", positive=True)
-    vector("impedance.damping", c.impedance.damping, m, "task axis")
-    ns = c.nullspace
-    if ns is not None:
-        for k in ("stiffness", "damping"):
-            v = np.atleast_1d(np.asarray(getattr(ns, k), dtype=float))
-            if len(v) not in (1, n) and n:
-                bad(f"nullspace.{k}", f"needs 1 or {n} values (one per joint), got {len(v)}")
-            if not (_finite(v) and v.min() >= 0):
-                bad(f"nullspace.{k}", f"must be finite and not negative, got {list(v)}")
-        for k in ("natural_frequency", "damping_ratio"):
-            v = getattr(ns, k)
-            if v is not None and not (_finite(v) and v >= 0):
-                bad(f"nullspace.{k}", f"must be finite and not negative, got {v}")
-        tc = ns.dob_time_constant
-        if tc is not None and not (_finite(tc) and tc > 0):
-            bad("nullspace.dob_time_constant", f"must be positive, got {tc}")
-        if ns.posture is not None and (len(ns.posture) != n or not _finite(ns.posture)):
-            bad("nullspace.posture", f"needs {n} finite values (one per joint), got "
-                f"{len(ns.posture)}")
-    if c.dob is not None:
-        if not (_finite(c.dob.time_constant) and c.dob.time_constant > 0):
-            bad("dob.time_constant", f"must be positive, got {c.dob.time_constant}")
-        if c.dob.order < 2:
-            bad("dob.order", f"must be >= 2 so that s^2 Q(s) is proper, got {c.dob.order}")
-    if c.ismc is not None:
-        for k in ("d_max", "boundary_layer"):
-            v = getattr(c.ismc, k)
-            if not (_finite(v) and v >= 0):
-                bad(f"ismc.{k}", f"must be finite and not negative, got {v}")
-    if c.torque_limits is not None and n:
-        lim = np.atleast_1d(np.asarray(c.torque_limits, dtype=float))
-        if len(lim) not in (1, n) or not _finite(lim) or lim.min() <= 0:
-            bad("torque_limits", f"needs 1 or {n} positive values [N m] (one per joint), got "
-                f"{len(lim)}")
-    if c.anti_windup.ismc not in ("none", "freeze", "reset"):
-        bad("anti_windup.ismc", f"must be none, freeze or reset, got {c.anti_windup.ismc!r}")
-    if not (_finite(c.model.payload_mass) and c.model.payload_mass >= 0):
-        bad("model.payload_mass", f"must not be negative, got {c.model.payload_mass}")
+    lengths = {"impedance.stiffness": (c.impedance.stiffness, (1, m), "task axis"),
+               "impedance.damping": (c.impedance.damping, (1, m), "task axis"),
+               "impedance.inertia": (c.impedance.inertia, (1, m), "task axis"),
+               "torque_limits": (c.torque_limits, (1, n), "joint")}
+    if c.nullspace is not None:
+        lengths.update({f"nullspace.{k}": (getattr(c.nullspace, k), (1, n), "joint")
+                        for k in ("stiffness", "damping")})
+        lengths["nullspace.posture"] = (c.nullspace.posture, (n,), "joint")
+    for key, (values, sizes, what) in lengths.items():
+        if isinstance(values, (dict, str)):
+            bad(key, f"{values!r} is resolved against the robot by the scenario loader; "
+                f"give a list (one per {what})")
+        if values is not None and len(values) not in sizes:
+            bad(key, f"needs {' or '.join(map(str, sizes))} values (one per {what}), got "
+                f"{len(values)}")

@@ -18,6 +18,7 @@ step of delay (documented limitation).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence
 
@@ -91,12 +92,7 @@ def check_same_actuators(model, plant) -> None:
 
 def material(ct) -> ContactMaterial:
     """A scenario ``contact:`` mapping (ContactConfig) as a ContactMaterial."""
-    return ContactMaterial(stiffness=ct.stiffness, dissipation=ct.dissipation,
-                           friction=ct.friction, model=ct.model,
-                           hydroelastic_modulus=ct.hydroelastic_modulus,
-                           resolution_hint=ct.resolution_hint,
-                           slab_thickness=ct.slab_thickness,
-                           relaxation_time=ct.relaxation_time)
+    return ContactMaterial(**dataclasses.asdict(ct))
 
 
 def contact_setup(s: Scenario) -> Optional[ContactSetup]:
@@ -105,8 +101,10 @@ def contact_setup(s: Scenario) -> Optional[ContactSetup]:
     links = s.robot.collision == "links"
     if not s.environment and s.robot.tool is None and not links:
         return None
-    objects = [StaticObject(o.name, o.shape, o.size, o.radius, o.length, o.pose.position,
-                            o.pose.rpy, material(o.contact)) for o in s.environment]
+    objects = [StaticObject(o.name, o.shape, getattr(o, "size", None),
+                            getattr(o, "radius", None), getattr(o, "length", None),
+                            o.pose.position, o.pose.rpy, material(o.contact))
+               for o in s.environment]
     t = s.robot.tool
     tool = None if t is None else Tool(t.frame or s.robot.end_effector_frame, t.radius,
                                        material(tool_material(t)))
@@ -147,10 +145,9 @@ def joint_disturbance(d, n: int, period: float, fast: bool = True) -> System:
     """One joint-torque disturbance term as a source system (output 0: n joint torques)."""
     if fast and d.type == "sinusoid":
         return make_sine_disturbance(n, broadcast(d.amplitude, n), d.angular_frequency, d.phase)
-    return DisturbanceSource(
-        n, d.type, amplitude=broadcast(d.amplitude, n), angular_frequency=d.angular_frequency,
-        phase=d.phase, value=broadcast(d.value, n), start=d.start, stop=d.stop,
-        std=broadcast(d.std, n), seed=d.seed, period=period)
+    terms = {k: broadcast(v, n) if k in ("amplitude", "value", "std") else v
+             for k, v in dataclasses.asdict(d).items() if k != "type"}
+    return DisturbanceSource(n, d.type, period=period, **terms)
 
 
 class Wiring:

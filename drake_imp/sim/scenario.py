@@ -1,10 +1,11 @@
-"""Scenario schema (typed dataclasses) and loading/validation of experiment YAML files.
+"""Scenario schema (pydantic dataclasses) and loading/validation of experiment YAML files.
 
 An experiment file is a base scenario plus named ``cases`` that override parts of it (merged key
 by key; ``null`` disables a part; lists replace) and a ``baseline`` case that deviations are
-measured against. Loading goes through pydrake's ``yaml_load_typed``; before that, every key is
-checked against the schema so that an error names the file and the key path, e.g.
-``paper.yaml: cases.proposed.controller.ismc.d_max: expected a number, got 'abc'``.
+measured against. Each merged case is validated against the schema below (the controller's part
+is ``drake_imp.control.config``, the same classes a Python caller builds), then by one domain
+check per section against the robot. An error is one line naming the file and the key path,
+e.g. ``paper.yaml: cases.proposed.controller.ismc.d_max: expected a number, got 'abc'``.
 """
 
 import copy
@@ -14,23 +15,44 @@ import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Dict, List, Optional
+from typing import Annotated, Any, Dict, List, Literal, Optional, Tuple
 
 import numpy as np
+import pydantic
 import yaml
+from pydantic import (
+    AfterValidator,
+    BeforeValidator,
+    Field,
+    StrictBool,
+    StrictInt,
+    StrictStr,
+    model_validator,
+)
+from pydantic.dataclasses import dataclass as _pydantic_dataclass
+from pydantic_core import ArgsKwargs, PydanticCustomError
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
-# The controller's dataclasses live in config.py (usable without YAML); re-exported here.
+# The controller's classes live in config.py (usable without YAML); re-exported here.
 from drake_imp.control.config import (  # noqa: F401
     AXES,
+    SCHEMA,
     ControllerConfig,
     DobConfig,
+    Float,
     ImpedanceConfig,
     IsmcConfig,
     ModelConfig,
+    NonNegative,
+    NonNegatives,
     NullspaceConfig,
+    Positive,
+    Vec3,
     check_controller_config,
+    per_joint,
+    schema,
+    tagged,
 )
 from drake_imp.sim.models import MODELS_DIR, generated_model, octagon_configuration
 
@@ -39,107 +61,118 @@ class ScenarioError(ValueError):
     """A scenario file is invalid; the message names the file and the key path."""
 
 
+def variant(cls):
+    """A tagged variant's class (keyword-only: its required keys follow common defaults)."""
+    return _pydantic_dataclass(cls, config=SCHEMA, kw_only=True)
+
+
+def _refuse(key: str, msg: str):
+    """Raise a schema error at ``key`` below the object being validated."""
+    raise PydanticCustomError("at_key", msg, {"key": key})
+
+
 # --------------------------------------------------------------------------- schema
-@dataclass(frozen=True)
-class Rule:
-    """Schema metadata (``typing.Annotated``) that the key pass (_check) applies: a list's
-    length, and a bound on a number or on every number of a list."""
-    length: Optional[int] = None
-    gt: Optional[float] = None
-    ge: Optional[float] = None
-
-
-Vec3 = Annotated[List[float], Rule(length=3)]              # x, y, z (or roll, pitch, yaw)
-Positive = Annotated[float, Rule(gt=0.0)]
-NonNegative = Annotated[float, Rule(ge=0.0)]
-NonNegatives = Annotated[List[float], Rule(ge=0.0)]
-
-@dataclass
+@schema
 class PoseConfig:
     position: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m
     rpy: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])        # rad
 
 
-@dataclass
+@variant
 class PayloadConfig:
     """A point mass welded to ``body`` in the simulated plant only (unmodelled payload)."""
-    body: str = ""
-    mass: float = 0.0                   # kg (required: > 0)
+    body: StrictStr
+    mass: Positive                      # kg
     com: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m, in the body frame
 
 
-@dataclass
+@schema
 class FrictionConfig:
     """Joint friction of the simulated plant only: tau_f = -(b q' + c tanh(q' / v_s))."""
-    viscous: NonNegatives = field(default_factory=lambda: [0.0])    # b [N m s/rad]
-    coulomb: NonNegatives = field(default_factory=lambda: [0.0])    # c [N m]
-    stribeck_velocity: Positive = 0.01                              # v_s [rad/s]
+    viscous: per_joint(NonNegative) = field(default_factory=lambda: [0.0])  # b [N m s/rad]
+    coulomb: per_joint(NonNegative) = field(default_factory=lambda: [0.0])  # c [N m]
+    stribeck_velocity: Positive = 0.01                                      # v_s [rad/s]
 
 
-@dataclass
-class ContactConfig:
+@variant
+class PointContact:
     """A contact material (environment objects, the tool, the links), on Drake's own property
-    functions:
-    - ``model``: point (Drake point contact: ``stiffness`` [N/m]; two geometries' stiffnesses
-      combine in series), hydroelastic (compliant: ``hydroelastic_modulus`` [Pa], and a
-      ``resolution_hint`` [m] for spheres and cylinders or a ``slab_thickness`` [m] for a
-      halfspace) or rigid_hydroelastic (``resolution_hint`` for spheres and cylinders);
-    - ``dissipation``: Hunt-Crossley [s/m] (default 2; TAMSI, similar, lagged and continuous
-      plants), ``relaxation_time``: [s] (SAP's dissipation; Drake's default when unset);
-    - ``friction``: Coulomb coefficient (static = dynamic).
-    ``stiffness`` also serves a hydroelastic geometry in a pair that falls back to point
-    contact (``contact_model: hydroelastic_with_fallback``)."""
-    VARIANT_KEY: typing.ClassVar[str] = "model"
-    VARIANTS: typing.ClassVar[Dict[str, tuple]] = {
-        "point": ((), ()),
-        "hydroelastic": (("hydroelastic_modulus",), ("resolution_hint", "slab_thickness")),
-        "rigid_hydroelastic": ((), ("resolution_hint",))}
-    COMMON_KEYS: typing.ClassVar[tuple] = ("stiffness", "dissipation", "relaxation_time",
-                                          "friction")
-    model: str = "point"
+    functions. ``model: point``: Drake point contact, ``stiffness`` [N/m] (two geometries'
+    stiffnesses combine in series). For every model: ``dissipation``: Hunt-Crossley [s/m]
+    (default 2; TAMSI, similar, lagged and continuous plants), ``relaxation_time`` [s] (SAP's
+    dissipation; Drake's default when unset), ``friction``: Coulomb coefficient (static =
+    dynamic). ``stiffness`` also serves a hydroelastic geometry in a pair that falls back to
+    point contact (``contact_model: hydroelastic_with_fallback``)."""
+    model: Literal["point"] = "point"
     stiffness: Positive = 1.0e5
-    hydroelastic_modulus: Optional[Positive] = None
-    resolution_hint: Optional[Positive] = None
-    slab_thickness: Optional[Positive] = None
-    dissipation: Optional[NonNegative] = None   # None = 2.0 s/m
-    relaxation_time: Optional[NonNegative] = None   # None = Drake's default
+    dissipation: Optional[NonNegative] = None      # None = 2.0 s/m
+    relaxation_time: Optional[NonNegative] = None  # None = Drake's default
     friction: NonNegative = 0.0
 
 
-@dataclass
+@variant
+class HydroelasticContact(PointContact):
+    """Compliant hydroelastic: ``hydroelastic_modulus`` [Pa], and a ``resolution_hint`` [m]
+    for spheres and cylinders or a ``slab_thickness`` [m] for a halfspace."""
+    model: Literal["hydroelastic"] = "hydroelastic"
+    hydroelastic_modulus: Positive
+    resolution_hint: Optional[Positive] = None
+    slab_thickness: Optional[Positive] = None
+
+
+@variant
+class RigidHydroelasticContact(PointContact):
+    """Rigid hydroelastic (``resolution_hint`` [m] for spheres and cylinders)."""
+    model: Literal["rigid_hydroelastic"] = "rigid_hydroelastic"
+    resolution_hint: Optional[Positive] = None
+
+
+ContactConfig = tagged("model", {"point": PointContact, "hydroelastic": HydroelasticContact,
+                                 "rigid_hydroelastic": RigidHydroelasticContact}, "point")
+
+
+@schema
 class ForceSensorConfig:
     """The F/T sensor at the tool: held over each period; optional noise and low-pass."""
     noise_std: NonNegatives = field(default_factory=lambda: [0.0])  # N (N m), per task axis
-    seed: int = 0
+    seed: StrictInt = 0
     time_constant: NonNegative = 0.0    # s; first-order low-pass, 0 = none
 
 
-@dataclass
+@schema
 class ToolConfig:
     """A collision sphere at the end-effector point. Flat keys: the point-contact shorthand;
-    ``contact`` (a ContactConfig) replaces them when given (e.g. a hydroelastic tool)."""
-    EXCLUSIVE: typing.ClassVar[Dict[str, tuple]] = {
-        "contact": ("stiffness", "dissipation", "friction")}
-    frame: Optional[str] = None      # default: the end-effector frame
-    radius: Positive = 0.05          # m
+    ``contact`` (a contact material) replaces them when given (e.g. a hydroelastic tool)."""
+    frame: Optional[StrictStr] = None   # default: the end-effector frame
+    radius: Positive = 0.05             # m
     stiffness: Positive = 1.0e9         # N/m (much stiffer than the environment: series springs)
     dissipation: Optional[NonNegative] = None     # s/m, None = 2.0
     friction: NonNegative = 0.0
     contact: Optional[ContactConfig] = None
 
+    @model_validator(mode="before")
+    @classmethod
+    def _contact_or_flat_keys(cls, data):
+        keys = data.kwargs or {} if isinstance(data, ArgsKwargs) else data
+        if isinstance(keys, dict) and keys.get("contact") is not None:
+            for k in ("stiffness", "dissipation", "friction"):
+                if k in keys:
+                    _refuse(k, "does not apply when contact is given (set it in contact)")
+        return data
 
-@dataclass
+
+@schema
 class RobotConfig:
-    urdf: str = "models/planar_8link.urdf"   # path (relative to the scenario file, or the
-    #                                          repo) or package:// URI
-    end_effector_frame: str = "ee"
+    urdf: StrictStr = "models/planar_8link.urdf"   # path (relative to the scenario file, or
+    #                                                the repo) or package:// URI
+    end_effector_frame: StrictStr = "ee"
     gravity: Vec3 = field(default_factory=lambda: [0.0, -9.81, 0.0])   # m/s^2
-    initial_positions: Optional[list[float]] = None    # rad; default: the octagon (n links)
-    initial_velocities: Optional[list[float]] = None   # rad/s; default zeros
-    packages: Dict[str, str] = field(default_factory=dict)   # package name -> folder
+    initial_positions: Optional[per_joint()] = None   # rad; default: the octagon (n links)
+    initial_velocities: Optional[per_joint()] = None  # rad/s; default zeros
+    packages: Dict[str, StrictStr] = field(default_factory=dict)   # package name -> folder
     base_pose: PoseConfig = field(default_factory=PoseConfig)   # where a floating root is welded
-    locked_joints: Dict[str, float] = field(default_factory=dict)  # joint -> fixed position
-    effort_limits: Optional[str] = None    # "urdf": the plant clamps at the URDF limits too
+    locked_joints: Dict[str, Float] = field(default_factory=dict)  # joint -> fixed position
+    effort_limits: Optional[Literal["urdf"]] = None   # "urdf": the plant clamps at them too
     payload: Optional[PayloadConfig] = None        # plant only: unknown to the controller
     joint_friction: Optional[FrictionConfig] = None    # plant only
     tool: Optional[ToolConfig] = None
@@ -147,85 +180,162 @@ class RobotConfig:
     # What of the robot collides with the environment: "tool" (only the tool sphere) or
     # "links" (the URDF's collision geometry too, with ``link_contact``; the links never
     # collide with each other). Contact on links before the F/T sensor is not measured.
-    collision: str = "tool"
-    link_contact: ContactConfig = field(default_factory=ContactConfig)
+    collision: Literal["tool", "links"] = "tool"
+    link_contact: ContactConfig = field(default_factory=PointContact)
 
 
-@dataclass
-class EnvironmentObject:
+@variant
+class _Object:
     """A static object welded to the world (visual + contact geometry)."""
-    VARIANT_KEY: typing.ClassVar[str] = "shape"
-    VARIANTS: typing.ClassVar[Dict[str, tuple]] = {
-        "box": (("size",), ()), "sphere": (("radius",), ()),
-        "cylinder": (("radius", "length"), ()), "halfspace": ((), ())}
-    COMMON_KEYS: typing.ClassVar[tuple] = ("name", "pose", "contact")
-    name: str = "object"
-    shape: str = "box"               # box | sphere | cylinder | halfspace
-    size: Annotated[List[float], Rule(length=3, gt=0.0)] = field(
-        default_factory=lambda: [0.1, 0.1, 0.1])   # m (box)
-    radius: Positive = 0.1           # m (sphere, cylinder)
-    length: Positive = 0.1           # m (cylinder)
+    name: StrictStr = "object"
     pose: PoseConfig = field(default_factory=PoseConfig)   # halfspace: its +z is the normal
-    contact: ContactConfig = field(default_factory=ContactConfig)
+    contact: ContactConfig = field(default_factory=PointContact)
 
 
-@dataclass
+@variant
+class Box(_Object):
+    shape: Literal["box"] = "box"
+    size: Annotated[List[Positive], Field(min_length=3, max_length=3)]        # m
+
+
+@variant
+class Sphere(_Object):
+    shape: Literal["sphere"] = "sphere"
+    radius: Positive                                                         # m
+
+
+@variant
+class Cylinder(_Object):
+    shape: Literal["cylinder"] = "cylinder"
+    radius: Positive                                                         # m
+    length: Positive                                                         # m
+
+
+@variant
+class Halfspace(_Object):
+    shape: Literal["halfspace"] = "halfspace"
+
+
+EnvironmentObject = tagged("shape", {"box": Box, "sphere": Sphere, "cylinder": Cylinder,
+                                     "halfspace": Halfspace}, "box")
+
+
+@schema
 class OrientationReferenceConfig:
     """R_d(t) = Rot(axis, amplitude sin(angular_frequency t)) R(rpy) for rotation task axes."""
     rpy: Optional[Vec3] = None           # rad; default: the hand orientation at q0
     axis: Vec3 = field(default_factory=lambda: [0.0, 0.0, 1.0])   # world axes
-    amplitude: float = 0.0               # rad (0: hold)
-    angular_frequency: float = 1.0       # rad/s
+    amplitude: Float = 0.0               # rad (0: hold)
+    angular_frequency: Float = 1.0       # rad/s
 
 
-@dataclass
-class ReferenceConfig:
+@variant
+class _Reference:
     """Position reference (lists: one value per *linear* task axis, or one for all) and,
-    for rotation task axes, ``orientation``."""
-    VARIANT_KEY: typing.ClassVar[str] = "type"
-    VARIANTS: typing.ClassVar[Dict[str, tuple]] = {
-        "lissajous": ((), ("amplitude", "angular_frequency", "phase", "center")),
-        "setpoint": (("position",), ()),
-        "minimum_jerk": (("start", "goal"), ("start_time", "end_time"))}
-    COMMON_KEYS: typing.ClassVar[tuple] = ("orientation", "anchor")
-    type: str = "lissajous"         # lissajous | setpoint | minimum_jerk
-    # On a robot (drake-imp control): shift the position reference so that it starts where
-    # the hand is at the first status (a robot that does not start at q0 gets no step).
-    anchor: bool = False
-    amplitude: List[float] = field(default_factory=lambda: [2.5, 2.5])         # m
-    angular_frequency: List[float] = field(default_factory=lambda: [0.2, 0.37])  # rad/s
-    phase: List[float] = field(default_factory=lambda: [0.0])                  # rad
-    center: List[float] = field(default_factory=lambda: [0.0])                 # m
-    position: List[float] = field(default_factory=lambda: [0.0])               # m (setpoint)
-    start: List[float] = field(default_factory=lambda: [0.0])                  # m (min. jerk)
-    goal: List[float] = field(default_factory=lambda: [0.0])                   # m
-    start_time: float = 0.0                                                    # s
-    end_time: float = 1.0                                                      # s
+    for rotation task axes, ``orientation``. ``anchor`` (on a robot, drake-imp control):
+    shift the position reference so that it starts where the hand is at the first status."""
+    anchor: StrictBool = False
     orientation: OrientationReferenceConfig = field(default_factory=OrientationReferenceConfig)
 
 
-@dataclass
-class DisturbanceConfig:
-    """One disturbance term; ``disturbance:`` is one term or a list of terms that add up.
-    Joint torques at every joint (scalar or one per joint) unless ``type: wrench``."""
-    VARIANT_KEY: typing.ClassVar[str] = "type"
-    VARIANTS: typing.ClassVar[Dict[str, tuple]] = {
-        "sinusoid": (("amplitude",), ("angular_frequency", "phase")),
-        "step": (("value",), ("start",)), "pulse": (("value", "start", "stop"), ()),
-        "noise": (("std",), ("seed",)),
-        "wrench": ((), ("force", "moment", "start", "stop", "measured"))}
-    type: str = "sinusoid"          # sinusoid | step | pulse | noise | wrench
-    amplitude: List[float] = field(default_factory=lambda: [0.0])  # N m (sinusoid)
-    angular_frequency: float = 1.0  # rad/s (sinusoid)
-    phase: float = 0.0              # rad (sinusoid)
-    value: List[float] = field(default_factory=lambda: [0.0])      # N m (step, pulse)
-    start: float = 0.0              # s (step, pulse, wrench)
-    stop: float = math.inf          # s (pulse, wrench)
-    std: NonNegatives = field(default_factory=lambda: [0.0])       # N m (noise)
-    seed: int = 0                   # noise: held over each controller period, reproducible
-    force: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])    # N, world (wrench)
-    moment: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # N m, world
-    measured: bool = False          # wrench: behind the F/T sensor (a push on the handle)
+@variant
+class Lissajous(_Reference):
+    type: Literal["lissajous"] = "lissajous"
+    amplitude: per_joint() = field(default_factory=lambda: [2.5, 2.5])         # m
+    angular_frequency: per_joint() = field(default_factory=lambda: [0.2, 0.37])  # rad/s
+    phase: per_joint() = field(default_factory=lambda: [0.0])                  # rad
+    center: per_joint() = field(default_factory=lambda: [0.0])                 # m
+
+
+@variant
+class Setpoint(_Reference):
+    type: Literal["setpoint"] = "setpoint"
+    position: per_joint()                                                      # m
+
+
+@variant
+class MinimumJerk(_Reference):
+    type: Literal["minimum_jerk"] = "minimum_jerk"
+    start: per_joint()                                                         # m
+    goal: per_joint()                                                          # m
+    start_time: Float = 0.0                                                    # s
+    end_time: Float = 1.0                                                      # s
+
+
+ReferenceConfig = tagged("type", {"lissajous": Lissajous, "setpoint": Setpoint,
+                                  "minimum_jerk": MinimumJerk}, "lissajous")
+
+Stop = Annotated[float, Field(allow_inf_nan=True), AfterValidator(
+    lambda v: v if not math.isnan(v) else _refuse("", "must be a number or .inf, got nan"))]
+
+
+@variant
+class Sinusoid:
+    """Joint torques at every joint (scalar or one per joint) [N m]."""
+    type: Literal["sinusoid"] = "sinusoid"
+    amplitude: per_joint()
+    angular_frequency: Float = 1.0       # rad/s
+    phase: Float = 0.0                   # rad
+
+
+@variant
+class Step:
+    type: Literal["step"] = "step"
+    value: per_joint()                   # N m
+    start: Float = 0.0                   # s
+
+
+@variant
+class Pulse:
+    type: Literal["pulse"] = "pulse"
+    value: per_joint()                   # N m
+    start: Float                         # s
+    stop: Stop                           # s
+
+
+@variant
+class Noise:
+    type: Literal["noise"] = "noise"
+    std: per_joint(NonNegative)          # N m; held over each controller period
+    seed: StrictInt = 0                  # reproducible
+
+
+@variant
+class Wrench:
+    """A wrench at the end-effector point, in world axes; ``measured``: behind the F/T
+    sensor (a push on the handle)."""
+    type: Literal["wrench"] = "wrench"
+    force: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])    # N
+    moment: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # N m
+    start: Float = 0.0                   # s
+    stop: Stop = math.inf                # s
+    measured: StrictBool = False
+
+
+DisturbanceConfig = tagged("type", {"sinusoid": Sinusoid, "step": Step, "pulse": Pulse,
+                                    "noise": Noise, "wrench": Wrench}, "sinusoid")
+
+
+def drake_config(default, positive=(), non_negative=(), choices=None):
+    """A Drake config dataclass (MultibodyPlantConfig, SimulatorConfig) in the schema: a
+    pydantic mirror of its fields (defaults from ``default``) that validates into it."""
+    cls = type(default)
+    kinds = {float: Float, int: StrictInt, bool: StrictBool, str: StrictStr}
+    fields = {}
+    for f in cls.__fields__:
+        tp = kinds[f.type]
+        if f.name in positive or f.name in non_negative:
+            tp = Annotated[tp, Field(gt=0.0) if f.name in positive else Field(ge=0.0)]
+        if f.name in (choices or {}):
+            tp = Literal[tuple(choices[f.name])]
+        fields[f.name] = (tp, getattr(default, f.name))
+    mirror = pydantic.create_model(cls.__name__, __config__=SCHEMA, **fields)
+
+    def fields_of(value):
+        return {f.name: getattr(value, f.name) for f in cls.__fields__} \
+            if isinstance(value, cls) else value
+    return Annotated[mirror, BeforeValidator(fields_of),
+                     AfterValidator(lambda m: cls(**m.model_dump()))]
 
 
 def _default_plant_config() -> MultibodyPlantConfig:
@@ -236,18 +346,29 @@ def _default_simulator_config() -> SimulatorConfig:
     return SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.001)
 
 
-@dataclass
+def _one_term(value):
+    return [value] if isinstance(value, dict) else value
+
+
+@schema
 class Scenario:
-    name: str = "scenario"
+    name: StrictStr = "scenario"
     duration: Positive = 10.0       # s
     robot: RobotConfig = field(default_factory=RobotConfig)
-    plant_config: MultibodyPlantConfig = field(default_factory=_default_plant_config)
-    simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
+    plant_config: drake_config(
+        _default_plant_config(), non_negative=("time_step", "penetration_allowance",
+                                               "stiction_tolerance", "sap_near_rigid_threshold")
+    ) = field(default_factory=_default_plant_config)   # time_step 0: continuous
+    simulator_config: drake_config(
+        _default_simulator_config(), positive=("max_step_size", "accuracy"),
+        non_negative=("target_realtime_rate",),
+        choices={"integration_scheme": GetIntegrationSchemes()},
+    ) = field(default_factory=_default_simulator_config)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
-    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
-    environment: list[EnvironmentObject] = field(default_factory=list)
-    disturbance: Optional[list[DisturbanceConfig]] = None   # terms that add up (a mapping in
-    #                                                         YAML is one term)
+    reference: ReferenceConfig = field(default_factory=Lissajous)
+    environment: List[EnvironmentObject] = field(default_factory=list)
+    disturbance: Annotated[Optional[List[DisturbanceConfig]], BeforeValidator(_one_term)] = None
+    #                              terms that add up (a mapping in YAML is one term)
 
 
 @dataclass
@@ -260,245 +381,124 @@ class Experiment:
     raw: Dict[str, Any]             # the file's data, for writing "scenario as run"
 
 
-# --------------------------------------------------------------------------- key checking
-def _fields(schema) -> Dict[str, Any]:
-    if dataclasses.is_dataclass(schema):
-        hints = typing.get_type_hints(schema, include_extras=True)
-        return {f.name: hints[f.name] for f in dataclasses.fields(schema)}
-    return {f.name: f.type for f in schema.__fields__}
+# --------------------------------------------------------------------------- schema errors
+def _unwrap(tp):
+    """Annotated[X, ...] -> X, Optional[X] -> X (a tagged union stays a union)."""
+    while True:
+        if typing.get_origin(tp) is Annotated:
+            tp = typing.get_args(tp)[0]
+        elif typing.get_origin(tp) is typing.Union and type(None) in typing.get_args(tp):
+            rest = [a for a in typing.get_args(tp) if a is not type(None)]
+            tp = rest[0] if len(rest) == 1 else typing.Union[tuple(rest)]
+        else:
+            return tp
 
 
-def _is_config(tp) -> bool:
-    return dataclasses.is_dataclass(tp) or hasattr(tp, "__fields__")
+def _members(tp) -> Dict[str, Any]:
+    """A tagged union's variants by tag (``key=name``), else {}."""
+    if typing.get_origin(tp) is not typing.Union:
+        return {}
+    return {m.tag: typing.get_args(a)[0] for a in typing.get_args(tp)
+            for m in typing.get_args(a)[1:] if isinstance(m, pydantic.Tag)}
+
+
+def schema_fields(tp) -> Dict[str, Any]:
+    """The keys of a schema type (a list's items; a tagged union's variants together)."""
+    tp = _unwrap(tp)
+    if typing.get_origin(tp) is list:
+        return schema_fields(typing.get_args(tp)[0])
+    if _members(tp):
+        return {k: v for member in _members(tp).values() for k, v in
+                schema_fields(member).items()}
+    if dataclasses.is_dataclass(tp):
+        return typing.get_type_hints(tp, include_extras=True)
+    if isinstance(tp, type) and issubclass(tp, pydantic.BaseModel):
+        return {k: f.annotation for k, f in tp.model_fields.items()}
+    return {}
+
+
+def _schema_at(loc) -> Any:
+    """The schema type at a pydantic error location (keys, list indices, variant tags)."""
+    tp: Any = Scenario
+    for step in loc:
+        tp = _unwrap(tp)
+        if isinstance(step, int):
+            tp = typing.get_args(tp)[0]
+        elif step in _members(tp):
+            tp = _members(tp)[step]
+        elif typing.get_origin(tp) is dict:
+            tp = typing.get_args(tp)[1]
+        else:
+            tp = schema_fields(tp).get(step)
+    return tp
+
+
+_EXPECTED = {"float_type": "a number", "int_type": "an integer", "bool_type": "true or false",
+             "string_type": "a string", "list_type": "a list", "dict_type": "a mapping",
+             "dataclass_type": "a mapping of fields", "model_type": "a mapping of fields",
+             "model_attributes_type": "a mapping of fields"}
 
 
 def _describe(value) -> str:
     return repr(value) if not isinstance(value, (dict, list)) else type(value).__name__
 
 
-_FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+def schema_error(e: pydantic.ValidationError, data: Any) -> Tuple[str, str]:
+    """(key path, message) of the first error of a validation of ``data``."""
+    errors = e.errors()
+    er = errors[0]
+    kind, ctx, value = er["type"], er.get("ctx") or {}, er.get("input")
+    loc = list(er["loc"])
+    tag = loc[-2].split("=")[1] if len(loc) > 1 and "=" in str(loc[-2]) else None
+    steps = [s for s in loc if "=" not in str(s)]
+    if kind in ("missing_argument", "missing"):
+        names = [x["loc"][-1] for x in errors if x["type"] == kind
+                 and list(x["loc"][:-1]) == loc[:-1]]
+        steps.pop()
+        msg = f"a {tag} needs {', '.join(names)}" if tag else f"needs {', '.join(names)}"
+    elif kind in ("unexpected_keyword_argument", "extra_forbidden"):
+        known = ", ".join(schema_fields(_schema_at(loc[:-1])))
+        msg = (f"does not apply to a {tag} (a {tag} takes {known})" if tag else
+               f"unknown key (known: {known})")
+    elif kind == "union_tag_invalid":
+        key, name = ctx["tag"].split("=")
+        steps.append(key)
+        known = ", ".join(t.split("=")[1] for t in re.findall(r"'([^']+)'",
+                                                               ctx["expected_tags"]))
+        msg = f"unknown {name!r} (known: {known})"
+    elif kind in _EXPECTED:
+        msg = f"expected {_EXPECTED[kind]}, got {_describe(value)}"
+    elif kind == "finite_number":
+        msg = f"must be finite, got {value}"
+    elif kind in ("greater_than", "greater_than_equal"):
+        bound = ctx.get("gt", ctx.get("ge"))
+        word = {("greater_than", 0): "must be positive",
+                ("greater_than_equal", 0): "must not be negative"}.get(
+            (kind, bound), f"must be {'>' if kind == 'greater_than' else '>='} {bound}")
+        msg = f"{word}, got {float(value)}"
+    elif kind in ("too_short", "too_long"):
+        bound = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
+        msg = (f"needs {'at least' if kind == 'too_short' else 'at most'} {bound} values, "
+               f"got {ctx.get('actual_length')}")
+    elif kind == "literal_error":
+        msg = f"must be {ctx['expected'].replace(chr(39), '')}, got {_describe(value)}"
+    else:                                   # a validator's own message (at_key, value_error)
+        steps += [s for s in str(ctx.get("key", "")).split(".") if s]
+        msg = er["msg"].removeprefix("Value error, ")
+    if steps and steps[-1] == 0 and not isinstance(_lookup(data, steps[:-1]), list):
+        steps.pop()                         # a scalar given for a list: no index
+    path = "".join(f"[{s}]" if isinstance(s, int) else f".{s}" for s in steps).lstrip(".")
+    return path, msg
 
 
-def _as_number(data) -> Optional[float]:
-    """A YAML number as float, or None. Also takes '1e9'-style strings: PyYAML (YAML 1.1)
-    reads an exponent without a sign or dot as a string."""
-    if isinstance(data, bool):
-        return None
-    if isinstance(data, (int, float)):
-        return float(data)
-    if isinstance(data, str) and _FLOAT_RE.match(data.strip()):
-        return float(data)
-    return None
+# --------------------------------------------------------------------------- loading
+class _Loader(yaml.SafeLoader):
+    """YAML 1.2 floats: PyYAML (YAML 1.1) reads ``1e9`` (no dot, no exponent sign) as a
+    string."""
 
 
-#: Float keys where infinity means something (generic paths, list indices as []).
-INFINITE_OK = ("disturbance[].stop",)
-
-
-def _generic(path: str) -> str:
-    """``cases.x.disturbance[1].stop`` -> ``disturbance[].stop`` (for INFINITE_OK)."""
-    path = re.sub(r"\[\d+\]", "[]", path)
-    return re.sub(r"^cases\.[^.]+\.", "", path)
-
-
-def _check_variant(data: dict, tp, path: str, err) -> None:
-    """A schema class with ``VARIANTS`` (tagged by the field ``VARIANT_KEY``): the keys a
-    variant requires must be there, and a key that does not apply to it is refused.
-    VARIANTS maps each tag to (required keys, optional keys); COMMON_KEYS apply to all."""
-    key = tp.VARIANT_KEY
-    default = {f.name: f for f in dataclasses.fields(tp)}[key].default
-    tag = data.get(key, default)
-    if tag not in tp.VARIANTS:
-        err(f"{path}.{key}" if path else key,
-            f"unknown {tag!r} (known: {', '.join(tp.VARIANTS)})")
-    required, optional = tp.VARIANTS[tag]
-    missing = [k for k in required if k not in data]
-    if missing:
-        err(path or "(top level)", f"a {tag} needs {', '.join(missing)}")
-    allowed = {key, *required, *optional, *getattr(tp, "COMMON_KEYS", ())}
-    extra = [k for k in data if k not in allowed]
-    if extra:
-        err(f"{path}.{extra[0]}" if path else extra[0],
-            f"does not apply to a {tag} (a {tag} takes {', '.join(sorted(allowed))})")
-
-
-def _apply_rule(rule: Rule, value, path: str, err) -> None:
-    values = value if isinstance(value, list) else [value]
-    if rule.length is not None and isinstance(value, list) and len(value) != rule.length:
-        err(path, f"needs {rule.length} values, got {len(value)}")
-    for v in values:
-        if rule.gt is not None and not v > rule.gt:
-            err(path, "must be positive, got " + str(v) if rule.gt == 0 else
-                f"must be > {rule.gt}, got {v}")
-        if rule.ge is not None and not v >= rule.ge:
-            err(path, "must not be negative, got " + str(v) if rule.ge == 0 else
-                f"must be >= {rule.ge}, got {v}")
-
-
-def _check(data, tp, path: str, err, complete: bool = True) -> Any:
-    """Check ``data`` against type ``tp``; return it normalised (scalars -> 1-element lists for
-    list-of-number fields). ``err(path, msg)`` raises. Every number must be finite, except
-    at INFINITE_OK keys. ``complete``: ``data`` is a whole scenario (not a case's partial
-    override), so tagged variants are checked for their required keys too."""
-    origin = typing.get_origin(tp)
-    if origin is Annotated:
-        inner, *rules = typing.get_args(tp)
-        out = _check(data, inner, path, err, complete)
-        for rule in rules:
-            _apply_rule(rule, out, path, err)
-        return out
-    if origin is typing.Union:
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if data is None:
-            return None
-        return _check(data, args[0], path, err, complete)
-    if data is None:
-        err(path, "may not be null here")
-    if _is_config(tp):
-        if not isinstance(data, dict):
-            err(path, f"expected a mapping of fields, got {_describe(data)}")
-        fields = _fields(tp)
-        out = {}
-        for key, value in data.items():
-            sub = f"{path}.{key}" if path else str(key)
-            if key not in fields:
-                err(sub, f"unknown key (known: {', '.join(fields)})")
-            out[key] = _check(value, fields[key], sub, err, complete)
-        if complete and hasattr(tp, "VARIANTS"):
-            _check_variant(data, tp, path, err)
-        for key, excluded in getattr(tp, "EXCLUSIVE", {}).items():
-            clash = [k for k in excluded if key in data and k in data]
-            if clash:
-                err(f"{path}.{clash[0]}" if path else clash[0],
-                    f"does not apply when {key} is given (set it in {key})")
-        return out
-    if origin is dict:
-        key_tp, item = typing.get_args(tp)
-        if not isinstance(data, dict):
-            err(path, f"expected a mapping, got {_describe(data)}")
-        return {str(k): _check(v, item, f"{path}.{k}", err, complete) for k, v in data.items()}
-    if origin is list:
-        (item,) = typing.get_args(tp)
-        if not isinstance(data, list):
-            if item is float and _as_number(data) is not None:    # a scalar for the list
-                return [_check(data, item, path, err, complete)]
-            err(path, f"expected a list, got {_describe(data)}")
-        return [_check(v, item, f"{path}[{i}]", err, complete) for i, v in enumerate(data)]
-    if tp is float:
-        number = _as_number(data)
-        if number is None:
-            err(path, f"expected a number, got {_describe(data)}")
-        if math.isnan(number) or (math.isinf(number) and _generic(path) not in INFINITE_OK):
-            err(path, f"must be finite, got {number}")
-        return number
-    if tp is int:
-        if isinstance(data, bool) or not isinstance(data, int):
-            err(path, f"expected an integer, got {_describe(data)}")
-        return data
-    if tp is bool:
-        if not isinstance(data, bool):
-            err(path, f"expected true or false, got {_describe(data)}")
-        return data
-    if tp is str:
-        if not isinstance(data, str):
-            err(path, f"expected a string, got {_describe(data)}")
-        return data
-    return data
-
-
-def _build(tp, data, default=None):
-    """The typed object of checked ``data`` (the output of _check): dataclasses and Drake's
-    config classes from their defaults with the given keys set, lists and mappings of
-    typed items, numbers as they are. No YAML round trip."""
-    origin = typing.get_origin(tp)
-    if origin is Annotated:
-        return _build(typing.get_args(tp)[0], data, default)
-    if origin is typing.Union:
-        if data is None:
-            return None
-        tp = next(a for a in typing.get_args(tp) if a is not type(None))
-        origin = typing.get_origin(tp)
-        if origin is Annotated:
-            return _build(typing.get_args(tp)[0], data, default)
-    if _is_config(tp):
-        out = copy.deepcopy(default) if default is not None else tp()
-        fields = _fields(tp)
-        for key, value in data.items():
-            setattr(out, key, _build(fields[key], value, getattr(out, key, None)
-                                     if _is_config(fields[key]) else None))
-        return out
-    if origin is list:
-        (item,) = typing.get_args(tp)
-        return [_build(item, v) for v in data]
-    if origin is dict:
-        item = typing.get_args(tp)[1]
-        return {k: _build(item, v) for k, v in data.items()}
-    return data
-
-
-def _normalize(data: Dict[str, Any]):
-    """YAML shorthands the typed schema cannot hold, rewritten before it is checked:
-    ``disturbance: {...}`` (one term) -> a list of one; ``controller.torque_limits: urdf`` and
-    ``controller.model.mass_scale: {link: scale}`` are resolved against the robot in
-    _validate (returned as ``deferred``)."""
-    deferred: Dict[str, Any] = {}
-    if not isinstance(data, dict):
-        return data, deferred
-    if isinstance(data.get("disturbance"), dict):
-        data["disturbance"] = [data["disturbance"]]
-    # Per-joint lists given as {joint: value}: resolved against the robot's joints.
-    maps: Dict[str, Dict[str, Any]] = {}
-    for path in _per_joint_paths(data):
-        parent, key = _parent(data, path)
-        if isinstance(parent, dict) and isinstance(parent.get(key), dict):
-            maps[path] = parent[key]
-            parent[key] = [0.0]                 # placeholder, replaced in _validate
-    if maps:
-        deferred["joint_maps"] = maps
-    ctrl = data.get("controller")
-    if isinstance(ctrl, dict):
-        if ctrl.get("torque_limits") == "urdf":
-            deferred["torque_limits"] = "urdf"
-            ctrl["torque_limits"] = []
-        model = ctrl.get("model")
-        if isinstance(model, dict) and isinstance(model.get("mass_scale"), dict):
-            deferred["mass_scale"] = model["mass_scale"]
-            model["mass_scale"] = [1.0]
-    return data, deferred
-
-
-#: Keys that take one value per joint (a list in velocity order, or {joint: value}), and
-#: what a joint that a mapping leaves out gets: a number, "q0" (its initial position),
-#: "urdf" (its URDF effort limit) or None (every joint must be named).
-PER_JOINT_KEYS = {
-    "robot.initial_positions": 0.0,
-    "robot.initial_velocities": 0.0,
-    "robot.joint_friction.viscous": 0.0,
-    "robot.joint_friction.coulomb": 0.0,
-    "controller.torque_limits": "urdf",
-    "controller.nullspace.stiffness": None,
-    "controller.nullspace.damping": None,
-    "controller.nullspace.posture": "q0",
-    "disturbance[].amplitude": 0.0,
-    "disturbance[].value": 0.0,
-    "disturbance[].std": 0.0,
-}
-
-
-def _per_joint_paths(data: Dict[str, Any]) -> List[str]:
-    """The PER_JOINT_KEYS present in ``data``, disturbance terms numbered."""
-    out = []
-    terms = data.get("disturbance")
-    for key in PER_JOINT_KEYS:
-        if key.startswith("disturbance[]."):
-            if isinstance(terms, list):
-                out += [key.replace("[]", f"[{i}]") for i in range(len(terms))]
-        else:
-            out.append(key)
-    return out
-
-
-_MISSING = object()
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(
+    r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$"), list("-+0123456789."))
 
 
 def _steps(path: str) -> List[Any]:
@@ -506,36 +506,23 @@ def _steps(path: str) -> List[Any]:
     return [int(t) if t.isdigit() else t for t in re.findall(r"[^.\[\]]+", path)]
 
 
+_MISSING = object()
+
+
 def _lookup(data: Any, steps: List[Any]) -> Any:
     """The value at ``steps`` in nested mappings, lists and objects (attributes), or
     _MISSING."""
     for step in steps:
         if isinstance(step, int):
-            if not isinstance(data, list) or step >= len(data):
-                return _MISSING
-            data = data[step]
+            data = data[step] if isinstance(data, list) and step < len(data) else _MISSING
         elif isinstance(data, dict):
             data = data.get(step, _MISSING)
-        elif _is_config(type(data)):
-            data = getattr(data, step, _MISSING)
         else:
-            return _MISSING
+            data = getattr(data, step, _MISSING) if dataclasses.is_dataclass(data) \
+                else _MISSING
         if data is _MISSING:
             return _MISSING
     return data
-
-
-def _parent(data: Any, path: str):
-    """(the mapping that holds the last key of ``path``, that key), or (None, key)."""
-    *parents, key = _steps(path)
-    holder = _lookup(data, parents)
-    return (None if holder is _MISSING else holder), key
-
-
-def joint_order(joint_names: List[str]) -> str:
-    """How a per-joint list is read, for error messages."""
-    return (f"one per joint in Drake's velocity order ({', '.join(joint_names)}; the tree's "
-            f"order, not necessarily the URDF's), or a mapping {{joint: value}}")
 
 
 #: Tagged mappings (key path -> (tag key, default tag)): a case that changes the tag
@@ -560,7 +547,6 @@ def _merge(base: Any, override: Any, path: str = "") -> Any:
     return copy.deepcopy(override)
 
 
-# --------------------------------------------------------------------------- loading
 def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = None,
                     duration: Optional[float] = None, base_dir: "str | Path | None" = None,
                     label: Optional[str] = None) -> Experiment:
@@ -569,57 +555,53 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
     names the source in error messages."""
     label = label or (str(path) if path is not None else "<scenario>")
 
-    def err(key: str, msg: str):
+    def err(key: str, msg: str, override: Any = None, case: str = ""):
+        if case and _lookup(override, _steps(key)) is not _MISSING:
+            key = f"cases.{case}.{key}"             # the case's own key
         if single_term:         # ``disturbance: {...}`` is read as a list of one term
             key = re.sub(r"^((?:cases\.[^.]+\.)?)disturbance\[0\]", r"\1disturbance", key)
         raise ScenarioError(f"{label}: {key}: {msg}" if key else f"{label}: {msg}")
 
+    def validated(data: Dict[str, Any], override: Any, case: str, partial: bool = False):
+        try:
+            return pydantic.TypeAdapter(Scenario).validate_python(data)
+        except pydantic.ValidationError as e:
+            if partial and all(x["type"] == "missing_argument" for x in e.errors()):
+                return None                 # a base that its cases complete
+            err(*schema_error(e, data), override, case)
+
     single_term = False
     try:
-        if text is None:
-            text = Path(path).read_text()
-        raw = yaml.safe_load(text)
+        raw = yaml.load(Path(path).read_text() if text is None else text, Loader=_Loader)
     except FileNotFoundError:
         err("", "no such file")
     except (OSError, UnicodeDecodeError) as e:
         err("", f"cannot read: {e}")
     except yaml.YAMLError as e:
         err("", "not valid YAML: " + " ".join(str(e).split()))
-    if raw is None:
-        raw = {}
+    raw = {} if raw is None else raw
     if not isinstance(raw, dict):
         err("", f"expected a mapping at the top level, got {_describe(raw)}")
-
     base = {k: v for k, v in raw.items() if k not in ("cases", "baseline")}
-    cases_raw = raw.get("cases") or {}
-    single_term = isinstance(base.get("disturbance"), dict) or any(
-        isinstance(o, dict) and isinstance(o.get("disturbance"), dict)
-        for o in (cases_raw.values() if isinstance(cases_raw, dict) else ()))
+    cases_raw = raw.get("cases") or {"main": {}}
     if not isinstance(cases_raw, dict):
         err("cases", f"expected a mapping of case names to overrides, got {_describe(cases_raw)}")
-    if not cases_raw:
-        cases_raw = {"main": {}}
-    _check(_normalize(copy.deepcopy(base))[0], Scenario, "", err, complete=False)
+    single_term = isinstance(base.get("disturbance"), dict) or any(
+        isinstance(o, dict) and isinstance(o.get("disturbance"), dict) for o in
+        cases_raw.values())
+    validated(base, None, "", partial=True)
+    folder = Path(path).parent if path else Path(base_dir or Path.cwd())
     cases: Dict[str, Scenario] = {}
     for case_name, override in cases_raw.items():
         override = override or {}
-        prefix = f"cases.{case_name}"
         if not isinstance(override, dict):
-            err(prefix, f"expected a mapping of overrides, got {_describe(override)}")
-        merged, deferred = _normalize(_merge(base, override))
-        normalized = _normalize(copy.deepcopy(override))[0]
-        _check(normalized, Scenario, prefix, err, complete=False)
-
-        def case_err(key: str, msg: str, _o=normalized, _p=prefix):
-            err(f"{_p}.{key}" if _has_path(_o, key) else key, msg)
-
-        merged = _check(merged, Scenario, "", case_err)
+            err(f"cases.{case_name}", f"expected a mapping of overrides, got "
+                f"{_describe(override)}")
+        merged = _merge(base, override)
         if duration is not None:
             merged["duration"] = float(duration)
-        scenario = _build(Scenario, merged)
-
-        _validate(scenario, case_err, Path(path).parent if path else Path(base_dir or Path.cwd()),
-                  deferred)
+        scenario = validated(merged, override, case_name)
+        _validate(scenario, lambda k, m, _o=override, _c=case_name: err(k, m, _o, _c), folder)
         cases[str(case_name)] = scenario
     baseline = raw.get("baseline", next(iter(cases)))
     if not isinstance(baseline, str):
@@ -646,22 +628,16 @@ def resolve_urdf(urdf: str, base_dir: Path) -> Path:
     raise FileNotFoundError(urdf)
 
 
-def _has_path(data: Any, key: str) -> bool:
-    """Whether mappings ``data`` hold the key path ``key`` (``a.b[2].c``)."""
-    return isinstance(data, dict) and _lookup(data, _steps(key)) is not _MISSING
-
-
-def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any]] = None
-              ) -> None:
-    """The checks the schema cannot express (the key pass has checked types, finiteness,
-    bounds, lengths of 3-vectors and tagged variants), one function per section;
-    ``bad(key, msg)`` raises. Loads the URDF once."""
-    deferred = deferred or {}
+# --------------------------------------------------------------------------- domain checks
+def _validate(s: Scenario, bad, base_dir: Path) -> None:
+    """The checks the schema cannot express (it has checked types, finiteness, bounds, fixed
+    lengths and tagged variants), one function per section; ``bad(key, msg)`` raises. Loads
+    the URDF once."""
     _check_timing(s, bad)
     _check_drake_configs(s, bad)
     info = _check_robot(s, bad, base_dir)
-    _resolve_joint_maps(s, deferred.get("joint_maps", {}), info, bad)
-    _check_controller(s, info, bad, deferred)
+    _resolve_joint_maps(s, info, bad)
+    _check_controller(s, info, bad)
     _check_robot_at_q0(s, info, bad)
     _check_reference(s, bad)
     _check_environment(s, info, bad)
@@ -670,9 +646,7 @@ def _validate(s: Scenario, bad, base_dir: Path, deferred: Optional[Dict[str, Any
 
 def _check_timing(s: Scenario, bad) -> None:
     ts, period = s.plant_config.time_step, s.controller.period
-    if not ts >= 0:
-        bad("plant_config.time_step", f"must be >= 0 (0 = continuous), got {ts}")
-    if ts > 0 and period > 0:
+    if ts > 0:
         ratio = period / ts
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             bad("controller.period", f"must be an integer multiple of plant_config.time_step "
@@ -704,22 +678,17 @@ def _check_robot(s: Scenario, bad, base_dir: Path):
         bad("robot.end_effector_frame", f"no frame {r.end_effector_frame!r} in "
             f"{Path(r.urdf).name} (frames: "
             f"{', '.join(f for f in info.frames if not f.endswith('_parent'))})")
-    if r.effort_limits not in (None, "urdf"):
-        bad("robot.effort_limits", f"must be urdf or null, got {r.effort_limits!r}")
     if r.effort_limits == "urdf" and not np.all(np.isfinite(info.robot.effort_limits)):
         bad("robot.effort_limits", "the URDF does not give an effort limit for every joint")
-    if r.payload is not None:
-        if r.payload.body not in info.bodies:
-            bad("robot.payload.body", f"no link named {r.payload.body!r} (links: "
-                f"{', '.join(info.bodies)})")
-        if not r.payload.mass > 0:
-            bad("robot.payload.mass", f"must be positive [kg], got {r.payload.mass}")
+    if r.payload is not None and r.payload.body not in info.bodies:
+        bad("robot.payload.body", f"no link named {r.payload.body!r} (links: "
+            f"{', '.join(info.bodies)})")
     if r.tool is not None and r.tool.frame is not None and r.tool.frame not in info.frames:
         bad("robot.tool.frame", f"no frame {r.tool.frame!r}")
     return info
 
 
-def _check_controller(s: Scenario, info, bad, deferred: Dict[str, Any]) -> None:
+def _check_controller(s: Scenario, info, bad) -> None:
     """The controller's keys against the robot: check_controller_config with the robot's n
     (one check for YAML and Python), URDF limits, per-link model errors, initial state."""
     c, n = s.controller, info.num_velocities
@@ -730,14 +699,6 @@ def _check_controller(s: Scenario, info, bad, deferred: Dict[str, Any]) -> None:
                      ("robot.initial_velocities", s.robot.initial_velocities)):
         if vec is not None and len(vec) != n:
             bad(key, f"needs {n} values ({order}), got {len(vec)}")
-    if deferred.get("torque_limits") == "urdf":
-        limits = info.robot.effort_limits
-        if not np.all(np.isfinite(limits)):
-            missing = [j for j, v in zip(info.robot.joint_names, limits) if not math.isfinite(v)]
-            bad("controller.torque_limits", f"the URDF gives no <limit effort> for "
-                f"{', '.join(missing)}; give one limit per joint [N m] instead")
-        c.torque_limits = [float(v) for v in limits]
-
     def controller_bad(key: str, msg: str):
         if "per joint" in msg:          # say which order a per-joint list is read in
             msg = msg.replace("(one per joint)", f"({order})")
@@ -745,21 +706,19 @@ def _check_controller(s: Scenario, info, bad, deferred: Dict[str, Any]) -> None:
     check_controller_config(c, n, controller_bad)
     if c.torque_limits is not None:
         c.torque_limits = broadcast(c.torque_limits, n)
-    if "mass_scale" in deferred:            # {link: scale} -> one per body
+    if isinstance(c.model.mass_scale, dict):            # {link: scale} -> one per body
         scales = [1.0] * info.num_bodies
-        for link, scale in deferred["mass_scale"].items():
+        for link, scale in c.model.mass_scale.items():
             if link not in info.bodies:
                 bad(f"controller.model.mass_scale.{link}", f"no link named {link!r} (links: "
                     f"{', '.join(info.bodies)})")
             scales[info.bodies.index(link)] = float(scale)
         c.model.mass_scale = scales
-    if len(c.model.mass_scale) not in (1, info.num_bodies) or min(c.model.mass_scale) <= 0:
+    if len(c.model.mass_scale) not in (1, info.num_bodies):
         bad("controller.model.mass_scale", f"needs 1 or {info.num_bodies} positive values")
-    for link, offset in c.model.com_offset.items():
+    for link in c.model.com_offset:
         if link not in info.bodies:
             bad(f"controller.model.com_offset.{link}", f"no link named {link!r}")
-        if len(offset) != 3:
-            bad(f"controller.model.com_offset.{link}", f"needs 3 values, got {offset}")
     fr = s.robot.joint_friction
     if fr is not None:
         for k in ("viscous", "coulomb"):
@@ -806,8 +765,6 @@ def _check_environment(s: Scenario, info, bad) -> None:
     if tool is not None:
         _check_material(tool_material(tool), "sphere",
                         "robot.tool.contact" if tool.contact else "robot.tool", bad)
-    if s.robot.collision not in ("tool", "links"):
-        bad("robot.collision", f"must be tool or links, got {s.robot.collision!r}")
     if s.robot.collision == "links":
         _check_material(s.robot.link_contact, "mesh", "robot.link_contact", bad)
     _check_contact_model(s, bad)
@@ -831,15 +788,13 @@ def tool_material(tool: ToolConfig) -> ContactConfig:
     """The tool's material: its ``contact`` mapping, or the flat point-contact keys."""
     if tool.contact is not None:
         return tool.contact
-    return ContactConfig(model="point", stiffness=tool.stiffness, dissipation=tool.dissipation,
-                         friction=tool.friction)
+    return PointContact(stiffness=tool.stiffness, dissipation=tool.dissipation,
+                        friction=tool.friction)
 
 
 def _check_material(ct: ContactConfig, shape: str, key: str, bad) -> None:
     """One contact material on one shape (sphere, cylinder, box, halfspace, or "mesh" for
     a URDF's link geometry)."""
-    if ct.model not in ContactConfig.VARIANTS:
-        bad(f"{key}.model", f"unknown {ct.model!r} (known: {', '.join(ContactConfig.VARIANTS)})")
     if ct.model == "point":
         return
     if ct.model == "hydroelastic" and shape == "halfspace" and ct.slab_thickness is None:
@@ -876,20 +831,8 @@ def _check_contact_model(s: Scenario, bad) -> None:
 
 
 def _check_drake_configs(s: Scenario, bad) -> None:
-    """Drake's own config dataclasses: what Drake would refuse later, refused now."""
-    sc = s.simulator_config
-    if sc.integration_scheme not in GetIntegrationSchemes():
-        bad("simulator_config.integration_scheme", f"unknown {sc.integration_scheme!r} "
-            f"(known: {', '.join(GetIntegrationSchemes())})")
-    for key in ("max_step_size", "accuracy"):
-        if not getattr(sc, key) > 0:
-            bad(f"simulator_config.{key}", f"must be positive, got {getattr(sc, key)}")
-    if not sc.target_realtime_rate >= 0:
-        bad("simulator_config.target_realtime_rate", "must not be negative")
+    """The plant config's enumerations: what Drake would refuse later, refused now."""
     pc = s.plant_config
-    for key in ("penetration_allowance", "stiction_tolerance", "sap_near_rigid_threshold"):
-        if not getattr(pc, key) >= 0:
-            bad(f"plant_config.{key}", f"must not be negative, got {getattr(pc, key)}")
     from pydrake.multibody.plant import AddMultibodyPlant
     from pydrake.systems.framework import DiagramBuilder
     try:                        # Drake checks its enumerations when it builds the plant
@@ -902,41 +845,68 @@ def _check_drake_configs(s: Scenario, bad) -> None:
         bad(f"plant_config.{key}" if key else "plant_config", msg[:300])
 
 
-def _resolve_joint_maps(s: Scenario, maps: Dict[str, Dict[str, Any]], info, bad) -> None:
-    """{joint: value} mappings of per-joint keys -> lists in velocity order (PER_JOINT_KEYS
-    says what the joints a mapping leaves out get)."""
-    joints = info.robot.joint_names
-    for path, mapping in maps.items():
-        generic = re.sub(r"\[\d+\]", "[]", path)
-        shown = path if not path.startswith("disturbance[") or len(s.disturbance or []) > 1 \
-            else path.replace("disturbance[0]", "disturbance")
-        default = PER_JOINT_KEYS[generic]
-        values = []
-        for name, value in mapping.items():
-            if str(name) not in joints:
-                bad(f"{shown}.{name}", f"no joint named {name!r} (joints, in velocity order: "
+#: Keys that take one value per joint (a list in velocity order, or {joint: value}), and
+#: what a joint that a mapping leaves out gets: a number, "q0" (its initial position),
+#: "urdf" (its URDF effort limit) or None (every joint must be named).
+PER_JOINT_KEYS = {
+    "robot.initial_positions": 0.0,
+    "robot.initial_velocities": 0.0,
+    "robot.joint_friction.viscous": 0.0,
+    "robot.joint_friction.coulomb": 0.0,
+    "controller.torque_limits": "urdf",
+    "controller.nullspace.stiffness": None,
+    "controller.nullspace.damping": None,
+    "controller.nullspace.posture": "q0",
+    "disturbance[].amplitude": 0.0,
+    "disturbance[].value": 0.0,
+    "disturbance[].std": 0.0,
+}
+
+
+def joint_order(joint_names: List[str]) -> str:
+    """How a per-joint list is read, for error messages."""
+    return (f"one per joint in Drake's velocity order ({', '.join(joint_names)}; the tree's "
+            f"order, not necessarily the URDF's), or a mapping {{joint: value}}")
+
+
+def _resolve_joint_maps(s: Scenario, info, bad) -> None:
+    """{joint: value} mappings (and ``torque_limits: urdf``) of the PER_JOINT_KEYS -> lists in
+    velocity order (PER_JOINT_KEYS says what the joints a mapping leaves out get)."""
+    joints, limits = info.robot.joint_names, info.robot.effort_limits
+    terms = range(len(s.disturbance or []))
+    for path in [p.replace("[]", f"[{i}]") for p in PER_JOINT_KEYS
+                 for i in (terms if "[]" in p else [0])]:
+        *parent, key = _steps(path)
+        holder = _lookup(s, parent)
+        mapping = getattr(holder, key, None) if holder is not _MISSING else None
+        default = PER_JOINT_KEYS[re.sub(r"\[\d+\]", "[]", path)]
+        if mapping == "urdf":
+            missing = [j for j, v in zip(joints, limits) if not math.isfinite(v)]
+            if missing:
+                bad(path, f"the URDF gives no <limit effort> for {', '.join(missing)}; give "
+                    f"one limit per joint [N m] instead")
+            mapping = {}
+        if not isinstance(mapping, dict):
+            continue
+        for name in mapping:
+            if name not in joints:
+                bad(f"{path}.{name}", f"no joint named {name!r} (joints, in velocity order: "
                     f"{', '.join(joints)})")
-            number = _as_number(value)
-            if number is None or not math.isfinite(number):
-                bad(f"{shown}.{name}", f"expected a finite number, got {_describe(value)}")
+        if default is None and set(mapping) != set(joints):
+            bad(path, f"a mapping must name every joint; missing: "
+                f"{', '.join(j for j in joints if j not in mapping)}")
+        q0 = s.robot.initial_positions or [0.0] * len(joints)
+        values = []
         for i, joint in enumerate(joints):
             if joint in mapping:
-                values.append(_as_number(mapping[joint]))
-            elif default is None:
-                bad(shown, f"a mapping must name every joint; missing: "
-                    f"{', '.join(j for j in joints if j not in mapping)}")
-            elif default == "q0":
-                values.append(float(s.robot.initial_positions[i]) if s.robot.initial_positions
-                              else 0.0)
+                values.append(mapping[joint])
             elif default == "urdf":
-                limit = float(info.robot.effort_limits[i])
-                if not math.isfinite(limit):
-                    bad(shown, f"joint {joint!r} is not named and its URDF gives no <limit "
+                if not math.isfinite(limits[i]):
+                    bad(path, f"joint {joint!r} is not named and its URDF gives no <limit "
                         f"effort>")
-                values.append(limit)
+                values.append(float(limits[i]))
             else:
-                values.append(float(default))
-        holder, key = _parent(s, path)
+                values.append(float(q0[i]) if default == "q0" else default)
         setattr(holder, key, values)
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import dataclasses
 import hashlib
 import io
 import itertools
@@ -19,7 +18,6 @@ import json
 import math
 import platform
 import time
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional
@@ -28,7 +26,13 @@ import numpy as np
 import yaml
 
 from drake_imp.results.files import atomic_write_bytes
-from drake_imp.sim.scenario import Scenario, ScenarioError, _merge, load_experiment
+from drake_imp.sim.scenario import (
+    Scenario,
+    ScenarioError,
+    _merge,
+    load_experiment,
+    schema_fields,
+)
 
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "loguniform": 2, "choice": None}
 
@@ -64,33 +68,13 @@ class Study:
 
 
 # --------------------------------------------------------------------------- key paths
-def _schema_of(tp):
-    """Unwrap Optional[...] and list-of-dataclass (a mapping in YAML is one element)."""
-    origin = typing.get_origin(tp)
-    if origin is typing.Union:
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return _schema_of(args[0])
-    if origin is list:
-        (item,) = typing.get_args(tp)
-        if dataclasses.is_dataclass(item):
-            return item
-    return tp
-
-
-def _fields(tp) -> Dict[str, Any]:
-    if dataclasses.is_dataclass(tp):
-        return typing.get_type_hints(tp)
-    return {f.name: f.type for f in getattr(tp, "__fields__", [])}
-
-
 def check_key_path(path: str) -> None:
     """Raise KeyError(part) if ``path`` (dotted) is not a key path of the scenario schema."""
     tp: Any = Scenario
     parts = path.split(".")
     for i, part in enumerate(parts):
-        tp = _schema_of(tp)
-        fields = _fields(tp)
-        if typing.get_origin(tp) is dict and i == len(parts) - 1:
+        fields = schema_fields(tp)
+        if not fields and i == len(parts) - 1:
             return                       # {name: value} mappings (mass_scale by link, ...)
         if part not in fields:
             raise KeyError(f"{part!r} (known at {'.'.join(parts[:i]) or 'top level'}: "
