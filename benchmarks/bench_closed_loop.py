@@ -42,7 +42,8 @@ from drake_imp.sim.robot import (
     add_simulated_plant,  # noqa: E402
     example_robot_data_root,  # noqa: E402
 )
-from drake_imp.sim.scenario import load_experiment, robot_description  # noqa: E402
+from drake_imp.sim.scenario import load_experiment  # noqa: E402
+from drake_imp.sim.schema import robot_description  # noqa: E402
 
 
 def panda_scenario():

@@ -38,7 +38,8 @@ sys.path.insert(0, str(REPO))
 from drake_imp.control.config import nullspace_gains, per_item  # noqa: E402
 from drake_imp.sim.diagram import contact_setup  # noqa: E402
 from drake_imp.sim.robot import add_simulated_plant, make_model_plant  # noqa: E402
-from drake_imp.sim.scenario import load_experiment, robot_description  # noqa: E402
+from drake_imp.sim.scenario import load_experiment  # noqa: E402
+from drake_imp.sim.schema import robot_description  # noqa: E402
 
 LEVELS = {None: "plant alone", 0: "+ 1 Python callback", 1: "+ model quantities",
           2: "+ Lambda, OSC torque"}

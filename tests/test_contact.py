@@ -8,7 +8,8 @@ from pydrake.systems.analysis import Simulator
 from drake_imp.sim.diagram import build_diagram
 from drake_imp.sim.reference import minimum_jerk
 from drake_imp.sim.robot import make_controller_model
-from drake_imp.sim.scenario import ScenarioError, load_experiment, robot_description
+from drake_imp.sim.scenario import ScenarioError, load_experiment
+from drake_imp.sim.schema import robot_description
 from drake_imp.sim.simulate import run_case
 from drake_imp.sim.systems.ft_sensor import contact_wrench_on_robot
 

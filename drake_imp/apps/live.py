@@ -26,7 +26,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 from drake_imp.control.blocks.switches import SWITCHES
 from drake_imp.control.config import per_item
 from drake_imp.sim.diagram import Wiring
-from drake_imp.sim.scenario import Scenario
+from drake_imp.sim.schema import Scenario
 from drake_imp.sim.systems.disturbance import PushWrench, ScaledSine
 
 LINEAR = ("x", "y", "z")

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Optional
 
 from drake_imp.results.files import atomic_write_bytes
-from drake_imp.sim.scenario import Scenario
+from drake_imp.sim.schema import Scenario
 
 
 class GraphvizMissing(RuntimeError):

@@ -372,7 +372,7 @@ class RobotControl:
         self._out = {name: self.diagram.GetOutputPort(name) for name in names + ("reference",)}
         self.n, self.m = self.controller.n, self.controller.m
         from drake_imp.sim.robot import load_model_info
-        from drake_imp.sim.scenario import robot_description
+        from drake_imp.sim.schema import robot_description
         self.velocity_limits = load_model_info(robot_description(s.robot)
                                                ).robot.velocity_limits
         self.statuses: List[tuple] = []

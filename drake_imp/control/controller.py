@@ -19,6 +19,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, System
 from pydrake.systems.primitives import (
     Adder,
@@ -35,7 +36,12 @@ from drake_imp.control.blocks.impedance import ImpedanceLaw
 from drake_imp.control.blocks.ismc import IntegralSlidingMode, make_integral_sliding_mode
 from drake_imp.control.blocks.switches import SwitchGate
 from drake_imp.control.blocks.task_space_actuator import TaskSpaceActuator, make_task_space_actuator
-from drake_imp.control.blocks.task_state import TaskSpaceModel, axis_rows, compute_task_dynamics
+from drake_imp.control.blocks.task_state import (
+    SPATIAL_INDEX,
+    TaskSpaceModel,
+    axis_rows,
+    compute_task_dynamics,
+)
 from drake_imp.control.blocks.torque_limits import AppliedAcceleration, TorqueLimiter
 from drake_imp.control.blocks.tracking_error import make_tracking_error, tracking_error_matrix
 from drake_imp.control.config import (
@@ -159,6 +165,9 @@ class RobustImpedanceController(Diagram):
         end_effector_frame: name of the frame whose origin is the task point.
         initial_positions: q0 [rad]: the default null-space posture (when
             ``config.nullspace.posture`` is None); default the plant's default positions.
+            When given, the model must be controllable there (check_model_at_q0: a moving
+            end effector, A(q0) not singular, full-rank task Jacobian, a stable posture
+            loop), else ControllerConfigError.
         initial_velocities: v0 [rad/s] at t = 0 (the C++ DOB's velocity memory; default 0).
         orientation_base: R_base (3 x 3 or a pydrake RotationMatrix) of rotation task axes:
             the reference's rotation vector r_d means R_d = exp(r_d) R_base; default the end
@@ -272,6 +281,12 @@ class RobustImpedanceController(Diagram):
         ctx0 = model_ctx.Clone()
         model_plant.SetPositions(ctx0, q0)
         self._A0 = model_plant.CalcMassMatrix(ctx0)
+
+        def bad(key: str, msg: str):
+            raise ControllerConfigError(f"config.{key}: {msg}" if hasattr(c, key.split(".")[0])
+                                        else f"{key}: {msg}")
+        if initial_positions is not None:       # the caller says where it starts
+            check_model_at_q0(model_plant, ctx0, c, self.end_effector_frame, bad)
 
     def _add(self, name: str, system: System) -> System:
         system.set_name(name)
@@ -527,3 +542,56 @@ class RobustImpedanceController(Diagram):
         read it, e.g. to evaluate Lambda(q) as the controller sees it; do not share it. Its
         joint damping is the damping the controller compensates (0 on the other joints)."""
         return self._model_context
+
+
+def check_model_at_q0(model: MultibodyPlant, ctx, config: ControllerConfig,
+                      end_effector_frame: str, bad) -> None:
+    """The controller's model in ``ctx`` (at q0, model errors applied) is one it can control:
+    a joint moves the end effector, the mass matrix A(q0) is not singular, the task Jacobian
+    has full row rank, and the posture loop is discretely stable (max eig(A^-1 Kd) T < 2,
+    else gains that are are suggested). ``bad(key, msg)`` raises; keys are the config's, or
+    end_effector_frame, model_plant, initial_positions."""
+    c, world = config, model.world_frame()
+    joints = [joint_name(model, i) for i in range(model.num_velocities())]
+    ee = model.GetFrameByName(end_effector_frame)
+    moving = [i for i in model.GetJointIndices() if model.get_joint(i).num_velocities() > 0]
+    if ee.body().index() not in set(model.GetBodiesKinematicallyAffectedBy(moving)):
+        bad("end_effector_frame", f"no joint moves frame {ee.name()!r} (it is on link "
+            f"{ee.body().name()!r}, welded to the world)")
+    A = model.CalcMassMatrix(ctx)
+    eig, vec = np.linalg.eigh(A)
+    if not eig[0] > 1e-7 * max(eig[-1], 1e-300):       # cond(A) > 1e7: singular
+        names = [joints[i] for i in np.argsort(-np.abs(vec[:, 0])) if abs(vec[i, 0]) > 0.2]
+        bad("model_plant", f"the mass matrix is singular at q0 (smallest eigenvalue "
+            f"{eig[0]:.2g}, largest {eig[-1]:.3g}) along joints {', '.join(names)}: links "
+            f"without mass or inertia; lock those joints or give the links inertia")
+    axes = list(c.task_axes)
+    J = model.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee, np.zeros(3),
+                                          world, world)[[SPATIAL_INDEX[a] for a in axes], :]
+    dead = [a for a, row in zip(axes, J) if not np.any(np.abs(row) > 1e-12)]
+    if dead:
+        bad("task_axes", f"no joint moves {ee.name()!r} along {', '.join(dead)} at q0 (an "
+            f"axis the arm cannot move, or a singular pose); control fewer axes or start "
+            f"elsewhere")
+    sv = np.linalg.svd(J, compute_uv=False)
+    if len(sv) < len(axes) or sv[-1] <= 1e-6 * sv[0]:
+        bad("initial_positions", f"the task Jacobian at q0 has rank < {len(axes)} (singular "
+            f"values {', '.join(f'{v:.2g}' for v in sv)}): q0 is a singular pose for the axes "
+            f"{', '.join(axes)}; start elsewhere or control fewer axes")
+    ns = c.nullspace
+    if ns is None:
+        return
+    T = c.period
+    ratio = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(
+        nullspace_gains(ns, A)[1]))).real)) * T
+    if ratio >= 2.0:
+        # Kd = 2 zeta w diag(A): ratio(w) = 2 zeta w T max eig(A^-1 diag(A)).
+        zeta = float(ns.damping_ratio) if ns.natural_frequency is not None else 1.0
+        lam = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(np.diag(A)))).real))
+        w_max = 2.0 / (2.0 * max(zeta, 1e-12) * T * lam)
+        w = float(f"{0.8 * w_max:.2g}")
+        bad("nullspace.damping" if ns.natural_frequency is None else
+            "nullspace.natural_frequency",
+            f"max eig(A(q0)^-1 Kd) T = {ratio:.3g} >= 2: the posture loop is unstable at this "
+            f"period; gains that meet it: nullspace: {{natural_frequency: {w:g}, "
+            f"damping_ratio: {zeta:g}}} (stable below {w_max:.3g} rad/s)")

@@ -42,7 +42,7 @@ from drake_imp.control.controller import (
 from drake_imp.sim.environment import ContactMaterial, ContactSetup, StaticObject, Tool
 from drake_imp.sim.parts import make_controller, make_reference
 from drake_imp.sim.robot import add_simulated_plant, shared_model_plant
-from drake_imp.sim.scenario import Scenario, broadcast, robot_description, tool_material
+from drake_imp.sim.schema import Scenario, broadcast, robot_description, tool_material
 from drake_imp.sim.systems.disturbance import (
     DisturbanceSource,
     WrenchDisturbance,

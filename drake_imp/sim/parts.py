@@ -19,7 +19,7 @@ from drake_imp.control.blocks.task_state import ROTATION_AXES
 from drake_imp.control.controller import RobustImpedanceController
 from drake_imp.sim.reference import MinimumJerkReference, lissajous_reference, setpoint_reference
 from drake_imp.sim.robot import make_model_plant
-from drake_imp.sim.scenario import Scenario, broadcast, robot_description
+from drake_imp.sim.schema import Scenario, broadcast, robot_description
 
 
 def load_robot(s: Scenario) -> MultibodyPlant:

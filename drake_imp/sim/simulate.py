@@ -10,7 +10,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from drake_imp.results.result import Result
 from drake_imp.sim.diagram import AddOn, ClosedLoop, build_diagram
-from drake_imp.sim.scenario import Scenario
+from drake_imp.sim.schema import Scenario
 
 #: A joint speed above this [rad/s] (or any non-finite state) counts as divergence.
 MAX_JOINT_SPEED = 1e3

@@ -19,7 +19,7 @@ from typing import Callable, List, Optional, Tuple
 import numpy as np
 
 from drake_imp.results.result import Result
-from drake_imp.sim.scenario import IsmcConfig, Scenario
+from drake_imp.sim.schema import IsmcConfig, Scenario
 from drake_imp.sim.simulate import SimulationDiverged, run_case
 
 

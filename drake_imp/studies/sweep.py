@@ -26,13 +26,8 @@ import numpy as np
 import yaml
 
 from drake_imp.results.files import atomic_write_bytes
-from drake_imp.sim.scenario import (
-    Scenario,
-    ScenarioError,
-    _merge,
-    load_experiment,
-    schema_fields,
-)
+from drake_imp.sim.scenario import ScenarioError, _merge, load_experiment
+from drake_imp.sim.schema import Scenario, schema_fields
 
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "loguniform": 2, "choice": None}
 
