@@ -43,6 +43,7 @@ from drake_imp.control.config import (  # noqa: F401 - the controller's classes,
     NullspaceConfig,
     Positive,
     Vec3,
+    Vector,
     per_joint,
     schema,
     tagged,
@@ -230,23 +231,23 @@ class _Reference:
 @variant
 class Lissajous(_Reference):
     type: Literal["lissajous"] = "lissajous"
-    amplitude: per_joint() = field(default_factory=lambda: [2.5, 2.5])         # m
-    angular_frequency: per_joint() = field(default_factory=lambda: [0.2, 0.37])  # rad/s
-    phase: per_joint() = field(default_factory=lambda: [0.0])                  # rad
-    center: per_joint() = field(default_factory=lambda: [0.0])                 # m
+    amplitude: Vector = field(default_factory=lambda: [2.5, 2.5])         # m
+    angular_frequency: Vector = field(default_factory=lambda: [0.2, 0.37])  # rad/s
+    phase: Vector = field(default_factory=lambda: [0.0])                  # rad
+    center: Vector = field(default_factory=lambda: [0.0])                 # m
 
 
 @variant
 class Setpoint(_Reference):
     type: Literal["setpoint"] = "setpoint"
-    position: per_joint()                                                      # m
+    position: Vector                                                      # m
 
 
 @variant
 class MinimumJerk(_Reference):
     type: Literal["minimum_jerk"] = "minimum_jerk"
-    start: per_joint()                                                         # m
-    goal: per_joint()                                                          # m
+    start: Vector                                                         # m
+    goal: Vector                                                          # m
     start_time: Float = 0.0                                                    # s
     end_time: Float = 1.0                                                      # s
 
