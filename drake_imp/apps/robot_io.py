@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import gc
 import math
+import struct
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -127,24 +128,26 @@ def decode_status(driver: str, data: bytes, n: int):
 
 
 def encode_command(driver: str, utime: int, tau, q=None) -> bytes:
-    from drake import lcmt_iiwa_command, lcmt_panda_command, lcmt_panda_status
+    """A torque command (Panda: torque mode; IIWA: torque-only, no positions), the bytes
+    ``lcmt_*_command.encode()`` gives, packed in one struct call (on the control's critical
+    path: ~5x cheaper than the generated encoder)."""
     n = len(tau)
-    if driver == "panda":
-        msg = lcmt_panda_command()
-        msg.utime = int(utime)
-        msg.control_mode_expected = lcmt_panda_status.CONTROL_MODE_TORQUE
-        msg.num_joint_position = msg.num_joint_velocity = 0
-        msg.joint_position, msg.joint_velocity = [], []
-        msg.num_joint_torque = n
-        msg.joint_torque = _floats(tau)
-        return msg.encode()
-    msg = lcmt_iiwa_command()              # torque-only: positions are not commanded
-    msg.utime = int(utime)
-    msg.num_joints = 0
-    msg.joint_position = []
-    msg.num_torques = n
-    msg.joint_torque = _floats(tau)
-    return msg.encode()
+    packer = _COMMAND_STRUCTS.get((driver, n))
+    if packer is None:
+        from drake import lcmt_iiwa_command, lcmt_panda_command, lcmt_panda_status
+        if driver == "panda":     # fingerprint, utime, 0 positions, 0 velocities, n torques, mode
+            packer = (struct.Struct(f">8sqiii{n}db").pack,
+                      lcmt_panda_command._get_packed_fingerprint(), (0, 0, n),
+                      (lcmt_panda_status.CONTROL_MODE_TORQUE,))
+        else:                     # fingerprint, utime, 0 positions, n torques
+            packer = (struct.Struct(f">8sqii{n}d").pack,
+                      lcmt_iiwa_command._get_packed_fingerprint(), (0, n), ())
+        _COMMAND_STRUCTS[(driver, n)] = packer
+    pack, head, counts, tail = packer
+    return pack(head, int(utime), *counts, *_floats(tau), *tail)
+
+
+_COMMAND_STRUCTS: Dict[tuple, tuple] = {}
 
 
 def decode_command(driver: str, data: bytes, n: int):
@@ -381,6 +384,7 @@ class RobotControl:
                                                        "s", "latency", "missed")}
         self.k = 0
         self.t0: Optional[int] = None
+        self._fixed_state = None
         lcm.Subscribe(self.status_channel, self._on_status)
 
     def _on_status(self, data: bytes) -> None:
@@ -422,7 +426,10 @@ class RobotControl:
                       f"{self.velocity_limits[j]:g} at t = {t:.3f} s: zero torque sent")
         if self.k > 0 and t > self.context.get_time():
             self.simulator.AdvanceTo(t)                     # catch up after a missed status
-        self._state_in.FixValue(self.context, state)
+        if self._fixed_state is None:
+            self._fixed_state = self._state_in.FixValue(self.context, state)
+        else:           # in place (GetMutableData notifies the dependents): no new value
+            self._fixed_state.GetMutableData().get_mutable_value().SetFromVector(state)
         if self.k == 0:
             self.simulator.Initialize()                     # the ISMC seats s(0) = 0
         tau = self._out["generalized_force"].Eval(self.context)

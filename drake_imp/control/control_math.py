@@ -53,8 +53,9 @@ def spd_inverse(G: np.ndarray, max_condition: float = 1e4, inverse=np.linalg.inv
             return np.array(((d / det, -b / det), (-b / det, a / det)))
     else:
         Gi = inverse(G)
-        if G.trace() * Gi.trace() <= max_condition:     # False for NaN (singular G)
-            return Gi
+        step = slice(None, None, m + 1)                  # the diagonal of the flat array
+        if sum(G.ravel()[step].tolist()) * sum(Gi.ravel()[step].tolist()) <= max_condition:
+            return Gi                                    # (False for NaN: singular G)
     w, V = np.linalg.eigh(0.5 * (G + G.T))
     w = np.maximum(w, w[-1] / max_condition)
     return (V / w) @ V.T
@@ -255,13 +256,19 @@ def so3_log(R: np.ndarray) -> np.ndarray:
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
-    """Rodrigues: the rotation matrix of rotation vector w [rad]."""
-    angle = math.sqrt(float(w @ w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    """Rodrigues: the rotation matrix of rotation vector w [rad], R = I + a K + b K^2 with
+    K = [w]x, a = sin|w| / |w|, b = (1 - cos|w|) / |w|^2 (scalar math: on the controller's
+    tick, ~5x cheaper than numpy's 3 x 3 products)."""
+    x, y, z = float(w[0]), float(w[1]), float(w[2])
+    angle = math.sqrt(x * x + y * y + z * z)
     if angle < 1e-9:
-        return np.eye(3) + K
-    return (np.eye(3) + math.sin(angle) / angle * K
-            + (1.0 - math.cos(angle)) / angle ** 2 * K @ K)
+        a, b = 1.0, 0.0
+    else:
+        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    return np.array(((1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y),
+                     (b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x),
+                     (b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy))))
 
 
 def orientation_error(R: np.ndarray, r_d: np.ndarray, R_base: np.ndarray) -> np.ndarray:

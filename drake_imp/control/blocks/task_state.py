@@ -29,6 +29,7 @@ AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 #: Rows of the task axes in Drake's spatial vectors [angular; translational].
 SPATIAL_INDEX = {"rx": 0, "ry": 1, "rz": 2, "x": 3, "y": 4, "z": 5}
 ROTATION_AXES = ("rx", "ry", "rz")
+_ZEROS3 = np.zeros(3)
 _ORIGIN = np.zeros(3)
 _KV = JacobianWrtVariable.kV
 
@@ -146,14 +147,14 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
         Jdv = plant.CalcBiasTranslationalAcceleration(context, _KV, frame, origin, world,
                                                       world)[rows, 0]
     else:
-        X = plant.CalcRelativeTransform(context, world, frame)
+        X = plant.CalcRelativeTransform(context, world, frame).GetAsMatrix34()   # [R p]
         J = plant.CalcJacobianSpatialVelocity(context, _KV, frame, origin, world, world)[rows]
-        A = plant.CalcBiasSpatialAcceleration(context, _KV, frame, origin, world, world)
-        Jdv = np.concatenate((A.rotational(), A.translational()))[rows]
-        x = np.concatenate((np.zeros(3), X.translation()))[rows]
+        Jdv = plant.CalcBiasSpatialAcceleration(context, _KV, frame, origin, world,
+                                                world).get_coeffs()[rows]         # [w; v]
+        x = np.concatenate((_ZEROS3, X[:, 3]))[rows]
         full = np.zeros(3)
         full[orientation.component] = r_d
-        e = orientation_error(X.rotation().matrix(), full, orientation.R_base)
+        e = orientation_error(X[:, :3], full, orientation.R_base)
         x[orientation.task_index] = r_d + e[orientation.component]
     xdot = J.dot(v)
     if reference_math:
