@@ -93,8 +93,8 @@ def schema_error(e: pydantic.ValidationError, data: Any) -> Tuple[str, str]:
         msg = f"{word}, got {float(value)}"
     elif kind in ("too_short", "too_long"):
         bound = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
-        msg = (f"needs {'at least' if kind == 'too_short' else 'at most'} {bound} values, "
-               f"got {ctx.get('actual_length')}")
+        msg = (f"needs {'at least' if kind == 'too_short' else 'at most'} {bound} "
+               f"value{'s' * (bound != 1)}, got {ctx.get('actual_length')}")
     elif kind == "literal_error":
         msg = f"must be {ctx['expected'].replace(chr(39), '')}, got {_describe(value)}"
     else:                                   # a validator's own message (at_key, value_error)
