@@ -180,12 +180,21 @@ def test_cli_run_writes_the_results_contract(tmp_path, capsys):
     assert "pd" in stdout and "nominal" in stdout
 
 
-def test_every_scenario_file_smoke_runs(tmp_path, capsys):
+def test_every_scenario_file_smoke_runs(tmp_path):
+    """Every shipped scenario runs 0.05 s of each case through the console script (two at a
+    time: the machine has two cores and the runs are independent)."""
+    from concurrent.futures import ThreadPoolExecutor
     files = sorted((REPO / "scenarios").glob("*.yaml"))
     assert files
-    for f in files:
-        code, _, err = _cli(["run", str(f), "--duration", "0.05", "--out",
-                             str(tmp_path / f.stem), "--quiet"], capsys)
-        assert code == 0, err
+    exe = Path(sys.executable).with_name("drake-imp")
+
+    def run(f):
+        return subprocess.run([str(exe), "run", str(f), "--duration", "0.05", "--out",
+                               str(tmp_path / f.stem), "--quiet"], capture_output=True,
+                              text=True, cwd=REPO)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        done = list(pool.map(run, files))
+    for f, proc in zip(files, done):
+        assert proc.returncode == 0, (f.name, proc.stderr)
         metrics = json.loads((tmp_path / f.stem / "metrics.json").read_text())
         assert set(metrics) == set(load_experiment(f).cases)
