@@ -36,6 +36,11 @@ BAD = [
     ("controller: {task_axes: [x, q]}", "controller.task_axes"),
     ("reference: {amplitude: [1, 2, 3]}", "reference.amplitude: needs 1 or 2"),
     ("name: [", "not valid YAML"),
+    ("disturbance: {type: wrench, stop: true}", "disturbance.stop: expected a number, got True"),
+    ("disturbance: {type: wrench, stop: .nan}", "disturbance.stop: must be a number or .inf"),
+    ("robot: {tool: {contact: {model: point}, friction: 0.5}}",
+     "robot.tool.friction: does not apply when contact is given"),
+    ("controller: {task_axes: []}", "controller.task_axes: needs at least 1 value, got 0"),
     # docs/paper.md: joint damping with Kd T / A_min >= 2 is unstable at 1 kHz (A_min = 0.036 here)
     ("controller: {nullspace: {damping: 100.0}}",
      "controller.nullspace.damping: max eig(A(q0)^-1 Kd) T"),

@@ -58,7 +58,7 @@ def variant(cls):
 
 def _refuse(key: str, msg: str):
     """Raise a schema error at ``key`` below the object being validated."""
-    raise PydanticCustomError("at_key", msg, {"key": key})
+    raise PydanticCustomError("at_key", "{msg}", {"key": key, "msg": msg})
 
 
 # --------------------------------------------------------------------------- schema
@@ -255,7 +255,7 @@ class MinimumJerk(_Reference):
 ReferenceConfig = tagged("type", {"lissajous": Lissajous, "setpoint": Setpoint,
                                   "minimum_jerk": MinimumJerk}, "lissajous")
 
-Stop = Annotated[float, Field(allow_inf_nan=True), AfterValidator(
+Stop = Annotated[float, pydantic.Strict(), Field(allow_inf_nan=True), AfterValidator(
     lambda v: v if not math.isnan(v) else _refuse("", "must be a number or .inf, got nan"))]
 
 
