@@ -170,6 +170,20 @@ def test_bad_python_config_is_refused_when_built_naming_the_field(make, loc):
     assert info.value.errors()[0]["loc"] == loc
 
 
+def test_given_initial_positions_the_component_checks_it_can_control_the_arm_there():
+    """The loader's q0 checks (check_model_at_q0) in the component: the stretched-out arm
+    (q = 0, along x) cannot move its hand along x; posture gains far too high for 1 kHz are
+    refused with a suggestion; without initial_positions nothing is checked."""
+    with pytest.raises(ControllerConfigError, match="config.task_axes: no joint moves 'ee' "
+                                                    "along x at q0"):
+        RobustImpedanceController(paper_plant(), ControllerConfig(), initial_positions=[0.0] * 8)
+    fast = ControllerConfig(nullspace=NullspaceConfig(natural_frequency=5000.0))
+    with pytest.raises(ControllerConfigError, match=r"config.nullspace.natural_frequency: max "
+                                                    r"eig\(A\(q0\)\^-1 Kd\) T = .* >= 2"):
+        RobustImpedanceController(paper_plant(), fast, initial_positions=OCTAGON)
+    RobustImpedanceController(paper_plant(), ControllerConfig())      # q0 = default: unchecked
+
+
 def test_a_field_set_later_is_validated_too():
     config = ControllerConfig()
     with pytest.raises(ValidationError):
