@@ -65,9 +65,14 @@ def tagged(key: Optional[str], variants: Dict[str, object], default: Optional[st
 Float = Annotated[float, Strict()]                  # a number: int or float, not bool or str
 Positive = Annotated[Float, Field(gt=0.0)]
 NonNegative = Annotated[Float, Field(ge=0.0)]
-Vector = Annotated[List[Float], BeforeValidator(_one_or_list)]      # 1 or one per axis/joint
-Positives = Annotated[List[Positive], BeforeValidator(_one_or_list)]
-NonNegatives = Annotated[List[NonNegative], BeforeValidator(_one_or_list)]
+
+
+def values(item=Float):
+    """A list of ``item`` that also takes one plain value (one for every axis or joint)."""
+    return Annotated[List[item], BeforeValidator(_one_or_list)]
+
+
+Vector, Positives, NonNegatives = values(), values(Positive), values(NonNegative)
 Vec3 = Annotated[List[Float], Field(min_length=3, max_length=3)]     # x, y, z (or r, p, y)
 
 
@@ -75,8 +80,7 @@ def per_joint(item=Float, word: Optional[str] = None):
     """One value per joint (or one for all), or a mapping {joint: value}; with ``word``,
     also that word (``torque_limits: urdf``). The loader resolves mappings and words
     against the robot (a Python caller passes lists)."""
-    variants = {"list": Annotated[List[item], BeforeValidator(_one_or_list)],
-                "map": Dict[str, item]}
+    variants = {"list": values(item), "map": Dict[str, item]}
     if word is not None:
         variants["word"] = Literal[word]
     return tagged(None, variants)

@@ -286,7 +286,7 @@ class RobustImpedanceController(Diagram):
             raise ControllerConfigError(f"config.{key}: {msg}" if hasattr(c, key.split(".")[0])
                                         else f"{key}: {msg}")
         if initial_positions is not None:       # the caller says where it starts
-            check_model_at_q0(model_plant, ctx0, c, self.end_effector_frame, bad)
+            check_model_at_q0(model_plant, ctx0, c, self.end_effector_frame, bad, self._A0)
 
     def _add(self, name: str, system: System) -> System:
         system.set_name(name)
@@ -545,12 +545,12 @@ class RobustImpedanceController(Diagram):
 
 
 def check_model_at_q0(model: MultibodyPlant, ctx, config: ControllerConfig,
-                      end_effector_frame: str, bad) -> None:
+                      end_effector_frame: str, bad, A: Optional[np.ndarray] = None) -> None:
     """The controller's model in ``ctx`` (at q0, model errors applied) is one it can control:
     a joint moves the end effector, the mass matrix A(q0) is not singular, the task Jacobian
     has full row rank, and the posture loop is discretely stable (max eig(A^-1 Kd) T < 2,
     else gains that are are suggested). ``bad(key, msg)`` raises; keys are the config's, or
-    end_effector_frame, model_plant, initial_positions."""
+    end_effector_frame, model_plant, initial_positions. ``A``: A(q0) when the caller has it."""
     c, world = config, model.world_frame()
     joints = [joint_name(model, i) for i in range(model.num_velocities())]
     ee = model.GetFrameByName(end_effector_frame)
@@ -558,7 +558,7 @@ def check_model_at_q0(model: MultibodyPlant, ctx, config: ControllerConfig,
     if ee.body().index() not in set(model.GetBodiesKinematicallyAffectedBy(moving)):
         bad("end_effector_frame", f"no joint moves frame {ee.name()!r} (it is on link "
             f"{ee.body().name()!r}, welded to the world)")
-    A = model.CalcMassMatrix(ctx)
+    A = model.CalcMassMatrix(ctx) if A is None else A
     eig, vec = np.linalg.eigh(A)
     if not eig[0] > 1e-7 * max(eig[-1], 1e-300):       # cond(A) > 1e7: singular
         names = [joints[i] for i in np.argsort(-np.abs(vec[:, 0])) if abs(vec[i, 0]) > 0.2]
