@@ -29,18 +29,13 @@ from pydantic_core import ArgsKwargs, PydanticCustomError
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
-from drake_imp.control.config import (  # noqa: F401 - the controller's classes, re-exported
-    AXES,
+from drake_imp.control.config import (  # noqa: F401 - IsmcConfig re-exported (studies/)
     SCHEMA,
     ControllerConfig,
-    DobConfig,
     Float,
-    ImpedanceConfig,
     IsmcConfig,
-    ModelConfig,
     NonNegative,
     NonNegatives,
-    NullspaceConfig,
     Positive,
     Vec3,
     Vector,
