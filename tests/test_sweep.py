@@ -83,6 +83,8 @@ def test_disabled_parts_are_left_alone_and_identical_runs_run_once(tmp_path):
 @pytest.mark.parametrize("body, key", [
     ("grid:\n  controller.ismc.dmax: [1, 2]\n", "grid.controller.ismc.dmax: not a key path"),
     ("grid:\n  controller.bogus: [1]\n", "grid.controller.bogus"),
+    ("grid:\n  duration.x: [1]\n", "grid.duration.x: not a key path"),
+    ("grid:\n  robot.gravity.x: [1]\n", "grid.robot.gravity.x: not a key path"),
     ("random: {samples: 3, parameters: {controller.model.mass_scale: {uniform: [1.2, 0.8]}}}\n",
      "random.parameters.controller.model.mass_scale.uniform: needs lo < hi"),
     ("random: {samples: 3, parameters: {disturbance.amplitude: {gauss: [1, 2]}}}\n",

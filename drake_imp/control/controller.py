@@ -549,7 +549,7 @@ def check_model_at_q0(model: MultibodyPlant, ctx, config: ControllerConfig,
     """The controller's model in ``ctx`` (at q0, model errors applied) is one it can control:
     a joint moves the end effector, the mass matrix A(q0) is not singular, the task Jacobian
     has full row rank, and the posture loop is discretely stable (max eig(A^-1 Kd) T < 2,
-    else gains that are are suggested). ``bad(key, msg)`` raises; keys are the config's, or
+    else gains that are stable are suggested). ``bad(key, msg)`` raises; keys are the config's, or
     end_effector_frame, model_plant, initial_positions. ``A``: A(q0) when the caller has it."""
     c, world = config, model.world_frame()
     joints = [joint_name(model, i) for i in range(model.num_velocities())]

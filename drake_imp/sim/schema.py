@@ -377,6 +377,14 @@ def _members(tp) -> Dict[str, Any]:
             for m in typing.get_args(a)[1:] if isinstance(m, pydantic.Tag)}
 
 
+def takes_mapping(tp) -> bool:
+    """Whether a schema type takes a {name: value} mapping (``com_offset``, a per-joint map)."""
+    tp = _unwrap(tp)
+    if typing.get_origin(tp) is typing.Union:
+        return any(takes_mapping(a) for a in typing.get_args(tp))
+    return typing.get_origin(tp) is dict
+
+
 def schema_fields(tp) -> Dict[str, Any]:
     """The keys of a schema type (a list's items; a tagged union's variants together)."""
     tp = _unwrap(tp)

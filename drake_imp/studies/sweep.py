@@ -27,7 +27,7 @@ import yaml
 
 from drake_imp.results.files import atomic_write_bytes
 from drake_imp.sim.scenario import ScenarioError, _merge, load_experiment
-from drake_imp.sim.schema import Scenario, schema_fields
+from drake_imp.sim.schema import Scenario, schema_fields, takes_mapping
 
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "loguniform": 2, "choice": None}
 
@@ -69,7 +69,7 @@ def check_key_path(path: str) -> None:
     parts = path.split(".")
     for i, part in enumerate(parts):
         fields = schema_fields(tp)
-        if not fields and i == len(parts) - 1:
+        if takes_mapping(tp) and i == len(parts) - 1:
             return                       # {name: value} mappings (mass_scale by link, ...)
         if part not in fields:
             raise KeyError(f"{part!r} (known at {'.'.join(parts[:i]) or 'top level'}: "
