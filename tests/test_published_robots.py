@@ -68,9 +68,11 @@ def test_talos_left_hand_holds_a_2cm_step_with_29_joints_in_the_null_space():
 
 @needs_erd
 def test_kinova_urdf_error_is_one_line_with_the_users_line_number(tmp_path):
+    """With urdf_strict (Drake's parser as it is); the lenient default mends it."""
     f = tmp_path / "kinova.yaml"
     f.write_text(f"robot: {{urdf: '{ERD}/kinova_description/robots/kinova.urdf', "
-                 f"end_effector_frame: j2s6s200_end_effector, gravity: [0, 0, -9.81]}}\n"
+                 f"end_effector_frame: j2s6s200_end_effector, gravity: [0, 0, -9.81], "
+                 f"urdf_strict: true}}\n"
                  f"controller: {{task_axes: [x, y, z]}}\n")
     out = cli("run", f, "--out", tmp_path / "out", "--duration", 0.1)
     assert out.returncode == 2
@@ -157,11 +159,29 @@ def test_posture_gain_advice_is_a_setting_that_loads():
 
 @needs_erd
 def test_pinned_joints_are_reported():
+    """The double pendulum's placeholder limits pin it under urdf_strict (the lenient default
+    reads them as no limit: test_lenient_urdf)."""
     from drake_imp.sim.robot import load_model_info
     info = load_model_info(RobotDescription(
-        f"{ERD}/double_pendulum_description/urdf/double_pendulum.urdf"))
+        f"{ERD}/double_pendulum_description/urdf/double_pendulum.urdf", strict=True))
     assert any("lower = upper pin joint1 (at 0), joint2 (at 0)" in n
                for n in info.robot.notices)
+
+
+@needs_erd
+def test_kinova_runs_with_the_lenient_pass_and_says_what_it_mended(tmp_path):
+    f = tmp_path / "kinova.yaml"
+    f.write_text(f"robot: {{urdf: '{ERD}/kinova_description/robots/kinova.urdf', "
+                 f"end_effector_frame: j2s6s200_end_effector, gravity: [0, 0, -9.81], "
+                 f"initial_positions: {{j2s6s200_joint_2: 2.6, j2s6s200_joint_3: 1.2, "
+                 f"j2s6s200_joint_5: 1.5}}}}\n"
+                 f"controller: {{task_axes: [x, y, z], nullspace: {{natural_frequency: 5}}}}\n"
+                 f"reference: {{type: setpoint, position: 0.3}}\n")
+    out = cli("run", f, "--out", tmp_path / "out", "--duration", 0.05)
+    assert out.returncode == 0, out.stderr
+    notes = [line for line in out.stderr.splitlines() if line.startswith("note:")]
+    assert any("kinova.urdf:353: material 'carbon_fiber' defined again" in n for n in notes)
+    assert (tmp_path / "out" / "metrics.json").is_file()
 
 
 def test_per_joint_keys_take_a_joint_mapping():

@@ -8,14 +8,16 @@ Published URDFs are taken as they are (``parse_robot``):
 - ``locked_joints`` are replaced by welds at the given position (in the plant and the model);
 - every remaining 1-DOF joint without an actuator gets one (URDF ``<limit effort>`` is kept as
   data, the plant applies no limit); any other joint is refused, naming it;
-- collision meshes Drake cannot use for contact (.stl, .dae, ...) are dropped, with a notice;
+- the text is mended where Drake's strict parser refuses authoring slips that have nothing
+  to do with control (``urdf_fixes``: collision meshes Drake cannot use for contact, twice
+  defined materials, missing meshes, ...), with a notice naming file and line, unless
+  ``strict``;
 - self-collisions within the robot are filtered.
 """
 from __future__ import annotations
 
 import logging
 import math
-import re
 import xml.etree.ElementTree as ET
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -33,9 +35,8 @@ from pydrake.multibody.tree import BodyIndex, FrameIndex, RotationalInertia, Spa
 from pydrake.systems.framework import Context, DiagramBuilder
 
 from drake_imp.control.model_errors import apply_model_errors
+from drake_imp.sim.urdf_fixes import UrdfRefused, prepare_urdf
 
-#: Mesh formats Drake's point contact can use as collision geometry (convex hull).
-CONTACT_MESH_FORMATS = (".obj", ".vtk", ".gltf")
 #: The URDF package of the example-robot-data wheel (found through importlib.metadata).
 ERD_PACKAGE = "example-robot-data"
 
@@ -62,6 +63,8 @@ class RobotDescription:
     # Simulated plant only (parse_robot(..., simulated=True)); the model never has them:
     payload: Optional[Tuple[str, float, Tuple[float, float, float]]] = None  # body, kg, com
     effort_limits: bool = False             # the plant clamps actuation at the URDF limits
+    strict: bool = False                    # Drake's strict parser only: no lenient fixes
+    link_collision: bool = False            # the links' collision geometry is needed
 
 
 @dataclass
@@ -154,104 +157,9 @@ def urdf_joint_limits(text: str) -> Dict[str, Tuple[float, float]]:
     return out
 
 
-def _element_spans(data: bytes, wanted: Callable[[List[tuple]], bool]) -> List[Tuple[int, int]]:
-    """Byte spans [start, stop) of the XML elements for which ``wanted(stack)`` holds, where
-    ``stack`` is [(tag, attributes), ...] from the root to the element (expat positions, so
-    that the text around them is kept exactly, line numbers included)."""
-    import xml.parsers.expat
-    parser = xml.parsers.expat.ParserCreate()
-    stack: List[tuple] = []
-    starts: List[Optional[int]] = []
-    spans = []
-
-    def start(tag, attrs):
-        stack.append((tag, attrs))
-        begin = parser.CurrentByteIndex if wanted(stack) else None
-        if begin is not None:
-            tag_end = data.index(b">", begin)
-            if data[tag_end - 1:tag_end] == b"/":       # <tag ... />: complete already
-                spans.append((begin, tag_end + 1))
-                begin = None
-        starts.append(begin)
-
-    def end(tag):
-        begin = starts.pop()
-        stack.pop()
-        if begin is not None:                          # at the start of </tag>
-            spans.append((begin, data.index(b">", parser.CurrentByteIndex) + 1))
-
-    parser.StartElementHandler, parser.EndElementHandler = start, end
-    parser.Parse(data, True)
-    return spans
-
-
-def _prepared_text(text: str, base_dir: Path, drop_meshes: bool) -> Tuple[str, List[str]]:
-    """The URDF text as Drake can take it, with a notice per change (the text itself when
-    nothing changes, so that Drake reads the user's own file):
-    - ``drop_meshes``: without the <collision> elements whose mesh Drake cannot use for point
-      contact;
-    - without <mimic> tags on fixed joints (they mean nothing; Drake refuses them).
-    Removed elements are blanked with their newlines kept, and relative mesh paths made
-    absolute in place, so that Drake's line numbers are those of the user's file."""
-    data = text.encode()
-    dropped, mimics = [], []
-
-    def unusable_collision(stack) -> bool:
-        if not drop_meshes or stack[-1][0] != "collision" or len(stack) < 2:
-            return False
-        return stack[-2][0] == "link"
-
-    try:
-        collisions = _element_spans(data, unusable_collision)
-        mimic_spans = _element_spans(data, lambda st: st[-1][0] == "mimic" and len(st) >= 2
-                                     and st[-2][0] == "joint"
-                                     and st[-2][1].get("type") == "fixed")
-    except Exception as e:  # noqa: BLE001 - expat's error: not well-formed XML
-        raise RobotModelError("urdf", f"not a well-formed URDF: {e}") from None
-    spans = []
-    for begin, stop in collisions:
-        element = ET.fromstring(data[begin:stop])
-        mesh = element.find("geometry/mesh")
-        if mesh is not None and Path(mesh.get("filename", "")).suffix.lower() \
-                not in CONTACT_MESH_FORMATS:
-            spans.append((begin, stop))
-            dropped.append(_enclosing(data, begin, b"link"))
-    for begin, stop in mimic_spans:
-        spans.append((begin, stop))
-        mimics.append(_enclosing(data, begin, b"joint"))
-    notices = []
-    if dropped:
-        notices.append(f"dropped {len(dropped)} collision mesh(es) Drake cannot use for "
-                       f"contact (not {'/'.join(CONTACT_MESH_FORMATS)}) on links "
-                       f"{', '.join(sorted(set(dropped)))}; visuals are kept")
-    if mimics:
-        notices.append(f"dropped the <mimic> tag of {len(mimics)} fixed joint(s) (it means "
-                       f"nothing there): {', '.join(mimics)}")
-    if not notices:
-        return text, []
-    for begin, stop in sorted(spans, reverse=True):
-        data = data[:begin] + b"\n" * data[begin:stop].count(b"\n") + data[stop:]
-    out = data.decode()
-
-    def absolute(match):
-        fn = match.group(2)
-        if "://" in fn or Path(fn).is_absolute():
-            return match.group(0)
-        return f'{match.group(1)}{(base_dir / fn).resolve()}"'
-    out = re.sub(r'(<mesh\b[^>]*?\bfilename\s*=\s*")([^"]*)"', absolute, out)
-    return out, notices
-
-
-def _enclosing(data: bytes, before: int, tag: bytes) -> str:
-    """The name of the <tag> element that contains byte offset ``before``."""
-    start = data.rfind(b"<" + tag, 0, before)
-    match = re.search(rb'name\s*=\s*"([^"]*)"', data[start:before])
-    return match.group(1).decode() if match else "?"
-
-
 def _parser_message(error: Exception, path: Path) -> str:
     """Drake's parse error on one line, naming the user's file (the text parsed from a string
-    keeps the file's line numbers, see _prepared_text)."""
+    keeps the file's line numbers, see urdf_fixes)."""
     msg = " ".join(str(error).split())
     return msg.replace("<literal-string>.urdf", str(path))[:400]
 
@@ -282,14 +190,23 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
         text = path.read_text()
     except OSError as e:
         raise RobotModelError("urdf", f"cannot read {path}: {e}") from None
-    limits = urdf_joint_limits(text)
     parser = Parser(plant)
-    configure_packages(parser.package_map(), robot.packages)
-    usable, notices = _prepared_text(text, path.parent, drop_meshes=scene_graph is not None)
+    package_map = parser.package_map()
+    configure_packages(package_map, robot.packages)
+    _add_upstream_packages(package_map, path)
+    try:
+        usable, notices = prepare_urdf(
+            text, path, lambda name: package_map.GetPath(name)
+            if package_map.Contains(name) else None, geometry=scene_graph is not None,
+            strict=robot.strict, link_collision=robot.link_collision)
+    except UrdfRefused as e:
+        raise RobotModelError("urdf", str(e)) from None
+    except ValueError as e:             # not well-formed XML
+        raise RobotModelError("urdf", f"cannot parse {path}: {e}") from None
+    limits = urdf_joint_limits(usable)
     try:
         with _quiet_parser():
             if usable is not text:
-                _add_upstream_packages(parser.package_map(), path)
                 models = parser.AddModelsFromString(usable, "urdf")
             else:
                 models = parser.AddModels(str(path))
@@ -417,17 +334,21 @@ def _key(robot: RobotDescription) -> tuple:
     return (robot.urdf, str(path.resolve()), path.stat().st_mtime,
             tuple(sorted(robot.packages.items())), tuple(robot.base_position),
             tuple(robot.base_rpy), tuple(sorted(robot.locked_joints.items())),
-            tuple(robot.gravity))
+            tuple(robot.gravity), robot.strict, robot.link_collision)
+
+
+def _from_key(key: tuple) -> RobotDescription:
+    urdf, _, _, packages, position, rpy, locked, gravity, strict, link_collision = key
+    return RobotDescription(urdf, gravity, dict(packages), position, rpy, dict(locked),
+                            strict=strict, link_collision=link_collision)
 
 
 @lru_cache(maxsize=32)
 def _model_info_cached(key: tuple) -> ModelInfo:
-    urdf, _, _, packages, position, rpy, locked, gravity = key
     # With geometry (a SceneGraph), so that every URDF error surfaces here, at load.
     plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0),
                                            DiagramBuilder())
-    info = parse_robot(plant, RobotDescription(urdf, gravity, dict(packages), position, rpy,
-                                               dict(locked)), scene_graph)
+    info = parse_robot(plant, _from_key(key), scene_graph)
     frames = tuple(plant.get_frame(FrameIndex(i)).name() for i in range(plant.num_frames()))
     bodies = tuple(plant.get_body(BodyIndex(i)).name() for i in range(1, plant.num_bodies()))
     return ModelInfo(plant.num_positions(), plant.num_velocities(), plant.num_actuators(),
@@ -436,10 +357,8 @@ def _model_info_cached(key: tuple) -> ModelInfo:
 
 @lru_cache(maxsize=16)
 def _model_plant_cached(key: tuple) -> MultibodyPlant:
-    urdf, _, _, packages, position, rpy, locked, gravity = key
     plant = MultibodyPlant(0.0)
-    parse_robot(plant, RobotDescription(urdf, gravity, dict(packages), position, rpy,
-                                        dict(locked)))
+    parse_robot(plant, _from_key(key))
     return plant
 
 

@@ -167,6 +167,8 @@ class RobotConfig:
     # collide with each other). Contact on links before the F/T sensor is not measured.
     collision: Literal["tool", "links"] = "tool"
     link_contact: ContactConfig = field(default_factory=PointContact)
+    # true: Drake's strict parser only (the lenient pass that mends authoring slips is off)
+    urdf_strict: StrictBool = False
 
 
 @variant
@@ -450,7 +452,9 @@ def robot_description(robot: RobotConfig):
                             effort_limits=robot.effort_limits == "urdf",
                             base_position=tuple(robot.base_pose.position),
                             base_rpy=tuple(robot.base_pose.rpy),
-                            locked_joints=dict(robot.locked_joints))
+                            locked_joints=dict(robot.locked_joints),
+                            strict=robot.urdf_strict,
+                            link_collision=robot.collision == "links")
 
 
 def broadcast(values: List[float], size: int) -> List[float]:
