@@ -16,6 +16,7 @@ from pydrake.lcm import DrakeLcm
 from drake_imp.apps.realtime import available as realtime_available
 from drake_imp.apps.robot_io import (
     RobotControl,
+    RobotStation,
     RobotStopped,
     decode_command,
     encode_command,
@@ -309,3 +310,128 @@ def test_the_packed_command_is_the_generated_encoders_bytes(driver):
     data = encode_command(driver, msg.utime, tau)
     assert data == msg.encode()
     assert decode_command(driver, data, 7)[1].tolist() == tau.tolist()
+
+
+# --------------------------------------------------------------------------- bad packets
+def bad_packets(channel: str, n: int = 8) -> list:
+    """Each kind of bad packet the issue names, for a status or a command channel: random
+    bytes, a valid message cut in half, another type's message; and a message whose byte
+    layout claims more joints than it carries (arrays that disagree with num_joints)."""
+    rng = np.random.default_rng(3)
+    status = encode_status("panda", 7, np.zeros(n), np.zeros(n), np.zeros(n))
+    command = encode_command("panda", 7, np.zeros(n))
+    mine, other = (status, command) if channel == "PANDA_STATUS" else (command, status)
+    # num_joints (status) or num_joint_position (command) is the int32 after the 8-byte
+    # fingerprint and the int64 utime: claim 50 joints.
+    claim = bytearray(mine)
+    at = 8 + 8
+    claim[at:at + 4] = (50).to_bytes(4, "big")
+    return [rng.bytes(64), mine[:len(mine) // 2], other, bytes(claim), b"", rng.bytes(3)]
+
+
+def test_bad_packets_are_dropped_counted_and_said_once_per_kind():
+    """In one process (memq://): between valid statuses, every kind of bad packet on both
+    channels; the control's commands and the station's steps are those of a clean run."""
+    s = scenario(*PAPER, 0.05)
+    runs = {}
+    for dirty in (False, True):
+        lcm = DrakeLcm("memq://")
+        said = []
+        station = RobotStation(s, "panda", lcm, say=lambda *_: None, warn=said.append)
+        control = RobotControl(s, "panda", lcm, warn=said.append)
+        for k in range(int(round(s.duration / station.T))):
+            station.publish_status()
+            if dirty and k % 10 == 3:
+                for channel in ("PANDA_STATUS", "PANDA_COMMAND"):
+                    for packet in bad_packets(channel):
+                        lcm.Publish(channel, packet)
+            lcm.HandleSubscriptions(0)
+            received, (utime, q, v) = control.statuses.pop()
+            control.handle(received, utime, q, v)
+            lcm.HandleSubscriptions(0)
+            station.step()
+        runs[dirty] = (control.result(), station.result(), control.bad, station.bad, said)
+    clean, dirty = runs[False], runs[True]
+    sent = 5 * len(bad_packets("PANDA_STATUS"))        # k = 3, 13, 23, 33, 43
+    assert dirty[2].count == sent and dirty[3].count == sent
+    assert clean[2].count == 0 and clean[3].count == 0 and clean[4] == []
+    assert np.array_equal(dirty[0]["tau"], clean[0]["tau"])
+    assert np.array_equal(dirty[1]["q"], clean[1]["q"])
+    # Said once per kind and channel: another type (random bytes, the other message, the
+    # empty and the 3-byte packets) and truncated (half a message; one that claims 50 joints:
+    # LCM reads num_joints values per array, so such a packet is always cut short).
+    assert len(dirty[4]) == 4, dirty[4]
+    assert any(m.startswith("control: dropped a bad packet on PANDA_STATUS (not an "
+                            "lcmt_panda_status") for m in dirty[4])
+    assert any("PANDA_COMMAND (a truncated or malformed lcmt_panda_command" in m
+               for m in dirty[4])
+    assert all("\n" not in m for m in dirty[4])
+
+
+def _publish_bad_packets_during(lcm_url: str, processes, per_channel: int = 20) -> dict:
+    """Wait for the loop to run (a command on PANDA_COMMAND), then publish ``per_channel``
+    bad packets 10 ms apart on each channel, cycling through the kinds. Returns the number
+    sent per channel."""
+    lcm = DrakeLcm(lcm_url)
+    seen = []
+    lcm.Subscribe("PANDA_COMMAND", seen.append)
+    deadline = time.time() + 120
+    while not seen and time.time() < deadline and all(p.poll() is None for p in processes):
+        lcm.HandleSubscriptions(50)
+    assert seen, "the loop never ran"
+    kinds = {c: bad_packets(c) for c in ("PANDA_STATUS", "PANDA_COMMAND")}
+    for i in range(per_channel):
+        for channel, packets in kinds.items():
+            lcm.Publish(channel, packets[i % len(packets)])
+        time.sleep(0.010)
+    return {c: per_channel for c in kinds}
+
+
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "real_time"])
+def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep):
+    """Station and control in two processes over UDP (ttl=0); a third (this test) sends 20
+    bad packets on each channel. Both finish with exit 0, no traceback, and count what they
+    received of them; in lockstep the trajectory is the clean run's. UDP multicast on this
+    loopback loses datagrams (0.1-0.4 % of a 1 kHz stream measured with no bad packets at
+    all, and up to half of a 10 ms burst when four processes share two cores), so a count
+    falls short of what was sent by the lost ones; the exact count is checked over memq://
+    (test_bad_packets_are_dropped_counted_and_said_once_per_kind), and lockstep stays exact
+    because the station asks again for a lost answer."""
+    path, case = PAPER[0], "nominal"
+    lcm = url()
+    mode = ["--lockstep"] if lockstep else []
+    duration = 3.0
+    station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm, *mode,
+                                   "--duration", duration + (0 if lockstep else 0.5),
+                                   "--out", tmp_path / "station", "--quiet"),
+                               cwd=REPO, stderr=subprocess.PIPE, text=True)
+    control = subprocess.Popen(cli("control", path, "--case", case, "--lcm", lcm, *mode,
+                                   "--duration", duration, "--out", tmp_path / "control",
+                                   "--quiet"), cwd=REPO, stderr=subprocess.PIPE, text=True)
+    try:
+        sent = _publish_bad_packets_during(lcm, [station, control])
+        _, control_err = control.communicate(timeout=180)
+        _, station_err = station.communicate(timeout=60)
+    finally:
+        station.kill()
+        control.kill()
+    for who, proc, err in (("control", control, control_err), ("station", station,
+                                                                 station_err)):
+        assert proc.returncode == 0, (who, err)
+        assert "Traceback" not in err, (who, err)
+    import json
+    metrics = {who: json.loads((tmp_path / who / "metrics.json").read_text())
+               for who in ("control", "station")}
+    print(f"bad packets counted: control {metrics['control']['bad_packets']} of "
+          f"{sent['PANDA_STATUS']}, station {metrics['station']['bad_packets']} of "
+          f"{sent['PANDA_COMMAND']}")
+    assert 1 <= metrics["control"]["bad_packets"] <= sent["PANDA_STATUS"]
+    assert 1 <= metrics["station"]["bad_packets"] <= sent["PANDA_COMMAND"]
+    assert "dropped a bad packet on PANDA_STATUS" in control_err
+    assert "dropped a bad packet on PANDA_COMMAND" in station_err
+    if lockstep:
+        logged = np.load(tmp_path / "control" / "control.npz")
+        r = run_case(scenario(path, case, duration))
+        k = len(logged["t"])
+        assert k >= 2900
+        assert np.abs(logged["x"] - r["x"][:k]).max() <= 1e-9

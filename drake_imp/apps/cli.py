@@ -412,7 +412,7 @@ def cmd_station(args) -> int:
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_station"
     _write_session(out, r, {"steps": int(len(r.t)), "held_steps": int((modes == 1).sum()),
                             "damped_steps": int((modes == 2).sum()),
-                            "scheduling": how})
+                            "bad_packets": station.bad.count, "scheduling": how})
     return code
 
 
@@ -446,7 +446,7 @@ def cmd_control(args) -> int:
         code = 130
     r = control.result()
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
-    _write_session(out, r, {**latency_metrics(r),
+    _write_session(out, r, {**latency_metrics(r), "bad_packets": control.bad.count,
                             "scheduling": how})
     if len(r.t) > 1:        # the usual figures of what the robot did (no ground truth)
         from drake_imp.results.figures import make_figures

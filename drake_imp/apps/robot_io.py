@@ -7,7 +7,9 @@ speak it.
 - ``RobotStation``: the scenario's true plant (disturbances, payload, friction, contact,
   effort limits, and the robot's own gravity compensation) as a robot: status on the status
   channel, torque commands from the command channel. Lockstep (one plant step per received
-  command: deterministic) or real time. A missing command (none for 2 periods) is held for at
+  command: deterministic; the status is published again after 20 ms without an answer, and
+  the control re-sends the command of a repeated status, so that a lost datagram costs time,
+  not determinism) or real time. A missing command (none for 2 periods) is held for at
   most ``hold`` = 10 ms of robot time, then the robot applies zero torque plus joint damping,
   and says so, as a real arm's communication reflex would.
 - ``RobotControl``: the scenario's controller against whatever answers on the channels: each
@@ -15,6 +17,11 @@ speak it.
   published at once. A watchdog stops it (zero torque sent, one line) after 3 missed periods,
   on a non-finite state or a joint speed above the URDF limit; a message with the wrong
   ``num_joints`` or control mode is refused naming the field.
+- Bad packets never kill either loop: bytes that are not a message of the channel's type
+  (random bytes, another type's fingerprint, a truncated message, arrays that disagree with
+  their counts) are dropped, counted (``bad_packets``) and said once per kind, naming the
+  channel; the loop goes on with the last valid message (the watchdog still counts periods
+  without a valid status).
 
 The watchdog is not a safety controller: the robot's own limits stay on.
 Per-joint vectors in the messages are in the model's velocity order (the Panda's and the
@@ -51,6 +58,57 @@ def _no_gc():
 
 class ProtocolError(ValueError):
     """A message does not fit the driver's protocol; the message names the field."""
+
+
+class BadPacket(ValueError):
+    """A packet that is not a message of the channel's type (random bytes, another type's
+    fingerprint, a truncated message, arrays that disagree with their counts): dropped and
+    counted, never fatal. ``kind`` names the error for the one line that says so."""
+
+    def __init__(self, kind: str, detail: str = ""):
+        super().__init__(f"{kind}{': ' + detail if detail else ''}")
+        self.kind = kind
+
+
+class PacketCounter:
+    """Counts the bad packets of one process and says each kind of error once, naming the
+    channel (``say``: one line, stderr)."""
+
+    def __init__(self, who: str, say):
+        self.who, self.say = who, say
+        self.count = 0
+        self.kinds: Dict[str, int] = {}
+
+    def drop(self, channel: str, error: BadPacket) -> None:
+        self.count += 1
+        key = f"{channel}: {error.kind}"
+        if key not in self.kinds:
+            self.say(f"{self.who}: dropped a bad packet on {channel} ({error}); the loop goes "
+                     f"on with the last valid message, and further bad packets of this kind "
+                     f"are counted (bad_packets)")
+        self.kinds[key] = self.kinds.get(key, 0) + 1
+
+
+def _decode(cls, data: bytes, arrays: Dict[str, str]):
+    """``cls.decode(data)`` or BadPacket naming what is wrong; ``arrays``: array field ->
+    its count field, checked to agree."""
+    name = cls.__name__
+    if len(data) < 8 or data[:8] != cls._get_packed_fingerprint():
+        raise BadPacket(f"not an {name}", "its fingerprint is another type's, or none")
+    try:
+        msg = cls.decode(data)
+    except Exception as e:  # noqa: BLE001 - struct.error, ValueError, ...: bad bytes
+        raise BadPacket(f"a truncated or malformed {name}", " ".join(str(e).split())[:120]
+                        ) from None
+    for array, count in arrays.items():
+        if len(getattr(msg, array)) != getattr(msg, count):
+            raise BadPacket(f"an {name} whose arrays disagree with {count}")
+    return msg
+
+
+def _say_stderr(msg: str) -> None:
+    import sys
+    print(msg, file=sys.stderr, flush=True)
 
 
 class RobotStopped(RuntimeError):
@@ -107,11 +165,17 @@ def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
     return msg.encode()
 
 
+_PANDA_STATUS_ARRAYS = ("joint_position", "joint_velocity", "joint_torque")
+_IIWA_STATUS_ARRAYS = ("joint_position_measured", "joint_velocity_estimated",
+                       "joint_torque_measured")
+
+
 def decode_status(driver: str, data: bytes, n: int):
-    """(utime, q, v) of a status message for an n-joint robot; ProtocolError otherwise."""
+    """(utime, q, v) of a status message for an n-joint robot; BadPacket when the bytes are
+    not such a message, ProtocolError when it is one that does not fit the robot."""
     from drake import lcmt_iiwa_status, lcmt_panda_status
     if driver == "panda":
-        msg = lcmt_panda_status.decode(data)
+        msg = _decode(lcmt_panda_status, data, {a: "num_joints" for a in _PANDA_STATUS_ARRAYS})
         if msg.num_joints != n:
             raise ProtocolError(f"lcmt_panda_status.num_joints: expected {n}, got "
                                 f"{msg.num_joints}")
@@ -120,7 +184,7 @@ def decode_status(driver: str, data: bytes, n: int):
                                 f"({lcmt_panda_status.CONTROL_MODE_TORQUE}), got "
                                 f"{msg.control_mode}")
         return msg.utime, np.array(msg.joint_position), np.array(msg.joint_velocity)
-    msg = lcmt_iiwa_status.decode(data)
+    msg = _decode(lcmt_iiwa_status, data, {a: "num_joints" for a in _IIWA_STATUS_ARRAYS})
     if msg.num_joints != n:
         raise ProtocolError(f"lcmt_iiwa_status.num_joints: expected {n}, got {msg.num_joints}")
     return (msg.utime, np.array(msg.joint_position_measured),
@@ -151,10 +215,13 @@ _COMMAND_STRUCTS: Dict[tuple, tuple] = {}
 
 
 def decode_command(driver: str, data: bytes, n: int):
-    """(utime, tau) of a torque command for an n-joint robot; ProtocolError otherwise."""
+    """(utime, tau) of a torque command for an n-joint robot; BadPacket when the bytes are
+    not such a message, ProtocolError when it is one that does not fit the robot."""
     from drake import lcmt_iiwa_command, lcmt_panda_command, lcmt_panda_status
     if driver == "panda":
-        msg = lcmt_panda_command.decode(data)
+        msg = _decode(lcmt_panda_command, data, {"joint_position": "num_joint_position",
+                                                 "joint_velocity": "num_joint_velocity",
+                                                 "joint_torque": "num_joint_torque"})
         if msg.control_mode_expected != lcmt_panda_status.CONTROL_MODE_TORQUE:
             raise ProtocolError(f"lcmt_panda_command.control_mode_expected: expected torque "
                                 f"mode, got {msg.control_mode_expected}")
@@ -162,7 +229,8 @@ def decode_command(driver: str, data: bytes, n: int):
             raise ProtocolError(f"lcmt_panda_command.num_joint_torque: expected {n}, got "
                                 f"{msg.num_joint_torque}")
         return msg.utime, np.array(msg.joint_torque)
-    msg = lcmt_iiwa_command.decode(data)
+    msg = _decode(lcmt_iiwa_command, data, {"joint_position": "num_joints",
+                                            "joint_torque": "num_torques"})
     if msg.num_torques != n:
         raise ProtocolError(f"lcmt_iiwa_command.num_torques: expected {n}, got "
                             f"{msg.num_torques}")
@@ -190,10 +258,13 @@ class RobotStation:
     """The scenario's plant as a robot behind a driver's messages (module docstring)."""
 
     HOLD, DAMP = 1, 2
+    #: Lockstep: the status is published again when no command came within this [s] (UDP
+    #: multicast loses a datagram now and then: 0.1-0.4 % measured on a loaded 2-core VM).
+    RESEND = 0.020
 
     def __init__(self, s, driver: str, lcm, hold: float = 0.010,
                  status_channel: Optional[str] = None,
-                 command_channel: Optional[str] = None, say=print):
+                 command_channel: Optional[str] = None, say=print, warn=_say_stderr):
         from pydrake.systems.analysis import Simulator
 
         from drake_imp.sim.diagram import build_plant_side
@@ -229,6 +300,7 @@ class RobotStation:
         self.steps = 0
         self.log = StationLog()
         self.error: Optional[str] = None
+        self.bad = PacketCounter("station", warn)
         lcm.Subscribe(self.command_channel, self._on_command)
 
     @property
@@ -242,6 +314,8 @@ class RobotStation:
     def _on_command(self, data: bytes) -> None:
         try:
             self.commands.append(decode_command(self.driver.name, data, self.n))
+        except BadPacket as e:
+            self.bad.drop(self.command_channel, e)
         except ProtocolError as e:
             self.error = str(e)
 
@@ -300,12 +374,16 @@ class RobotStation:
         for k in range(steps):
             if lockstep:            # the command that answers this step's status
                 now = int(round(self.time * 1e6))
-                deadline = time.perf_counter() + timeout
+                begin = time.perf_counter()
+                deadline, resend = begin + timeout, begin + self.RESEND
                 while self.error is None and time.perf_counter() < deadline:
                     self.commands = [c for c in self.commands if c[0] >= now]
                     if self.commands:
                         break
-                    self.lcm.HandleSubscriptions(10)
+                    if time.perf_counter() >= resend:    # a datagram lost: ask again
+                        self.publish_status()
+                        resend = time.perf_counter() + self.RESEND
+                    self.lcm.HandleSubscriptions(5)
             else:                   # commands as they come, until this period's deadline
                 deadline = start + k * self.T
                 while True:
@@ -328,7 +406,8 @@ class RobotStation:
                       signals={"q": np.array(log.q), "v": np.array(log.v),
                                "tau": np.array(log.tau),
                                "station_mode": np.array(log.mode, dtype=float)[:, None]},
-                      meta={"n": self.n, "driver": self.driver.name})
+                      meta={"n": self.n, "driver": self.driver.name,
+                            "bad_packets": self.bad.count})
 
 
 # --------------------------------------------------------------------------- the control
@@ -339,7 +418,7 @@ class RobotControl:
 
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
-                 command_channel: Optional[str] = None):
+                 command_channel: Optional[str] = None, warn=_say_stderr):
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
 
@@ -380,6 +459,8 @@ class RobotControl:
                                                ).robot.velocity_limits
         self.statuses: List[tuple] = []
         self.error: Optional[str] = None
+        self.bad = PacketCounter("control", warn)
+        self._last_command: Optional[bytes] = None      # re-sent on a repeated status
         self.rows: Dict[str, list] = {k: [] for k in ("t", "q", "v", "tau", "x", "xd", "d_hat",
                                                        "s", "latency", "missed")}
         self.k = 0
@@ -391,11 +472,14 @@ class RobotControl:
         received = time.perf_counter()
         try:
             self.statuses.append((received, decode_status(self.driver.name, data, self.n)))
+        except BadPacket as e:
+            self.bad.drop(self.status_channel, e)
         except ProtocolError as e:
             self.error = str(e)
 
     def send(self, utime: int, tau) -> None:
-        self.lcm.Publish(self.command_channel, encode_command(self.driver.name, utime, tau))
+        self._last_command = encode_command(self.driver.name, utime, tau)
+        self.lcm.Publish(self.command_channel, self._last_command)
 
     def stop(self, utime: int, why: str):
         self.send(utime, np.zeros(self.n))
@@ -499,6 +583,8 @@ class RobotControl:
                 received, (utime, q, v) = self.statuses.pop()
                 self.statuses.clear()
             if last_utime is not None and utime <= last_utime:
+                if utime == last_utime and self._last_command is not None:
+                    self.lcm.Publish(self.command_channel, self._last_command)  # was lost
                 continue                            # a repeat of a status already answered
             late = last_utime is not None and (utime - last_utime) * 1e-6 > 2 * self.T + 1e-9
             missed = 0
@@ -515,7 +601,8 @@ class RobotControl:
             signals[k] = signals[k].reshape(-1, 1)
         return Result(case="control", t=np.array(r["t"]), signals=signals,
                       meta={"n": self.n, "m": self.m, "driver": self.driver.name,
-                            "task_axes": list(self.s.controller.task_axes)})
+                            "task_axes": list(self.s.controller.task_axes),
+                            "bad_packets": self.bad.count})
 
 
 def latency_metrics(result) -> Dict[str, float]:
