@@ -28,6 +28,20 @@ class CliError(Exception):
 
 
 # --------------------------------------------------------------------------- helpers
+def warn(msg: str) -> None:
+    print(f"drake-imp: warning: {msg}", file=sys.stderr, flush=True)
+
+
+@contextmanager
+def optional_output(what: str):
+    """A by-product (figures, a replay, a drawing) that must never fail a finished run: an
+    error becomes one warning line naming what was skipped, and the run goes on."""
+    try:
+        yield
+    except Exception as e:  # noqa: BLE001 - any failure of an optional tool
+        warn(f"{what} skipped ({type(e).__name__}: {' '.join(str(e).split())[:200]})")
+
+
 class Progress:
     """Simulated time of total and speed, on one refreshed line (a TTY) or a few lines."""
 
@@ -147,9 +161,12 @@ def cmd_run(args) -> int:
     diverged: Dict[str, Tuple[str, str]] = {}      # case -> (status, why)
     meshcat, add_ons = None, []
     if getattr(args, "meshcat", False):
-        from drake_imp.apps.replay import make_meshcat, visualizer_add_on
-        meshcat = make_meshcat()        # one local server for the run, cleared per case
-        add_ons.append(visualizer_add_on(meshcat))
+        from drake_imp.apps.replay import MeshcatUnavailable, make_meshcat, visualizer_add_on
+        try:                            # one server for the run, cleared per case
+            meshcat = make_meshcat(args.meshcat_host, say=warn)
+            add_ons.append(visualizer_add_on(meshcat))
+        except MeshcatUnavailable as e:
+            warn(f"Meshcat could not start ({e}): the 3-D replays (<case>.html) are skipped")
     marker = out / "INCOMPLETE"
     marker.write_text("this run has not finished (interrupted or still running)\n")
 
@@ -160,7 +177,9 @@ def cmd_run(args) -> int:
         save_npz(out / f"{case}.npz", r)
         if meshcat is not None:
             from drake_imp.apps.replay import save_replay
-            save_replay(meshcat, r, out / f"{case}.html", exp.cases[case].controller.task_axes)
+            with optional_output(f"the 3-D replay {case}.html"):
+                save_replay(meshcat, r, out / f"{case}.html",
+                            exp.cases[case].controller.task_axes)
         results[case] = r
 
     def failed(case: str, why: str, status: str = "failed") -> None:
@@ -201,12 +220,16 @@ def cmd_run(args) -> int:
         metrics[case] = {status: True, "message": why}
     metrics = {c: metrics[c] for c in cases}
     first = exp.cases[cases[0]]
-    figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
-    from drake_imp.apps.replay import write_diagram_files
-    if write_diagram_files(first, out) is None and not args.quiet:
-        print("note: diagram.svg skipped (graphviz 'dot' is not installed: apt-get install "
-              "graphviz); diagram.dot written", file=sys.stderr)
+    # metrics.json first: whatever an optional tool does next, the numbers are written.
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    figures = []
+    with optional_output("the figures (PNG)"):
+        figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
+    from drake_imp.apps.replay import write_diagram_files
+    with optional_output("the diagram drawing (diagram.dot, diagram.svg)"):
+        why = write_diagram_files(first, out)
+        if why is not None:
+            warn(f"diagram.svg skipped ({why}); diagram.dot written")
     marker.unlink(missing_ok=True)
     print(format_table(metrics))
     if not args.quiet:
@@ -294,7 +317,14 @@ def cmd_live(args) -> int:
         raise CliError(f"{exp.path}: case {case!r}: a live session needs a case with both "
                        "controller.dob and controller.ismc (the panel switches them off)")
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_live"
-    run_live(s, case, out, duration=args.duration, quiet=args.quiet)
+    from drake_imp.apps.replay import MeshcatUnavailable, make_meshcat
+    try:
+        meshcat = make_meshcat(args.meshcat_host, say=warn)
+    except MeshcatUnavailable as e:
+        raise CliError(f"a live session needs Meshcat, which could not start: {e}",
+                       EXIT_FAILED) from None
+    run_live(s, case, out, duration=args.duration, quiet=args.quiet, meshcat=meshcat,
+             optional=optional_output)
     return 0
 
 
@@ -452,7 +482,8 @@ def cmd_control(args) -> int:
         from drake_imp.results.figures import make_figures
         from drake_imp.results.result import Result
         seen = Result(case, r.t, {k: r[k] for k in ("x", "xd", "q", "v", "tau")}, meta=r.meta)
-        make_figures({case: seen}, s.controller.task_axes, case, out)
+        with optional_output("the session's figures (PNG)"):
+            make_figures({case: seen}, s.controller.task_axes, case, out)
     return code
 
 
@@ -465,7 +496,7 @@ def _one_case(args):
 
 
 def cmd_graph(args) -> int:
-    from drake_imp.apps.replay import GraphvizMissing, diagram_dot, render_dot
+    from drake_imp.apps.replay import GraphvizFailed, GraphvizMissing, diagram_dot, render_dot
 
     exp, case = _one_case(args)
     out = Path(args.output or f"{exp.name}_{case}.svg")
@@ -475,7 +506,7 @@ def cmd_graph(args) -> int:
     text = diagram_dot(exp.cases[case], max_depth=args.depth)
     try:
         data = text.encode() if fmt == "dot" else render_dot(text, fmt)
-    except GraphvizMissing as e:
+    except (GraphvizMissing, GraphvizFailed) as e:
         raise CliError(str(e), EXIT_FAILED) from None
     atomic_write_bytes(out, data)
     print(f"wrote {out} (diagram of {exp.name}/{case})")
@@ -508,6 +539,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "baseline case is always added")
     r.add_argument("--duration", type=float, help="override every case's duration [s]")
     r.add_argument("--meshcat", action="store_true", help="record a 3-D replay <case>.html")
+    r.add_argument("--meshcat-host", default="localhost", help="where Meshcat listens "
+                   "(default localhost; '*' opens it to the network, e.g. in a container)")
     r.add_argument("--workers", "--jobs", dest="workers", type=int, default=1,
                    help="run the cases in parallel on a local Dask cluster of this many "
                    "worker processes (default 1: serial, in-process)")
@@ -584,6 +617,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default: until Ctrl-C or the Stop button)")
     lv.add_argument("--out", help="where the session is written (default results/<name>_live/)")
     lv.add_argument("--quiet", action="store_true")
+    lv.add_argument("--meshcat-host", default="localhost", help="where Meshcat listens "
+                    "(default localhost: no other machine can reach the page; '*' opens it "
+                    "to the network, e.g. in a container, and says so)")
     lv.set_defaults(func=cmd_live)
     w = sub.add_parser("sweep", help="run a study (grid / Monte Carlo over a scenario) on Dask")
     w.add_argument("study", help="study YAML (see studies/)")

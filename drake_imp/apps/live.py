@@ -300,7 +300,7 @@ class LiveSession:
 
 
 def run_live(s: Scenario, case: str, out: Path, duration: Optional[float] = None,
-             quiet: bool = False, meshcat=None) -> Dict[str, float]:
+             quiet: bool = False, meshcat=None, optional=None) -> Dict[str, float]:
     """Run a live session until Ctrl-C, the Stop button or ``duration``; write it like a run.
     Returns the achieved real-time factor and the simulated time."""
     import sys
@@ -322,7 +322,7 @@ def run_live(s: Scenario, case: str, out: Path, duration: Optional[float] = None
     sim_t = ctx.get_time()
     r = session.result()
     r.wall_s = wall
-    write_session(session, r, out)
+    write_session(session, r, out, optional)
     rtf = sim_t / wall if wall > 0 else 0.0
     if not quiet:
         print(f"ran {sim_t:.2f} s in {wall:.2f} s (real-time factor {rtf:.3f}); wrote {out}/",
@@ -330,9 +330,12 @@ def run_live(s: Scenario, case: str, out: Path, duration: Optional[float] = None
     return {"realtime_factor": rtf, "simulated_s": sim_t, "wall_s": wall}
 
 
-def write_session(session: LiveSession, r, out: Path) -> None:
-    """npz (with the control signals), metrics.json, figures and a replay HTML."""
+def write_session(session: LiveSession, r, out: Path, optional=None) -> None:
+    """npz (with the control signals), metrics.json, figures and a replay HTML. ``optional``:
+    a context manager f(what) around the by-products (figures, replay), so that a failing
+    tool skips them with a warning instead of failing the session."""
     import json
+    from contextlib import nullcontext
 
     from drake_imp.apps.replay import save_replay
     from drake_imp.results.figures import make_figures
@@ -342,10 +345,14 @@ def write_session(session: LiveSession, r, out: Path) -> None:
     save_npz(out / f"{session.case}.npz", r)
     metrics = {session.case: case_metrics(r)}
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-    make_figures({session.case: r}, session.scenario.controller.task_axes, session.case, out)
+    guard = optional or (lambda what: nullcontext())
+    with guard("the figures (PNG)"):
+        make_figures({session.case: r}, session.scenario.controller.task_axes, session.case,
+                     out)
     vis = session.loop.systems.get("meshcat_visualizer")
     if vis is not None:
-        vis.StopRecording()
-        vis.PublishRecording()
-        save_replay(session.meshcat, r, out / f"{session.case}.html",
-                    session.scenario.controller.task_axes)
+        with guard(f"the 3-D replay {session.case}.html"):
+            vis.StopRecording()
+            vis.PublishRecording()
+            save_replay(session.meshcat, r, out / f"{session.case}.html",
+                        session.scenario.controller.task_axes)

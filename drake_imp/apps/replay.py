@@ -21,38 +21,67 @@ def diagram_dot(s: Scenario, max_depth: int = 2) -> str:
     return build_diagram(s).diagram.GetGraphvizString(max_depth=max_depth)
 
 
+class GraphvizFailed(RuntimeError):
+    """The ``dot`` program is there but failed (plugins not configured, ...)."""
+
+
 def render_dot(dot_text: str, fmt: str = "svg") -> bytes:
-    """Run graphviz ``dot`` on the text; raise GraphvizMissing if it is not installed."""
+    """Run graphviz ``dot`` on the text; raise GraphvizMissing if it is not installed,
+    GraphvizFailed (one line) if it fails."""
     exe = shutil.which("dot")
     if exe is None:
         raise GraphvizMissing("the graphviz 'dot' program is not installed "
                               "(apt-get install graphviz)")
-    proc = subprocess.run([exe, f"-T{fmt}"], input=dot_text.encode(), capture_output=True,
-                          check=False)
-    if proc.returncode != 0:
-        raise RuntimeError("dot failed: " + proc.stderr.decode(errors="replace")[:300])
+    try:
+        proc = subprocess.run([exe, f"-T{fmt}"], input=dot_text.encode(), capture_output=True,
+                              check=False, timeout=60)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise GraphvizFailed(f"graphviz 'dot' ({exe}) could not run: {e}") from None
+    if proc.returncode != 0 or not proc.stdout:
+        err = " ".join(proc.stderr.decode(errors="replace").split())[:200]
+        raise GraphvizFailed(f"graphviz 'dot' ({exe}) failed with exit status "
+                             f"{proc.returncode}{': ' + err if err else ''}")
     return proc.stdout
 
 
-def write_diagram_files(s: Scenario, out_dir: Path) -> Optional[Path]:
-    """Write diagram.dot and, when graphviz is installed, diagram.svg; return the svg path."""
+def write_diagram_files(s: Scenario, out_dir: Path) -> Optional[str]:
+    """Write diagram.dot and, when graphviz works, diagram.svg. Returns None when both were
+    written, else why diagram.svg was skipped (one line)."""
     text = diagram_dot(s)
     atomic_write_bytes(out_dir / "diagram.dot", text.encode())
     try:
         svg = render_dot(text, "svg")
-    except GraphvizMissing:
-        return None
-    return atomic_write_bytes(out_dir / "diagram.svg", svg)
+    except (GraphvizMissing, GraphvizFailed) as e:
+        return str(e)
+    atomic_write_bytes(out_dir / "diagram.svg", svg)
+    return None
 
 
 # --------------------------------------------------------------------------- Meshcat replay
 _AXIS = {"x": 0, "y": 1, "z": 2}
 
 
-def make_meshcat():
-    """A Meshcat server on localhost (used only to record and export the replay)."""
-    from pydrake.geometry import Meshcat
-    return Meshcat()
+class MeshcatUnavailable(RuntimeError):
+    """No Meshcat server could be started (every port of its range busy, ...)."""
+
+
+#: Where Meshcat listens unless the user opens it with --meshcat-host (Drake's own default,
+#: "*", is every interface: anyone on the network could move the live session's sliders).
+LOCAL_HOST = "localhost"
+
+
+def make_meshcat(host: str = LOCAL_HOST, say=None):
+    """A Meshcat server bound to ``host`` (localhost by default). Another host (``*``: every
+    interface) is said in one line through ``say``. Raises MeshcatUnavailable."""
+    from pydrake.geometry import Meshcat, MeshcatParams
+    try:
+        meshcat = Meshcat(MeshcatParams(host=host))
+    except RuntimeError as e:
+        raise MeshcatUnavailable(" ".join(str(e).split())[:200]) from None
+    if host not in (LOCAL_HOST, "127.0.0.1", "::1") and say is not None:
+        say(f"meshcat: listening on {host}:{meshcat.port()}, open to the network (anyone "
+            f"who reaches it can open the page and use its controls)")
+    return meshcat
 
 
 def visualizer_add_on(meshcat, publish_period: float = 1.0 / 60.0):
