@@ -87,8 +87,8 @@ def listening(port: int) -> list:
         for line in open(path).read().splitlines()[1:]:
             local, state = line.split()[1], line.split()[3]
             addr, hexport = local.split(":")
-            if state == "0A" and int(hexport, 16) == port:      # 0A: LISTEN
-                out.append(addr if len(addr) == size else addr)
+            if state == "0A" and int(hexport, 16) == port and len(addr) == size:  # LISTEN
+                out.append(addr)
     return out
 
 
@@ -147,3 +147,39 @@ def test_live_without_meshcat_is_one_line(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and err == ["drake-imp: error: a live session needs Meshcat, which could "
                                  "not start: every port 7000-7099 is in use"]
+
+
+@pytest.mark.parametrize("host", [None, "*"], ids=["default", "opened"])
+def test_the_live_command_binds_meshcat_where_it_says(tmp_path, host):
+    """`drake-imp live` as a user runs it: while the session runs, its Meshcat port listens
+    on 127.0.0.1 only (127.0.0.2, another address of this machine, is refused), unless
+    --meshcat-host '*' opens it, which the session says."""
+    extra = [] if host is None else ["--meshcat-host", host]
+    proc = subprocess.Popen([sys.executable, "-m", "drake_imp.apps.cli", "live",
+                             str(REPO / "scenarios" / "paper_fig2_3.yaml"), "--case",
+                             "proposed_bl", "--duration", "4", "--out", str(tmp_path / "live"),
+                             *extra], cwd=REPO, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = []
+        for line in proc.stderr:                 # up to the line that gives the URL
+            lines.append(line)
+            if "live session of" in line:
+                break
+        url = lines[-1].split("open ")[1].split()[0]
+        port = int(url.rsplit(":", 1)[1].rstrip("/"))
+        addrs = listening(port)
+        if host is None:
+            assert addrs and set(addrs) <= {"0100007F", "00000000000000000000000001000000"}
+            with pytest.raises(OSError):
+                socket.create_connection(("127.0.0.2", port), timeout=2).close()
+        else:
+            assert any(a.strip("0") == "" for a in addrs), addrs          # 0.0.0.0 or ::
+            with socket.create_connection(("127.0.0.2", port), timeout=2):
+                pass
+            assert any("open to the network" in line for line in lines), lines
+        with socket.create_connection(("127.0.0.1", port), timeout=2):
+            pass
+        rest = proc.stderr.read()
+        assert proc.wait(timeout=120) == 0, rest
+    finally:
+        proc.kill()

@@ -390,22 +390,27 @@ def _publish_bad_packets_during(lcm_url: str, processes, per_channel: int = 20) 
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "real_time"])
 def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep):
     """Station and control in two processes over UDP (ttl=0); a third (this test) sends 20
-    bad packets on each channel. Both finish with exit 0, no traceback, and count what they
-    received of them; in lockstep the trajectory is the clean run's. UDP multicast on this
-    loopback loses datagrams (0.1-0.4 % of a 1 kHz stream measured with no bad packets at
-    all, and up to half of a 10 ms burst when four processes share two cores), so a count
-    falls short of what was sent by the lost ones; the exact count is checked over memq://
-    (test_bad_packets_are_dropped_counted_and_said_once_per_kind), and lockstep stays exact
-    because the station asks again for a lost answer."""
+    bad packets on each channel. Both finish with exit 0 (in real time, the control may stop
+    on its watchdog instead), no traceback, and count what they received; in lockstep the
+    trajectory is the clean run's. A DrakeLcm subscription keeps only the newest message
+    between two handle calls (1 kHz over UDP, handled every 5 ms: 207 of 1000 received;
+    every 0.1 ms: all), so a bad packet next to a valid one on the same channel may displace
+    it or be displaced, and a count falls short of what was sent; the exact count is checked
+    over memq:// (test_bad_packets_are_dropped_counted_and_said_once_per_kind), and lockstep
+    stays exact because the station asks again for a displaced answer."""
     path, case = PAPER[0], "nominal"
     lcm = url()
-    mode = ["--lockstep"] if lockstep else []
     duration = 3.0
-    station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm, *mode,
+    # Real time as a robot's loop runs it (SCHED_FIFO, a CPU each) when the system allows.
+    rt = not lockstep and realtime_available() and len(os.sched_getaffinity(0)) >= 2
+    cpus = sorted(os.sched_getaffinity(0))[-2:]
+    mode = [["--lockstep"]] * 2 if lockstep else \
+        [["--realtime", "--cpu", c] if rt else [] for c in cpus]
+    station = subprocess.Popen(cli("station", path, "--case", case, "--lcm", lcm, *mode[0],
                                    "--duration", duration + (0 if lockstep else 0.5),
                                    "--out", tmp_path / "station", "--quiet"),
                                cwd=REPO, stderr=subprocess.PIPE, text=True)
-    control = subprocess.Popen(cli("control", path, "--case", case, "--lcm", lcm, *mode,
+    control = subprocess.Popen(cli("control", path, "--case", case, "--lcm", lcm, *mode[1],
                                    "--duration", duration, "--out", tmp_path / "control",
                                    "--quiet"), cwd=REPO, stderr=subprocess.PIPE, text=True)
     try:
@@ -420,8 +425,9 @@ def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep
         assert "Traceback" not in err, (who, err)
         if lockstep or who == "station":
             assert proc.returncode == 0, (who, err)
-        else:   # real time on 2 shared cores: a 3-ms gap (a stall, or 3 lost datagrams) may
-            #     trip the watchdog, which is its job (seen once in a full suite run)
+        else:   # real time on 2 shared cores: a 3-ms gap (a stall, or statuses displaced in
+            #     the newest-wins queue) may trip the watchdog, which is its job (seen once in
+            #     a full suite run)
             assert proc.returncode == 0 or (proc.returncode == 1 and "periods without a "
                                             "status" in err), (who, err)
     import json

@@ -8,8 +8,8 @@ speak it.
   effort limits, and the robot's own gravity compensation) as a robot: status on the status
   channel, torque commands from the command channel. Lockstep (one plant step per received
   command: deterministic; the status is published again after 20 ms without an answer, and
-  the control re-sends the command of a repeated status, so that a lost datagram costs time,
-  not determinism) or real time. A missing command (none for 2 periods) is held for at
+  the control re-sends the command of a repeated status, so that a displaced message costs
+  time, not determinism) or real time. A missing command (none for 2 periods) is held for at
   most ``hold`` = 10 ms of robot time, then the robot applies zero torque plus joint damping,
   and says so, as a real arm's communication reflex would.
 - ``RobotControl``: the scenario's controller against whatever answers on the channels: each
@@ -258,8 +258,9 @@ class RobotStation:
     """The scenario's plant as a robot behind a driver's messages (module docstring)."""
 
     HOLD, DAMP = 1, 2
-    #: Lockstep: the status is published again when no command came within this [s] (UDP
-    #: multicast loses a datagram now and then: 0.1-0.4 % measured on a loaded 2-core VM).
+    #: Lockstep: the status is published again when no command came within this [s] (a
+    #: DrakeLcm subscription keeps only the newest message between two handle calls, so a
+    #: status or command can be displaced by another packet on its channel).
     RESEND = 0.020
 
     def __init__(self, s, driver: str, lcm, hold: float = 0.010,
