@@ -48,6 +48,7 @@ from drake_imp.sim.systems.disturbance import (
     WrenchDisturbance,
     make_sine_disturbance,
 )
+from drake_imp.sim.systems.driver import DriverSensors, DriverTorque
 from drake_imp.sim.systems.ft_sensor import EnvironmentForces, ForceTorqueSensor
 from drake_imp.sim.systems.joint_friction import JointFriction
 
@@ -249,6 +250,7 @@ class _LoopBuilder:
         self.systems: Dict[str, System] = {}
         self.signals: Dict[str, LoggedSignal] = {}
         self.friction = self.wrench = self.sensor = None
+        self.sensors = self.torque_driver = None      # the driver's, when it has them
         self.measured = False
 
     def add(self, name: str, system: System) -> System:
@@ -268,9 +270,34 @@ class _LoopBuilder:
     def add_controller(self) -> None:
         self.ctrl = self.add("controller", make_controller(
             self.s, self.implementation, live=self.wiring.live_controller))
-        self.b.Connect(self.plant.get_state_output_port(),
-                       self.ctrl.GetInputPort("estimated_state"))
+        self.b.Connect(self.measured_state_port(), self.ctrl.GetInputPort("estimated_state"))
         self.wiring.connect_controller(self.b, self.ctrl)
+
+    def measured_state_port(self):
+        """The state the controller reads: the plant's, or through the driver's sensors."""
+        dr, n = self.s.robot.driver, self.n
+        self.sensors = None
+        if not dr.sensor_path():
+            return self.plant.get_state_output_port()
+        self.sensors = self.add("driver_sensors", DriverSensors(
+            n, self.T, dr.measurement_delay, dr.encoder_resolution,
+            broadcast(dr.position_noise, n), broadcast(dr.velocity.noise, n),
+            dr.velocity.differentiate, dr.seed))
+        self.b.Connect(self.plant.get_state_output_port(), self.sensors.get_input_port())
+        return self.sensors.get_output_port()
+
+    def driver_torque(self, command):
+        """The torque that acts: the command through the driver's filter, rate limit and
+        delay (None when the scenario's driver has none of them)."""
+        dr, n = self.s.robot.driver, self.n
+        self.torque_driver = None
+        if not dr.torque_path():
+            return None
+        rate = None if dr.torque_rate_limit is None else broadcast(dr.torque_rate_limit, n)
+        self.torque_driver = self.add("driver_torque", DriverTorque(
+            n, self.T, dr.command_delay, dr.torque_filter_hz, rate))
+        self.b.Connect(command, self.torque_driver.GetInputPort("command"))
+        return self.torque_driver.GetOutputPort("applied")
 
     def add_reference(self) -> None:
         port = self.wiring.reference_port(self.b)
@@ -286,6 +313,12 @@ class _LoopBuilder:
         b, plant, T = self.b, self.plant, self.T
         check_same_actuators(self.ctrl.model_plant, plant)
         actuation = self.ctrl.GetOutputPort("actuation")
+        applied = self.driver_torque(self.ctrl.GetOutputPort("generalized_force"))
+        if applied is not None:         # velocity order through the driver, then u = B^+ tau
+            to_actuators = self.add("to_actuator_order",
+                                    MatrixGain(actuation_pseudoinverse(plant)))
+            b.Connect(applied, to_actuators.get_input_port())
+            actuation = to_actuators.get_output_port()
         ts = self.s.plant_config.time_step
         if ts > 0 and abs(ts - T) <= 1e-12 * T:
             b.Connect(actuation, plant.get_actuation_input_port())
@@ -391,11 +424,24 @@ class _LoopBuilder:
         """Every signal of a result, at the controller period. (One logger on a Multiplexer
         of all the ports measured no faster.)"""
         ctrl, plant, log, n, m = self.ctrl, self.plant, self.log, self.n, self.m
-        log(ctrl.GetOutputPort("task_state"), {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
+        if self.sensors is None:
+            log(ctrl.GetOutputPort("task_state"), {"x": (0, m), "xdot": (m, 2 * m)},
+                "task_state")
+        else:   # x is the hand's true position; the controller's view is x_measured
+            log(self._true_task_state(), {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
+            log(ctrl.GetOutputPort("task_state"), {"x_measured": (0, m)}, "task_state_measured")
         log(self.ref_port, {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
         self.wiring.log(log, m)
         log(plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
         log(ctrl.GetOutputPort("generalized_force"), {"tau": (0, n)}, "tau")
+        if self.torque_driver is not None:
+            log(self.torque_driver.GetOutputPort("applied"), {"tau_applied": (0, n)},
+                "tau_applied")
+            log(self.torque_driver.GetOutputPort("rate_limited"), {"rate_limited": (0, n)},
+                "rate_limited")
+        if self.sensors is not None:
+            log(self.sensors.get_output_port(), {"q_measured": (0, n), "v_measured": (n, 2 * n)},
+                "measured_state")
         log(self.dist.get_output_port(0), {"tau_dist": (0, n)}, "tau_dist")
         if self.friction is not None:
             log(self.friction.get_output_port(), {"tau_friction": (0, n)}, "tau_friction")
@@ -421,6 +467,22 @@ class _LoopBuilder:
         if ctrl.has["ismc"]:
             log(ctrl.GetOutputPort("sliding_variable"), {"s": (0, m)}, "s")
             log(ctrl.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")
+
+    def _true_task_state(self):
+        """[x; x'] of the true plant state (the controller's own task-model block on a model
+        of its own, with the controller's orientation base), for logging only."""
+        from drake_imp.control.blocks.task_state import TaskSpaceModel
+        from drake_imp.sim.robot import make_model_plant
+        model = make_model_plant(robot_description(self.s.robot))
+        orientation = self.ctrl.task_model_orientation
+        truth = self.add("true_task_state", TaskSpaceModel(
+            model, model.CreateDefaultContext(), self.s.robot.end_effector_frame,
+            self.s.controller.task_axes,
+            orientation_base=None if orientation is None else orientation.R_base))
+        self.b.Connect(self.plant.get_state_output_port(), truth.GetInputPort("plant_state"))
+        if truth.HasInputPort("reference"):
+            self.b.Connect(self.ref_port, truth.GetInputPort("reference"))
+        return truth.GetOutputPort("task_state")
 
     def _log_contact(self) -> None:
         """Per-object forces (environment objects) and the F/T sensor's readings."""

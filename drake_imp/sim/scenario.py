@@ -326,6 +326,14 @@ def _check_controller(s: Scenario, info, bad) -> None:
             if len(getattr(fr, k)) not in (1, n):
                 bad(f"robot.joint_friction.{k}", f"needs 1 or {n} values ({order}), got "
                     f"{getattr(fr, k)}")
+    dr = s.robot.driver
+    for key, vec in (("torque_rate_limit", dr.torque_rate_limit),
+                     ("position_noise", dr.position_noise), ("velocity.noise", dr.velocity.noise)):
+        if vec is not None and len(vec) not in (1, n):
+            bad(f"robot.driver.{key}", f"needs 1 or {n} values ({order}), got {vec}")
+    if dr.velocity.differentiate is not None and any(dr.velocity.noise):
+        bad("robot.driver.velocity", "noise (the driver's own estimate) and differentiate "
+            "(v from the measured q) exclude each other: give one")
     if len(s.robot.ft_sensor.noise_std) not in (1, len(c.task_axes)):
         bad("robot.ft_sensor.noise_std", "needs 1 value or one per task axis")
     if (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None) \
@@ -446,6 +454,7 @@ PER_JOINT_KEYS = {
     "robot.initial_velocities": 0.0,
     "robot.joint_friction.viscous": 0.0,
     "robot.joint_friction.coulomb": 0.0,
+    "robot.driver.torque_rate_limit": None,
     "controller.torque_limits": "urdf",
     "controller.nullspace.stiffness": None,
     "controller.nullspace.damping": None,

@@ -124,6 +124,45 @@ class ForceSensorConfig:
     time_constant: NonNegative = 0.0    # s; first-order low-pass, 0 = none
 
 
+Periods = Annotated[StrictInt, Field(ge=0)]     # whole controller periods
+
+
+@schema
+class VelocityEstimateConfig:
+    """What the driver reports as v: the true v plus ``noise`` [rad/s], or with
+    ``differentiate`` [Hz] the backward difference of the measured q through a first-order
+    low-pass at that cutoff."""
+    noise: NonNegatives = field(default_factory=lambda: [0.0])
+    differentiate: Optional[Positive] = None
+
+
+@schema
+class DriverConfig:
+    """The robot's driver between the controller and the plant (sim/systems/driver.py):
+    every key off by default. Torques: libfranka's low-pass (``torque_filter_hz``), then its
+    rate limit (``torque_rate_limit`` [N m/s], one value or per joint), then the transport
+    delay (``command_delay`` periods). Sensors: encoders (``encoder_resolution`` [rad],
+    ``position_noise`` [rad] added before quantization), the velocity estimate, and
+    ``measurement_delay`` periods. Noise is drawn from ``seed``."""
+    command_delay: Periods = 0
+    measurement_delay: Periods = 0
+    torque_filter_hz: Optional[Positive] = None
+    torque_rate_limit: Optional[per_joint(Positive)] = None
+    encoder_resolution: Optional[Positive] = None
+    position_noise: NonNegatives = field(default_factory=lambda: [0.0])
+    velocity: VelocityEstimateConfig = field(default_factory=VelocityEstimateConfig)
+    seed: StrictInt = 0
+
+    def torque_path(self) -> bool:
+        return bool(self.command_delay or self.torque_filter_hz is not None
+                    or self.torque_rate_limit is not None)
+
+    def sensor_path(self) -> bool:
+        return bool(self.measurement_delay or self.encoder_resolution is not None
+                    or any(self.position_noise) or any(self.velocity.noise)
+                    or self.velocity.differentiate is not None)
+
+
 @schema
 class ToolConfig:
     """A collision sphere at the end-effector point. Flat keys: the point-contact shorthand;
@@ -169,6 +208,7 @@ class RobotConfig:
     link_contact: ContactConfig = field(default_factory=PointContact)
     # true: Drake's strict parser only (the lenient pass that mends authoring slips is off)
     urdf_strict: StrictBool = False
+    driver: DriverConfig = field(default_factory=DriverConfig)   # delays, filter, sensors
 
 
 @variant

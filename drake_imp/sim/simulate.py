@@ -68,6 +68,7 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
     except SimulationDiverged:
         raise
     except (RuntimeError, ValueError, ArithmeticError) as e:
+        _check_state(loop, context, case)       # a blow-up between two checks: diverged
         raise SimulationFailed(f"case {case!r} failed at t = {context.get_time():.3f} s: "
                                + " ".join(str(e).split())[:300]) from None
     wall = time.perf_counter() - wall0

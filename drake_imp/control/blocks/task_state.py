@@ -8,6 +8,7 @@ place); the other outputs and the actuator read that cached value instead of rec
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -129,6 +130,8 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
     if copy_state:
         state = np.array(state, dtype=float)     # own copy: q and v are views of it
     q, v = state[:n], state[n:]
+    if not math.isfinite(float(state.sum())):   # Drake would abort the process (DRAKE_DEMAND)
+        raise RuntimeError("the controller's estimated state is not finite")
     plant.SetPositionsAndVelocities(context, state)
     world = plant.world_frame() if scratch is None else scratch.world
     origin = _ORIGIN

@@ -1,0 +1,179 @@
+"""The robot's driver as the plant sees it: what happens to a torque command on its way to
+the motors, and to the joint state on its way back (libfranka under drake-franka-driver, at
+the controller period T).
+
+Torque path (``DriverTorque``), libfranka's order, per joint, c_k the command computed from
+the state measured at t_k:
+    filter      y_k = a c_k + (1 - a) y_{k-1},   a = T / (T + 1 / (2 pi f_c))   (lowpassFilter)
+    rate limit  r_k = r_{k-1} + clip(y_k - r_{k-1}, -L T, +L T)                  (limitRate)
+    delay       the torque that acts over [t_k, t_{k+1}) is r_{k-d}
+At k = 0 there is no earlier command: y_0 = r_0 = c_0. Before the first command acts
+(k < d) the driver applies zero torque (the robot's own gravity compensation, when it has one,
+is added on the plant side, unfiltered, as libfranka's is).
+
+Measurement path (``DriverSensors``), m_k from the true state at t_k:
+    q_m = round((q + n_q) / res) res,   n_q ~ N(0, position_noise^2)     (encoders)
+    v_m = v + n_v,                      n_v ~ N(0, velocity_noise^2)     (the driver's estimate)
+     or v_m,k = a (q_m,k - q_m,k-1) / T + (1 - a) v_m,k-1                (differentiate: f_c)
+    delay       the controller reads m_{k-d_m}; before t = 0 the robot was at rest at x_0.
+Noise is drawn per tick from (seed, k): the same seed gives a bitwise equal run.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+
+# --------------------------------------------------------------------------- the math
+def lowpass_coefficient(period: float, cutoff_hz: Optional[float]) -> float:
+    """a of libfranka's first-order low-pass y = a u + (1 - a) y_prev (1 = no filter)."""
+    if cutoff_hz is None:
+        return 1.0
+    return period / (period + 1.0 / (2.0 * math.pi * cutoff_hz))
+
+
+def filter_and_limit(command: np.ndarray, y_prev: np.ndarray, r_prev: np.ndarray, a: float,
+                     max_step: Optional[np.ndarray]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(y_k, r_k, limited) of one tick: the filtered command, the rate-limited one, and where
+    the rate limit acted (1.0) [N m]. ``max_step`` = L T per joint, None = no limit."""
+    y = command if a == 1.0 else a * command + (1.0 - a) * y_prev
+    if max_step is None:
+        return y, y, np.zeros_like(y)
+    step = np.clip(y - r_prev, -max_step, max_step)
+    limited = (np.abs(y - r_prev) > max_step).astype(float)
+    return y, r_prev + step, limited
+
+
+def quantize(q: np.ndarray, resolution: Optional[float]) -> np.ndarray:
+    """Encoder reading: round(q / res) res (q itself without a resolution)."""
+    return q if resolution is None else np.round(q / resolution) * resolution
+
+
+def tick_noise(seed: int, tick: int, n: int, which: int) -> np.ndarray:
+    """n standard normal samples for one tick (``which``: 0 position, 1 velocity)."""
+    return np.random.default_rng((int(seed), int(tick), int(which))).standard_normal(n)
+
+
+# --------------------------------------------------------------------------- the systems
+class DriverTorque(LeafSystem):
+    """Input ``command`` (n) [N m, velocity order]; outputs ``applied`` (n), the torque that
+    acts, and ``rate_limited`` (n), 1 where the rate limit changed this tick's command.
+    Discrete state [started; y; r; r_{k-1} ... r_{k-d}], updated every ``period``."""
+
+    def __init__(self, n: int, period: float, delay: int = 0,
+                 cutoff_hz: Optional[float] = None,
+                 rate_limit: Optional[Sequence[float]] = None):
+        super().__init__()
+        self.n, self.T, self.d = n, float(period), int(delay)
+        self.a = lowpass_coefficient(self.T, cutoff_hz)
+        self.max_step = None if rate_limit is None else \
+            np.broadcast_to(np.asarray(rate_limit, dtype=float), (n,)) * self.T
+        self._cmd = self.DeclareVectorInputPort("command", n)
+        self._state = self.DeclareDiscreteState(1 + (2 + self.d) * n)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
+        applied_deps = {self._cmd.ticket(), self.xd_ticket()} if self.d == 0 else \
+            {self.xd_ticket()}
+        self.DeclareVectorOutputPort("applied", n, self._calc_applied,
+                                     prerequisites_of_calc=applied_deps)
+        self.DeclareVectorOutputPort("rate_limited", n, self._calc_limited,
+                                     prerequisites_of_calc={self._cmd.ticket(),
+                                                            self.xd_ticket()})
+
+    def _step(self, context: Context):
+        x = context.get_discrete_state(self._state).get_value()
+        n = self.n
+        c = self._cmd.Eval(context)
+        if x[0] == 0.0:                                  # the first command: nothing before it
+            return c, c, np.zeros(n), x
+        return (*filter_and_limit(c, x[1:1 + n], x[1 + n:1 + 2 * n], self.a, self.max_step),
+                x)
+
+    def _update(self, context: Context, out: DiscreteValues) -> None:
+        y, r, _, x = self._step(context)
+        n, d = self.n, self.d
+        new = np.empty_like(x)
+        new[0] = 1.0
+        new[1:1 + n], new[1 + n:1 + 2 * n] = y, r
+        if d:                                            # shift: newest first
+            new[1 + 2 * n:1 + 3 * n] = r
+            new[1 + 3 * n:] = x[1 + 2 * n:1 + (1 + d) * n]
+        out.set_value(self._state, new)
+
+    def _calc_applied(self, context: Context, output: BasicVector) -> None:
+        if self.d == 0:
+            output.SetFromVector(self._step(context)[1])
+        else:
+            x = context.get_discrete_state(self._state).get_value()
+            output.SetFromVector(x[1 + (1 + self.d) * self.n:])        # r_{k-d}
+
+    def _calc_limited(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._step(context)[2])
+
+
+class DriverSensors(LeafSystem):
+    """Input ``plant_state`` [q; v] (2n); output ``measured_state`` [q_m; v_m] (2n), what the
+    controller reads. Discrete state [q_m,k-1; v_m,k-1; m_{k-1} ... m_{k-d_m}]."""
+
+    def __init__(self, n: int, period: float, delay: int = 0,
+                 encoder_resolution: Optional[float] = None,
+                 position_noise: Sequence[float] = (0.0,),
+                 velocity_noise: Sequence[float] = (0.0,),
+                 differentiate_hz: Optional[float] = None, seed: int = 0):
+        super().__init__()
+        self.n, self.T, self.d = n, float(period), int(delay)
+        self.res = encoder_resolution
+        self.sq = np.broadcast_to(np.asarray(position_noise, dtype=float), (n,)).copy()
+        self.sv = np.broadcast_to(np.asarray(velocity_noise, dtype=float), (n,)).copy()
+        self.a = lowpass_coefficient(self.T, differentiate_hz) if differentiate_hz else None
+        self.seed = int(seed)
+        self._in = self.DeclareVectorInputPort("plant_state", 2 * n)
+        self._state = self.DeclareDiscreteState(2 * n + self.d * 2 * n)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
+        deps = {self._in.ticket(), self.xd_ticket(), self.time_ticket()} if self.d == 0 else \
+            {self.xd_ticket()}
+        self.DeclareVectorOutputPort("measured_state", 2 * n, self._calc,
+                                     prerequisites_of_calc=deps)
+
+    def _measure(self, context: Context, previous: Optional[np.ndarray]) -> np.ndarray:
+        """m_k = [q_m; v_m] from the true state now; ``previous`` [q_m; v_m] of the last tick
+        (None at initialization: at rest before t = 0)."""
+        n = self.n
+        x = self._in.Eval(context)
+        k = int(round(context.get_time() / self.T))
+        q = x[:n] + self.sq * tick_noise(self.seed, k, n, 0) if self.sq.any() else x[:n]
+        qm = quantize(q, self.res)
+        if self.a is not None:
+            if previous is None:
+                vm = np.zeros(n)
+            else:
+                vm = self.a * (qm - previous[:n]) / self.T + (1.0 - self.a) * previous[n:]
+        else:
+            v = x[n:]
+            vm = v + self.sv * tick_noise(self.seed, k, n, 1) if self.sv.any() else v
+        return np.concatenate([qm, vm])
+
+    def _initialize(self, context: Context, out: DiscreteValues) -> None:
+        m0 = self._measure(context, None)
+        out.set_value(self._state, np.tile(m0, 1 + self.d))
+
+    def _update(self, context: Context, out: DiscreteValues) -> None:
+        x = context.get_discrete_state(self._state).get_value()
+        n2 = 2 * self.n
+        m = self._measure(context, x[:n2])
+        new = np.empty_like(x)
+        new[:n2] = m
+        if self.d:
+            new[n2:2 * n2] = m
+            new[2 * n2:] = x[n2:n2 + (self.d - 1) * n2]
+        out.set_value(self._state, new)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        x = context.get_discrete_state(self._state).get_value()
+        if self.d == 0:
+            output.SetFromVector(self._measure(context, x[:2 * self.n]))
+        else:
+            output.SetFromVector(x[2 * self.n + (self.d - 1) * 2 * self.n:])   # m_{k-d}

@@ -1,0 +1,176 @@
+"""The robot's driver in the loop (robot.driver): the torque path (libfranka's low-pass, its
+rate limit, the transport delay) and the sensors (encoders, noise, the velocity estimate,
+the measurement delay). `run` is checked against an independent loop stepped by hand that
+applies the formulas in numpy, around the product's own controller and plant."""
+import copy
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import REPO
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_imp.sim.diagram import build_plant_side
+from drake_imp.sim.parts import make_controller, make_reference
+from drake_imp.sim.scenario import ScenarioError, load_experiment
+from drake_imp.sim.schema import DriverConfig
+from drake_imp.sim.simulate import run_case
+
+PAPER = REPO / "scenarios" / "paper_fig2_3.yaml"
+T = 0.001
+
+
+def paper_case(case: str, driver: dict, duration: float = 0.3):
+    """A case of the paper's experiment with ``robot.driver`` set (through the loader)."""
+    exp = load_experiment(PAPER, duration=duration)
+    s = copy.deepcopy(exp.cases[case])
+    s.robot.driver = DriverConfig(**driver)
+    return s
+
+
+def by_hand(s, steps: int):
+    """The loop stepped tick by tick: numpy sensors -> the product's controller -> numpy
+    torque path -> the product's plant side (built without a driver)."""
+    dr = s.robot.driver
+    plain = copy.deepcopy(s)
+    plain.robot.driver = DriverConfig()
+    side = build_plant_side(plain)
+    station = Simulator(side.diagram)
+    sctx = station.get_mutable_context()
+    plant_ctx = side.plant.GetMyMutableContextFromRoot(sctx)
+    side.plant.SetPositions(plant_ctx, np.asarray(s.robot.initial_positions))
+    tau_in = side.diagram.get_input_port(0)
+    tau_in.FixValue(sctx, np.zeros(side.n))
+    station.Initialize()
+    b = DiagramBuilder()
+    ctrl = b.AddSystem(make_controller(s))
+    ref = b.AddSystem(make_reference(s))
+    b.Connect(ref.get_output_port(), ctrl.GetInputPort("reference"))
+    b.ExportInput(ctrl.GetInputPort("estimated_state"), "estimated_state")
+    b.ExportOutput(ctrl.GetOutputPort("generalized_force"), "tau")
+    diagram = b.Build()
+    control = Simulator(diagram)
+    cctx = control.get_mutable_context()
+    n = side.n
+    a_f = T / (T + 1 / (2 * np.pi * dr.torque_filter_hz)) if dr.torque_filter_hz else 1.0
+    a_v = T / (T + 1 / (2 * np.pi * dr.velocity.differentiate)) \
+        if dr.velocity.differentiate else None
+    L = None if dr.torque_rate_limit is None else np.broadcast_to(
+        np.asarray(dr.torque_rate_limit, float), (n,))
+    res = dr.encoder_resolution
+    qs, taus, applied_log, measured_log = [], [], [], []
+    measured_hist, applied_hist = [], []
+    y = r = None
+    qm_prev = vm_prev = None
+    for k in range(steps):
+        x = side.plant.GetPositionsAndVelocities(plant_ctx).copy()
+        q, v = x[:n], x[n:]
+        qm = q if res is None else np.round(q / res) * res
+        if a_v is None:
+            vm = v
+        elif qm_prev is None:
+            vm = np.zeros(n)
+        else:
+            vm = a_v * (qm - qm_prev) / T + (1 - a_v) * vm_prev
+        qm_prev, vm_prev = qm, vm
+        measured_hist.append(np.concatenate([qm, vm]))
+        seen = measured_hist[max(0, k - dr.measurement_delay)]
+        if k == 0:
+            diagram.get_input_port(0).FixValue(cctx, seen)
+            control.Initialize()
+        else:
+            diagram.get_input_port(0).FixValue(cctx, seen)
+        c = diagram.get_output_port(0).Eval(cctx).copy()
+        control.AdvanceTo((k + 1) * T)
+        if y is None:
+            y = r = c
+        else:
+            y = a_f * c + (1 - a_f) * y
+            r = r + np.clip(y - r, -L * T, L * T) if L is not None else y
+        applied_hist.append(r)
+        acting = applied_hist[k - dr.command_delay] if k >= dr.command_delay else np.zeros(n)
+        tau_in.FixValue(sctx, acting)
+        qs.append(q)
+        taus.append(c)
+        applied_log.append(acting)
+        measured_log.append(seen)
+        station.AdvanceTo((k + 1) * T)
+    return np.array(qs), np.array(taus), np.array(applied_log), np.array(measured_log)
+
+
+DETERMINISTIC = [
+    ("nominal", dict(command_delay=2, torque_filter_hz=100.0, torque_rate_limit=[3000.0],
+                     measurement_delay=1, encoder_resolution=1.2e-5,
+                     velocity={"differentiate": 100.0})),
+    ("proposed_bl", dict(command_delay=1, torque_filter_hz=100.0, torque_rate_limit=[20000.0],
+                         encoder_resolution=1.2e-5)),
+]
+
+
+@pytest.mark.parametrize("case, driver", DETERMINISTIC, ids=[c for c, _ in DETERMINISTIC])
+def test_run_equals_a_loop_stepped_by_hand_with_the_drivers_formulas(case, driver):
+    s = paper_case(case, driver)
+    r = run_case(s, case)
+    steps = len(r.t) - 1
+    q, tau, applied, measured = by_hand(s, steps)
+    n = q.shape[1]
+    assert np.abs(r["q"][:steps] - q).max() <= 1e-9
+    assert np.abs(r["tau"][:steps] - tau).max() <= 1e-6 * max(1.0, np.abs(tau).max())
+    assert np.abs(r["tau_applied"][:steps] - applied).max() <= 1e-6 * max(1.0, np.abs(tau).max())
+    if "q_measured" in r.signals:
+        assert np.abs(r["q_measured"][:steps] - measured[:, :n]).max() <= 1e-12
+        assert np.abs(r["v_measured"][:steps] - measured[:, n:]).max() <= 1e-9
+    # The effects act: the delay (zero torque before the first command acts), the rate limit.
+    d = s.robot.driver.command_delay
+    assert np.all(r["tau_applied"][:d] == 0.0) and np.abs(r["tau_applied"][d]).max() > 0
+    assert r["rate_limited"].sum() > 0
+
+
+def test_noise_from_the_same_seed_is_bitwise_equal_and_another_seed_differs():
+    noisy = dict(position_noise=[2e-5], velocity={"noise": [1e-3]}, seed=7)
+    a = run_case(paper_case("nominal", noisy, 0.1))
+    b = run_case(paper_case("nominal", noisy, 0.1))
+    c = run_case(paper_case("nominal", {**noisy, "seed": 8}, 0.1))
+    assert np.array_equal(a["q_measured"], b["q_measured"]) and np.array_equal(a["q"], b["q"])
+    assert not np.array_equal(a["q_measured"], c["q_measured"])
+    # The noise is what it says: q_measured - q has the given sigma (2e-5 rad, 8 x 101
+    # samples: within 15 %), and the true x is logged apart from the controller's view.
+    e = a["q_measured"] - a["q"]
+    assert 0.85 * 2e-5 < e.std() < 1.15 * 2e-5
+    assert "x_measured" in a.signals and not np.array_equal(a["x"], a["x_measured"])
+
+
+def test_without_a_driver_nothing_is_added():
+    s = paper_case("nominal", {}, 0.05)
+    r = run_case(s)
+    for key in ("tau_applied", "q_measured", "x_measured", "rate_limited"):
+        assert key not in r.signals
+
+
+@pytest.mark.parametrize("driver, message", [
+    ("{command_delay: -1}", "robot.driver.command_delay: "),
+    ("{command_delay: 1.5}", "robot.driver.command_delay: "),
+    ("{measurement_delay: -2}", "robot.driver.measurement_delay: "),
+    ("{torque_filter_hz: 0}", "robot.driver.torque_filter_hz: "),
+    ("{torque_rate_limit: -5}", "robot.driver.torque_rate_limit"),
+    ("{torque_rate_limit: 0}", "robot.driver.torque_rate_limit"),
+    ("{position_noise: .nan}", "robot.driver.position_noise"),
+    ("{velocity: {noise: .inf}}", "robot.driver.velocity.noise"),
+    ("{velocity: {noise: 0.1, differentiate: 100}}", "robot.driver.velocity: noise"),
+    ("{torque_rate_limit: [1, 2, 3]}", "robot.driver.torque_rate_limit: needs 1 or 8"),
+    ("{encoder_resolution: 0}", "robot.driver.encoder_resolution: "),
+    ("{typo: 1}", "robot.driver.typo"),
+])
+def test_bad_driver_values_are_one_line_and_exit_2(tmp_path, driver, message):
+    f = tmp_path / "bad.yaml"
+    f.write_text(f"duration: 0.05\nrobot: {{driver: {driver}}}\n")
+    out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run", str(f), "--out",
+                          str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO,
+                         timeout=300)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and "Traceback" not in out.stderr, lines
+    assert message in lines[0], lines[0]
+    with pytest.raises(ScenarioError):
+        load_experiment(f)
