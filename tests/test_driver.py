@@ -84,11 +84,10 @@ def by_hand(s, steps: int):
             diagram.get_input_port(0).FixValue(cctx, seen)
         c = diagram.get_output_port(0).Eval(cctx).copy()
         control.AdvanceTo((k + 1) * T)
-        if y is None:
-            y = r = c
-        else:
-            y = a_f * c + (1 - a_f) * y
-            r = r + np.clip(y - r, -L * T, L * T) if L is not None else y
+        if y is None:                   # before the first command: zero torque
+            y = r = np.zeros(n)
+        y = a_f * c + (1 - a_f) * y
+        r = r + np.clip(y - r, -L * T, L * T) if L is not None else y
         applied_hist.append(r)
         acting = applied_hist[k - dr.command_delay] if k >= dr.command_delay else np.zeros(n)
         tau_in.FixValue(sctx, acting)
@@ -122,10 +121,14 @@ def test_run_equals_a_loop_stepped_by_hand_with_the_drivers_formulas(case, drive
     if "q_measured" in r.signals:
         assert np.abs(r["q_measured"][:steps] - measured[:, :n]).max() <= 1e-12
         assert np.abs(r["v_measured"][:steps] - measured[:, n:]).max() <= 1e-9
-    # The effects act: the delay (zero torque before the first command acts), the rate limit.
+    # The effects act: the delay (zero torque before the first command acts), the rate limit
+    # (what acts never changes faster than it, from the zero torque before the first command).
     d = s.robot.driver.command_delay
     assert np.all(r["tau_applied"][:d] == 0.0) and np.abs(r["tau_applied"][d]).max() > 0
     assert r["rate_limited"].sum() > 0
+    limit = np.asarray(s.robot.driver.torque_rate_limit, float)
+    steps_applied = np.abs(np.diff(np.vstack([np.zeros(n), r["tau_applied"]]), axis=0))
+    assert steps_applied.max() <= limit.max() * T * (1 + 1e-12)
 
 
 def test_noise_from_the_same_seed_is_bitwise_equal_and_another_seed_differs():
@@ -174,3 +177,48 @@ def test_bad_driver_values_are_one_line_and_exit_2(tmp_path, driver, message):
     assert message in lines[0], lines[0]
     with pytest.raises(ScenarioError):
         load_experiment(f)
+
+
+def test_torque_rate_metrics_against_an_analytic_command():
+    """tau_0 = 2000 t (a ramp: rate 2000 N m/s), tau_1 = 3 sin(50 t) (peak rate 150 N m/s),
+    sampled at 1 kHz; the driver's limit 1000 N m/s is exceeded on joint 1 at every tick."""
+    from drake_imp.results.metrics import rate_limit_excess, torque_rate_metrics
+    from drake_imp.results.result import Result
+    t = np.arange(0, 0.5 + 1e-12, T)
+    tau = np.stack([2000 * t, 3 * np.sin(50 * t)], axis=1)
+    r = Result("c", t, {"tau": tau, "rate_limited": np.zeros_like(tau)},
+               meta={"period": T, "driver_rate_limit": [1000.0, 1000.0]})
+    m = torque_rate_metrics(r)
+    np.testing.assert_allclose(m["max_torque_rate"][0], 2000.0, rtol=1e-9)
+    np.testing.assert_allclose(m["max_torque_rate"][1], 150.0, rtol=1e-3)   # max |cos| ~ 1
+    assert 140.0 < m["p99_torque_rate"][1] <= m["max_torque_rate"][1]
+    assert m["peak_torque_rate_Nm_per_s"] == m["max_torque_rate"][0]
+    assert m["rate_limited_ticks"] == [0, 0] and m["rate_limited_fraction"] == 0.0
+    line = rate_limit_excess(r)
+    assert line.startswith("case 'c': the command's rate exceeds the driver's rate limit on "
+                           "500 tick(s)") and "joint 1: 2000 N m/s against 1000" in line
+    r.meta["driver_rate_limit"] = [5000.0, 5000.0]
+    assert rate_limit_excess(r) is None
+
+
+def test_run_reports_the_rate_and_says_when_the_driver_clips(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text(PAPER.read_text().replace("duration: 40.0", "duration: 0.2") + "\n")
+    exp_text = f.read_text()
+    assert "duration: 0.2" in exp_text
+    f.write_text(exp_text.replace("robot:\n", "robot:\n  driver: {torque_rate_limit: 2000.0, "
+                                  "command_delay: 1}\n", 1))
+    out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run", str(f), "--case",
+                          "nominal", "--out", str(tmp_path / "o")], capture_output=True,
+                         text=True, cwd=REPO, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "max dtau/dt [Nm/s]" in out.stdout
+    notes = [line for line in out.stderr.splitlines()
+             if "exceeds the driver's rate limit" in line]
+    assert len(notes) == 1 and notes[0].startswith("note: case 'nominal'")
+    import json
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())["nominal"]
+    assert len(m["max_torque_rate"]) == 8 and m["peak_torque_rate_Nm_per_s"] > 2000.0
+    assert sum(m["rate_limited_ticks"]) > 0
+    assert m["applied_torque_rate_Nm_per_s"] <= 2000.0 * (1 + 1e-9)   # what acted obeys it
+    assert (tmp_path / "o" / "torque_rate.png").is_file()

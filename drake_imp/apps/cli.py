@@ -93,6 +93,9 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
     if any("force_mean_N" in mt for mt in metrics.values()):
         cols[4:4] = [("force_mean_N", "mean |F| [N]", 1.0), ("max_force_dev_N", "max dF [N]", 1.0),
                      ("max_penetration_m", "max pen. [mm]", 1e3)]
+    if any("rate_limited_ticks" in mt for mt in metrics.values()):     # a driver in the loop
+        cols[4:4] = [("peak_torque_rate_Nm_per_s", "max dtau/dt [Nm/s]", 1.0),
+                     ("rate_limited_fraction", "rate-limited", 1.0)]
     if any("max_dev_rad" in mt for mt in metrics.values()):
         cols[4:4] = [("rms_error_rad", "rms err [mrad]", 1e3),
                      ("max_dev_rad", "max dev [mrad]", 1e3)]
@@ -216,6 +219,11 @@ def cmd_run(args) -> int:
     results = {c: results[c] for c in cases if c in results}     # the file's case order
     metrics: Dict[str, dict] = {c: case_metrics(r, results.get(exp.baseline))
                                 for c, r in results.items()}
+    from drake_imp.results.metrics import rate_limit_excess
+    for r in results.values():
+        line = rate_limit_excess(r)
+        if line is not None and not args.quiet:
+            print(f"note: {line}", file=sys.stderr)
     for case, (status, why) in diverged.items():
         metrics[case] = {status: True, "message": why}
     metrics = {c: metrics[c] for c in cases}

@@ -283,6 +283,33 @@ def plot_force(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
     return _save(fig, out_dir / "force.png")
 
 
+def plot_torque_rate(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """max over joints of |tau[k+1] - tau[k]| / T for each case, on a log scale, with the
+    driver's rate limit (dotted): what a real driver's limiter sees. Drawn when a case has a
+    driver in the loop."""
+    if not any("tau_applied" in r or r.meta.get("driver_rate_limit") for r in results.values()):
+        return None
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    limits = []
+    for i, (case, r) in enumerate(results.items()):
+        if len(r.t) < 2:
+            continue
+        period = float(r.meta.get("period") or (r.t[1] - r.t[0]))
+        rate = np.abs(np.diff(r["tau"], axis=0)).max(axis=1) / period
+        ax.semilogy(r.t[1:], np.maximum(rate, 1e-3), label=case, **case_style(case, i))
+        if r.meta.get("driver_rate_limit"):
+            limits.append(float(np.min(r.meta["driver_rate_limit"])))
+    for lim in sorted(set(limits)):
+        ax.axhline(lim, color="k", lw=0.8, ls=":", label=f"driver rate limit {lim:g} N m/s")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("max_j |d tau_j / dt| [N m/s]")
+    ax.set_title("torque rate of the command (what the driver's limiter sees)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="upper right", fontsize=7, ncol=2)
+    fig.tight_layout()
+    return _save(fig, out_dir / "torque_rate.png")
+
+
 def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline: str,
                  out_dir: Path) -> List[Path]:
     """Every figure that applies to these results."""
@@ -294,7 +321,7 @@ def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline
                                      if c in results] or list(results)[:2], out_dir),
               plot_dob(results, out_dir, axes_names), plot_orientation_error(results, out_dir),
               plot_saturation(results, out_dir), plot_windup(results, out_dir),
-              plot_force(results, out_dir)):
+              plot_force(results, out_dir), plot_torque_rate(results, out_dir)):
         if p is not None:
             paths.append(p)
     return paths

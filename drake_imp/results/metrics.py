@@ -109,6 +109,12 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
     - with torque limits: clipped_fraction (samples with any joint clipped),
       peak_demand_ratio (max |tau_raw| / limit), recovery_s (recovery_time);
       max_joint_rate_ratio (max |q'| / URDF velocity limit, when the URDF has them)
+    - max_torque_rate / p99_torque_rate: per joint, max and 99th percentile of
+      |tau[k+1] - tau[k]| / T, the command's rate [N m/s] (the driver's rate limit is on
+      it); peak_torque_rate_Nm_per_s: the max over joints
+    - with a driver (robot.driver): rate_limited_ticks (per joint, ticks at which the rate
+      limit changed the command), rate_limited_fraction (ticks with any joint limited),
+      applied_torque_rate_Nm_per_s (max rate of the torque that acted)
     - with rotation task axes: the ``_m`` metrics are over the linear axes only, and
       rms_error_rad / max_error_rad / rms_dev_rad / max_dev_rad over the rotation axes
       (x - x_d there is the SO(3) error log(R R_d^T); deviations compare those errors)
@@ -148,6 +154,7 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
         out["peak_d_hat_mps2"] = float(np.linalg.norm(r["d_hat"], axis=1).max())
     if "s" in r:
         out["peak_s_mps"] = float(np.linalg.norm(r["s"], axis=1).max())
+    out.update(torque_rate_metrics(r))
     out["max_joint_rate_radps"] = float(np.abs(r["v"]).max())
     vel = r.meta.get("velocity_limits")
     if vel is not None and np.all(np.isfinite(vel)):
@@ -170,6 +177,44 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
     if baseline is not None:
         out.update(baseline_metrics(r, baseline))
     for key, value in out.items():
-        if value is not None and not np.isfinite(value):
+        if value is not None and not np.all(np.isfinite(value)):
             raise ValueError(f"metric {key} of case {r.case!r} is not finite")
     return out
+
+
+def torque_rate_metrics(r: Result) -> Dict[str, object]:
+    """The command's rate per joint [N m/s] (see case_metrics), and what the driver did."""
+    period = float(r.meta.get("period") or (r.t[1] - r.t[0] if len(r.t) > 1 else 1.0))
+    out: Dict[str, object] = {}
+    if len(r.t) < 2:
+        return out
+    rate = np.abs(np.diff(r["tau"], axis=0)) / period
+    out["max_torque_rate"] = [float(v) for v in rate.max(axis=0)]
+    out["p99_torque_rate"] = [float(v) for v in np.percentile(rate, 99, axis=0)]
+    out["peak_torque_rate_Nm_per_s"] = float(rate.max())
+    if "rate_limited" in r:
+        limited = r["rate_limited"] > 0.5
+        out["rate_limited_ticks"] = [int(v) for v in limited.sum(axis=0)]
+        out["rate_limited_fraction"] = float(np.any(limited, axis=1).mean())
+    if "tau_applied" in r:
+        out["applied_torque_rate_Nm_per_s"] = float(
+            (np.abs(np.diff(r["tau_applied"], axis=0)) / period).max())
+    return out
+
+
+def rate_limit_excess(r: Result) -> Optional[str]:
+    """One line when the command's rate exceeds the driver's rate limit (None otherwise)."""
+    limit = r.meta.get("driver_rate_limit")
+    if limit is None or len(r.t) < 2:
+        return None
+    period = float(r.meta["period"])
+    rate = np.abs(np.diff(r["tau"], axis=0)) / period
+    over = rate / np.asarray(limit, dtype=float)
+    if over.max() <= 1.0:
+        return None
+    k, j = np.unravel_index(int(np.argmax(over)), over.shape)
+    ticks = int(np.any(over > 1.0, axis=1).sum())
+    return (f"case {r.case!r}: the command's rate exceeds the driver's rate limit on {ticks} "
+            f"tick(s), most at t = {r.t[k + 1]:.3f} s on joint {j + 1}: "
+            f"{rate[k, j]:.4g} N m/s against {np.asarray(limit, dtype=float)[j]:.4g} "
+            f"(the driver clips it; a real robot may stop on a torque-discontinuity reflex)")

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import time
-from typing import Callable, Dict, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
@@ -10,7 +10,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from drake_imp.results.result import Result
 from drake_imp.sim.diagram import AddOn, ClosedLoop, build_diagram
-from drake_imp.sim.schema import Scenario
+from drake_imp.sim.schema import Scenario, broadcast
 
 #: A joint speed above this [rad/s] (or any non-finite state) counts as divergence.
 MAX_JOINT_SPEED = 1e3
@@ -97,7 +97,14 @@ def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: floa
                   meta={"n": loop.n, "m": loop.m, "period": s.controller.period,
                         "task_axes": list(s.controller.task_axes), "notices": loop.notices,
                         "torque_limits": s.controller.torque_limits,
-                        "velocity_limits": loop.velocity_limits, "objects": loop.objects})
+                        "velocity_limits": loop.velocity_limits, "objects": loop.objects,
+                        "driver_rate_limit": driver_rate_limit(s, loop.n)})
+
+
+def driver_rate_limit(s: Scenario, n: int) -> Optional[List[float]]:
+    """The driver's per-joint rate limit [N m/s], None without one."""
+    limit = s.robot.driver.torque_rate_limit
+    return None if limit is None else broadcast(limit, n)
 
 
 def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> np.ndarray:

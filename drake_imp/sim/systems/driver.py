@@ -7,9 +7,10 @@ the state measured at t_k:
     filter      y_k = a c_k + (1 - a) y_{k-1},   a = T / (T + 1 / (2 pi f_c))   (lowpassFilter)
     rate limit  r_k = r_{k-1} + clip(y_k - r_{k-1}, -L T, +L T)                  (limitRate)
     delay       the torque that acts over [t_k, t_{k+1}) is r_{k-d}
-At k = 0 there is no earlier command: y_0 = r_0 = c_0. Before the first command acts
-(k < d) the driver applies zero torque (the robot's own gravity compensation, when it has one,
-is added on the plant side, unfiltered, as libfranka's is).
+Before the first command the driver applied zero torque: y_{-1} = r_{-1} = 0, so the torque
+that acts ramps up from zero within the rate limit, and is zero while k < d (the robot's own
+gravity compensation, when it has one, is added on the plant side, unfiltered, as
+libfranka's is).
 
 Measurement path (``DriverSensors``), m_k from the true state at t_k:
     q_m = round((q + n_q) / res) res,   n_q ~ N(0, position_noise^2)     (encoders)
@@ -61,7 +62,8 @@ def tick_noise(seed: int, tick: int, n: int, which: int) -> np.ndarray:
 class DriverTorque(LeafSystem):
     """Input ``command`` (n) [N m, velocity order]; outputs ``applied`` (n), the torque that
     acts, and ``rate_limited`` (n), 1 where the rate limit changed this tick's command.
-    Discrete state [started; y; r; r_{k-1} ... r_{k-d}], updated every ``period``."""
+    Discrete state [y; r; r_{k-1} ... r_{k-d}] (zero before the first command), updated
+    every ``period``."""
 
     def __init__(self, n: int, period: float, delay: int = 0,
                  cutoff_hz: Optional[float] = None,
@@ -72,7 +74,7 @@ class DriverTorque(LeafSystem):
         self.max_step = None if rate_limit is None else \
             np.broadcast_to(np.asarray(rate_limit, dtype=float), (n,)) * self.T
         self._cmd = self.DeclareVectorInputPort("command", n)
-        self._state = self.DeclareDiscreteState(1 + (2 + self.d) * n)
+        self._state = self.DeclareDiscreteState((2 + self.d) * n)
         self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
         applied_deps = {self._cmd.ticket(), self.xd_ticket()} if self.d == 0 else \
             {self.xd_ticket()}
@@ -86,20 +88,16 @@ class DriverTorque(LeafSystem):
         x = context.get_discrete_state(self._state).get_value()
         n = self.n
         c = self._cmd.Eval(context)
-        if x[0] == 0.0:                                  # the first command: nothing before it
-            return c, c, np.zeros(n), x
-        return (*filter_and_limit(c, x[1:1 + n], x[1 + n:1 + 2 * n], self.a, self.max_step),
-                x)
+        return (*filter_and_limit(c, x[:n], x[n:2 * n], self.a, self.max_step), x)
 
     def _update(self, context: Context, out: DiscreteValues) -> None:
         y, r, _, x = self._step(context)
         n, d = self.n, self.d
         new = np.empty_like(x)
-        new[0] = 1.0
-        new[1:1 + n], new[1 + n:1 + 2 * n] = y, r
+        new[:n], new[n:2 * n] = y, r
         if d:                                            # shift: newest first
-            new[1 + 2 * n:1 + 3 * n] = r
-            new[1 + 3 * n:] = x[1 + 2 * n:1 + (1 + d) * n]
+            new[2 * n:3 * n] = r
+            new[3 * n:] = x[2 * n:(1 + d) * n]
         out.set_value(self._state, new)
 
     def _calc_applied(self, context: Context, output: BasicVector) -> None:
@@ -107,7 +105,7 @@ class DriverTorque(LeafSystem):
             output.SetFromVector(self._step(context)[1])
         else:
             x = context.get_discrete_state(self._state).get_value()
-            output.SetFromVector(x[1 + (1 + self.d) * self.n:])        # r_{k-d}
+            output.SetFromVector(x[(1 + self.d) * self.n:])            # r_{k-d}
 
     def _calc_limited(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._step(context)[2])
