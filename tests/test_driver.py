@@ -222,3 +222,76 @@ def test_run_reports_the_rate_and_says_when_the_driver_clips(tmp_path):
     assert sum(m["rate_limited_ticks"]) > 0
     assert m["applied_torque_rate_Nm_per_s"] <= 2000.0 * (1 + 1e-9)   # what acted obeys it
     assert (tmp_path / "o" / "torque_rate.png").is_file()
+
+
+@pytest.mark.parametrize("case, driver", DETERMINISTIC, ids=[c for c, _ in DETERMINISTIC])
+def test_station_and_control_in_lockstep_with_the_driver_equal_run(case, driver):
+    """The station applies the same driver on the robot side (its status carries what the
+    driver measures); in lockstep over memq:// the loop is run's to 1e-9."""
+    from drake_imp.apps.robot_io import lockstep_in_process
+    s = paper_case(case, driver)
+    s.controller.robot_compensates_gravity = True       # as the drivers' robots do
+    control, station = lockstep_in_process(s, "panda")
+    r = run_case(s, case)
+    k = len(control.t)
+    assert k == len(r.t) - 1
+    assert np.abs(station["q"] - r["q"][:k]).max() <= 1e-9
+    seen = r["x_measured"] if "x_measured" in r.signals else r["x"]
+    assert np.abs(control["x"] - seen[:k]).max() <= 1e-9
+    assert np.abs(control["tau"] - r["tau"][:k]).max() <= 1e-6 * max(1.0, np.abs(r["tau"]).max())
+
+
+def test_a_driver_aware_dob_sees_no_phantom_disturbance():
+    """No disturbance, an exact model: the true disturbance is zero. Behind a 2-period delay
+    and the 100 Hz filter, the naive DOB reads the driver's lag as a disturbance; told the
+    torque that acts (controller.driver_model = the driver), its estimate stays at the
+    discretisation level (measured: naive 14.4, aware 0.023 m/s^2 peak)."""
+    from drake_imp.control.config import DriverModelConfig
+    drv = dict(command_delay=2, torque_filter_hz=100.0)
+    peaks = {}
+    for aware in (False, True):
+        s = paper_case("nominal", drv, 0.5)
+        s.controller.dob = load_experiment(PAPER).cases["dob"].controller.dob
+        s.controller.driver_model = DriverModelConfig(**drv) if aware else None
+        r = run_case(s)
+        peaks[aware] = np.linalg.norm(r["d_hat"], axis=1).max()
+    assert peaks[True] < 0.05 and peaks[False] > 100 * peaks[True]
+
+
+def test_limit_command_keeps_the_robots_limiter_idle():
+    """controller.driver_model.limit_command: the command itself never changes faster than
+    the rate limit (from the zero torque before it), so the robot's limiter never acts."""
+    from drake_imp.control.config import DriverModelConfig
+    drv = dict(command_delay=1, torque_filter_hz=100.0, torque_rate_limit=[2000.0])
+    s = paper_case("nominal", drv, 0.3)
+    s.controller.driver_model = DriverModelConfig(**drv, limit_command=True)
+    r = run_case(s)
+    steps = np.abs(np.diff(np.vstack([np.zeros(r["tau"].shape[1]), r["tau"]]), axis=0))
+    assert steps.max() <= 2000.0 * T * (1 + 1e-12)
+    assert r["rate_limited"].sum() == 0
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(__import__("drake_imp.sim.robot", fromlist=["x"])
+                    .example_robot_data_root() is None, reason="needs example-robot-data")
+def test_panda_circle_franka_naive_exceeds_the_limit_and_the_aware_controller_holds(tmp_path):
+    """10 s behind libfranka's filter, rate limit and a 1-period delay: the product's
+    proposed settings exceed 1000 N m/s (and lose the circle); the driver-aware proposed
+    controller stays at or below 1000 N m/s at every tick, within 0.5 mm of the same-driver
+    nominal (measured over 10 s: naive 1,080 mm and 2.3e8 N m/s; aware 0.313 mm, 1000 N m/s,
+    the robot's limiter idle)."""
+    import json
+    out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run",
+                          str(REPO / "scenarios" / "panda_circle_franka.yaml"), "--case",
+                          "proposed", "--case", "proposed_aware", "--case", "dob_aware",
+                          "--out", str(tmp_path / "o"), "--quiet"],
+                         capture_output=True, text=True, cwd=REPO, timeout=900)
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    naive = metrics["proposed"]
+    assert naive.get("diverged") or max(naive["max_torque_rate"]) > 1000.0, out.stderr
+    aware = metrics["proposed_aware"]
+    assert max(aware["max_torque_rate"]) <= 1000.0 * (1 + 1e-9)
+    assert sum(aware["rate_limited_ticks"]) == 0
+    assert aware["max_dev_m"] <= 0.5e-3
+    print({c: (m.get("max_dev_m"), m.get("peak_torque_rate_Nm_per_s")) for c, m in
+           metrics.items()})

@@ -286,6 +286,9 @@ class RobotStation:
         if s.robot.initial_velocities is not None:
             self.plant.SetVelocities(self.plant_context, np.asarray(s.robot.initial_velocities))
         self._input = side.diagram.get_input_port(0)
+        self._input.FixValue(self.context, np.zeros(self.n))
+        self._measured = side.diagram.GetOutputPort("measured_state")
+        self._applied = side.diagram.GetOutputPort("applied_torque")
         self.simulator.Initialize()
         A = self.plant.CalcMassMatrix(self.plant_context)
         # The communication reflex's joint damping [N m s/rad]: D = k diag(A(q0)), k = 40/s
@@ -321,9 +324,12 @@ class RobotStation:
             self.error = str(e)
 
     def publish_status(self) -> None:
-        q, v = self.state()
+        """What the robot's driver reports: its measured q and estimated v (the true state
+        without sensors), and the torque that acts."""
+        m = self._measured.Eval(self.context)
         self.lcm.Publish(self.status_channel, encode_status(
-            self.driver.name, int(round(self.time * 1e6)), q, v, self.applied))
+            self.driver.name, int(round(self.time * 1e6)), m[:self.n], m[self.n:],
+            self._applied.Eval(self.context)))
 
     def step(self) -> None:
         """Apply the newest command (or the watchdog's torque) over one period. Raises

@@ -18,7 +18,16 @@ from dataclasses import field
 from typing import Annotated, Callable, Dict, List, Literal, Optional, Union
 
 import numpy as np
-from pydantic import BeforeValidator, ConfigDict, Discriminator, Field, Strict, StrictBool, Tag
+from pydantic import (
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Strict,
+    StrictBool,
+    StrictInt,
+    Tag,
+)
 from pydantic.dataclasses import dataclass as _pydantic_dataclass
 
 #: Task axes: the position of the end-effector frame along the world axes (m) and its
@@ -170,6 +179,24 @@ class IsmcConfig:
     boundary_layer: NonNegative = 0.0
 
 
+Periods = Annotated[StrictInt, Field(ge=0)]     # whole controller periods
+
+
+@schema
+class DriverModelConfig:
+    """What the controller knows of the robot's driver (its torque path, in the driver's
+    order: low-pass, rate limit, delay; see blocks/driver_model.py). The DOBs compare the
+    measured motion with what the torque that *acts* commands (the controller replays the
+    driver on its own command), and the ISMC's anti-windup takes the rate limit as a clip.
+    ``limit_command``: the controller rate-limits its own command to ``torque_rate_limit``,
+    so that the robot's limiter never acts (a low-pass of a rate-limited signal stays within
+    the limit)."""
+    command_delay: Periods = 0
+    torque_filter_hz: Optional[Positive] = None
+    torque_rate_limit: Optional[Positives] = None     # N m/s, one value or per joint
+    limit_command: StrictBool = False
+
+
 @schema
 class AntiWindupConfig:
     """What the robust parts do when the torque is clipped (only with torque_limits).
@@ -210,6 +237,8 @@ class ControllerConfig:
     joint_damping_compensation: compensate the model's URDF joint damping D q' where that is
         discretely stable (D_i T / A_ii(q0) < 0.5); the other joints are left to the DOB and
         listed in ``RobustImpedanceController.uncompensated_damping``. Default True.
+    driver_model: DriverModelConfig, the robot driver's torque path as the controller knows
+        it (None, default: the torque acts as commanded).
     robot_compensates_gravity: the robot adds its own gravity compensation to the command
         (libfranka, the KUKA FRI in torque mode), so the controller sends tau - g(q) with
         g(q) from its model (default False: the command is the whole torque).
@@ -229,6 +258,7 @@ class ControllerConfig:
     anti_windup: AntiWindupConfig = field(default_factory=AntiWindupConfig)
     external_force: ExternalForceConfig = field(default_factory=ExternalForceConfig)
     robot_compensates_gravity: StrictBool = False
+    driver_model: Optional[DriverModelConfig] = None
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:
@@ -252,6 +282,9 @@ def check_controller_config(c: ControllerConfig, n: int,
                "impedance.damping": (c.impedance.damping, (1, m), "task axis"),
                "impedance.inertia": (c.impedance.inertia, (1, m), "task axis"),
                "torque_limits": (c.torque_limits, (1, n), "joint")}
+    if c.driver_model is not None:
+        lengths["driver_model.torque_rate_limit"] = (c.driver_model.torque_rate_limit, (1, n),
+                                                     "joint")
     if c.nullspace is not None:
         lengths.update({f"nullspace.{k}": (getattr(c.nullspace, k), (1, n), "joint")
                         for k in ("stiffness", "damping")})

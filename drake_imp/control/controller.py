@@ -31,6 +31,7 @@ from pydrake.systems.primitives import (
 )
 
 from drake_imp.control.blocks.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
+from drake_imp.control.blocks.driver_model import DriverTorque
 from drake_imp.control.blocks.external_force import ExternalForceAcceleration
 from drake_imp.control.blocks.impedance import ImpedanceLaw
 from drake_imp.control.blocks.ismc import IntegralSlidingMode, make_integral_sliding_mode
@@ -216,7 +217,9 @@ class RobustImpedanceController(Diagram):
         act = self._add_actuator(task, usum)
         tau_raw = act.GetOutputPort("joint_torque")
         tau, saturation, applied = self._add_torque_limits(task, tau_raw, ismc, dob)
-        tau = self._add_robot_gravity(task, tau)
+        command = self._add_robot_gravity(task, tau)
+        command, applied = self._add_driver_model(task, tau, command, ismc, dob, applied)
+        tau = command
         if dob is not None:
             self._b.Connect(usum.get_output_port() if applied is None else
                             applied.GetOutputPort("task_acceleration_applied"),
@@ -358,7 +361,8 @@ class RobustImpedanceController(Diagram):
             b.ConnectInput("reference", err.GetInputPort("reference"))
             error_state = err.GetOutputPort("error_state")
         K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
-        limited = c.torque_limits is not None
+        limited = c.torque_limits is not None or (
+            c.driver_model is not None and c.driver_model.torque_rate_limit is not None)
         ismc = self._add("ismc", (make_integral_sliding_mode if self._fast
                                   else IntegralSlidingMode)(
             K, B, c.ismc.d_max, c.ismc.boundary_layer, c.period,
@@ -465,8 +469,51 @@ class RobustImpedanceController(Diagram):
         if c.anti_windup.dob and (dob is not None or joint_dob):
             applied = self._add("applied_acceleration", AppliedAcceleration(self.n, self.m))
             b.Connect(task.GetOutputPort("task_dynamics"), applied.GetInputPort("task_dynamics"))
-            b.Connect(tau, applied.GetInputPort("joint_torque"))
+            if c.driver_model is None:      # else the torque that acts (_add_driver_model)
+                b.Connect(tau, applied.GetInputPort("joint_torque"))
         return tau, saturation, applied
+
+    def _add_driver_model(self, task, tau, command, ismc, dob, applied):
+        """With ``driver_model``: (limit_command) the command rate-limited by the controller
+        itself, and the robust parts told what the driver makes of it: the torque that acts
+        is replica(command) + (tau - command) (the robot's own gravity back in), which the
+        DOBs compare the motion with (AppliedAcceleration, as under torque limits), and the
+        replica's rate limit drives the ISMC's anti-windup. Returns (command, applied)."""
+        dm, b, n = self.config.driver_model, self._b, self.n
+        if dm is None:
+            return command, applied
+        rate = None if dm.torque_rate_limit is None else per_item(dm.torque_rate_limit, n)
+        raw = command
+        if dm.limit_command and rate is not None:
+            own = self._add("command_rate_limit", DriverTorque(n, self.config.period, 0, None,
+                                                               rate))
+            b.Connect(raw, own.GetInputPort("command"))
+            command = own.GetOutputPort("applied")
+        replica = self._add("driver_model", DriverTorque(n, self.config.period,
+                                                         dm.command_delay,
+                                                         dm.torque_filter_hz, rate))
+        b.Connect(command, replica.GetInputPort("command"))
+        joint_dob = self.config.nullspace is not None and \
+            self.config.nullspace.dob_time_constant is not None
+        if dob is not None or joint_dob:
+            acting = self._add("acting_torque", Adder(3, n))
+            minus = self._add("minus_raw_command", MatrixGain(-np.eye(n)))
+            b.Connect(raw, minus.get_input_port())
+            b.Connect(replica.GetOutputPort("applied"), acting.get_input_port(0))
+            b.Connect(tau, acting.get_input_port(1))
+            b.Connect(minus.get_output_port(), acting.get_input_port(2))
+            if applied is None:
+                applied = self._add("applied_acceleration",
+                                    AppliedAcceleration(self.n, self.m))
+                b.Connect(task.GetOutputPort("task_dynamics"),
+                          applied.GetInputPort("task_dynamics"))
+            b.Connect(acting.get_output_port(), applied.GetInputPort("joint_torque"))
+        if ismc is not None and rate is not None and ismc.HasInputPort("saturated") \
+                and self.config.torque_limits is None:
+            any_limited = self._add("driver_limited", MatrixGain(np.ones((1, n))))
+            b.Connect(replica.GetOutputPort("rate_limited"), any_limited.get_input_port())
+            b.Connect(any_limited.get_output_port(), ismc.GetInputPort("saturated"))
+        return command, applied
 
     def _add_robot_gravity(self, task, tau):
         """With robot_compensates_gravity: the command is tau - g(q) (the robot adds g(q)

@@ -212,8 +212,11 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
 class PlantSide:
     """The scenario's robot as a robot: its plant with everything of the plant side
     (disturbances, friction, payload, contact, effort limits, the robot's own gravity
-    compensation), and one exported input ``generalized_force`` [N m, velocity order] that
-    it holds over each step. No controller, no reference, and no logger: a VectorLogSink
+    compensation, its driver), one exported input ``generalized_force`` [N m, velocity
+    order] that it holds over each step (through the driver's torque path when it has one),
+    and outputs ``measured_state`` [q; v] (what the driver reports: the plant's state without
+    sensors) and ``applied_torque`` (what acts). No controller, no reference, and no logger:
+    a VectorLogSink
     doubles its storage when full (at 4, 8, 16, 32 s of 1 kHz samples), a copy of
     milliseconds that a real-time station cannot afford; the station keeps its own log."""
     diagram: Diagram
@@ -228,7 +231,17 @@ def build_plant_side(s: Scenario) -> PlantSide:
     loop.add_plant()
     to_actuators = loop.add("to_actuator_order",
                             MatrixGain(actuation_pseudoinverse(loop.plant)))
-    loop.b.ExportInput(to_actuators.get_input_port(), "generalized_force")
+    driver = loop.add_driver_torque()
+    if driver is None:
+        loop.b.ExportInput(to_actuators.get_input_port(), "generalized_force")
+        applied = loop.add("applied_torque", MatrixGain(np.eye(loop.n)))   # tau itself
+        loop.b.ConnectInput("generalized_force", applied.get_input_port())
+    else:
+        loop.b.ExportInput(driver.GetInputPort("command"), "generalized_force")
+        loop.b.Connect(driver.GetOutputPort("applied"), to_actuators.get_input_port())
+        applied = driver
+    loop.b.ExportOutput(applied.get_output_port(0), "applied_torque")
+    loop.b.ExportOutput(loop.measured_state_port(), "measured_state")
     loop.b.Connect(to_actuators.get_output_port(), loop.plant.get_actuation_input_port())
     loop.add_joint_disturbances()
     loop.add_wrench()
@@ -286,18 +299,16 @@ class _LoopBuilder:
         self.b.Connect(self.plant.get_state_output_port(), self.sensors.get_input_port())
         return self.sensors.get_output_port()
 
-    def driver_torque(self, command):
-        """The torque that acts: the command through the driver's filter, rate limit and
-        delay (None when the scenario's driver has none of them)."""
+    def add_driver_torque(self) -> Optional[DriverTorque]:
+        """The driver's filter, rate limit and delay (input ``command``, output ``applied``),
+        or None when the scenario's driver has none of them."""
         dr, n = self.s.robot.driver, self.n
-        self.torque_driver = None
         if not dr.torque_path():
             return None
         rate = None if dr.torque_rate_limit is None else broadcast(dr.torque_rate_limit, n)
         self.torque_driver = self.add("driver_torque", DriverTorque(
             n, self.T, dr.command_delay, dr.torque_filter_hz, rate))
-        self.b.Connect(command, self.torque_driver.GetInputPort("command"))
-        return self.torque_driver.GetOutputPort("applied")
+        return self.torque_driver
 
     def add_reference(self) -> None:
         port = self.wiring.reference_port(self.b)
@@ -313,11 +324,13 @@ class _LoopBuilder:
         b, plant, T = self.b, self.plant, self.T
         check_same_actuators(self.ctrl.model_plant, plant)
         actuation = self.ctrl.GetOutputPort("actuation")
-        applied = self.driver_torque(self.ctrl.GetOutputPort("generalized_force"))
-        if applied is not None:         # velocity order through the driver, then u = B^+ tau
+        driver = self.add_driver_torque()
+        if driver is not None:          # velocity order through the driver, then u = B^+ tau
+            b.Connect(self.ctrl.GetOutputPort("generalized_force"),
+                      driver.GetInputPort("command"))
             to_actuators = self.add("to_actuator_order",
                                     MatrixGain(actuation_pseudoinverse(plant)))
-            b.Connect(applied, to_actuators.get_input_port())
+            b.Connect(driver.GetOutputPort("applied"), to_actuators.get_input_port())
             actuation = to_actuators.get_output_port()
         ts = self.s.plant_config.time_step
         if ts > 0 and abs(ts - T) <= 1e-12 * T:

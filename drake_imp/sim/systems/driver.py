@@ -2,15 +2,10 @@
 the motors, and to the joint state on its way back (libfranka under drake-franka-driver, at
 the controller period T).
 
-Torque path (``DriverTorque``), libfranka's order, per joint, c_k the command computed from
-the state measured at t_k:
-    filter      y_k = a c_k + (1 - a) y_{k-1},   a = T / (T + 1 / (2 pi f_c))   (lowpassFilter)
-    rate limit  r_k = r_{k-1} + clip(y_k - r_{k-1}, -L T, +L T)                  (limitRate)
-    delay       the torque that acts over [t_k, t_{k+1}) is r_{k-d}
-Before the first command the driver applied zero torque: y_{-1} = r_{-1} = 0, so the torque
-that acts ramps up from zero within the rate limit, and is zero while k < d (the robot's own
-gravity compensation, when it has one, is added on the plant side, unfiltered, as
-libfranka's is).
+Torque path: ``DriverTorque`` (control/blocks/driver_model.py, where the controller's own
+model of the driver uses it too): libfranka's low-pass, then its rate limit, then the
+transport delay, from the zero torque before the first command (the robot's own gravity
+compensation, when it has one, is added on the plant side, unfiltered, as libfranka's is).
 
 Measurement path (``DriverSensors``), m_k from the true state at t_k:
     q_m = round((q + n_q) / res) res,   n_q ~ N(0, position_noise^2)     (encoders)
@@ -21,33 +16,19 @@ Noise is drawn per tick from (seed, k): the same seed gives a bitwise equal run.
 """
 from __future__ import annotations
 
-import math
-from typing import Optional, Sequence, Tuple
+from typing import Optional, Sequence
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from drake_imp.control.blocks.driver_model import (  # noqa: F401 - the torque path, re-exported
+    DriverTorque,
+    filter_and_limit,
+    lowpass_coefficient,
+)
+
 
 # --------------------------------------------------------------------------- the math
-def lowpass_coefficient(period: float, cutoff_hz: Optional[float]) -> float:
-    """a of libfranka's first-order low-pass y = a u + (1 - a) y_prev (1 = no filter)."""
-    if cutoff_hz is None:
-        return 1.0
-    return period / (period + 1.0 / (2.0 * math.pi * cutoff_hz))
-
-
-def filter_and_limit(command: np.ndarray, y_prev: np.ndarray, r_prev: np.ndarray, a: float,
-                     max_step: Optional[np.ndarray]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(y_k, r_k, limited) of one tick: the filtered command, the rate-limited one, and where
-    the rate limit acted (1.0) [N m]. ``max_step`` = L T per joint, None = no limit."""
-    y = command if a == 1.0 else a * command + (1.0 - a) * y_prev
-    if max_step is None:
-        return y, y, np.zeros_like(y)
-    step = np.clip(y - r_prev, -max_step, max_step)
-    limited = (np.abs(y - r_prev) > max_step).astype(float)
-    return y, r_prev + step, limited
-
-
 def quantize(q: np.ndarray, resolution: Optional[float]) -> np.ndarray:
     """Encoder reading: round(q / res) res (q itself without a resolution)."""
     return q if resolution is None else np.round(q / resolution) * resolution
@@ -58,59 +39,7 @@ def tick_noise(seed: int, tick: int, n: int, which: int) -> np.ndarray:
     return np.random.default_rng((int(seed), int(tick), int(which))).standard_normal(n)
 
 
-# --------------------------------------------------------------------------- the systems
-class DriverTorque(LeafSystem):
-    """Input ``command`` (n) [N m, velocity order]; outputs ``applied`` (n), the torque that
-    acts, and ``rate_limited`` (n), 1 where the rate limit changed this tick's command.
-    Discrete state [y; r; r_{k-1} ... r_{k-d}] (zero before the first command), updated
-    every ``period``."""
-
-    def __init__(self, n: int, period: float, delay: int = 0,
-                 cutoff_hz: Optional[float] = None,
-                 rate_limit: Optional[Sequence[float]] = None):
-        super().__init__()
-        self.n, self.T, self.d = n, float(period), int(delay)
-        self.a = lowpass_coefficient(self.T, cutoff_hz)
-        self.max_step = None if rate_limit is None else \
-            np.broadcast_to(np.asarray(rate_limit, dtype=float), (n,)) * self.T
-        self._cmd = self.DeclareVectorInputPort("command", n)
-        self._state = self.DeclareDiscreteState((2 + self.d) * n)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
-        applied_deps = {self._cmd.ticket(), self.xd_ticket()} if self.d == 0 else \
-            {self.xd_ticket()}
-        self.DeclareVectorOutputPort("applied", n, self._calc_applied,
-                                     prerequisites_of_calc=applied_deps)
-        self.DeclareVectorOutputPort("rate_limited", n, self._calc_limited,
-                                     prerequisites_of_calc={self._cmd.ticket(),
-                                                            self.xd_ticket()})
-
-    def _step(self, context: Context):
-        x = context.get_discrete_state(self._state).get_value()
-        n = self.n
-        c = self._cmd.Eval(context)
-        return (*filter_and_limit(c, x[:n], x[n:2 * n], self.a, self.max_step), x)
-
-    def _update(self, context: Context, out: DiscreteValues) -> None:
-        y, r, _, x = self._step(context)
-        n, d = self.n, self.d
-        new = np.empty_like(x)
-        new[:n], new[n:2 * n] = y, r
-        if d:                                            # shift: newest first
-            new[2 * n:3 * n] = r
-            new[3 * n:] = x[2 * n:(1 + d) * n]
-        out.set_value(self._state, new)
-
-    def _calc_applied(self, context: Context, output: BasicVector) -> None:
-        if self.d == 0:
-            output.SetFromVector(self._step(context)[1])
-        else:
-            x = context.get_discrete_state(self._state).get_value()
-            output.SetFromVector(x[(1 + self.d) * self.n:])            # r_{k-d}
-
-    def _calc_limited(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._step(context)[2])
-
-
+# --------------------------------------------------------------------------- the system
 class DriverSensors(LeafSystem):
     """Input ``plant_state`` [q; v] (2n); output ``measured_state`` [q_m; v_m] (2n), what the
     controller reads. Discrete state [q_m,k-1; v_m,k-1; m_{k-1} ... m_{k-d_m}]."""
