@@ -295,3 +295,23 @@ def test_panda_circle_franka_naive_exceeds_the_limit_and_the_aware_controller_ho
     assert aware["max_dev_m"] <= 0.5e-3
     print({c: (m.get("max_dev_m"), m.get("peak_torque_rate_Nm_per_s")) for c, m in
            metrics.items()})
+
+
+def test_a_scenario_with_a_driver_runs_live_and_in_a_sweep(tmp_path):
+    from drake_imp.apps.live import LiveSession
+    s = paper_case("proposed_bl", dict(command_delay=1, torque_filter_hz=100.0,
+                                       encoder_resolution=1.2e-5), 0.2)
+    session = LiveSession.build(s, "proposed_bl", realtime_rate=0.0)
+    session.advance(0.05)
+    r = session.result()
+    assert {"tau_applied", "q_measured", "x_measured"} <= set(r.signals)
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: drv\nscenario: {PAPER}\ncases: [proposed_bl]\nduration: 0.05\n"
+                     f"grid:\n  robot.driver.command_delay: [0, 2]\n"
+                     f"  controller.driver_model.command_delay: [2]\n")
+    out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "sweep", str(study),
+                          "--workers", "1", "--out", str(tmp_path / "o"), "--quiet"],
+                         capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert out.returncode == 0, out.stderr
+    rows = (tmp_path / "o" / "points.csv").read_text().splitlines()
+    assert len(rows) == 1 + 4 and "robot.driver.command_delay" in rows[0]
