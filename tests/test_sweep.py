@@ -63,8 +63,9 @@ def test_grid_on_two_workers_equals_serial_runs_bitwise(tmp_path, capsys):
                 row = next(r for r in par if r["case"] == case and r["disturbance.amplitude"]
                            == amp and r["controller.ismc.d_max"] in (d_max, ""))
                 for k, v in metrics[case].items():
-                    if k not in VOLATILE:
-                        assert float(row[k]) == v, (d_max, amp, case, k)
+                    if k not in VOLATILE:           # per-joint metrics: JSON lists
+                        got = json.loads(row[k]) if isinstance(v, list) else float(row[k])
+                        assert got == v, (d_max, amp, case, k)
     assert (tmp_path / "par/heatmap_proposed.png").stat().st_size > 10_000
     assert not (tmp_path / "par/INCOMPLETE").exists()
     info = json.loads((tmp_path / "par/study.json").read_text())

@@ -316,6 +316,48 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from drake_imp.studies.engine import make_engine
+    from drake_imp.studies.tune import tune
+
+    out = Path(args.out) if args.out else Path("results") / f"{Path(args.scenario).stem}_tune"
+    grid = None
+    if args.param:
+        grid = {}
+        for item in args.param:
+            key, sep, values = item.partition("=")
+            if not sep or not values:
+                raise CliError(f"--param {item!r}: expected KEY=[V1, V2, ...] (YAML)")
+            try:
+                parsed = yaml.safe_load(values)
+            except yaml.YAMLError as e:
+                raise CliError(f"--param {item!r}: {' '.join(str(e).split())}") from None
+            grid[key] = parsed if isinstance(parsed, list) else [parsed]
+    try:
+        engine = make_engine(args.workers, args.scheduler)
+    except OSError as e:
+        raise CliError(f"cannot reach the Dask scheduler {args.scheduler}: {e}", EXIT_FAILED)
+    with engine:
+        if not args.quiet:
+            print(f"tune: {args.scenario} case {args.case} -> {out}/ ({engine.description})",
+                  file=sys.stderr)
+        result = tune(Path(args.scenario), args.case, out, engine, grid=grid,
+                      duration=args.duration, resume=args.resume,
+                      progress=TaskProgress("tune", args.quiet))
+    feasible = sum(c.feasible for c in result.candidates)
+    print(f"tune: {len(result.candidates)} candidates ({result.ran} run, {result.reused} "
+          f"reused), {feasible} feasible")
+    if result.chosen is None:
+        print("drake-imp: error: no candidate meets the constraints (see candidates.csv)",
+              file=sys.stderr)
+        return EXIT_FAILED
+    c = result.chosen
+    print(f"  chosen: point {c.point}: {json.dumps(c.params)}")
+    print(f"  max deviation {c.max_dev_m * 1e3:.4g} mm, max torque rate {c.peak_rate:.4g} "
+          f"N m/s -> {out}/tuned.yaml (case {result.tuned_case})")
+    return 0
+
+
 def cmd_live(args) -> int:
     from drake_imp.apps.live import run_live
 
@@ -629,6 +671,20 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default localhost: no other machine can reach the page; '*' opens it "
                     "to the network, e.g. in a container, and says so)")
     lv.set_defaults(func=cmd_live)
+    t = sub.add_parser("tune", help="search the DOB, ISMC and driver-model settings of a case "
+                       "for the least deviation within the driver's rate limit")
+    t.add_argument("scenario")
+    t.add_argument("--case", required=True, help="the case to tune (not the baseline)")
+    t.add_argument("--out", help="folder (default results/<scenario>_tune/)")
+    t.add_argument("--param", action="append", help="KEY=[V1, V2, ...] (YAML): search these "
+                   "values of this key path instead of the default space (repeatable)")
+    t.add_argument("--duration", type=float, help="override the duration [s]")
+    t.add_argument("--workers", type=int, help="local Dask workers (default: one per core); "
+                   "1 = serial, in-process")
+    t.add_argument("--scheduler", help="use an existing Dask cluster, e.g. tcp://host:8786")
+    t.add_argument("--resume", action="store_true", help="reuse the runs already done")
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_tune)
     w = sub.add_parser("sweep", help="run a study (grid / Monte Carlo over a scenario) on Dask")
     w.add_argument("study", help="study YAML (see studies/)")
     w.add_argument("--workers", type=int, help="worker processes of the local cluster "

@@ -111,7 +111,8 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
       max_joint_rate_ratio (max |q'| / URDF velocity limit, when the URDF has them)
     - max_torque_rate / p99_torque_rate: per joint, max and 99th percentile of
       |tau[k+1] - tau[k]| / T, the command's rate [N m/s] (the driver's rate limit is on
-      it); peak_torque_rate_Nm_per_s: the max over joints
+      it); peak_torque_rate_Nm_per_s: the max over joints; max_abs_torque: per joint, max
+      |tau| [N m]
     - with a driver (robot.driver): rate_limited_ticks (per joint, ticks at which the rate
       limit changed the command), rate_limited_fraction (ticks with any joint limited),
       applied_torque_rate_Nm_per_s (max rate of the torque that acted)
@@ -192,6 +193,7 @@ def torque_rate_metrics(r: Result) -> Dict[str, object]:
     out["max_torque_rate"] = [float(v) for v in rate.max(axis=0)]
     out["p99_torque_rate"] = [float(v) for v in np.percentile(rate, 99, axis=0)]
     out["peak_torque_rate_Nm_per_s"] = float(rate.max())
+    out["max_abs_torque"] = [float(v) for v in np.abs(r["tau"]).max(axis=0)]
     if "rate_limited" in r:
         limited = r["rate_limited"] > 0.5
         out["rate_limited_ticks"] = [int(v) for v in limited.sum(axis=0)]

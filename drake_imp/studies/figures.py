@@ -59,7 +59,8 @@ def study_figures(study, rows, out_dir: Path) -> List[Path]:
                     float(r[metric]) > 0 for r in ok if r.get(metric, "") not in ("", 0)):
                 ax.set_yscale("log")
             ax.grid(alpha=0.3, which="both")
-            ax.legend(loc="best", fontsize=7)
+            if ax.get_legend_handles_labels()[0]:     # a parameter of mappings draws none
+                ax.legend(loc="best", fontsize=7)
         axs[-1, 0].set_xlabel(p)
         axs[0, 0].set_title(f"{study.name}: metrics against {p}")
         fig.tight_layout()
@@ -115,3 +116,35 @@ def study_figures(study, rows, out_dir: Path) -> List[Path]:
         fig.tight_layout()
         paths.append(_save(fig, out_dir / "distributions.png"))
     return paths
+
+
+def plot_tradeoff(candidates, chosen, rate_limit: Optional[float], out_dir: Path
+                  ) -> Optional[Path]:
+    """drake-imp tune: max deviation from the baseline against the max torque rate of each
+    candidate (feasible filled, infeasible hollow, the chosen one a star; the driver's rate
+    limit dotted)."""
+    done = [c for c in candidates if c.max_dev_m is not None and c.peak_rate is not None]
+    if not done:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4.6))
+    for feasible, style in ((True, dict(color="tab:blue", label="feasible")),
+                            (False, dict(facecolors="none", edgecolors="tab:red",
+                                         label="infeasible"))):
+        pts = [c for c in done if c.feasible == feasible]
+        if pts:
+            ax.scatter([c.peak_rate for c in pts], [c.max_dev_m * 1e3 for c in pts], s=28,
+                       **style)
+    if chosen is not None:
+        ax.scatter([chosen.peak_rate], [chosen.max_dev_m * 1e3], marker="*", s=260,
+                   color="gold", edgecolors="k", zorder=5, label=f"chosen (point {chosen.point})")
+    if rate_limit is not None:
+        ax.axvline(rate_limit, color="k", ls=":", lw=0.9, label=f"rate limit {rate_limit:g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("max torque rate of the command [N m/s]")
+    ax.set_ylabel("max deviation from the baseline [mm]")
+    ax.set_title("tune: accuracy against torque rate, every candidate")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    return _save(fig, out_dir / "tradeoff.png")

@@ -173,7 +173,7 @@ def load_study(path: "str | Path") -> Study:
         err("", "not valid YAML: " + " ".join(str(e).split()))
     if not isinstance(raw, dict):
         err("", "expected a mapping at the top level")
-    known = {"name", "scenario", "cases", "duration", "grid", "random"}
+    known = {"name", "scenario", "cases", "duration", "grid", "random", "fixed_baseline"}
     for k in raw:
         if k not in known:
             err(str(k), f"unknown key (known: {', '.join(sorted(known))})")
@@ -196,6 +196,9 @@ def load_study(path: "str | Path") -> Study:
                          f"(cases: {', '.join(exp.cases)})")
     if exp.baseline not in cases:
         cases = [exp.baseline] + cases          # deviations need the baseline
+    fixed = raw.get("fixed_baseline", False)    # the grid leaves the baseline as it is
+    if not isinstance(fixed, bool):
+        err("fixed_baseline", f"expected true or false, got {fixed!r}")
     grid = raw.get("grid") or {}
     if not isinstance(grid, dict):
         err("grid", "expected a mapping of key paths to lists of values")
@@ -248,6 +251,8 @@ def load_study(path: "str | Path") -> Study:
             merged = _merge(base, overrides.get(case) or {})
             applied = {}
             for key, value in point.items():
+                if fixed and case == exp.baseline:
+                    continue
                 off = _disabled_at(exp.cases[case], key)
                 if off is not None:
                     if (case, key) not in disabled_noted:

@@ -1,0 +1,92 @@
+"""drake-imp tune: a grid on the studies engine, judged by the driver's rate limit and the
+torque limits, the least deviation from the baseline chosen, and a tuned.yaml that `run`
+accepts as it is."""
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import REPO
+
+from drake_imp.sim.robot import example_robot_data_root
+from drake_imp.sim.scenario import load_experiment
+
+
+def cli(*args, cwd=REPO, timeout=900):
+    return subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
+
+
+def test_tune_chooses_the_best_feasible_candidate_and_writes_a_runnable_case(tmp_path):
+    """The paper's arm behind a 1-period delay, the 100 Hz filter and a 20,000 N m/s rate
+    limit, 0.3 s: the naive controller with phi = 0.1 cycles and exceeds the limit
+    (infeasible; measured 3.9e8 N m/s); with phi = 0.3 it stays within it (12,284 N m/s) and
+    is the best (1.05 mm; the driver-aware ones with limit_command 1.18 and 1.40 mm)."""
+    text = (REPO / "scenarios" / "paper_fig2_3.yaml").read_text().replace(
+        "robot:\n", "robot:\n  driver: {command_delay: 1, torque_filter_hz: 100.0, "
+        "torque_rate_limit: 20000.0}\n", 1)
+    scenario = tmp_path / "paper_driver.yaml"
+    scenario.write_text(text)
+    aware = ('{command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: [20000.0], '
+             'limit_command: true}')
+    out = cli("tune", scenario, "--case", "proposed_bl", "--duration", 0.3, "--workers", 1,
+              "--out", tmp_path / "t", "--quiet",
+              "--param", "controller.ismc.boundary_layer=[0.1, 0.3]",
+              "--param", f"controller.driver_model=[null, {aware}]")
+    assert out.returncode == 0, out.stderr
+    rows = list(csv.DictReader((tmp_path / "t" / "candidates.csv").open()))
+    assert len(rows) == 4
+    cycling = next(r for r in rows if r["controller.driver_model"] == "null"
+                   and r["controller.ismc.boundary_layer"] == "0.1")
+    assert cycling["feasible"] == "0" and "torque rate above the driver's limit" in \
+        cycling["why"] and float(cycling["peak_torque_rate_Nm_per_s"]) > 20000.0
+    chosen = [r for r in rows if r["chosen"] == "1"]
+    assert len(chosen) == 1 and chosen[0]["feasible"] == "1"
+    feasible = [float(r["max_dev_m"]) for r in rows if r["feasible"] == "1"]
+    assert float(chosen[0]["max_dev_m"]) == min(feasible)
+    assert float(chosen[0]["peak_torque_rate_Nm_per_s"]) <= 20000.0 * (1 + 1e-9)
+    assert (tmp_path / "t" / "tradeoff.png").is_file()
+    # tuned.yaml: the scenario plus proposed_bl_tuned, which run accepts from elsewhere.
+    exp = load_experiment(tmp_path / "t" / "tuned.yaml")
+    assert "proposed_bl_tuned" in exp.cases and "proposed_bl" in exp.cases
+    tuned = exp.cases["proposed_bl_tuned"].controller
+    assert tuned.ismc.boundary_layer == float(chosen[0]["controller.ismc.boundary_layer"])
+    assert (tuned.driver_model is None) == (chosen[0]["controller.driver_model"] == "null")
+    run = cli("run", tmp_path / "t" / "tuned.yaml", "--case", "proposed_bl_tuned",
+              "--duration", 0.3, "--out", tmp_path / "r", "--quiet", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())["proposed_bl_tuned"]
+    assert abs(m["max_dev_m"] - float(chosen[0]["max_dev_m"])) <= 1e-9
+
+
+def test_tune_refuses_the_baseline_and_a_case_with_nothing_to_tune(tmp_path):
+    scenario = REPO / "scenarios" / "paper_fig2_3.yaml"
+    out = cli("tune", scenario, "--case", "nominal", "--out", tmp_path / "t", "--workers", 1)
+    assert out.returncode == 2 and "is the baseline" in out.stderr
+    out = cli("tune", scenario, "--case", "impedance", "--out", tmp_path / "t", "--workers", 1)
+    assert out.returncode == 2 and "nothing" not in out.stderr and "has no DOB, ISMC or " \
+        "driver to tune" in out.stderr
+    out = cli("tune", scenario, "--case", "proposed", "--param", "nonsense", "--workers", 1)
+    assert out.returncode == 2 and "expected KEY=[V1, V2, ...]" in out.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(example_robot_data_root() is None, reason="needs example-robot-data")
+def test_tune_on_panda_circle_franka_holds_the_drivers_limit_within_half_a_mm(tmp_path):
+    """The issue's target, 10 s: the tuned case stays at or below 1000 N m/s on every joint
+    at every tick, within 0.5 mm of the same-driver nominal (measured: 0.094 mm at 466 N m/s
+    with the full default grid over 2 s, the same over 10 s)."""
+    mirror = "{command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: [1000.0]}"
+    out = cli("tune", REPO / "scenarios" / "panda_circle_franka.yaml", "--case", "proposed",
+              "--out", tmp_path / "t", "--quiet",
+              "--param", "controller.dob.time_constant=[0.002, 0.005]",
+              "--param", "controller.ismc.d_max=2.5",
+              "--param", "controller.ismc.boundary_layer=[0.05, 0.3]",
+              "--param", f"controller.driver_model=[null, {mirror}]")
+    assert out.returncode == 0, out.stderr
+    rows = list(csv.DictReader((tmp_path / "t" / "candidates.csv").open()))
+    chosen = next(r for r in rows if r["chosen"] == "1")
+    assert float(chosen["peak_torque_rate_Nm_per_s"]) <= 1000.0
+    assert float(chosen["max_dev_m"]) <= 0.5e-3
+    assert all(r["feasible"] == "0" for r in rows if r["controller.driver_model"] == "null")
