@@ -275,8 +275,18 @@ class TaskProgress:
             self._next = done / total + 0.1
 
 
-def cmd_sweep(args) -> int:
+def _study_engine(args):
+    """The studies engine of --workers / --scheduler (one line, exit 1, when the scheduler
+    cannot be reached)."""
     from drake_imp.studies.engine import make_engine
+    try:
+        return make_engine(args.workers, args.scheduler)
+    except OSError as e:
+        raise CliError(f"cannot reach the Dask scheduler {args.scheduler}: {e}",
+                       EXIT_FAILED) from None
+
+
+def cmd_sweep(args) -> int:
     from drake_imp.studies.sweep import load_study, run_study
 
     if args.workers is not None and args.workers < 1:
@@ -289,11 +299,7 @@ def cmd_sweep(args) -> int:
               f"{len(study.tasks)} runs ({unique} distinct) -> {out}/", file=sys.stderr)
         for notice in study.notices:
             print(f"note: {notice}", file=sys.stderr)
-    try:
-        engine = make_engine(args.workers, args.scheduler)
-    except OSError as e:
-        raise CliError(f"cannot reach the Dask scheduler {args.scheduler}: {e}", EXIT_FAILED)
-    with engine:
+    with _study_engine(args) as engine:
         if not args.quiet:
             print(f"engine: {engine.description}", file=sys.stderr)
         try:
@@ -317,7 +323,6 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_tune(args) -> int:
-    from drake_imp.studies.engine import make_engine
     from drake_imp.studies.tune import tune
 
     out = Path(args.out) if args.out else Path("results") / f"{Path(args.scenario).stem}_tune"
@@ -333,11 +338,7 @@ def cmd_tune(args) -> int:
             except yaml.YAMLError as e:
                 raise CliError(f"--param {item!r}: {' '.join(str(e).split())}") from None
             grid[key] = parsed if isinstance(parsed, list) else [parsed]
-    try:
-        engine = make_engine(args.workers, args.scheduler)
-    except OSError as e:
-        raise CliError(f"cannot reach the Dask scheduler {args.scheduler}: {e}", EXIT_FAILED)
-    with engine:
+    with _study_engine(args) as engine:
         if not args.quiet:
             print(f"tune: {args.scenario} case {args.case} -> {out}/ ({engine.description})",
                   file=sys.stderr)

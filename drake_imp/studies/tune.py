@@ -99,18 +99,15 @@ def judge(row: Dict[str, Any], rate, limits) -> Candidate:
     if status != "ok":
         why.append(status or "not run")
     else:
-        if rate is not None:
-            over = [j + 1 for j, (r, lim) in enumerate(zip(vec("max_torque_rate"), rate))
-                    if r > lim * (1 + 1e-9)]
+        for metric, bound, what in (("max_torque_rate", rate, "torque rate above the "
+                                     "driver's limit"),
+                                    ("max_abs_torque", limits, "torque above torque_limits")):
+            if bound is None:
+                continue
+            over = [j + 1 for j, (v, lim) in enumerate(zip(vec(metric), bound))
+                    if v > lim * (1 + 1e-9)]
             if over:
-                why.append(f"torque rate above the driver's limit on joint(s) "
-                           f"{', '.join(map(str, over))}")
-        if limits is not None:
-            over = [j + 1 for j, (t, lim) in enumerate(zip(vec("max_abs_torque"), limits))
-                    if t > lim * (1 + 1e-9)]
-            if over:
-                why.append(f"torque above torque_limits on joint(s) "
-                           f"{', '.join(map(str, over))}")
+                why.append(f"{what} on joint(s) {', '.join(map(str, over))}")
     return Candidate(int(row["point"]), {}, status, dev, peak, not why, "; ".join(why))
 
 
