@@ -36,6 +36,6 @@ cases:
   impedance: {controller: {dob: null, ismc: null, nullspace: {dob_time_constant: null}}}
   dob:       {controller: {ismc: null}}
   proposed:  {}
-  dob_aware: {controller: {ismc: null, driver_model: {command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, limit_command: true}}}
-  proposed_aware: {controller: {driver_model: {command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, limit_command: true}}}
+  dob_aware: {controller: {ismc: null, driver_model: {mirror: true, limit_command: true}}}
+  proposed_aware: {controller: {driver_model: {mirror: true, limit_command: true}}}
   proposed_perfect: {robot: {driver: {command_delay: 0, torque_filter_hz: null, torque_rate_limit: null}}}

@@ -315,3 +315,59 @@ def test_a_scenario_with_a_driver_runs_live_and_in_a_sweep(tmp_path):
     assert out.returncode == 0, out.stderr
     rows = (tmp_path / "o" / "points.csv").read_text().splitlines()
     assert len(rows) == 1 + 4 and "robot.driver.command_delay" in rows[0]
+
+
+TWO_LINK = """
+name: two_link
+duration: 1.0
+robot: {urdf: models/planar_2link.urdf, end_effector_frame: ee, gravity: [0, -9.81, 0],
+        initial_positions: [-1.2, 1.4], driver: {command_delay: DELAY, torque_filter_hz: 100.0}}
+controller: {task_axes: [x, y], nullspace: null, dob: {time_constant: 0.002}}
+reference: {type: setpoint, position: [GOAL_X, GOAL_Y]}
+"""
+
+
+def test_the_predicted_stability_boundary_matches_simulation():
+    """A 2-link arm (no null space): impedance 400/40 + a naive DOB (tau 2 ms) behind the
+    100 Hz low-pass and a command delay of d periods, a 1 cm step. The decoupled linear
+    model predicts the first unstable delay; the simulated loop's first unstable delay (its
+    error grows instead of settling) is the same within one step."""
+    from drake_imp.control.stability import loop_matrix, spectral_radius
+    from drake_imp.sim.robot import RobotDescription, make_model_plant
+    from drake_imp.sim.schema import resolve_urdf
+    urdf = resolve_urdf("models/planar_2link.urdf", REPO)
+    model = make_model_plant(RobotDescription(str(urdf), gravity=(0, -9.81, 0)))
+    ctx = model.CreateDefaultContext()
+    model.SetPositions(ctx, [-1.2, 1.4])
+    x0 = model.CalcRelativeTransform(ctx, model.world_frame(),
+                                     model.GetFrameByName("ee")).translation()
+    delays = list(range(1, 7))
+    predicted = next(d for d in delays if spectral_radius(
+        loop_matrix(400.0, 40.0, T, d, 100.0, 0.002)) > 1.0)
+    simulated = None
+    for d in delays:
+        text = TWO_LINK.replace("DELAY", str(d)).replace("GOAL_X", str(x0[0] + 0.01)) \
+            .replace("GOAL_Y", str(x0[1]))
+        s = next(iter(load_experiment(text=text, base_dir=REPO, check_loop=False)
+                      .cases.values()))
+        try:
+            r = run_case(s)
+            e = np.linalg.norm(r["x"] - r["xd"], axis=1)
+            grows = e[-100:].max() > e[:100].max()
+        except Exception:  # noqa: BLE001 - diverged
+            grows = True
+        if grows:
+            simulated = d
+            break
+    assert simulated is not None and abs(simulated - predicted) <= 1, (predicted, simulated)
+    # And the loader refuses the unstable setting, naming the key and a setting that passes.
+    text = TWO_LINK.replace("DELAY", str(predicted)).replace("GOAL_X", str(x0[0] + 0.01)) \
+        .replace("GOAL_Y", str(x0[1]))
+    with pytest.raises(ScenarioError) as e:
+        load_experiment(text=text, base_dir=REPO)
+    msg = str(e.value)
+    assert "controller.driver_model: the linear loop (impedance + DOB behind the driver's" in \
+        msg and "stable with driver_model: {mirror: true}" in msg
+    fixed = text.replace("dob: {time_constant: 0.002}",
+                         "dob: {time_constant: 0.002}, driver_model: {mirror: true}")
+    load_experiment(text=fixed, base_dir=REPO)

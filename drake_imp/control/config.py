@@ -190,11 +190,12 @@ class DriverModelConfig:
     driver on its own command), and the ISMC's anti-windup takes the rate limit as a clip.
     ``limit_command``: the controller rate-limits its own command to ``torque_rate_limit``,
     so that the robot's limiter never acts (a low-pass of a rate-limited signal stays within
-    the limit)."""
+    the limit). ``mirror`` (scenario files): take the three values from ``robot.driver``."""
     command_delay: Periods = 0
     torque_filter_hz: Optional[Positive] = None
     torque_rate_limit: Optional[Positives] = None     # N m/s, one value or per joint
     limit_command: StrictBool = False
+    mirror: StrictBool = False
 
 
 @schema

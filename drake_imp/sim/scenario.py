@@ -164,10 +164,12 @@ def _merge(base: Any, override: Any, path: str = "") -> Any:
 
 def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = None,
                     duration: Optional[float] = None, base_dir: "str | Path | None" = None,
-                    label: Optional[str] = None) -> Experiment:
+                    label: Optional[str] = None, check_loop: bool = True) -> Experiment:
     """Load and validate an experiment file (or YAML ``text``, whose relative paths resolve
     against ``base_dir``, default the working directory); raise ScenarioError. ``label``
-    names the source in error messages."""
+    names the source in error messages. ``check_loop``: refuse a case whose linear loop is
+    unstable behind the robot's driver (driver_loop_verdict); a study explores such points
+    on purpose and only notes them."""
     label = label or (str(path) if path is not None else "<scenario>")
 
     def err(key: str, msg: str, override: Any = None, case: str = ""):
@@ -216,7 +218,14 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
         if duration is not None:
             merged["duration"] = float(duration)
         scenario = validated(merged, override, case_name)
-        _validate(scenario, lambda k, m, _o=override, _c=case_name: err(k, m, _o, _c), folder)
+        def case_bad(k, m, _o=override, _c=case_name):
+            err(k, m, _o, _c)
+        _validate(scenario, case_bad, folder)
+        if check_loop:
+            verdict = driver_loop_verdict(scenario)
+            if verdict is not None and not verdict.stable:
+                case_bad(f"controller.{verdict.key}" if verdict.key else "robot.driver",
+                         driver_loop_message(scenario, verdict))
         cases[str(case_name)] = scenario
     baseline = raw.get("baseline", next(iter(cases)))
     if not isinstance(baseline, str):
@@ -230,6 +239,31 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
 
 
 # --------------------------------------------------------------------------- domain checks
+def driver_loop_verdict(s: Scenario):
+    """The linear loop (impedance + DOB + the driver's delay and low-pass, one decoupled
+    task axis: control/stability.py) of a case behind a driver with a torque path; None
+    without one."""
+    from drake_imp.control.stability import check_linear_loop
+    dr, c = s.robot.driver, s.controller
+    if not (dr.command_delay or dr.torque_filter_hz is not None):
+        return None
+    return check_linear_loop(c.impedance.stiffness, c.impedance.damping, c.period,
+                             dr.command_delay, dr.torque_filter_hz,
+                             None if c.dob is None else c.dob.time_constant,
+                             2 if c.dob is None else c.dob.order,
+                             aware=c.driver_model is not None)
+
+
+def driver_loop_message(s: Scenario, verdict) -> str:
+    dr = s.robot.driver
+    what = f"the driver's {dr.command_delay}-period delay" + (
+        f" and {dr.torque_filter_hz:g} Hz low-pass" if dr.torque_filter_hz else "")
+    fix = f"; stable with {verdict.fix}" if verdict.fix else ""
+    return (f"the linear loop (impedance + DOB behind {what}) is unstable at "
+            f"T = {s.controller.period:g} s (spectral radius {verdict.radius:.4f} on one "
+            f"decoupled task axis){fix}")
+
+
 def _validate(s: Scenario, bad, base_dir: Path) -> None:
     """The checks the schema cannot express (it has checked types, finiteness, bounds, fixed
     lengths and tagged variants), one function per section; ``bad(key, msg)`` raises. Loads
@@ -327,6 +361,15 @@ def _check_controller(s: Scenario, info, bad) -> None:
                 bad(f"robot.joint_friction.{k}", f"needs 1 or {n} values ({order}), got "
                     f"{getattr(fr, k)}")
     dr = s.robot.driver
+    dm = c.driver_model
+    if dm is not None and dm.mirror:
+        if dm.command_delay or dm.torque_filter_hz is not None or \
+                dm.torque_rate_limit is not None:
+            bad("controller.driver_model.mirror", "takes the robot's driver values "
+                "(robot.driver); give mirror or the values, not both")
+        dm.command_delay, dm.torque_filter_hz = dr.command_delay, dr.torque_filter_hz
+        dm.torque_rate_limit = None if dr.torque_rate_limit is None else \
+            list(dr.torque_rate_limit)
     for key, vec in (("torque_rate_limit", dr.torque_rate_limit),
                      ("position_noise", dr.position_noise), ("velocity.noise", dr.velocity.noise)):
         if vec is not None and len(vec) not in (1, n):

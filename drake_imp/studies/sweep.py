@@ -26,7 +26,7 @@ import numpy as np
 import yaml
 
 from drake_imp.results.files import atomic_write_bytes
-from drake_imp.sim.scenario import ScenarioError, _merge, load_experiment
+from drake_imp.sim.scenario import ScenarioError, _merge, driver_loop_verdict, load_experiment
 from drake_imp.sim.schema import Scenario, schema_fields, takes_mapping
 
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "loguniform": 2, "choice": None}
@@ -244,6 +244,7 @@ def load_study(path: "str | Path") -> Study:
     overrides = exp.raw.get("cases") or {}
     tasks: List[Task] = []
     notices: List[str] = []
+    unstable: List[str] = []
     disabled_noted = set()
     for i, point in enumerate(points):
         keys: Dict[str, str] = {}
@@ -265,14 +266,22 @@ def load_study(path: "str | Path") -> Study:
             merged["name"] = f"{raw.get('name', path.stem)}_{case}"
             text = yaml.safe_dump(merged, sort_keys=True)
             try:
-                load_experiment(text=text, base_dir=scenario_path.parent,
-                                label=f"{label}: point {i} {point}, case {case!r}")
+                loaded = load_experiment(text=text, base_dir=scenario_path.parent,
+                                         label=f"{label}: point {i} {point}, case {case!r}",
+                                         check_loop=False)
             except ScenarioError as e:
                 raise StudyError(str(e)) from None
+            verdict = driver_loop_verdict(next(iter(loaded.cases.values())))
+            if verdict is not None and not verdict.stable:
+                unstable.append(f"{i} ({case})")
             key = scenario_hash(text + f"\ncase: {case}")
             keys[case] = key
             tasks.append(Task(point=i, case=case, params=applied, text=text, key=key,
                               baseline_key=None))
+    if unstable:
+        notices.append(f"{len(unstable)} run(s) have a linear loop predicted unstable behind "
+                       f"the driver (run would refuse them): point " + ", ".join(unstable[:12])
+                       + (", ..." if len(unstable) > 12 else ""))
     for t in tasks:                                 # compare with the same point's baseline
         if t.case != exp.baseline:
             t.baseline_key = next(b.key for b in tasks

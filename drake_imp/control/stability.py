@@ -1,0 +1,115 @@
+"""Is the linear part of the loop stable behind a robot driver? One decoupled task axis,
+exactly discretised at the controller period T:
+
+    plant      x_{k+1} = x_k + T v_k + T^2/2 a_k,   v_{k+1} = v_k + T a_k     (x'' = a)
+    law        u_k = -K x_k - B v_k - d_hat_k                                (impedance, e = x)
+    DOB        d_hat_k = C xi_k + D v_k,  xi_{k+1} = A xi_k + B_v v_k + B_u w_k  (the
+               product's own DiscreteQFilter.observer_matrices), w_k = u_k for a naive DOB,
+               w_k = a_k for one told the torque that acts (controller.driver_model)
+    driver     y_k = alpha u_k + (1 - alpha) y_{k-1} (low-pass),  a_k = y_{k-d} (delay)
+
+With an exact model every task axis is such a double integrator (x'' = u + d), so the loop is
+stable iff the spectral radius of its transition matrix is below 1. Left out: the ISMC and
+the rate limit (nonlinear), the null space, the sensors.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from drake_imp.control.control_math import DiscreteQFilter
+
+
+def driver_alpha(period: float, cutoff_hz: Optional[float]) -> float:
+    return 1.0 if cutoff_hz is None else period / (period + 1.0 / (2 * math.pi * cutoff_hz))
+
+
+def loop_matrix(K: float, B: float, period: float, delay: int = 0,
+                cutoff_hz: Optional[float] = None, dob_time_constant: Optional[float] = None,
+                dob_order: int = 2, aware: bool = False) -> np.ndarray:
+    """The transition matrix of the decoupled linear loop (see the module docstring).
+    State: [x, v, y_{k-1}, a-buffer (d), DOB state (r + 2)]."""
+    T, d = float(period), int(delay)
+    alpha = driver_alpha(T, cutoff_hz)
+    if dob_time_constant is not None:
+        Ad, Bv, Bu, Cd, Dd = DiscreteQFilter.design(dob_time_constant, dob_order,
+                                                    T).observer_matrices(1)
+    else:
+        Ad = np.zeros((0, 0))
+        Bv = Bu = np.zeros((0, 1))
+        Cd, Dd = np.zeros((1, 0)), np.zeros((1, 1))
+    nd = Ad.shape[0]
+    n = 3 + d + nd
+    ix, iv, iy, ib, io = 0, 1, 2, 3, 3 + d       # x, v, y_{k-1}, buffer y_{k-1..k-d}, DOB
+
+    # Each quantity of tick k as a row vector over the state.
+    def unit(i):
+        e = np.zeros(n)
+        e[i] = 1.0
+        return e
+    v_row = unit(iv)
+    dhat = Cd[0] @ np.eye(n)[io:io + nd] + Dd[0, 0] * v_row if nd else np.zeros(n)
+    u = -K * unit(ix) - B * v_row - dhat
+    y = alpha * u + (1.0 - alpha) * unit(iy)
+    a = y if d == 0 else unit(ib + d - 1)         # y_{k-d}: the oldest in the buffer
+    M = np.zeros((n, n))
+    M[ix] = unit(ix) + T * v_row + 0.5 * T * T * a
+    M[iv] = v_row + T * a
+    M[iy] = y
+    if d:
+        M[ib] = y                                  # newest first
+        for j in range(1, d):
+            M[ib + j] = unit(ib + j - 1)
+    if nd:
+        w = a if aware else u
+        M[io:io + nd] = Ad @ np.eye(n)[io:io + nd] + np.outer(Bv[:, 0], v_row) + \
+            np.outer(Bu[:, 0], w)
+    return M
+
+
+def spectral_radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
+
+
+@dataclass
+class LoopVerdict:
+    stable: bool
+    radius: float
+    key: str = ""            # the key a fix changes (relative to the controller)
+    fix: str = ""            # a setting that passes, as YAML
+
+
+def check_linear_loop(K, B, period: float, delay: int, cutoff_hz: Optional[float],
+                      dob_time_constant: Optional[float], dob_order: int = 2,
+                      aware: bool = False) -> LoopVerdict:
+    """Stable on every task axis (K, B one value per axis)? If not, a setting that passes:
+    the DOB told the torque that acts (driver_model mirror), else a larger DOB time
+    constant, else a lower impedance bandwidth (same damping ratio)."""
+    K, B = np.atleast_1d(np.asarray(K, float)), np.atleast_1d(np.asarray(B, float))
+    K, B = np.broadcast_arrays(K, B)
+
+    def radius(tau=dob_time_constant, aware_=aware, scale=1.0) -> float:
+        return max(spectral_radius(loop_matrix(k / scale ** 2, b / scale, period, delay,
+                                               cutoff_hz, tau, dob_order, aware_))
+                   for k, b in zip(K, B))
+    rho = radius()
+    if rho < 1.0 - 1e-12:
+        return LoopVerdict(True, rho)
+    if dob_time_constant is not None and not aware and radius(aware_=True) < 1.0 - 1e-12:
+        return LoopVerdict(False, rho, "driver_model", "driver_model: {mirror: true}")
+    if dob_time_constant is not None:
+        for i in range(1, 40):
+            tau = dob_time_constant * 1.25 ** i
+            if radius(tau=tau) < 1.0 - 1e-12:
+                return LoopVerdict(False, rho, "dob.time_constant",
+                                   f"dob: {{time_constant: {tau:.3g}}}")
+    for i in range(1, 40):
+        scale = 1.25 ** i
+        if radius(scale=scale) < 1.0 - 1e-12:
+            k, b = float(K.max()) / scale ** 2, float(B.max()) / scale
+            return LoopVerdict(False, rho, "impedance",
+                               f"impedance: {{stiffness: {k:.4g}, damping: {b:.4g}}}")
+    return LoopVerdict(False, rho)
