@@ -366,8 +366,50 @@ def test_the_predicted_stability_boundary_matches_simulation():
     with pytest.raises(ScenarioError) as e:
         load_experiment(text=text, base_dir=REPO)
     msg = str(e.value)
-    assert "controller.driver_model: the linear loop (impedance + DOB behind the driver's" in \
-        msg and "stable with driver_model: {mirror: true}" in msg
+    assert "controller.driver_model: the linear loop (impedance + DOB, one decoupled task " \
+           "axis) is unstable behind the driver's" in msg and \
+        "stable with driver_model: {mirror: true}" in msg
     fixed = text.replace("dob: {time_constant: 0.002}",
                          "dob: {time_constant: 0.002}, driver_model: {mirror: true}")
     load_experiment(text=fixed, base_dir=REPO)
+
+
+def test_the_null_space_boundary_on_the_paper_arm_matches_simulation():
+    """The paper's arm, undisturbed impedance (posture PD 100 / 20 on every joint) behind the
+    100 Hz low-pass: the posture loop's fastest mode (A(q0)'s smallest eigenvalue, 0.036 kg
+    m^2) predicts the first unstable delay; the simulated arm's first unstable delay is the
+    same within one step (measured: both 2 periods; with 300 / 1000 Hz the simulation loses
+    it one step earlier than predicted). The loader refuses it and its suggestion passes."""
+    from drake_imp.sim.scenario import driver_loop_verdict
+    base = (REPO / "scenarios" / "paper_driver.yaml").read_text()
+    predicted = simulated = None
+    for d in range(1, 5):
+        exp = load_experiment(text=base.replace("command_delay: 1,", f"command_delay: {d},"),
+                              base_dir=REPO / "scenarios", duration=2.0, check_loop=False)
+        s = exp.cases["nominal"]
+        if predicted is None and not driver_loop_verdict(s).stable:
+            predicted = d
+        if simulated is None:
+            try:
+                r = run_case(s)
+                e = np.linalg.norm(r["x"] - r["xd"], axis=1)
+                chatter = np.abs(np.diff(r["tau"], axis=0)).mean()
+                if chatter > 10 * 0.0136:           # the 1-period run's 0.014 N m/step
+                    simulated = d
+            except Exception:  # noqa: BLE001 - diverged
+                simulated = d
+    assert predicted is not None and simulated is not None
+    assert abs(predicted - simulated) <= 1, (predicted, simulated)
+    import yaml
+    raw = yaml.safe_load(base.replace("command_delay: 1,", f"command_delay: {predicted},"))
+    raw["cases"] = {"nominal": raw["cases"]["nominal"]}
+    text = yaml.safe_dump(raw, sort_keys=False)
+    with pytest.raises(ScenarioError) as e:
+        load_experiment(text=text, base_dir=REPO / "scenarios")
+    msg = str(e.value)
+    assert "controller.nullspace: the null-space posture loop (its fastest mode of A(q0)) " \
+           "is unstable behind the driver's" in msg and "stable with nullspace: {" in msg
+    suggestion = msg[msg.index("nullspace: {") + len("nullspace: "):msg.rindex("}") + 1]
+    gains = yaml.safe_load(suggestion)
+    raw["controller"]["nullspace"].update(gains)
+    load_experiment(text=yaml.safe_dump(raw), base_dir=REPO / "scenarios")

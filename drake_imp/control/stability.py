@@ -80,6 +80,7 @@ class LoopVerdict:
     radius: float
     key: str = ""            # the key a fix changes (relative to the controller)
     fix: str = ""            # a setting that passes, as YAML
+    part: str = "task"       # which loop: "task" (one task axis) or "posture" (null space)
 
 
 def check_linear_loop(K, B, period: float, delay: int, cutoff_hz: Optional[float],
@@ -113,3 +114,38 @@ def check_linear_loop(K, B, period: float, delay: int, cutoff_hz: Optional[float
             return LoopVerdict(False, rho, "impedance",
                                f"impedance: {{stiffness: {k:.4g}, damping: {b:.4g}}}")
     return LoopVerdict(False, rho)
+
+
+def posture_modes(A: np.ndarray, Kp: np.ndarray, Kd: np.ndarray):
+    """(K, B) of each mode of the posture PD q'' = A^-1 (-Kp q - Kd q'): the eigenvectors phi
+    of A with K = phi^T Kp phi / phi^T A phi, B = phi^T Kd phi / phi^T A phi (exact for
+    uniform gains; the fast modes of a light wrist are the ones a delay destabilises)."""
+    lam, vec = np.linalg.eigh(A)
+    Kp, Kd = np.diag(np.asarray(Kp, float)), np.diag(np.asarray(Kd, float))
+    return [(float(p @ Kp @ p) / l, float(p @ Kd @ p) / l) for l, p in zip(lam, vec.T)]
+
+
+def check_posture_loop(A, Kp, Kd, period: float, delay: int, cutoff_hz: Optional[float],
+                       joint_dob_time_constant: Optional[float], aware: bool = False
+                       ) -> LoopVerdict:
+    """The null-space posture loop behind the driver, mode by mode (posture_modes), with the
+    joint DOB (order 2) when the case has one. If unstable: driver_model (mirror) when that
+    is stable, else the posture gains scaled down (same damping ratio) until stable: ``fix``
+    holds the scale s (Kp / s^2, Kd / s)."""
+    modes = posture_modes(A, Kp, Kd)
+
+    def radius(aware_=aware, scale=1.0) -> float:
+        return max(spectral_radius(loop_matrix(k / scale ** 2, b / scale, period, delay,
+                                               cutoff_hz, joint_dob_time_constant, 2, aware_))
+                   for k, b in modes)
+    rho = radius()
+    if rho < 1.0 - 1e-12:
+        return LoopVerdict(True, rho, part="posture")
+    if joint_dob_time_constant is not None and not aware and radius(aware_=True) < 1 - 1e-12:
+        return LoopVerdict(False, rho, "driver_model", "driver_model: {mirror: true}",
+                           "posture")
+    for i in range(1, 60):
+        scale = 1.25 ** i
+        if radius(scale=scale) < 1.0 - 1e-12:
+            return LoopVerdict(False, rho, "nullspace", f"{scale:.6g}", "posture")
+    return LoopVerdict(False, rho, "nullspace", part="posture")

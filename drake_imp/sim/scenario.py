@@ -243,15 +243,38 @@ def driver_loop_verdict(s: Scenario):
     """The linear loop (impedance + DOB + the driver's delay and low-pass, one decoupled
     task axis: control/stability.py) of a case behind a driver with a torque path; None
     without one."""
-    from drake_imp.control.stability import check_linear_loop
+    from drake_imp.control.config import nullspace_gains
+    from drake_imp.control.stability import check_linear_loop, check_posture_loop
+    from drake_imp.sim.robot import shared_model_plant
     dr, c = s.robot.driver, s.controller
     if not (dr.command_delay or dr.torque_filter_hz is not None):
         return None
-    return check_linear_loop(c.impedance.stiffness, c.impedance.damping, c.period,
-                             dr.command_delay, dr.torque_filter_hz,
-                             None if c.dob is None else c.dob.time_constant,
-                             2 if c.dob is None else c.dob.order,
-                             aware=c.driver_model is not None)
+    aware = c.driver_model is not None
+    verdict = check_linear_loop(c.impedance.stiffness, c.impedance.damping, c.period,
+                                dr.command_delay, dr.torque_filter_hz,
+                                None if c.dob is None else c.dob.time_constant,
+                                2 if c.dob is None else c.dob.order, aware=aware)
+    ns = c.nullspace
+    if not verdict.stable or ns is None:
+        return verdict
+    model = shared_model_plant(robot_description(s.robot))
+    ctx = model.CreateDefaultContext()
+    model.SetPositions(ctx, np.asarray(s.robot.initial_positions, dtype=float))
+    A = model.CalcMassMatrix(ctx)
+    Kp, Kd = nullspace_gains(ns, A)
+    posture = check_posture_loop(A, Kp, Kd, c.period, dr.command_delay, dr.torque_filter_hz,
+                                 ns.dob_time_constant, aware=aware)
+    if posture.stable or posture.key != "nullspace" or not posture.fix:
+        return posture
+    scale = float(posture.fix)          # a setting that passes, in the scenario's own terms
+    if ns.natural_frequency is not None:
+        posture.key, posture.fix = "nullspace.natural_frequency", (
+            f"nullspace: {{natural_frequency: {float(ns.natural_frequency) / scale:.3g}}}")
+    else:
+        posture.key, posture.fix = "nullspace", (
+            f"nullspace: {{stiffness: {float(np.max(Kp)) / scale ** 2:.4g}, damping: "
+            f"{float(np.max(Kd)) / scale:.4g}}}")
+    return posture
 
 
 def driver_loop_message(s: Scenario, verdict) -> str:
@@ -259,9 +282,11 @@ def driver_loop_message(s: Scenario, verdict) -> str:
     what = f"the driver's {dr.command_delay}-period delay" + (
         f" and {dr.torque_filter_hz:g} Hz low-pass" if dr.torque_filter_hz else "")
     fix = f"; stable with {verdict.fix}" if verdict.fix else ""
-    return (f"the linear loop (impedance + DOB behind {what}) is unstable at "
-            f"T = {s.controller.period:g} s (spectral radius {verdict.radius:.4f} on one "
-            f"decoupled task axis){fix}")
+    part = "the null-space posture loop (its fastest mode of A(q0))" if \
+        verdict.part == "posture" else "the linear loop (impedance + DOB, one decoupled " \
+        "task axis)"
+    return (f"{part} is unstable behind {what} at T = {s.controller.period:g} s (spectral "
+            f"radius {verdict.radius:.4f}){fix}")
 
 
 def _validate(s: Scenario, bad, base_dir: Path) -> None:
