@@ -413,3 +413,22 @@ def test_the_null_space_boundary_on_the_paper_arm_matches_simulation():
     gains = yaml.safe_load(suggestion)
     raw["controller"]["nullspace"].update(gains)
     load_experiment(text=yaml.safe_dump(raw), base_dir=REPO / "scenarios")
+
+
+def test_force_torque_noise_comes_from_the_drivers_seed():
+    """robot.driver.force_torque_noise: the F/T reading of a measured push carries the given
+    sigma; the same seed gives a bitwise equal run, another seed a different one."""
+    push = REPO / "scenarios" / "push_compliance.yaml"
+
+    def case(seed):
+        s = load_experiment(push, duration=0.8).cases["natural"]
+        s.disturbance = s.disturbance[:1]                  # the push only
+        s.controller.dob = s.controller.ismc = None
+        s.controller.external_force.dob = s.controller.external_force.ismc = False
+        s.robot.driver = DriverConfig(force_torque_noise=[0.5], seed=seed)
+        return s
+    a, b, c = run_case(case(4)), run_case(case(4)), run_case(case(5))
+    assert np.array_equal(a["f_ext"], b["f_ext"]) and not np.array_equal(a["f_ext"], c["f_ext"])
+    on = a.t > 0.6
+    residual = a["f_ext"][on] - a["ft_wrench"][on][:, 3:5]
+    assert residual.std() == pytest.approx(0.5, rel=0.1)

@@ -412,10 +412,12 @@ class _LoopBuilder:
         b, s, plant, m = self.b, self.s, self.plant, self.m
         if s.robot.tool is None and not self.measured:
             return
-        fs = s.robot.ft_sensor
+        fs, dr = s.robot.ft_sensor, s.robot.driver
+        noise, seed = (dr.force_torque_noise, dr.seed) if any(dr.force_torque_noise) else \
+            (fs.noise_std, fs.seed)
         sensor = self.sensor = self.add("ft_sensor", ForceTorqueSensor(
             plant, s.robot.end_effector_frame, s.controller.task_axes, self.T,
-            measured_wrench=self.measured, noise_std=broadcast(fs.noise_std, m), seed=fs.seed,
+            measured_wrench=self.measured, noise_std=broadcast(noise, m), seed=seed,
             time_constant=fs.time_constant))
         b.Connect(plant.get_contact_results_output_port(), sensor.GetInputPort("contact_results"))
         b.Connect(plant.get_state_output_port(), sensor.GetInputPort("plant_state"))

@@ -404,6 +404,11 @@ def _check_controller(s: Scenario, info, bad) -> None:
             "(v from the measured q) exclude each other: give one")
     if len(s.robot.ft_sensor.noise_std) not in (1, len(c.task_axes)):
         bad("robot.ft_sensor.noise_std", "needs 1 value or one per task axis")
+    if len(dr.force_torque_noise) not in (1, len(c.task_axes)):
+        bad("robot.driver.force_torque_noise", "needs 1 value or one per task axis")
+    if any(dr.force_torque_noise) and any(s.robot.ft_sensor.noise_std):
+        bad("robot.driver.force_torque_noise", "and robot.ft_sensor.noise_std are the same "
+            "sensor's noise: give one")
     if (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None) \
             and s.robot.tool is None and not any(d.type == "wrench" and d.measured
                                                  for d in (s.disturbance or [])):

@@ -151,6 +151,9 @@ class DriverConfig:
     encoder_resolution: Optional[Positive] = None
     position_noise: NonNegatives = field(default_factory=lambda: [0.0])
     velocity: VelocityEstimateConfig = field(default_factory=VelocityEstimateConfig)
+    # N (N m) per task axis, Gaussian, on the F/T reading (the sensor's own noise, drawn from
+    # this seed; robot.ft_sensor.noise_std is the same noise without a driver)
+    force_torque_noise: NonNegatives = field(default_factory=lambda: [0.0])
     seed: StrictInt = 0
 
     def torque_path(self) -> bool:
