@@ -3,9 +3,10 @@
 # arm's 500 N m disturbance needs far more than a Panda's 1000 N m/s). Every case shares the
 # driver, so the nominal baseline is the same-driver nominal. proposed_bl is the product's
 # perfect-robot setting (phi = 0.1 m/s), which goes into a limit cycle here; proposed_aware
-# knows the driver (controller.driver_model mirrors robot.driver) and widens the boundary
-# layer to 0.3 m/s, which ends it. See docs/driver.md; studies/driver_margin.yaml sweeps the
-# delay and the cutoff.
+# knows the driver (controller.driver_model mirrors robot.driver), widens the boundary layer
+# to 0.3 m/s (which ends the cycle) and takes a 3 ms DOB: drake-imp tune's choice (0.83 mm from
+# the same-driver nominal over 40 s, chatter 0.32 N m/step as on a perfect robot). See
+# docs/driver.md; studies/driver_margin.yaml sweeps the delay and the cutoff.
 name: paper_driver
 duration: 40.0
 robot:
@@ -34,4 +35,5 @@ cases:
   impedance:      {controller: {dob: null, ismc: null, nullspace: {dob_time_constant: null}}}
   dob:            {controller: {ismc: null}}
   proposed_bl:    {}
-  proposed_aware: {controller: {driver_model: {mirror: true}, ismc: {boundary_layer: 0.3}}}
+  proposed_aware: {controller: {driver_model: {mirror: true}, ismc: {boundary_layer: 0.3},
+                                dob: {time_constant: 0.003}}}

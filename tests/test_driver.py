@@ -432,3 +432,26 @@ def test_force_torque_noise_comes_from_the_drivers_seed():
     on = a.t > 0.6
     residual = a["f_ext"][on] - a["ft_wrench"][on][:, 3:5]
     assert residual.std() == pytest.approx(0.5, rel=0.1)
+
+
+@pytest.mark.slow
+def test_paper_arm_behind_a_delay_and_the_filter_driver_aware_has_no_limit_cycle(tmp_path):
+    """The paper's 40 s experiment behind one period of delay and the 100 Hz low-pass
+    (scenarios/paper_driver.yaml): the perfect-robot setting proposed_bl cycles (measured
+    chatter 114 N m/step); the driver-aware proposed case has chatter at most 2x the
+    perfect robot's proposed_bl (measured 0.318 against 0.32) and stays within 1 mm of the
+    same-driver nominal (measured 0.834 mm)."""
+    import json
+    out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run",
+                          str(REPO / "scenarios" / "paper_driver.yaml"), "--case",
+                          "proposed_aware", "--case", "proposed_bl", "--out",
+                          str(tmp_path / "d"), "--quiet"], capture_output=True, text=True,
+                         cwd=REPO, timeout=900)
+    assert out.returncode == 0, out.stderr
+    perfect = run_case(load_experiment(PAPER).cases["proposed_bl"])
+    perfect_chatter = float(np.abs(np.diff(perfect["tau"], axis=0)).mean())
+    m = json.loads((tmp_path / "d" / "metrics.json").read_text())
+    assert m["proposed_bl"]["chatter_Nm_per_step"] > 10 * perfect_chatter       # the cycle
+    aware = m["proposed_aware"]
+    assert aware["chatter_Nm_per_step"] <= 2 * perfect_chatter
+    assert aware["max_dev_m"] <= 1e-3
