@@ -283,7 +283,7 @@ def test_panda_circle_franka_naive_exceeds_the_limit_and_the_aware_controller_ho
     import json
     out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run",
                           str(REPO / "scenarios" / "panda_circle_franka.yaml"), "--case",
-                          "proposed", "--case", "proposed_aware", "--case", "dob_aware",
+                          "proposed", "--case", "proposed_aware",
                           "--out", str(tmp_path / "o"), "--quiet"],
                          capture_output=True, text=True, cwd=REPO, timeout=900)
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
@@ -442,16 +442,18 @@ def test_paper_arm_behind_a_delay_and_the_filter_driver_aware_has_no_limit_cycle
     perfect robot's proposed_bl (measured 0.318 against 0.32) and stays within 1 mm of the
     same-driver nominal (measured 0.834 mm)."""
     import json
-    out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run",
-                          str(REPO / "scenarios" / "paper_driver.yaml"), "--case",
-                          "proposed_aware", "--case", "proposed_bl", "--out",
-                          str(tmp_path / "d"), "--quiet"], capture_output=True, text=True,
-                         cwd=REPO, timeout=900)
-    assert out.returncode == 0, out.stderr
-    perfect = run_case(load_experiment(PAPER).cases["proposed_bl"])
+    def run(case, duration=None):
+        extra = ["--duration", duration] if duration else []
+        out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run",
+                              str(REPO / "scenarios" / "paper_driver.yaml"), "--case", case,
+                              "--out", str(tmp_path / case), "--quiet", *map(str, extra)],
+                             capture_output=True, text=True, cwd=REPO, timeout=900)
+        assert out.returncode == 0, out.stderr
+        return json.loads((tmp_path / case / "metrics.json").read_text())[case]
+    # Chatter is a mean per step: 10 s of the perfect robot and 5 s of the cycle say it.
+    perfect = run_case(load_experiment(PAPER, duration=10.0).cases["proposed_bl"])
     perfect_chatter = float(np.abs(np.diff(perfect["tau"], axis=0)).mean())
-    m = json.loads((tmp_path / "d" / "metrics.json").read_text())
-    assert m["proposed_bl"]["chatter_Nm_per_step"] > 10 * perfect_chatter       # the cycle
-    aware = m["proposed_aware"]
+    assert run("proposed_bl", 5.0)["chatter_Nm_per_step"] > 10 * perfect_chatter
+    aware = run("proposed_aware")                       # the whole 40 s experiment
     assert aware["chatter_Nm_per_step"] <= 2 * perfect_chatter
     assert aware["max_dev_m"] <= 1e-3

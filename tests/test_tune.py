@@ -74,12 +74,13 @@ def test_tune_refuses_the_baseline_and_a_case_with_nothing_to_tune(tmp_path):
 @pytest.mark.slow
 @pytest.mark.skipif(example_robot_data_root() is None, reason="needs example-robot-data")
 def test_tune_on_panda_circle_franka_holds_the_drivers_limit_within_half_a_mm(tmp_path):
-    """The issue's target, 10 s: the tuned case stays at or below 1000 N m/s on every joint
-    at every tick, within 0.5 mm of the same-driver nominal (measured: 0.094 mm at 466 N m/s
-    with the full default grid over 2 s, the same over 10 s)."""
+    """The issue's target: the tuned case stays at or below 1000 N m/s on every joint at every
+    tick, within 0.5 mm of the same-driver nominal (candidates of 2 s, where the largest
+    deviation is; measured: 0.094 mm at 466 N m/s with the full default grid over 2 s, and the
+    same over the scenario's 10 s)."""
     mirror = "{command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: [1000.0]}"
     out = cli("tune", REPO / "scenarios" / "panda_circle_franka.yaml", "--case", "proposed",
-              "--out", tmp_path / "t", "--quiet",
+              "--out", tmp_path / "t", "--quiet", "--duration", 2,
               "--param", "controller.dob.time_constant=[0.002, 0.005]",
               "--param", "controller.ismc.d_max=2.5",
               "--param", "controller.ismc.boundary_layer=[0.05, 0.3]",
