@@ -6,7 +6,8 @@
 # knows the driver (controller.driver_model mirrors robot.driver), widens the boundary layer
 # to 0.3 m/s (which ends the cycle) and takes a 3 ms DOB: drake-imp tune's choice (0.83 mm from
 # the same-driver nominal over 40 s, chatter 0.32 N m/step as on a perfect robot). See
-# docs/driver.md; studies/driver_margin.yaml sweeps the delay and the cutoff.
+# docs/driver.md; studies/driver_margin.yaml sweeps the delay and the cutoff. (Plain PD
+# impedance is left out: under 500 N m behind this driver it diverges, at 7.3 s.)
 name: paper_driver
 duration: 40.0
 robot:
@@ -32,7 +33,6 @@ disturbance: {type: sinusoid, amplitude: 500.0, angular_frequency: 1.0}
 baseline: nominal
 cases:
   nominal:        {disturbance: null, controller: {dob: null, ismc: null, nullspace: {dob_time_constant: null}}}
-  impedance:      {controller: {dob: null, ismc: null, nullspace: {dob_time_constant: null}}}
   dob:            {controller: {ismc: null}}
   proposed_bl:    {}
   proposed_aware: {controller: {driver_model: {mirror: true}, ismc: {boundary_layer: 0.3},
