@@ -14,17 +14,13 @@ the rate limit (nonlinear), the null space, the sensors.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
+from drake_imp.control.blocks.driver_model import lowpass_coefficient
 from drake_imp.control.control_math import DiscreteQFilter
-
-
-def driver_alpha(period: float, cutoff_hz: Optional[float]) -> float:
-    return 1.0 if cutoff_hz is None else period / (period + 1.0 / (2 * math.pi * cutoff_hz))
 
 
 def loop_matrix(K: float, B: float, period: float, delay: int = 0,
@@ -33,7 +29,7 @@ def loop_matrix(K: float, B: float, period: float, delay: int = 0,
     """The transition matrix of the decoupled linear loop (see the module docstring).
     State: [x, v, y_{k-1}, a-buffer (d), DOB state (r + 2)]."""
     T, d = float(period), int(delay)
-    alpha = driver_alpha(T, cutoff_hz)
+    alpha = lowpass_coefficient(T, cutoff_hz)
     if dob_time_constant is not None:
         Ad, Bv, Bu, Cd, Dd = DiscreteQFilter.design(dob_time_constant, dob_order,
                                                     T).observer_matrices(1)

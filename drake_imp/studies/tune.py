@@ -126,30 +126,11 @@ def _resolved_raw(exp) -> Dict[str, Any]:
     return raw
 
 
-def _nested(params: Dict[str, Any]) -> Dict[str, Any]:
-    out: Dict[str, Any] = {}
-    for path, value in params.items():
-        node = out
-        *parents, leaf = path.split(".")
-        for p in parents:
-            node = node.setdefault(p, {})
-        node[leaf] = value
-    return out
-
-
-def _merge(base: Dict[str, Any], over: Dict[str, Any]) -> Dict[str, Any]:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) \
-            else copy.deepcopy(v)
-    return out
-
-
 def tune(scenario: Path, case: str, out: Path, engine, grid: Optional[Dict[str, list]] = None,
          duration: Optional[float] = None, resume: bool = False, progress=None) -> TuneResult:
     """Search, judge, choose, write (see the module docstring). Raises ScenarioError."""
     from drake_imp.studies.figures import plot_tradeoff
-    from drake_imp.studies.sweep import load_study, run_study
+    from drake_imp.studies.sweep import _set_path, load_study, run_study
 
     exp = load_experiment(scenario, duration=duration)
     if case not in exp.cases:
@@ -190,8 +171,10 @@ def tune(scenario: Path, case: str, out: Path, engine, grid: Optional[Dict[str, 
     if chosen is not None:
         raw = _resolved_raw(exp)
         raw.setdefault("cases", {})
-        overrides = (exp.raw.get("cases") or {}).get(case) or {}
-        raw["cases"][result.tuned_case] = _merge(overrides, _nested(chosen.params))
+        tuned = copy.deepcopy((exp.raw.get("cases") or {}).get(case) or {})
+        for path, value in chosen.params.items():   # as the study applied them to the case
+            _set_path(tuned, path, copy.deepcopy(value))
+        raw["cases"][result.tuned_case] = tuned
         if duration is not None:
             raw["duration"] = float(duration)
         text = (f"# {exp.name} with one more case, {result.tuned_case}: drake-imp tune's choice "

@@ -21,9 +21,8 @@ from typing import Optional, Sequence
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from drake_imp.control.blocks.driver_model import (  # noqa: F401 - the torque path, re-exported
+from drake_imp.control.blocks.driver_model import (  # noqa: F401 - DriverTorque re-exported
     DriverTorque,
-    filter_and_limit,
     lowpass_coefficient,
 )
 
