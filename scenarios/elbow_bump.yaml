@@ -5,6 +5,12 @@
 # What the post feels, per case (metrics: max_force_post_N): plain impedance yields; the
 # DOB reads the post's push as a disturbance and cancels it, so it pushes harder. This is
 # where robust control and safety disagree.
+# The monitor_* cases add the collision monitor (docs/collision.md): it tells the post's
+# sudden push from the disturbances the DOBs reject and yields to it (the joint DOB fades out,
+# the posture goes compliant) while the task DOB and ISMC keep the hand on its path. Its
+# thresholds, 30 N m, are 3x the fast residual that the paper's 500 sin t leaves (10.3 N m)
+# and 3.5x what 200 sin t with a 10 % heavier model leaves here (8.5 N m; drake-imp inspect
+# --collision-thresholds over disturbed_free).
 name: elbow_bump
 duration: 2.5
 robot:
@@ -34,3 +40,15 @@ cases:
   dob:       {controller: {ismc: null}}
   proposed:  {}
   proposed_joint_dob: {controller: {nullspace: {dob_time_constant: 0.005}}}
+  monitor_yield:     {controller: {nullspace: {dob_time_constant: 0.005}, collision: {thresholds: 30.0}}}
+  monitor_compliant: {controller: {nullspace: {dob_time_constant: 0.005}, collision: {thresholds: 30.0, reaction: compliant}}}
+  monitor_stop:      {controller: {nullspace: {dob_time_constant: 0.005}, collision: {thresholds: 30.0, reaction: stop}}}
+  # 200 sin t N m at every joint and a 10 % heavier controller model, the same monitor.
+  disturbed_joint_dob:
+    disturbance: {type: sinusoid, amplitude: 200.0, angular_frequency: 1.0}
+    controller: {model: {mass_scale: 1.1}, nullspace: {dob_time_constant: 0.005}}
+  disturbed_monitor: &disturbed
+    disturbance: {type: sinusoid, amplitude: 200.0, angular_frequency: 1.0}
+    controller: {model: {mass_scale: 1.1}, nullspace: {dob_time_constant: 0.005}, collision: {thresholds: 30.0}}
+  # The same without the post: what the thresholds must stay above (no detection).
+  disturbed_free: {<<: *disturbed, environment: []}

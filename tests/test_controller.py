@@ -61,7 +61,9 @@ def test_ports_have_the_documented_names_and_sizes(config):
                for i in range(c.num_output_ports())}
     sizes = {"actuation": n, "generalized_force": n, "task_state": 2 * m, "u_nominal": m,
              "u": m, "disturbance_estimate": m, "sliding_variable": m, "u_ismc": m,
-             "joint_disturbance_estimate": n, "generalized_force_raw": n, "saturation": n}
+             "joint_disturbance_estimate": n, "generalized_force_raw": n, "saturation": n,
+             "collision_state": 4, "collision_residual": n, "external_torque_estimate": n,
+             "reaction": 4 + 2 * n, "collision_joints": n}
     assert outputs == sizes and list(outputs) == list(OUTPUT_PORTS)
     assert c.get_output_port(0).get_name() == "actuation"
     # The torque depends on the measured state (direct feedthrough), as in Drake's

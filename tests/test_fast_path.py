@@ -247,6 +247,8 @@ def test_dob_reading_the_state_equals_the_dob_reading_the_velocity():
     ("scenarios/panda_saturation.yaml", "proposed", 2.6),          # clipping, ISMC reset
     ("scenarios/panda_saturation.yaml", "proposed_freeze", 2.6),   # clipping, ISMC freeze
     ("scenarios/panda_circle.yaml", "proposed", 0.5),              # 6-D task, null space
+    ("scenarios/elbow_bump.yaml", "monitor_yield", 1.0),           # collision, yield
+    ("scenarios/elbow_bump.yaml", "monitor_compliant", 1.0),       # collision, compliant
 ])
 def test_fast_equals_reference_with_contact_limits_and_orientation(path, case, duration):
     """The fast path (shared A^-1, C++ ISMC integral or the combined Python ISMC under
@@ -263,5 +265,12 @@ def test_fast_equals_reference_with_contact_limits_and_orientation(path, case, d
         assert np.abs(fast["f_ext"]).max() > 10.0                  # in contact
     if "saturation" in path:
         assert fast["saturated"].any()                              # clipped
+    if "elbow" in path:
+        assert fast["collision"].any() and ref["collision"].any()   # detected, reacting
     np.testing.assert_allclose(fast["x"], ref["x"], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(fast["tau"], ref["tau"], rtol=1e-9, atol=1e-6)
+    # The links' stiff contact (1e6 N/m) amplifies the two computations' round-off at the
+    # impact: 3e-6 N m of 80 (measured); elsewhere 1e-6 holds.
+    atol = 1e-5 if "elbow" in path else 1e-6
+    np.testing.assert_allclose(fast["tau"], ref["tau"], rtol=1e-9, atol=atol)
+    if "elbow" in path:
+        assert np.array_equal(fast["collision"], ref["collision"])

@@ -118,3 +118,37 @@ def test_live_command_writes_the_session(tmp_path, capsys):
                  "--duration", "0.1", "--out", str(tmp_path / "x")]) == 2
     assert "needs a case with both" in capsys.readouterr().err
     shutil.rmtree(out)
+
+
+def test_a_push_on_a_link_is_a_collision_and_the_arm_yields():
+    """With a collision monitor the panel has a link push (link 6 of the paper's arm, no
+    sensor): pushed at 0.5 s, the monitor detects it within one poll (10 ms) and a few ticks,
+    the scene's trail turns red, and the joint DOB yields on the pushed link's joints while
+    the hand keeps its task."""
+    import copy
+
+    from drake_imp.sim.schema import CollisionConfig
+    s = copy.deepcopy(load_experiment(REPO / "scenarios/paper_fig2_3.yaml").cases[
+        "proposed_bl"])
+    s.controller.collision = CollisionConfig(thresholds=[30.0])
+    sess = LiveSession.build(s, "proposed_bl", realtime_rate=0.0)
+    try:
+        p = sess.panel
+        sess.set(p.amplitude, 0.0)          # the push alone (docs/collision.md: under 500
+        sess.advance(0.5)                   # N m the null space needs its joint DOB)
+        sess.set(p.link_push["y"], 300.0)
+        sess.advance(1.0)
+        r = sess.result()
+    finally:
+        sess.meshcat.Delete()
+    flag = r["collision"][:, 0] > 0.5
+    assert not flag[r.t < 0.5].any()
+    pushed = r.t[np.argmax(r["link_push"][:, 1] > 0)]
+    assert 0.5 <= pushed <= 0.52
+    detected = r.t[np.argmax(flag)]
+    assert flag.any() and detected - pushed <= 0.010, (pushed, detected)
+    k = int(np.argmax(flag)) + 30
+    assert r["collision_joints"][k, :6].any() and not r["collision_joints"][k, 6:].any()
+    assert r["reaction"][k, 4:10][r["collision_joints"][k, :6] > 0.5].max() < 0.1
+    err = np.linalg.norm(r["x"] - r["xd"], axis=1)
+    assert err[r.t > 0.6].max() < 0.05

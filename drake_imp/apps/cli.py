@@ -219,11 +219,11 @@ def cmd_run(args) -> int:
     results = {c: results[c] for c in cases if c in results}     # the file's case order
     metrics: Dict[str, dict] = {c: case_metrics(r, results.get(exp.baseline))
                                 for c, r in results.items()}
-    from drake_imp.results.metrics import rate_limit_excess
+    from drake_imp.results.metrics import collision_note, rate_limit_excess
     for r in results.values():
-        line = rate_limit_excess(r)
-        if line is not None and not args.quiet:
-            print(f"note: {line}", file=sys.stderr)
+        for line in (rate_limit_excess(r), collision_note(r)):
+            if line is not None and not args.quiet:
+                print(f"note: {line}", file=sys.stderr)
     for case, (status, why) in diverged.items():
         metrics[case] = {status: True, "message": why}
     metrics = {c: metrics[c] for c in cases}
@@ -502,11 +502,15 @@ def cmd_control(args) -> int:
 
     from drake_imp.apps.robot_io import ProtocolError, RobotControl, RobotStopped, latency_metrics
     exp, case, s, url = _robot_case(args)
+    if args.stop_on_collision and s.controller.collision is None:
+        raise CliError(f"--stop-on-collision: case {case!r} has no collision monitor (give "
+                       f"controller.collision)")
     try:
         control = RobotControl(s, args.driver, DrakeLcm(url),
                                max_start_error=args.max_start_error,
                                status_channel=args.status_channel,
-                               command_channel=args.command_channel)
+                               command_channel=args.command_channel,
+                               stop_on_collision=args.stop_on_collision)
     except ProtocolError as e:
         raise CliError(str(e)) from None
     code, how = 0, None          # how: the scheduling granted
@@ -528,7 +532,7 @@ def cmd_control(args) -> int:
     r = control.result()
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
     _write_session(out, r, {**latency_metrics(r), "bad_packets": control.bad.count,
-                            "scheduling": how})
+                            "scheduling": how, "collisions": control.collisions})
     if len(r.t) > 1:        # the usual figures of what the robot did (no ground truth)
         from drake_imp.results.figures import make_figures
         from drake_imp.results.result import Result
@@ -568,12 +572,52 @@ def cmd_inspect(args) -> int:
     from drake_imp.apps.inspection import describe_diagram, format_description
     from drake_imp.sim.diagram import build_diagram
 
+    if args.collision_thresholds:
+        return _collision_thresholds(args)
+    if args.case and len(args.case) > 1:
+        raise CliError("inspect: one --case (several only with --collision-thresholds)")
+    args.case = args.case[0] if args.case else None
     exp, case = _one_case(args)
     loop = build_diagram(exp.cases[case])
     periods = {sig.logger.get_name(): exp.cases[case].controller.period
                for sig in loop.signals.values()}
     desc = describe_diagram(loop.diagram, periods)
     print(json.dumps(desc, indent=2) if args.json else format_description(desc))
+    return 0
+
+
+def _collision_thresholds(args) -> int:
+    """inspect --collision-thresholds: run the case(s) detect-only and propose thresholds."""
+    import dataclasses
+
+    from drake_imp.sim.simulate import SimulationFailed, run_case
+    from drake_imp.studies.thresholds import propose_thresholds
+    exp = load_experiment(args.scenario, duration=args.duration)
+    names = args.case or [exp.baseline]
+    for name in names:
+        if name not in exp.cases:
+            raise CliError(f"{exp.path}: no case named {name!r} (cases: "
+                           f"{', '.join(exp.cases)})")
+    try:
+        proposal = propose_thresholds({c: exp.cases[c] for c in names}, args.margin,
+                                      args.floor,
+                                      run=lambda s, c: run_case(s, c, progress=Progress(
+                                          c, args.quiet)))
+    except ValueError as e:
+        raise CliError(f"inspect --collision-thresholds: {e}") from None
+    except SimulationFailed as e:
+        raise CliError(str(e), EXIT_FAILED) from None
+    for note in proposal.notes:
+        print(f"note: {note}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(dataclasses.asdict(proposal), indent=2))
+        return 0
+    print(f"largest fast residual |e| per joint over {', '.join(names)} "
+          f"({exp.cases[names[0]].duration:g} s), threshold = max({proposal.margin:g} x "
+          f"that, {proposal.floor:g} N m):")
+    for j, e, t in zip(proposal.joints, proposal.peak, proposal.thresholds):
+        print(f"  {j:>24}  {e:10.4g} N m  ->  {t:.3g} N m")
+    print(proposal.yaml())
     return 0
 
 
@@ -606,8 +650,18 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_graph)
     i = sub.add_parser("inspect", help="list systems, ports, state, events and connections")
     i.add_argument("scenario")
-    i.add_argument("--case", help="case to inspect (default: the baseline)")
+    i.add_argument("--case", action="append", help="case to inspect (default: the "
+                   "baseline); with --collision-thresholds repeatable")
     i.add_argument("--json", action="store_true", help="machine-readable output")
+    i.add_argument("--collision-thresholds", action="store_true", help="run the case(s) "
+                   "with the collision monitor detecting only and propose per-joint "
+                   "thresholds from the largest residual (give disturbance-only cases)")
+    i.add_argument("--margin", type=float, default=2.0, help="threshold = margin x the "
+                   "largest residual (default 2)")
+    i.add_argument("--floor", type=float, default=1.0, help="smallest threshold [N m] "
+                   "(default 1)")
+    i.add_argument("--duration", type=float, help="override the duration [s]")
+    i.add_argument("--quiet", action="store_true", help="no progress output")
     i.set_defaults(func=cmd_inspect)
     d = sub.add_parser("dmax-study", help="bisect the smallest ISMC gain with and without "
                        "the DOB")
@@ -658,6 +712,9 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             rb.add_argument("--max-start-error", type=float, default=0.1, help="refuse to "
                             "start if the robot is farther than this from q0 [rad]")
+            rb.add_argument("--stop-on-collision", action="store_true", help="a detection "
+                            "of the case's collision monitor is a watchdog stop (zero torque "
+                            "sent, exit status 1) instead of its reaction")
             rb.set_defaults(func=cmd_control)
     lv = sub.add_parser("live", help="run a case in real time with Meshcat: push the hand, "
                         "switch the DOB / ISMC / force awareness, change the impedance")

@@ -13,6 +13,7 @@ written like a run (npz with the control signals, metrics, figures, a replay HTM
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -43,6 +44,18 @@ class Panel:
         "dob": "DOB on (0/1)", "ismc": "ISMC on (0/1)", "force_aware": "force aware (0/1)"})
     stiffness: str = "stiffness K [1/s^2]"
     damping_ratio: str = "damping ratio"
+    #: With a collision monitor: a push on a link before the hand that no sensor measures.
+    link_push: Dict[str, str] = field(default_factory=lambda: {
+        a: f"push link {a} [N]" for a in LINEAR})
+
+
+def pushed_link(plant) -> str:
+    """The link a live session's link push acts on: the child of the joint two before the
+    last (the paper's arm: link 6; the Panda: its forearm), a link before the hand."""
+    from drake_imp.control.controller import joint_name
+    names = [joint_name(plant, i) for i in range(plant.num_velocities())]
+    joint = plant.GetJointByName(names[max(0, len(names) - 3)])
+    return joint.child_body().name()
 
 
 class LiveControls(LeafSystem):
@@ -77,6 +90,10 @@ class LiveControls(LeafSystem):
             meshcat.AddSlider(p.switches[k], 0.0, 1.0, 1.0, float(defaults[k]))
         meshcat.AddSlider(p.stiffness, 10.0, 2000.0, 10.0, K0)
         meshcat.AddSlider(p.damping_ratio, 0.1, 3.0, 0.05, round(zeta0, 2))
+        self.monitor = c.collision is not None
+        if self.monitor:
+            for a in LINEAR:
+                meshcat.AddSlider(p.link_push[a], -500.0, 500.0, 1.0, 0.0)
         self._pose_sliders = None
         if s.reference.type == "setpoint":
             from pydrake.math import RigidTransform
@@ -92,8 +109,8 @@ class LiveControls(LeafSystem):
                 upper_limit=[np.pi] * 3 + list(goal + 1.0),
                 step=[0.01] * 3 + [0.005] * 3, visible=visible)
             self._goal = goal
-        # State: switches 3, gains 2m, push 3, measured 1, amplitude 1, target 3.
-        self._n = 3 + 2 * m + 3 + 1 + 1 + 3
+        # State: switches 3, gains 2m, push 3, measured 1, amplitude 1, target 3, link push 3.
+        self._n = 3 + 2 * m + 3 + 1 + 1 + 3 + 3
         self.DeclareDiscreteState(self._read())
         self.DeclarePeriodicDiscreteUpdateEvent(poll, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
@@ -105,6 +122,9 @@ class LiveControls(LeafSystem):
             o += size
         if self._pose_sliders is not None:
             self.DeclareVectorOutputPort("reference", 3 * m, self._calc_reference,
+                                         prerequisites_of_calc={self.xd_ticket()})
+        if self.monitor:
+            self.DeclareVectorOutputPort("link_push", 3, self._slice(self._n - 3, 3),
                                          prerequisites_of_calc={self.xd_ticket()})
 
     def _read(self) -> np.ndarray:
@@ -118,9 +138,11 @@ class LiveControls(LeafSystem):
             names = set(mc.GetSliderNames())
             target = np.array([mc.GetSliderValue(f"target_{a}") if f"target_{a}" in names
                                else self._goal[i] for i, a in enumerate(LINEAR)])
+        link = [mc.GetSliderValue(p.link_push[a]) for a in LINEAR] if self.monitor else \
+            [0.0, 0.0, 0.0]
         return np.concatenate([sw, [K] * m, [B] * m, push,
                                [mc.GetSliderValue(p.measured)],
-                               [mc.GetSliderValue(p.amplitude)], target])
+                               [mc.GetSliderValue(p.amplitude)], target, link])
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         discrete_state.set_value(0, self._read())
@@ -131,7 +153,7 @@ class LiveControls(LeafSystem):
         return calc
 
     def _calc_reference(self, context: Context, output: BasicVector) -> None:
-        target = context.get_discrete_state(0).get_value()[-3:]
+        target = context.get_discrete_state(0).get_value()[-6:-3]
         xd = [target[LINEAR.index(a)] if a in LINEAR else 0.0 for a in self.axes]
         output.SetFromVector(np.concatenate([xd, np.zeros(2 * self.m)]))
 
@@ -148,6 +170,7 @@ class LiveScene(LeafSystem):
         self._x = self.DeclareVectorInputPort("task_state", 2 * m)
         self._r = self.DeclareVectorInputPort("reference", 3 * m)
         self._f = self.DeclareVectorInputPort("external_wrench", m)
+        self._collision = self.DeclareVectorInputPort("collision_state", 4)
         self._trail: List[np.ndarray] = []
         self._keep = max(2, int(trail_s / period))
         self._scale = scale
@@ -168,8 +191,10 @@ class LiveScene(LeafSystem):
         self.meshcat.SetTransform("/live/reference",
                                   RigidTransform(self._to3(self._r.Eval(context)[:self.m])))
         self._trail = (self._trail + [x])[-self._keep:]
+        collision = self._collision.Eval(context)[0] > 0.5   # the trail turns red
         if len(self._trail) > 1:
             self.meshcat.SetLine("/live/trail", np.asfortranarray(np.array(self._trail).T), 2.0,
+                                 Rgba(0.9, 0.1, 0.1, 1) if collision else
                                  Rgba(0.1, 0.4, 0.9, 1))
         f = self._to3(self._f.Eval(context))
         tip = x + 0.01 * self._scale * f
@@ -210,10 +235,13 @@ class LiveWiring(Wiring):
                   source.GetInputPort("amplitude"))
 
     def wrench(self, b, plant, s: Scenario):
-        push = PushWrench(plant, s.robot.end_effector_frame)
+        link = pushed_link(plant) if self.controls.monitor else None
+        push = PushWrench(plant, s.robot.end_effector_frame, link=link)
         push.set_name("push")
         b.AddSystem(push)
         b.Connect(self.controls.GetOutputPort("push"), push.GetInputPort("push"))
+        if link is not None:
+            b.Connect(self.controls.GetOutputPort("link_push"), push.GetInputPort("link_push"))
         b.Connect(self.controls.GetOutputPort("push_measured"), push.GetInputPort("measured"))
         return push
 
@@ -224,6 +252,8 @@ class LiveWiring(Wiring):
         log(c.GetOutputPort("push"), {"push": (0, 3)}, "push")
         log(c.GetOutputPort("push_measured"), {"push_measured": (0, 1)}, "push_measured")
         log(c.GetOutputPort("joint_amplitude"), {"joint_amplitude": (0, 1)}, "amplitude")
+        if c.monitor:
+            log(c.GetOutputPort("link_push"), {"link_push": (0, 3)}, "link_push")
 
 
 @dataclass
@@ -243,6 +273,9 @@ class LiveSession:
               poll: float = 0.01) -> "LiveSession":
         from drake_imp.apps.replay import make_meshcat, visualizer_add_on
         from drake_imp.sim.diagram import build_diagram
+        if s.controller.collision is not None and not s.controller.collision.ft_wrench:
+            s = copy.deepcopy(s)        # the session's push on the hand is measured
+            s.controller.collision.ft_wrench = True
         meshcat = meshcat or make_meshcat()
         self = cls(scenario=s, case=case, meshcat=meshcat)
         self.controls = LiveControls(meshcat, s, case, poll, self.panel)
@@ -258,6 +291,8 @@ class LiveSession:
             builder.Connect(systems["reference_port"], drawing.GetInputPort("reference"))
             builder.Connect(systems["ft_sensor"].GetOutputPort("external_wrench"),
                             drawing.GetInputPort("external_wrench"))
+            builder.Connect(systems["controller"].GetOutputPort("collision_state"),
+                            drawing.GetInputPort("collision_state"))
             return {"live_scene": drawing}
         self.loop = build_diagram(s, add_ons=[visualizer_add_on(meshcat), scene],
                                   wiring=LiveWiring(self.controls))

@@ -425,7 +425,8 @@ class RobotControl:
 
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
-                 command_channel: Optional[str] = None, warn=_say_stderr):
+                 command_channel: Optional[str] = None, warn=_say_stderr,
+                 stop_on_collision: bool = False):
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
 
@@ -450,7 +451,10 @@ class RobotControl:
             reference = shifted
         b.Connect(reference.get_output_port(), self.controller.GetInputPort("reference"))
         b.ExportInput(self.controller.GetInputPort("estimated_state"), "estimated_state")
-        names = ("generalized_force", "task_state", "disturbance_estimate", "sliding_variable")
+        names = ("generalized_force", "task_state", "disturbance_estimate", "sliding_variable",
+                 "collision_state", "collision_residual")
+        if self.controller.HasInputPort("ft_wrench"):       # the driver's messages carry none
+            b.ExportInput(self.controller.GetInputPort("ft_wrench"), "ft_wrench")
         for name in names:
             b.ExportOutput(self.controller.GetOutputPort(name), name)
         b.ExportOutput(reference.get_output_port(), "reference")
@@ -458,6 +462,14 @@ class RobotControl:
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
         self._state_in = self.diagram.GetInputPort("estimated_state")
+        if self.diagram.HasInputPort("ft_wrench"):
+            self.diagram.GetInputPort("ft_wrench").FixValue(self.context, np.zeros(6))
+            warn("control: the driver's messages carry no F/T wrench; the collision monitor "
+                 "subtracts none")
+        self.warn = warn
+        self.stop_on_collision = bool(stop_on_collision)
+        self.collisions: List[dict] = []           # each detection: t, joints, reaction
+        self._detections = 0
         self._out = {name: self.diagram.GetOutputPort(name) for name in names + ("reference",)}
         self.n, self.m = self.controller.n, self.controller.m
         from drake_imp.sim.robot import load_model_info
@@ -469,7 +481,8 @@ class RobotControl:
         self.bad = PacketCounter("control", warn)
         self._last_command: Optional[bytes] = None      # re-sent on a repeated status
         self.rows: Dict[str, list] = {k: [] for k in ("t", "q", "v", "tau", "x", "xd", "d_hat",
-                                                       "s", "latency", "missed")}
+                                                       "s", "collision", "latency",
+                                                       "missed")}
         self.k = 0
         self.t0: Optional[int] = None
         self._fixed_state = None
@@ -526,6 +539,9 @@ class RobotControl:
         tau = self._out["generalized_force"].Eval(self.context)
         if not np.isfinite(tau).all():
             self.stop(utime, f"non-finite torque at t = {t:.3f} s: zero torque sent")
+        collision = self._out["collision_state"].Eval(self.context)
+        if collision[1] > self._detections:
+            self._on_collision(utime, t, collision)
         self.send(utime, tau)
         latency = time.perf_counter() - received
         m, r = self.m, self.rows
@@ -534,12 +550,30 @@ class RobotControl:
                            ("xd", self._out["reference"].Eval(self.context)[:m]),
                            ("d_hat", self._out["disturbance_estimate"].Eval(self.context)),
                            ("s", self._out["sliding_variable"].Eval(self.context)),
+                           ("collision", collision[:1]),
                            ("latency", latency), ("missed", float(missed))):
             r[key].append(np.array(value, dtype=float).copy())
         self.k += 1
         # The DOB / ISMC update of this tick (it needs this status only), done now, in the
         # idle time before the next status, instead of on its critical path.
         self.simulator.AdvanceTo((tick + 1) * self.T)
+
+    def _on_collision(self, utime: int, t: float, collision) -> None:
+        """A new detection: one line, logged; with stop_on_collision a watchdog stop."""
+        from drake_imp.control.controller import joint_name
+        from drake_imp.results.metrics import isolate
+        self._detections = int(collision[1])
+        cc = self.s.controller.collision
+        e = self._out["collision_residual"].Eval(self.context)
+        joints = [joint_name(self.controller.model_plant, i) for i in isolate(
+            e, np.broadcast_to(np.asarray(cc.thresholds, dtype=float), (self.n,)))]
+        self.collisions.append({"t": t, "joints": joints, "reaction": cc.reaction,
+                                "residual": [float(v) for v in e]})
+        if self.stop_on_collision:
+            self.stop(utime, f"collision at t = {t:.3f} s on joints {', '.join(joints)} "
+                      f"(--stop-on-collision): zero torque sent")
+        self.warn(f"control: collision at t = {t:.3f} s on joints {', '.join(joints)}; "
+                  f"reaction {cc.reaction}")
 
     def _anchor(self, q, v) -> None:
         """Shift the position reference so that x_d(0) is the hand's position at the first
@@ -609,7 +643,7 @@ class RobotControl:
         return Result(case="control", t=np.array(r["t"]), signals=signals,
                       meta={"n": self.n, "m": self.m, "driver": self.driver.name,
                             "task_axes": list(self.s.controller.task_axes),
-                            "bad_packets": self.bad.count})
+                            "bad_packets": self.bad.count, "collisions": self.collisions})
 
 
 def latency_metrics(result) -> Dict[str, float]:
@@ -621,13 +655,13 @@ def latency_metrics(result) -> Dict[str, float]:
 
 
 def lockstep_in_process(s, driver: str = "panda", duration: Optional[float] = None,
-                        url: str = "memq://"):
+                        url: str = "memq://", **control_options):
     """Station and control in one process over one LCM (``memq://``), in lockstep: each
     status is answered before the plant steps. Returns (control Result, station Result)."""
     from pydrake.lcm import DrakeLcm
     lcm = DrakeLcm(url)
     station = RobotStation(s, driver, lcm, say=lambda *_: None)
-    control = RobotControl(s, driver, lcm)
+    control = RobotControl(s, driver, lcm, **control_options)
     steps = int(round((s.duration if duration is None else duration) / station.T))
     for _ in range(steps):
         station.publish_status()

@@ -222,6 +222,54 @@ class ExternalForceConfig:
     ismc: StrictBool = False
 
 
+Fraction = Annotated[Float, Field(gt=0.0, le=1.0)]
+
+
+@schema
+class CollisionReleaseConfig:
+    """Back to normal when max_i |e_i| / threshold_i stayed below ``fraction`` for ``hold``
+    seconds (default 0.5 for 0.2 s). A stop never releases."""
+    fraction: Fraction = 0.5
+    hold: NonNegative = 0.2
+
+
+@schema
+class CollisionConfig:
+    """The collision monitor (blocks/collision.py): a generalized-momentum observer estimates
+    the external joint torque r nobody measured (minus J^T F of the F/T sensor); a collision
+    is the fast part e = r - b (b: a low-pass baseline of r that absorbs slow disturbances and
+    model error) exceeding ``thresholds`` on any joint.
+
+    thresholds: per joint, N m (one value, one per joint, or in YAML {joint: value}).
+    observer_gain: K_o [1/s] of the momentum observer (r lags tau_ext by 1/K_o), default 500.
+    baseline_time_constant: tau_b [s] of the baseline, default 0.02: slower changes are taken
+        for disturbances, faster ones judged (a disturbance at w rad/s leaves ~w tau_b of its
+        amplitude in e).
+    reaction: yield_nullspace (default: the joint DOB fades out and the posture stiffness is
+        scaled by ``posture_stiffness_scale``, default 0.5; the task DOB and ISMC keep the hand
+        on its task), compliant (every observer and the ISMC fade out, the ISMC re-seated; plain
+        impedance with the stiffness scaled by ``stiffness_scale``), stop (gravity
+        compensation and damping ``stop_damping`` only, latched) or none (detect and report).
+    reaction_time_constant: [s] over which the gated parts fade out (and back in at release),
+        default 0.01.
+    stop_damping: per joint [N m s/rad]; default the null-space damping Kd (stable at the
+        period), or 10 A_ii(q0) without a null space.
+    release: CollisionReleaseConfig, or None: a detection latches to the end.
+    ft_wrench: subtract J^T F of a 6-D F/T wrench (input ``ft_wrench``); the scenario loader
+        sets it when the scenario has a sensor.
+    """
+    thresholds: per_joint(Positive)
+    observer_gain: Positive = 500.0
+    baseline_time_constant: Positive = 0.02
+    reaction: Literal["yield_nullspace", "compliant", "stop", "none"] = "yield_nullspace"
+    reaction_time_constant: Positive = 0.01
+    posture_stiffness_scale: Annotated[Float, Field(ge=0.0, le=1.0)] = 0.5
+    stiffness_scale: Annotated[Float, Field(ge=0.0, le=1.0)] = 0.3
+    stop_damping: Optional[per_joint(NonNegative)] = None
+    release: Optional[CollisionReleaseConfig] = field(default_factory=CollisionReleaseConfig)
+    ft_wrench: Optional[StrictBool] = None
+
+
 @schema
 class ControllerConfig:
     """The robust impedance controller (RobustImpedanceController).
@@ -243,6 +291,7 @@ class ControllerConfig:
     robot_compensates_gravity: the robot adds its own gravity compensation to the command
         (libfranka, the KUKA FRI in torque mode), so the controller sends tau - g(q) with
         g(q) from its model (default False: the command is the whole torque).
+    collision: CollisionConfig, the collision monitor and its reaction (None, default: off).
     model, impedance, nullspace: see their classes; nullspace None = no posture control.
     dob: None (default) = no task-space DOB. ismc: None (default) = no sliding mode.
     """
@@ -260,6 +309,7 @@ class ControllerConfig:
     external_force: ExternalForceConfig = field(default_factory=ExternalForceConfig)
     robot_compensates_gravity: StrictBool = False
     driver_model: Optional[DriverModelConfig] = None
+    collision: Optional[CollisionConfig] = None
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:
@@ -283,6 +333,9 @@ def check_controller_config(c: ControllerConfig, n: int,
                "impedance.damping": (c.impedance.damping, (1, m), "task axis"),
                "impedance.inertia": (c.impedance.inertia, (1, m), "task axis"),
                "torque_limits": (c.torque_limits, (1, n), "joint")}
+    if c.collision is not None:
+        lengths["collision.thresholds"] = (c.collision.thresholds, (1, n), "joint")
+        lengths["collision.stop_damping"] = (c.collision.stop_damping, (1, n), "joint")
     if c.driver_model is not None:
         lengths["driver_model.torque_rate_limit"] = (c.driver_model.torque_rate_limit, (1, n),
                                                      "joint")

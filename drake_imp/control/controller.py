@@ -30,6 +30,15 @@ from pydrake.systems.primitives import (
     Multiplexer,
 )
 
+from drake_imp.control.blocks.collision import (
+    REACTION_FIELDS,
+    STATE_FIELDS,
+    CollisionMonitor,
+    CollisionReaction,
+    ImpedanceSoftening,
+    ReactionGate,
+    StopOverride,
+)
 from drake_imp.control.blocks.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
 from drake_imp.control.blocks.driver_model import DriverTorque
 from drake_imp.control.blocks.external_force import ExternalForceAcceleration
@@ -71,6 +80,17 @@ OUTPUT_PORTS = {
     "generalized_force_raw": "n: tau before clipping to torque_limits [N m], velocity order "
                              "(= generalized_force without limits)",
     "saturation": "n: 1 where the torque was clipped this tick, else 0 (velocity order)",
+    "collision_state": "4: collision (0/1, latched until release), detections so far, time "
+                       "of the first [s] (-1 before), max_i |e_i| / threshold_i (0 without "
+                       "a monitor)",
+    "collision_residual": "n: e = r - b, the fast part of the external torque estimate that "
+                          "the thresholds judge [N m] (0 without a monitor)",
+    "external_torque_estimate": "n: r, the momentum observer's external joint torque, minus "
+                                "J^T F of the F/T sensor [N m] (0 without a monitor)",
+    "collision_joints": "n: 1 on the joints that carry the contact during a collision",
+    "reaction": "4 + 2n: the task DOB / ISMC gate, impedance stiffness scale, stop, reseat "
+                "(1, 1, 0, 0 when normal), then n joint-DOB gates and n posture stiffness "
+                "scales (1 when normal)",
 }
 
 
@@ -206,32 +226,41 @@ class RobustImpedanceController(Diagram):
         self._b = DiagramBuilder()
         self.blocks: Dict[str, System] = {}
         self._terms = []            # what u_sum adds: u_nom, u_ismc, -d_hat, u_force
+        self._ismc_flags = []       # what re-seats (or freezes) the ISMC: clipping, reactions
         task = self._add_task_model(orientation_base)
+        monitor = self._add_collision_monitor(task)
         stack, u_nominal = self._add_impedance_law(task)
         ismc = self._add_ismc(task, stack)
         dob = self._add_dob(task)
         self._add_force_awareness(task, dob, ismc)
+        self._add_softening(task)
         usum = self._add("u_sum", Adder(len(self._terms), self.m))
         for i, port in enumerate(self._terms):
             self._b.Connect(port, usum.get_input_port(i))
         act = self._add_actuator(task, usum)
-        tau_raw = act.GetOutputPort("joint_torque")
+        tau_raw = self._add_stop(task, act.GetOutputPort("joint_torque"))
         tau, saturation, applied = self._add_torque_limits(task, tau_raw, ismc, dob)
         command = self._add_robot_gravity(task, tau)
-        command, applied = self._add_driver_model(task, tau, command, ismc, dob, applied)
+        command, applied, acting = self._add_driver_model(task, tau, command, ismc, dob,
+                                                          applied)
         tau = command
         if dob is not None:
             self._b.Connect(usum.get_output_port() if applied is None else
                             applied.GetOutputPort("task_acceleration_applied"),
                             dob.GetInputPort("u_applied"))
         jdob = self._add_joint_dob(act, applied)
-        self._export(task, u_nominal, usum, dob, ismc, jdob, tau, tau_raw, saturation)
+        self._connect_ismc_flags(ismc)
+        if monitor is not None:
+            self._b.Connect(acting, monitor.GetInputPort("joint_torque"))
+        self._export(task, u_nominal, usum, dob, ismc, jdob, tau, tau_raw, saturation,
+                     monitor)
         self._b.BuildInto(self)
         del self._b
         self.set_name("controller")
         #: Which optional parts this instance has (the diagnostics of the others are 0).
         self.has = {"dob": dob is not None, "ismc": ismc is not None,
-                    "joint_dob": jdob is not None, "torque_limits": saturation is not None}
+                    "joint_dob": jdob is not None, "torque_limits": saturation is not None,
+                    "collision": monitor is not None}
 
     # ---------------------------------------------------------------- construction steps
     def _check_arguments(self, model_plant, config, end_effector_frame, implementation,
@@ -314,7 +343,7 @@ class RobustImpedanceController(Diagram):
             plant, self._model_context, self.end_effector_frame, c.task_axes,
             reference_math=not self._fast, orientation_base=orientation_base,
             damping=np.where(compensate, D, 0.0),
-            gravity_output=c.robot_compensates_gravity))
+            gravity_output=c.robot_compensates_gravity or self._reaction_is("stop")))
         b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
         #: Rotation-axis data of the task model (None for position-only tasks).
         self.task_model_orientation = task.orientation
@@ -363,13 +392,19 @@ class RobustImpedanceController(Diagram):
         K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
         limited = c.torque_limits is not None or (
             c.driver_model is not None and c.driver_model.torque_rate_limit is not None)
+        anti_windup = c.anti_windup.ismc if limited else "none"
+        if self._reaction_is("compliant", "stop"):     # re-seated while reacting
+            anti_windup = "reset" if anti_windup == "none" else anti_windup
+            self._ismc_flags.append(self._select(REACTION_FIELDS.index("reseat"),
+                                                 "reaction_reseat"))
         ismc = self._add("ismc", (make_integral_sliding_mode if self._fast
                                   else IntegralSlidingMode)(
             K, B, c.ismc.d_max, c.ismc.boundary_layer, c.period,
-            anti_windup=c.anti_windup.ismc if limited else "none",
+            anti_windup=anti_windup,
             known_acceleration=c.external_force.ismc or self._live, live=self._live))
         b.Connect(error_state, ismc.GetInputPort("error_state"))
-        self._terms.append(ismc.GetOutputPort("u_ismc"))
+        self._terms.append(self._gated(ismc.GetOutputPort("u_ismc"), m, "ismc_gate",
+                                       "compliant"))
         return ismc
 
     def _add_dob(self, task):
@@ -406,7 +441,7 @@ class RobustImpedanceController(Diagram):
             b.ExportInput(gate.GetInputPort("switches"), "switches")
             self._terms.append(gate.GetOutputPort("gated"))
         else:
-            self._terms.append(neg.get_output_port())
+            self._terms.append(self._gated(neg.get_output_port(), m, "dob_gate", "compliant"))
         return dob
 
     def _add_force_awareness(self, task, dob, ismc) -> None:
@@ -446,10 +481,16 @@ class RobustImpedanceController(Diagram):
             kp, kd = nullspace_gains(ns, self._A0)
         self.nullspace_gains = (kp, kd)
         joint_dob = ns is not None and ns.dob_time_constant is not None
+        scale = posture is not None and self._reaction_is("yield_nullspace")
         act = self._add("task_space_actuator", (make_task_space_actuator if self._fast else
                                                 TaskSpaceActuator)(
-            self.n, self.m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob))
+            self.n, self.m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob,
+            posture_scale=scale))
         self._b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
+        if scale:
+            head = len(REACTION_FIELDS) + self.n
+            self._b.Connect(self._select(slice(head, head + self.n), "reaction_posture_scale"),
+                            act.GetInputPort("posture_stiffness_scale"))
         self._b.Connect(usum.get_output_port(), act.GetInputPort("u_command"))
         return act
 
@@ -463,7 +504,7 @@ class RobustImpedanceController(Diagram):
         b.Connect(tau_raw, lim.GetInputPort("joint_torque_raw"))
         tau, saturation = lim.GetOutputPort("joint_torque"), lim.GetOutputPort("saturation")
         if ismc is not None and c.anti_windup.ismc != "none":
-            b.Connect(lim.GetOutputPort("saturated"), ismc.GetInputPort("saturated"))
+            self._ismc_flags.append(lim.GetOutputPort("saturated"))
         applied = None
         joint_dob = c.nullspace is not None and c.nullspace.dob_time_constant is not None
         if c.anti_windup.dob and (dob is not None or joint_dob):
@@ -477,11 +518,12 @@ class RobustImpedanceController(Diagram):
         """With ``driver_model``: (limit_command) the command rate-limited by the controller
         itself, and the robust parts told what the driver makes of it: the torque that acts
         is replica(command) + (tau - command) (the robot's own gravity back in), which the
-        DOBs compare the motion with (AppliedAcceleration, as under torque limits), and the
-        replica's rate limit drives the ISMC's anti-windup. Returns (command, applied)."""
+        DOBs and the collision monitor compare the motion with (AppliedAcceleration, as under
+        torque limits), and the replica's rate limit drives the ISMC's anti-windup.
+        Returns (command, applied, the acting torque's port)."""
         dm, b, n = self.config.driver_model, self._b, self.n
         if dm is None:
-            return command, applied
+            return command, applied, tau
         rate = None if dm.torque_rate_limit is None else per_item(dm.torque_rate_limit, n)
         raw = command
         if dm.limit_command and rate is not None:
@@ -495,25 +537,124 @@ class RobustImpedanceController(Diagram):
         b.Connect(command, replica.GetInputPort("command"))
         joint_dob = self.config.nullspace is not None and \
             self.config.nullspace.dob_time_constant is not None
-        if dob is not None or joint_dob:
+        acting_port = tau
+        if dob is not None or joint_dob or self.config.collision is not None:
             acting = self._add("acting_torque", Adder(3, n))
             minus = self._add("minus_raw_command", MatrixGain(-np.eye(n)))
             b.Connect(raw, minus.get_input_port())
             b.Connect(replica.GetOutputPort("applied"), acting.get_input_port(0))
             b.Connect(tau, acting.get_input_port(1))
             b.Connect(minus.get_output_port(), acting.get_input_port(2))
+            acting_port = acting.get_output_port()
+        if dob is not None or joint_dob:
             if applied is None:
                 applied = self._add("applied_acceleration",
                                     AppliedAcceleration(self.n, self.m))
                 b.Connect(task.GetOutputPort("task_dynamics"),
                           applied.GetInputPort("task_dynamics"))
-            b.Connect(acting.get_output_port(), applied.GetInputPort("joint_torque"))
+            b.Connect(acting_port, applied.GetInputPort("joint_torque"))
         if ismc is not None and rate is not None and ismc.HasInputPort("saturated") \
                 and self.config.torque_limits is None:
             any_limited = self._add("driver_limited", MatrixGain(np.ones((1, n))))
             b.Connect(replica.GetOutputPort("rate_limited"), any_limited.get_input_port())
-            b.Connect(any_limited.get_output_port(), ismc.GetInputPort("saturated"))
-        return command, applied
+            self._ismc_flags.append(any_limited.get_output_port())
+        return command, applied, acting_port
+
+    def _connect_ismc_flags(self, ismc) -> None:
+        """The ISMC's ``saturated`` input: the one flag, or the sum of several (> 0.5: any)."""
+        flags = self._ismc_flags
+        if ismc is None or not flags:
+            return
+        if len(flags) == 1:
+            self._b.Connect(flags[0], ismc.GetInputPort("saturated"))
+            return
+        anyflag = self._add("ismc_flags", Adder(len(flags), 1))
+        for i, port in enumerate(flags):
+            self._b.Connect(port, anyflag.get_input_port(i))
+        self._b.Connect(anyflag.get_output_port(), ismc.GetInputPort("saturated"))
+
+    # ------------------------------------------------------------ the collision monitor
+    def _reaction_is(self, *reactions: str) -> bool:
+        cc = self.config.collision
+        return cc is not None and cc.reaction in reactions
+
+    def _add_collision_monitor(self, task):
+        """The collision monitor and its reaction policy (None without config.collision); the
+        monitor's torque input is connected once the acting torque is known."""
+        cc, b, n = self.config.collision, self._b, self.n
+        self._reaction = None
+        if cc is None:
+            return None
+        model = None
+        if cc.ft_wrench:
+            plant = self.model_plant
+            model = (plant, self._model_context.Clone(),
+                     plant.GetFrameByName(self.end_effector_frame))
+        release = cc.release
+        monitor = self._add("collision_monitor", CollisionMonitor(
+            n, self.config.period, per_item(cc.thresholds, n), cc.observer_gain,
+            cc.baseline_time_constant, None if release is None else release.fraction,
+            0.0 if release is None else release.hold, model=model))
+        b.Connect(task.GetOutputPort("task_dynamics"), monitor.GetInputPort("task_dynamics"))
+        if model is not None:
+            b.ExportInput(monitor.GetInputPort("ft_wrench"), "ft_wrench")
+        reaction = self._add("collision_reaction", CollisionReaction(
+            n, cc.reaction, self.config.period, cc.reaction_time_constant,
+            cc.posture_stiffness_scale, cc.stiffness_scale))
+        for port in ("collision_state", "collision_joints"):
+            b.Connect(monitor.GetOutputPort(port), reaction.GetInputPort(port))
+        self._reaction = reaction.GetOutputPort("reaction")
+        return monitor
+
+    def _select(self, index, name: str):
+        """Entries of the reaction vector (a C++ MatrixGain): an index or a slice."""
+        rows = np.eye(len(REACTION_FIELDS) + 2 * self.n)[index]
+        sel = self._add(name, MatrixGain(np.atleast_2d(rows)))
+        self._b.Connect(self._reaction, sel.get_input_port())
+        return sel.get_output_port()
+
+    def _gated(self, port, size: int, name: str, *reactions: str, joints: bool = False):
+        """``port`` times the reaction's gate (per joint: ``joints``) when the reaction is one
+        of ``reactions``."""
+        if not self._reaction_is(*reactions):
+            return port
+        gate = self._add(name, ReactionGate(size, len(REACTION_FIELDS) + 2 * self.n, joints))
+        self._b.Connect(port, gate.GetInputPort("signal"))
+        if joints:
+            self._b.Connect(self.blocks["task_model"].GetOutputPort("task_dynamics"),
+                            gate.GetInputPort("task_dynamics"))
+        self._b.Connect(self._reaction, gate.GetInputPort("reaction"))
+        return gate.GetOutputPort("gated")
+
+    def _add_softening(self, task) -> None:
+        """The compliant reaction's stiffness scale, as a term of u."""
+        if not self._reaction_is("compliant"):
+            return
+        soft = self._add("impedance_softening", ImpedanceSoftening(
+            per_item(self.config.impedance.stiffness, self.m),
+            len(REACTION_FIELDS) + 2 * self.n))
+        self._b.Connect(task.GetOutputPort("task_state"), soft.GetInputPort("task_state"))
+        self._b.ConnectInput("reference", soft.GetInputPort("reference"))
+        self._b.Connect(self._reaction, soft.GetInputPort("reaction"))
+        self._terms.append(soft.GetOutputPort("u_softening"))
+
+    def _add_stop(self, task, tau_raw):
+        """The stop reaction: gravity compensation and damping instead of the torque."""
+        if not self._reaction_is("stop"):
+            return tau_raw
+        cc, ns = self.config.collision, self.config.nullspace
+        if cc.stop_damping is not None:
+            D = per_item(cc.stop_damping, self.n)
+        elif ns is not None:
+            D = np.asarray(nullspace_gains(ns, self._A0)[1], dtype=float)
+        else:
+            D = 10.0 * np.diag(self._A0)
+        self.stop_damping = D
+        stop = self._add("collision_stop", StopOverride(D))
+        self._b.Connect(tau_raw, stop.GetInputPort("joint_torque_raw"))
+        self._b.Connect(task.GetOutputPort("task_dynamics"), stop.GetInputPort("task_dynamics"))
+        self._b.Connect(self._reaction, stop.GetInputPort("reaction"))
+        return stop.GetOutputPort("joint_torque")
 
     def _add_robot_gravity(self, task, tau):
         """With robot_compensates_gravity: the command is tau - g(q) (the robot adds g(q)
@@ -546,11 +687,13 @@ class RobustImpedanceController(Diagram):
         b.Connect(act.GetOutputPort("joint_acceleration_command") if applied is None else
                   applied.GetOutputPort("joint_acceleration_applied"),
                   jdob.GetInputPort("joint_acceleration_command"))
-        b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
+        b.Connect(self._gated(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"), n,
+                              "joint_dob_gate", "yield_nullspace", "compliant", joints=True),
                   act.GetInputPort("joint_acceleration_disturbance_estimate"))
         return jdob
 
-    def _export(self, task, u_nominal, usum, dob, ismc, jdob, tau, tau_raw, saturation):
+    def _export(self, task, u_nominal, usum, dob, ismc, jdob, tau, tau_raw, saturation,
+                monitor):
         """The output ports of OUTPUT_PORTS; an absent part's diagnostics are zeros."""
         b, n, m = self._b, self.n, self.m
 
@@ -583,6 +726,14 @@ class RobustImpedanceController(Diagram):
         b.ExportOutput(tau_raw, "generalized_force_raw")
         b.ExportOutput(saturation if saturation is not None else zeros("no_limits", n),
                        "saturation")
+        for port, size in (("collision_state", len(STATE_FIELDS)), ("collision_residual", n),
+                           ("external_torque_estimate", n), ("collision_joints", n)):
+            b.ExportOutput(monitor.GetOutputPort(port) if monitor is not None
+                           else zeros(f"no_{port}", size), port)
+        b.ExportOutput(self._reaction if monitor is not None else
+                       self._add("no_reaction", ConstantVectorSource(np.concatenate(
+                           [[1.0, 1.0, 0.0, 0.0], np.ones(2 * n)]))).get_output_port(),
+                       "reaction")
 
     def model_context(self):
         """The controller's own context of the model plant (with the model errors applied):

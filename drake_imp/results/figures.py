@@ -250,15 +250,21 @@ def plot_windup(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
     for i, (case, r) in enumerate(with_s.items()):
         axs[1].semilogy(r.t, np.maximum(np.linalg.norm(r["s"], axis=1), 1e-9), label=case,
                         **case_style(case, i))
-    axs[0].set_ylabel("|d_hat| linear axes [m/s^2]")
-    axs[0].set_title("DOB estimate and sliding variable under torque saturation")
-    axs[1].set_ylabel("|s| [m/s, rad/s]")
-    axs[1].set_xlabel("time [s]")
-    for ax in axs:
+    return _two_panels(fig, axs, "DOB estimate and sliding variable under torque saturation",
+                       ("|d_hat| linear axes [m/s^2]", "|s| [m/s, rad/s]"),
+                       out_dir / "windup.png")
+
+
+def _two_panels(fig, axs, title: str, ylabels, path: Path, **legend) -> Path:
+    """Title, labels, grids and legends of a two-panel time figure; saved to ``path``."""
+    axs[0].set_title(title)
+    for ax, label in zip(axs, ylabels):
+        ax.set_ylabel(label)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(loc="best", fontsize=8)
+        ax.legend(loc="best", **(legend or {"fontsize": 8}))
+    axs[1].set_xlabel("time [s]")
     fig.tight_layout()
-    return _save(fig, out_dir / "windup.png")
+    return _save(fig, path)
 
 
 def plot_force(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
@@ -310,6 +316,42 @@ def plot_torque_rate(results: Dict[str, Result], out_dir: Path) -> Optional[Path
     return _save(fig, out_dir / "torque_rate.png")
 
 
+def plot_collision(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """The collision timeline: the force on each environment object, and the monitor's worst
+    |e_i| / threshold_i (detection at 1), per case; first contacts (dotted) and detections
+    (solid) marked. Drawn when a case has a collision monitor."""
+    cases = {c: r for c, r in results.items() if "collision" in r}
+    if not cases:
+        return None
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    shown = dict(results) if any("f_objects" in r for r in results.values()) else cases
+    for i, (case, r) in enumerate(shown.items()):
+        style = case_style(case, i)
+        if "f_objects" in r:
+            k = r["f_objects"].shape[1] // 3
+            mag = np.linalg.norm(r["f_objects"].reshape(len(r.t), k, 3), axis=2).max(axis=1)
+            axs[0].plot(r.t, mag, label=case, **style)
+        if case in cases:
+            axs[1].semilogy(r.t, np.maximum(r["residual_ratio"][:, 0], 1e-4), label=case,
+                            **style)
+            flag = r["collision"][:, 0] > 0.5
+            for k in np.flatnonzero(np.diff(flag.astype(int), prepend=0) > 0):
+                for ax in axs:
+                    ax.axvline(r.t[k], color=style.get("color", "k"), lw=0.9)
+        if "f_objects" in r and case in cases:
+            k = r["f_objects"].shape[1] // 3
+            touching = np.any(np.linalg.norm(r["f_objects"].reshape(len(r.t), k, 3),
+                                             axis=2) > 0, axis=1)
+            if touching.any():
+                axs[0].axvline(r.t[int(np.argmax(touching))], color=style.get("color", "k"),
+                               lw=0.9, ls=":")
+    axs[1].axhline(1.0, color="k", lw=0.8, ls="--", label="threshold")
+    return _two_panels(fig, axs, "collisions: contact force (first contact dotted, "
+                       "detection solid)", ("max |F| on an object [N]",
+                                            "max_i |e_i| / threshold_i"),
+                       out_dir / "collision.png", fontsize=7, ncol=2)
+
+
 def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline: str,
                  out_dir: Path) -> List[Path]:
     """Every figure that applies to these results."""
@@ -321,7 +363,8 @@ def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline
                                      if c in results] or list(results)[:2], out_dir),
               plot_dob(results, out_dir, axes_names), plot_orientation_error(results, out_dir),
               plot_saturation(results, out_dir), plot_windup(results, out_dir),
-              plot_force(results, out_dir), plot_torque_rate(results, out_dir)):
+              plot_force(results, out_dir), plot_torque_rate(results, out_dir),
+              plot_collision(results, out_dir)):
         if p is not None:
             paths.append(p)
     return paths

@@ -175,12 +175,92 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
             out[f"max_force_{name}_N"] = float(mag.max())
             if np.any(mag > 0):
                 out[f"mean_force_{name}_N"] = float(mag[mag > 0].mean())
+    out.update(collision_metrics(r))
     if baseline is not None:
         out.update(baseline_metrics(r, baseline))
     for key, value in out.items():
+        if key == "collision_joints":           # names
+            continue
         if value is not None and not np.all(np.isfinite(value)):
             raise ValueError(f"metric {key} of case {r.case!r} is not finite")
     return out
+
+
+def isolate(e: np.ndarray, thresholds: np.ndarray, share: float = 0.5) -> list:
+    """Joint indices whose |e_i| / threshold_i is at least ``share`` of the largest, largest
+    first (where the contact is: the residual is largest on the joints that carry it)."""
+    ratio = np.abs(np.asarray(e, dtype=float)) / thresholds
+    top = float(ratio.max())
+    if top <= 0:
+        return []
+    return [int(i) for i in np.argsort(-ratio) if ratio[i] >= share * top]
+
+
+def first_contact_time(r: Result) -> Optional[float]:
+    """The first sample at which any environment object feels a force [s] (None if never)."""
+    if "f_objects" not in r:
+        return None
+    k = r["f_objects"].shape[1] // 3
+    touching = np.any(np.linalg.norm(r["f_objects"].reshape(len(r.t), k, 3), axis=2) > 0,
+                      axis=1)
+    return float(r.t[int(np.argmax(touching))]) if touching.any() else None
+
+
+def collision_metrics(r: Result) -> Dict[str, object]:
+    """What the collision monitor saw (empty without one; first_contact_s with objects):
+
+    - first_contact_s: first contact on an environment object (the plant's contact results)
+    - collision_time_s: the first detection; detection_delay_s = collision_time_s -
+      first_contact_s (null when either is); detections: how many (rising edges)
+    - collision_joints: joints (names) whose |e_i| / threshold_i was at least half the
+      largest at the first detection (isolation: where the contact torque is)
+    - max/mean_force_after_detection_<object>_N: from the first detection on (mean over the
+      samples in contact)
+    """
+    out: Dict[str, object] = {}
+    first = first_contact_time(r)
+    if "f_objects" in r:
+        out["first_contact_s"] = first
+    if "collision" not in r:
+        return out
+    flag = r["collision"][:, 0] > 0.5
+    k = int(np.argmax(flag)) if flag.any() else None
+    out["collision_time_s"] = None if k is None else float(r.t[k])
+    out["detection_delay_s"] = None if k is None or first is None else float(r.t[k] - first)
+    out["detections"] = int(np.count_nonzero(np.diff(flag.astype(int), prepend=0) > 0))
+    out["collision_joints"] = []
+    if k is not None:
+        names = r.meta.get("joint_names") or [str(i) for i in range(r.meta["n"])]
+        th = np.asarray(r.meta["collision_thresholds"], dtype=float)
+        out["collision_joints"] = [names[i] for i in isolate(r["collision_residual"][k], th)]
+    if "f_objects" in r:
+        names = r.meta.get("objects") or [str(i) for i in range(r["f_objects"].shape[1] // 3)]
+        for i, name in enumerate(names):
+            mag = np.linalg.norm(r["f_objects"][:, 3 * i:3 * i + 3], axis=1)
+            after = mag[k:] if k is not None else np.zeros(0)
+            out[f"max_force_after_detection_{name}_N"] = float(after.max()) if after.size \
+                else None
+            out[f"mean_force_after_detection_{name}_N"] = float(after[after > 0].mean()) \
+                if np.any(after > 0) else None
+    return out
+
+
+def collision_note(r: Result) -> Optional[str]:
+    """One line per case whose monitor detected a collision (None otherwise)."""
+    c = collision_metrics(r)
+    if not c.get("detections"):
+        return None
+    delay = c["detection_delay_s"]
+    after = "" if delay is None else f" ({1e3 * delay:.0f} ms after the first contact)"
+    reaction = r.meta.get("collision_reaction")
+    what = {"stop": "the arm stopped: gravity compensation and damping only, to the end",
+            "none": "no reaction (reaction: none)",
+            "compliant": "reaction compliant: observers and ISMC faded out, softer impedance",
+            "yield_nullspace": "reaction yield_nullspace: the joint DOB faded out, the "
+                               "posture compliant"}.get(reaction, f"reaction {reaction}")
+    return (f"case {r.case!r}: collision detected at t = {c['collision_time_s']:.3f} s"
+            f"{after}, joints {', '.join(c['collision_joints'])}; {what}"
+            + (f" ({c['detections']} detections)" if c["detections"] > 1 else ""))
 
 
 def torque_rate_metrics(r: Result) -> Dict[str, object]:

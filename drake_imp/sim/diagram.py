@@ -424,6 +424,8 @@ class _LoopBuilder:
         if self.measured:
             port = "measured_wrench" if self.wrench.HasOutputPort("measured_wrench") else "wrench"
             b.Connect(self.wrench.GetOutputPort(port), sensor.GetInputPort("measured_wrench"))
+        if self.ctrl.HasInputPort("ft_wrench"):
+            b.Connect(sensor.GetOutputPort("wrench"), self.ctrl.GetInputPort("ft_wrench"))
         if self.ctrl.HasInputPort("external_wrench"):
             b.Connect(sensor.GetOutputPort("external_wrench"),
                       self.ctrl.GetInputPort("external_wrench"))
@@ -479,6 +481,17 @@ class _LoopBuilder:
         if ctrl.has["joint_dob"]:
             log(ctrl.GetOutputPort("joint_disturbance_estimate"), {"d_hat_q": (0, n)},
                 "d_hat_q")
+        if ctrl.has["collision"]:
+            log(ctrl.GetOutputPort("collision_state"),
+                {"collision": (0, 1), "detections": (1, 2), "residual_ratio": (3, 4)},
+                "collision_state")
+            log(ctrl.GetOutputPort("collision_residual"), {"collision_residual": (0, n)},
+                "collision_residual")
+            log(ctrl.GetOutputPort("external_torque_estimate"), {"tau_ext_hat": (0, n)},
+                "external_torque_estimate")
+            log(ctrl.GetOutputPort("reaction"), {"reaction": (0, 4 + 2 * n)}, "reaction")
+            log(ctrl.GetOutputPort("collision_joints"), {"collision_joints": (0, n)},
+                "collision_joints")
         if ctrl.has["ismc"]:
             log(ctrl.GetOutputPort("sliding_variable"), {"s": (0, m)}, "s")
             log(ctrl.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")

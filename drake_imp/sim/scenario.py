@@ -409,11 +409,25 @@ def _check_controller(s: Scenario, info, bad) -> None:
     if any(dr.force_torque_noise) and any(s.robot.ft_sensor.noise_std):
         bad("robot.driver.force_torque_noise", "and robot.ft_sensor.noise_std are the same "
             "sensor's noise: give one")
+    sensed = has_force_sensor(s)
+    cc = c.collision
+    if cc is not None:
+        if cc.ft_wrench is None:
+            cc.ft_wrench = sensed
+        elif cc.ft_wrench and not sensed:
+            bad("controller.collision.ft_wrench", "needs a force sensor: give robot.tool "
+                "(contact) or a measured wrench disturbance")
     if (c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None) \
             and s.robot.tool is None and not any(d.type == "wrench" and d.measured
                                                  for d in (s.disturbance or [])):
         bad("controller.external_force", "needs a force sensor: give robot.tool (contact) or "
             "a measured wrench disturbance")
+
+
+def has_force_sensor(s: Scenario) -> bool:
+    """The scenario's robot has an F/T sensor at the hand (a tool, or a measured push)."""
+    return s.robot.tool is not None or any(d.type == "wrench" and d.measured
+                                           for d in (s.disturbance or []))
 
 
 def _check_reference(s: Scenario, bad) -> None:
@@ -532,6 +546,8 @@ PER_JOINT_KEYS = {
     "controller.nullspace.stiffness": None,
     "controller.nullspace.damping": None,
     "controller.nullspace.posture": "q0",
+    "controller.collision.thresholds": None,
+    "controller.collision.stop_damping": None,
     "disturbance[].amplitude": 0.0,
     "disturbance[].value": 0.0,
     "disturbance[].std": 0.0,

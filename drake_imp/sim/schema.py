@@ -29,8 +29,9 @@ from pydantic_core import ArgsKwargs, PydanticCustomError
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
-from drake_imp.control.config import (  # noqa: F401 - IsmcConfig re-exported (studies/)
+from drake_imp.control.config import (  # noqa: F401 - IsmcConfig, CollisionConfig re-exported
     SCHEMA,
+    CollisionConfig,
     ControllerConfig,
     Float,
     IsmcConfig,

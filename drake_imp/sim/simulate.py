@@ -8,6 +8,7 @@ import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
+from drake_imp.control.controller import joint_name
 from drake_imp.results.result import Result
 from drake_imp.sim.diagram import AddOn, ClosedLoop, build_diagram
 from drake_imp.sim.schema import Scenario, broadcast
@@ -98,7 +99,18 @@ def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: floa
                         "task_axes": list(s.controller.task_axes), "notices": loop.notices,
                         "torque_limits": s.controller.torque_limits,
                         "velocity_limits": loop.velocity_limits, "objects": loop.objects,
-                        "driver_rate_limit": driver_rate_limit(s, loop.n)})
+                        "driver_rate_limit": driver_rate_limit(s, loop.n),
+                        "joint_names": [joint_name(loop.plant, i) for i in range(loop.n)],
+                        **collision_meta(s, loop.n)})
+
+
+def collision_meta(s: Scenario, n: int) -> Dict[str, object]:
+    """The collision monitor's thresholds [N m] and reaction (empty without a monitor)."""
+    cc = s.controller.collision
+    if cc is None:
+        return {}
+    return {"collision_thresholds": broadcast(cc.thresholds, n),
+            "collision_reaction": cc.reaction}
 
 
 def driver_rate_limit(s: Scenario, n: int) -> Optional[List[float]]:

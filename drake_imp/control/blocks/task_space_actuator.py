@@ -39,8 +39,9 @@ class TaskSpaceActuator(LeafSystem):
     """Posture gains: ``stiffness`` Kp [N m/rad], ``damping`` Kd [N m s/rad], scalars or one
     per joint.
 
-    Inputs ``task_dynamics`` (abstract TaskDynamics), ``u_command`` (m) [m/s^2] and, when
-    ``joint_dob`` is set, ``joint_acceleration_disturbance_estimate`` (n) [rad/s^2]. Outputs
+    Inputs ``task_dynamics`` (abstract TaskDynamics), ``u_command`` (m) [m/s^2], when
+    ``joint_dob`` is set, ``joint_acceleration_disturbance_estimate`` (n) [rad/s^2], and with
+    ``posture_scale`` ``posture_stiffness_scale`` (n: Kp_i is scaled by it). Outputs
     ``joint_torque`` (n) [N m] and ``joint_acceleration_command`` (n) [rad/s^2, q''_cmd, for the
     joint DOB]. Stateless, direct feedthrough: the torque at a controller tick uses the state
     sampled at that tick (the zero-order hold is the plant's step or a ZeroOrderHold).
@@ -51,7 +52,8 @@ class TaskSpaceActuator(LeafSystem):
     """
 
     def __init__(self, n: int, m: int, *, posture: Optional[Sequence[float]],
-                 stiffness=0.0, damping=0.0, joint_dob: bool = False, fast: bool = False):
+                 stiffness=0.0, damping=0.0, joint_dob: bool = False, fast: bool = False,
+                 posture_scale: bool = False):
         super().__init__()
         self.n, self.m = n, m
         self._posture = None if posture is None else np.asarray(posture, dtype=float)
@@ -63,7 +65,11 @@ class TaskSpaceActuator(LeafSystem):
         self._u = self.DeclareVectorInputPort("u_command", m)
         self._dhat = (self.DeclareVectorInputPort("joint_acceleration_disturbance_estimate", n)
                       if joint_dob else None)
-        deps = {p.ticket() for p in (self._dyn, self._u, self._dhat) if p is not None}
+        # A collision reaction's scale s of the posture stiffness (tau_0 = -s Kp sat - Kd q').
+        self._scale = (self.DeclareVectorInputPort("posture_stiffness_scale", n)
+                       if posture_scale and posture is not None else None)
+        deps = {p.ticket() for p in (self._dyn, self._u, self._dhat, self._scale)
+                if p is not None}
         # The posture PD on the whole state in one product: tau_0 = G sat([q - q_post; v]),
         # G = -[diag(Kp) diag(Kd)], sat clipping only the position half to +-pi.
         if self._posture is not None:
@@ -91,6 +97,10 @@ class TaskSpaceActuator(LeafSystem):
                                               self._hi))
             else:
                 tau0 = -self._kp * posture_error(d.q, self._posture) - self._kd * d.v
+            if self._scale is not None:
+                scale = self._scale.Eval(context)
+                if np.any(scale != 1.0):      # -s Kp sat = -Kp sat + (1 - s) Kp sat
+                    tau0 = tau0 + (1.0 - scale) * self._kp * posture_error(d.q, self._posture)
             a0 = d.solve_mass(tau0)
         if self._dhat is not None:
             dhat = self._dhat.Eval(context)
@@ -126,6 +136,7 @@ class TaskSpaceActuator(LeafSystem):
 
 def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float]],
                              stiffness=0.0, damping=0.0, joint_dob: bool = False,
+                             posture_scale: bool = False,
                              name: str = "task_space_actuator"):
     """The fast TaskSpaceActuator (one Python callback per tick) with a C++ Demultiplexer
     splitting its ``actuation`` into the ports of the plain one: inputs ``task_dynamics``,
@@ -136,7 +147,8 @@ def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float
 
     b = DiagramBuilder()
     leaf = b.AddSystem(TaskSpaceActuator(n, m, posture=posture, stiffness=stiffness,
-                                         damping=damping, joint_dob=joint_dob, fast=True))
+                                         damping=damping, joint_dob=joint_dob, fast=True,
+                                         posture_scale=posture_scale))
     leaf.set_name("actuator")
     split = b.AddSystem(Demultiplexer([n, n]))
     split.set_name("split")

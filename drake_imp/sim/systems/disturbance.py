@@ -129,9 +129,11 @@ class PushWrench(LeafSystem):
     """A push on the hand set at run time: inputs ``push`` (3) [N, world] and ``measured``
     (1: 1 = behind the F/T sensor). Outputs ``spatial_forces`` (for the plant's
     applied_spatial_force, at the origin of ``frame``), ``measured_wrench`` (6, [0; F] when
-    measured, else 0: the sensor's input) and ``wrench`` (6, [0; F], for logging)."""
+    measured, else 0: the sensor's input) and ``wrench`` (6, [0; F], for logging).
+    ``link``: also input ``link_push`` (3) [N, world], a push at that body's origin that no
+    sensor measures (a person bumping into the arm)."""
 
-    def __init__(self, plant, frame_name: str):
+    def __init__(self, plant, frame_name: str, link: "str | None" = None):
         super().__init__()
         from pydrake.common.value import AbstractValue
         from pydrake.multibody.math import SpatialForce
@@ -142,6 +144,10 @@ class PushWrench(LeafSystem):
         self._SpatialForce, self._Applied = SpatialForce, ExternallyAppliedSpatialForce
         self._f = self.DeclareVectorInputPort("push", 3)
         self._measured = self.DeclareVectorInputPort("measured", 1)
+        self._link = None
+        if link is not None:
+            self._link = plant.GetBodyByName(link).index()
+            self._link_f = self.DeclareVectorInputPort("link_push", 3)
         self.DeclareAbstractOutputPort(
             "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
             self._calc)
@@ -153,7 +159,14 @@ class PushWrench(LeafSystem):
         f.body_index = self._body
         f.p_BoBq_B = self._p
         f.F_Bq_W = self._SpatialForce(np.zeros(3), self._f.Eval(context))
-        value.set_value([f])
+        forces = [f]
+        if self._link is not None:
+            g = self._Applied()
+            g.body_index = self._link
+            g.p_BoBq_B = np.zeros(3)
+            g.F_Bq_W = self._SpatialForce(np.zeros(3), self._link_f.Eval(context))
+            forces.append(g)
+        value.set_value(forces)
 
     def _calc_measured(self, context: Context, output: BasicVector) -> None:
         on = self._measured.Eval(context)[0] > 0.5

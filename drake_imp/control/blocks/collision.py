@@ -1,0 +1,363 @@
+"""Collision monitor: tell a sudden, unmeasured contact from the disturbances the DOBs reject,
+and the reaction policy that makes the controller yield to it.
+
+**External torque: a discrete generalized-momentum observer** (De Luca & Mattone 2003;
+Haddadin et al. 2017, "Robot collisions: a survey"). With p = A(q) q' and Drake's dynamics
+A q'' + C q' = tau_g + tau + tau_ext (C q' the Coriolis vector, bias h = C q' - tau_g + D q'),
+
+    p' = tau + tau_ext - h + A' q',    r' = K_o (tau_ext - r)    (r -> tau_ext, lag 1/K_o).
+
+The momentum form needs no acceleration: r = K_o (p - integral(tau - h + A'q' + r)). At the
+controller period T the integrand is held over a step and A'q' over [t_(k-1), t_k] is
+(A_k - A_(k-1)) q'_k, so that Delta p - (A_k - A_(k-1)) q'_k = A_(k-1) (q'_k - q'_(k-1)):
+
+    w_k = A_(k-1) (q'_k - q'_(k-1)) / T + h_(k-1) - tau_(k-1) - J_s^T F_k      [N m]
+    r_k = r_(k-1) + a_o (w_k - r_(k-1)),   a_o = 1 - exp(-K_o T)
+
+exact on a plant that steps like the controller's model (the same torque held over the step),
+so r is the torque nobody commanded, minus what the F/T sensor explains (F_k: the wrench it
+measured over the last period; J_s^T F_k its joint torque, J_s the hand's 6-D Jacobian).
+
+**What separates a collision from a disturbance: speed.** The paper's 500 sin t, a wrong
+model, friction and a payload all reach r too; they vary slowly (seconds) or with the motion.
+A contact rises within milliseconds. The monitor tracks the slow part of r with a low-pass
+baseline b (time constant tau_b) and judges only the fast part e = r - b:
+
+    e_k = r_k - b_(k-1);  collision when |e_k,i| > threshold_i for any joint i;
+    b_k = b_(k-1) + a_b (r_k - b_(k-1)), a_b = 1 - exp(-T / tau_b), frozen during a collision
+
+so a disturbance varying at w rad/s leaves |e| ~ w tau_b of its amplitude (500 sin t with
+tau_b = 0.05 s: 25 N m), while a contact that rises faster than tau_b shows whole.
+Where it fails: a disturbance that changes within tau_b (a step, an impact of a payload, a
+chattering controller against a wrong model) looks like a collision; a contact that builds up
+over many tau_b (a slow squeeze) is taken for a disturbance.
+
+**Release**: back to normal once max_i |e_i| / threshold_i stayed below ``fraction`` for
+``hold`` seconds (the baseline is re-seated to r then); stop latches (an operator resumes).
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+from drake_imp.control.blocks.task_state import TaskDynamics
+
+#: collision_state entries: latched collision (0/1), detections so far, time of the first [s]
+#: (-1 before any), and the worst joint's |e_i| / threshold_i at this tick.
+STATE_FIELDS = ("collision", "detections", "first_detection_s", "residual_ratio")
+#: reaction entries (CollisionReaction): what the task DOB and ISMC terms are multiplied by
+#: (1 normal, 0 fully yielded), the impedance stiffness scale, stop (0/1) and reseat (1: the
+#: ISMC re-seats its surface this tick); then n joint gates (the joint DOB's estimate, per
+#: joint) and n posture stiffness scales.
+REACTION_FIELDS = ("gate", "stiffness_scale", "stop", "reseat")
+#: A joint carries the contact when its |e_i| exceeded its threshold during the collision
+#: (below it, a joint's residual is what the disturbances may leave).
+INVOLVED = 1.0
+REACTIONS = ("yield_nullspace", "compliant", "stop", "none")
+
+
+# --------------------------------------------------------------------------- the math
+def first_order_coefficient(period: float, time_constant: float) -> float:
+    """a = 1 - exp(-T / tau): y_k = y_(k-1) + a (u_k - y_(k-1)) is the exact ZOH discretisation
+    of tau y' = u - y."""
+    return 1.0 - math.exp(-period / time_constant)
+
+
+def momentum_residual(r_prev: np.ndarray, A_prev: np.ndarray, v_prev: np.ndarray,
+                      h_minus_tau_prev: np.ndarray, v: np.ndarray, period: float,
+                      a_o: float, sensed: Optional[np.ndarray] = None) -> np.ndarray:
+    """r_k of the discrete momentum observer (module docstring) [N m]: ``h_minus_tau_prev`` =
+    h_(k-1) - tau_(k-1), ``sensed`` = J_s^T F_k (None: no sensor)."""
+    w = A_prev.dot(v - v_prev) / period + h_minus_tau_prev
+    if sensed is not None:
+        w = w - sensed
+    return r_prev + a_o * (w - r_prev)
+
+
+def detect(e: np.ndarray, thresholds: np.ndarray) -> "tuple[bool, float]":
+    """(any |e_i| > threshold_i, max_i |e_i| / threshold_i)."""
+    ratio = float(np.max(np.abs(e) / thresholds))
+    return bool(np.any(np.abs(e) > thresholds)), ratio
+
+
+# --------------------------------------------------------------------------- the systems
+class CollisionMonitor(LeafSystem):
+    """Inputs ``task_dynamics`` (abstract TaskDynamics of the controller's model at the
+    sampled state), ``joint_torque`` (n) [N m, velocity order]: the torque that acts over the
+    coming period (after limits; the driver replica's with a driver model), and with
+    ``model`` (a model plant, its context and the hand frame) ``ft_wrench`` (6) [N m, N]: the
+    F/T sensor's wrench on the robot, world axes, about the hand point [moment; force].
+
+    Outputs (from the state, no feedthrough): ``collision_state`` (STATE_FIELDS),
+    ``collision_residual`` (n) e = r - b [N m] (what the thresholds judge),
+    ``external_torque_estimate`` (n) r [N m] and ``collision_joints`` (n): 1 on the joints
+    that carry the contact (|e_i| / threshold_i >= INVOLVED at some tick of the collision; a
+    contact on link j loads joints 1..j only), 0 when there is none.
+
+    Discrete state [r, b, e, v_prev, (h - tau)_prev, A_prev (n^2), joints (n), collision,
+    detections, first, ratio, hold, started], updated every ``period``. The first update
+    only records; the second seats r and b on the first step's external torque (what acts at
+    the start, a wrong model's gravity error say, is a disturbance: e starts at 0, as the
+    ISMC's s does).
+    """
+
+    def __init__(self, n: int, period: float, thresholds: Sequence[float],
+                 observer_gain: float, baseline_time_constant: float,
+                 release_fraction: Optional[float] = None, release_hold: float = 0.0,
+                 model=None):
+        super().__init__()
+        self.n, self.T = n, float(period)
+        self.thresholds = np.broadcast_to(np.asarray(thresholds, dtype=float), (n,)).copy()
+        self.a_o = 1.0 - math.exp(-observer_gain * self.T)
+        self.a_b = first_order_coefficient(self.T, baseline_time_constant)
+        self.release_fraction, self.release_hold = release_fraction, float(release_hold)
+        self._dyn = self.DeclareAbstractInputPort("task_dynamics",
+                                                  AbstractValue.Make(TaskDynamics()))
+        self._tau = self.DeclareVectorInputPort("joint_torque", n)
+        self._ft = None
+        if model is not None:
+            self._plant, self._ctx, self._frame = model
+            self._ft = self.DeclareVectorInputPort("ft_wrench", 6)
+        k = 6 * n + n * n
+        self._k = k
+        self._state = self.DeclareDiscreteState(np.concatenate(
+            [np.zeros(k), [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]]))
+        self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
+        only_state = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("collision_state", len(STATE_FIELDS), self._calc_state,
+                                     prerequisites_of_calc=only_state)
+        self.DeclareVectorOutputPort("collision_residual", n, self._calc_residual,
+                                     prerequisites_of_calc=only_state)
+        self.DeclareVectorOutputPort("external_torque_estimate", n, self._calc_r,
+                                     prerequisites_of_calc=only_state)
+        self.DeclareVectorOutputPort("collision_joints", n, self._calc_joints,
+                                     prerequisites_of_calc=only_state)
+
+    def _sensed(self, context: Context, d: TaskDynamics) -> Optional[np.ndarray]:
+        """J_s^T F of the measured wrench (None when there is none)."""
+        if self._ft is None:
+            return None
+        F = self._ft.Eval(context)
+        if not F.any():
+            return None
+        p = self._plant
+        p.SetPositions(self._ctx, d.q)
+        J = p.CalcJacobianSpatialVelocity(self._ctx, JacobianWrtVariable.kV, self._frame,
+                                          np.zeros(3), p.world_frame(), p.world_frame())
+        return J.T.dot(F)
+
+    def _update(self, context: Context, out: DiscreteValues) -> None:
+        n, k = self.n, self._k
+        x = context.get_discrete_state(self._state).get_value()
+        new = x.copy()
+        d: TaskDynamics = self._dyn.Eval(context)
+        tau = self._tau.Eval(context)
+        new[3 * n:4 * n] = d.v
+        new[4 * n:5 * n] = d.bias - tau
+        new[6 * n:k] = d.M.reshape(-1)
+        active, count, first, _, hold, started = x[k:k + 6]
+        new[k + 5] = min(started + 1.0, 2.0)
+        if not started:
+            out.set_value(self._state, new)
+            return
+        r_prev, b = x[:n], x[n:2 * n]
+        r = momentum_residual(r_prev, x[6 * n:k].reshape(n, n), x[3 * n:4 * n],
+                              x[4 * n:5 * n], d.v, self.T, 1.0 if started == 1 else self.a_o,
+                              self._sensed(context, d))
+        if started == 1:        # seated: what acts at the start is taken as a disturbance
+            b = r.copy()
+        e = r - b
+        hit, ratio = detect(e, self.thresholds)
+        joints = x[5 * n:6 * n]
+        t = context.get_time()
+        if active:
+            if self.release_fraction is not None and ratio < self.release_fraction:
+                hold += self.T
+                if hold >= self.release_hold - 1e-12:
+                    active, hold, b = 0.0, 0.0, r.copy()
+                    joints = np.zeros(n)
+            else:
+                hold = 0.0
+        elif hit:
+            active, hold, count = 1.0, 0.0, count + 1.0
+            if first < 0:
+                first = t
+        if active:
+            joints = np.maximum(joints, np.abs(e) >= INVOLVED * self.thresholds)
+        else:
+            b = b + self.a_b * (r - b)
+        new[:n], new[n:2 * n], new[2 * n:3 * n] = r, b, e
+        new[5 * n:6 * n] = joints
+        new[k:k + 5] = (active, count, first, ratio, hold)
+        out.set_value(self._state, new)
+
+    def _calc_state(self, context: Context, output: BasicVector) -> None:
+        x = context.get_discrete_state(self._state).get_value()
+        output.SetFromVector(x[self._k:self._k + 4])
+
+    def _calc_residual(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[
+            2 * self.n:3 * self.n])
+
+    def _calc_r(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[:self.n])
+
+    def _calc_joints(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[
+            5 * self.n:6 * self.n])
+
+
+def reaction_values(reaction: str, c: float, active: bool, joints: np.ndarray,
+                    posture_stiffness_scale: float, stiffness_scale: float) -> np.ndarray:
+    """REACTION_FIELDS, joint gates, posture scales for blend c in [0, 1] (0 normal, 1 fully
+    reacting) and the joints that carry the contact (``joints``, 0/1): yield_nullspace
+    fades out the joint DOB and scales the posture stiffness on those joints only (the
+    others keep rejecting their disturbances); compliant fades out every observer and the
+    ISMC (re-seated while reacting) and scales the impedance stiffness; stop replaces the
+    torque (damping and gravity only)."""
+    n = len(joints)
+    ones = np.ones(n)
+    if reaction == "yield_nullspace":
+        head = [1.0, 1.0, 0.0, 0.0]
+        return np.concatenate([head, 1.0 - c * joints,
+                               1.0 - c * joints * (1.0 - posture_stiffness_scale)])
+    if reaction == "compliant":
+        head = [1.0 - c, 1.0 - c * (1.0 - stiffness_scale), 0.0,
+                1.0 if active or c > 0.0 else 0.0]
+        return np.concatenate([head, (1.0 - c) * ones, ones])
+    if reaction == "stop":
+        head = [0.0 if active else 1.0, 1.0, 1.0 if active else 0.0, 1.0 if active else 0.0]
+        return np.concatenate([head, ones, ones])
+    return np.concatenate([[1.0, 1.0, 0.0, 0.0], ones, ones])
+
+
+class CollisionReaction(LeafSystem):
+    """Inputs ``collision_state`` (STATE_FIELDS) and ``collision_joints`` (n); output
+    ``reaction`` (REACTION_FIELDS, then n joint gates and n posture scales). State: the blend
+    c, which follows the latched collision (1) or its release (0) with the time constant
+    ``time_constant`` [s] (exactly: c_k = c_(k-1) + a (target - c_(k-1))), and the joints
+    it reacts on (held while c fades back); stop acts at once and latches."""
+
+    def __init__(self, n: int, reaction: str, period: float, time_constant: float,
+                 posture_stiffness_scale: float = 0.0, stiffness_scale: float = 1.0):
+        super().__init__()
+        if reaction not in REACTIONS:
+            raise ValueError(f"reaction must be one of {REACTIONS}, got {reaction!r}")
+        self.n, self.reaction = n, reaction
+        self.a = first_order_coefficient(period, time_constant)
+        self._scales = (float(posture_stiffness_scale), float(stiffness_scale))
+        self._in = self.DeclareVectorInputPort("collision_state", len(STATE_FIELDS))
+        self._joints = self.DeclareVectorInputPort("collision_joints", n)
+        self._c = self.DeclareDiscreteState(2 + n)          # [c, stopped, joints]
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("reaction", len(REACTION_FIELDS) + 2 * n, self._calc,
+                                     prerequisites_of_calc={self._in.ticket(),
+                                                            self._joints.ticket(),
+                                                            self.xd_ticket()})
+
+    def _blend(self, context: Context):
+        x = context.get_discrete_state(self._c).get_value()
+        c, stopped, held = x[0], x[1], x[2:]
+        active = self._in.Eval(context)[0] > 0.5
+        joints = self._joints.Eval(context) if active else held
+        if self.reaction == "stop":
+            stopped = 1.0 if (active or stopped) else 0.0
+            return float(stopped), bool(stopped), stopped, joints
+        target = 1.0 if active else 0.0
+        c = c + self.a * (target - c)
+        if not active and c < 1e-6:
+            c = 0.0
+        return float(c), active, stopped, joints
+
+    def _update(self, context: Context, out: DiscreteValues) -> None:
+        c, _, stopped, joints = self._blend(context)
+        out.set_value(self._c, np.concatenate([[c, stopped], joints if c > 0 else
+                                               np.zeros(self.n)]))
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        c, active, _, joints = self._blend(context)
+        output.SetFromVector(reaction_values(self.reaction, c, active, joints, *self._scales))
+
+
+class ReactionGate(LeafSystem):
+    """Inputs ``signal`` (k) and ``reaction`` (size ``reaction_size``); output ``gated`` (k)
+    = reaction[gate] * signal. With ``joints`` (k = n, the joint DOB's estimate d [rad/s^2])
+    the per-joint gates G act on its *torque*, with input ``task_dynamics``:
+    A^-1 (G (A d)): a contact on link j loads joints 1..j only, but its acceleration reaches
+    every joint through A^-1, so the joints beyond keep cancelling exactly their own
+    disturbance torque."""
+
+    def __init__(self, k: int, reaction_size: int, joints: bool = False):
+        super().__init__()
+        self._x = self.DeclareVectorInputPort("signal", k)
+        self._r = self.DeclareVectorInputPort("reaction", reaction_size)
+        head = len(REACTION_FIELDS)
+        self._slice = slice(head, head + k) if joints else slice(0, 1)
+        self._dyn = (self.DeclareAbstractInputPort("task_dynamics",
+                                                   AbstractValue.Make(TaskDynamics()))
+                     if joints else None)
+        self.DeclareVectorOutputPort("gated", k, self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        g = self._r.Eval(context)[self._slice]
+        x = self._x.Eval(context)
+        if np.all(g == 1.0):
+            output.SetFromVector(x)
+        elif self._dyn is None or np.all(g == g[0]):
+            output.SetFromVector(g * x)
+        else:
+            d: TaskDynamics = self._dyn.Eval(context)
+            output.SetFromVector(d.solve_mass(g * d.M.dot(x)))
+
+
+class ImpedanceSoftening(LeafSystem):
+    """The compliant reaction's stiffness scale as a task acceleration: inputs ``task_state``
+    (2m), ``reference`` (3m) and ``reaction``; output ``u_softening`` (m) =
+    (1 - scale) K (x - x_d) [m/s^2], which added to u_nom = x_d'' - B e' - K e gives
+    x_d'' - B e' - scale K e."""
+
+    def __init__(self, stiffness: Sequence[float], reaction_size: int):
+        super().__init__()
+        self.K = np.asarray(stiffness, dtype=float)
+        m = len(self.K)
+        self._x = self.DeclareVectorInputPort("task_state", 2 * m)
+        self._ref = self.DeclareVectorInputPort("reference", 3 * m)
+        self._r = self.DeclareVectorInputPort("reaction", reaction_size)
+        self.DeclareVectorOutputPort("u_softening", m, self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        scale = self._r.Eval(context)[1]
+        m = len(self.K)
+        if scale == 1.0:
+            output.SetFromVector(np.zeros(m))
+            return
+        e = self._x.Eval(context)[:m] - self._ref.Eval(context)[:m]
+        output.SetFromVector((1.0 - scale) * self.K * e)
+
+
+class StopOverride(LeafSystem):
+    """Inputs ``joint_torque_raw`` (n), ``task_dynamics`` (abstract, with tau_g) and
+    ``reaction``; output ``joint_torque`` (n) = the raw torque, or while stopped
+    -tau_g(q) - D_stop q' (gravity compensation and damping only) [N m]."""
+
+    def __init__(self, damping: Sequence[float]):
+        super().__init__()
+        self.D = np.asarray(damping, dtype=float)
+        n = len(self.D)
+        self._raw = self.DeclareVectorInputPort("joint_torque_raw", n)
+        self._dyn = self.DeclareAbstractInputPort("task_dynamics",
+                                                  AbstractValue.Make(TaskDynamics()))
+        self._r = self.DeclareVectorInputPort("reaction", len(REACTION_FIELDS) + 2 * n)
+        self.DeclareVectorOutputPort("joint_torque", n, self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        if self._r.Eval(context)[2] < 0.5:
+            output.SetFromVector(self._raw.Eval(context))
+            return
+        d: TaskDynamics = self._dyn.Eval(context)
+        output.SetFromVector(-d.tau_g - self.D * d.v)
