@@ -307,3 +307,53 @@ def test_stop_on_collision_needs_a_monitor(tmp_path):
                         "--case", "impedance", "--stop-on-collision", "--lcm", "memq://",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "no collision monitor" in p.stderr, p.stderr
+
+
+def test_momentum_residual_is_exact_on_a_point_mass():
+    """One prismatic joint, mass 2 kg (A = 2, h = 0), stepped as the discrete plant steps:
+    v_k = v_(k-1) + T (tau + f) / m. The raw residual (a_o = 1) is f exactly; the filtered
+    one approaches it as 1 - (1 - a_o)^k."""
+    from drake_imp.control.blocks.collision import first_order_coefficient, momentum_residual
+    m, f, tau = 2.0, 7.0, np.array([3.0])
+    A = np.array([[m]])
+    v_prev = np.array([0.1])
+    v = v_prev + T * (tau + f) / m
+    raw = momentum_residual(np.zeros(1), A, v_prev, -tau, v, T, 1.0)
+    assert raw[0] == pytest.approx(f, rel=1e-12)
+    a = 1.0 - math.exp(-500.0 * T)
+    r = np.zeros(1)
+    for k in range(1, 11):
+        r = momentum_residual(r, A, v_prev, -tau, v, T, a)
+        assert r[0] == pytest.approx(f * (1.0 - (1.0 - a) ** k), rel=1e-12)
+    # What the F/T sensor explains is not external: J^T F = f leaves nothing.
+    assert momentum_residual(np.zeros(1), A, v_prev, -tau, v, T, 1.0,
+                             sensed=np.array([f]))[0] == pytest.approx(0.0, abs=1e-12)
+    assert first_order_coefficient(T, 0.02) == pytest.approx(1.0 - math.exp(-0.05))
+
+
+def test_reaction_values_gate_only_what_each_reaction_names():
+    from drake_imp.control.blocks.collision import reaction_values
+    joints = np.array([1.0, 1.0, 0.0])
+    y = reaction_values("yield_nullspace", 1.0, True, joints, 0.5, 0.3)
+    assert list(y[:4]) == [1.0, 1.0, 0.0, 0.0]              # task DOB / ISMC untouched
+    assert list(y[4:7]) == [0.0, 0.0, 1.0] and list(y[7:]) == [0.5, 0.5, 1.0]
+    c = reaction_values("compliant", 1.0, True, joints, 0.5, 0.3)
+    assert np.allclose(c[:4], [0.0, 0.3, 0.0, 1.0]) and not c[4:7].any() and c[7:].all()
+    s = reaction_values("stop", 1.0, True, joints, 0.5, 0.3)
+    assert s[2] == 1.0 and s[3] == 1.0
+    normal = reaction_values("yield_nullspace", 0.0, False, np.zeros(3), 0.5, 0.3)
+    assert np.array_equal(normal, np.concatenate([[1, 1, 0, 0], np.ones(6)]))
+
+
+def test_thresholds_per_joint_mapping_is_read_in_velocity_order():
+    """{joint: value} (the tool's snippet) is resolved against the robot, in velocity order."""
+    from drake_imp.studies.thresholds import ThresholdProposal
+    names = [f"joint{i}" for i in range(1, 9)]
+    values = [float(10 + i) for i in range(8)]
+    snippet = ThresholdProposal(names, values, values, 2.0, 1.0, ["x"]).yaml()
+    text = ELBOW.read_text().replace("models/", str(REPO / "models") + "/")
+    override = "\n".join("    " + line for line in snippet.splitlines())
+    text = text.replace("  monitor_stop:      {controller:", "  mapped:\n" + override +
+                        "\n  monitor_stop:      {controller:")
+    s = load_experiment(text=text, base_dir=REPO).cases["mapped"]
+    assert s.controller.collision.thresholds == pytest.approx(values, rel=1e-2)
