@@ -357,3 +357,32 @@ def test_thresholds_per_joint_mapping_is_read_in_velocity_order():
                         "\n  monitor_stop:      {controller:")
     s = load_experiment(text=text, base_dir=REPO).cases["mapped"]
     assert s.controller.collision.thresholds == pytest.approx(values, rel=1e-2)
+
+
+def test_monitor_step_detects_a_step_and_releases_after_the_hold():
+    """The monitor's tick as a pure function on one joint (A = 1, h = 0, raw residual):
+    a slow ramp is absorbed by the baseline; a 50 N m step is detected at once; removed, the
+    release comes exactly `hold` after the residual fell below the fraction; a latch
+    (release None) never releases."""
+    from drake_imp.control.blocks.collision import MonitorParams, monitor_step
+    th = np.array([10.0])
+
+    def run(release, ext):
+        p = MonitorParams(th, T, 1.0, 1.0 - math.exp(-T / 0.02), release, 0.05)
+        x = np.concatenate([np.zeros(7), [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]])
+        v, flags = np.zeros(1), []
+        for k, f in enumerate(ext):
+            x = monitor_step(x, p, v, np.eye(1), np.zeros(1), np.zeros(1), None, k * T)
+            v = v + T * f          # the plant: v' = tau + f with tau = 0
+            flags.append(x[7])
+        return np.array(flags)
+
+    ramp = np.linspace(0.0, 30.0, 1000)                # 30 N m over 1 s: a disturbance
+    assert not run(0.5, ramp).any()
+    ext = np.concatenate([np.zeros(100), np.full(100, 50.0), np.zeros(200)])
+    flags = run(0.5, ext)
+    first = int(np.argmax(flags > 0.5))
+    assert 100 <= first <= 103                          # the raw residual shows the step
+    down = first + int(np.argmax(flags[first:] < 0.5))
+    assert 200 + 50 <= down <= 200 + 50 + 5             # below 0.5 from ~tick 201, hold 50
+    assert run(None, ext)[300:].all()                   # latched

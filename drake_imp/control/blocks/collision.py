@@ -38,6 +38,7 @@ over many tau_b (a slow squeeze) is taken for a disturbance.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
@@ -85,6 +86,64 @@ def detect(e: np.ndarray, thresholds: np.ndarray) -> "tuple[bool, float]":
     return bool(np.any(np.abs(e) > thresholds)), ratio
 
 
+@dataclass(frozen=True)
+class MonitorParams:
+    """What monitor_step needs: thresholds (n) [N m], period T [s], the observer's and the
+    baseline's coefficients a_o, a_b, and the release rule (fraction None: latch)."""
+    thresholds: np.ndarray
+    period: float
+    a_o: float
+    a_b: float
+    release_fraction: Optional[float]
+    release_hold: float
+
+
+def monitor_step(x: np.ndarray, p: MonitorParams, v: np.ndarray, M: np.ndarray,
+                 bias: np.ndarray, tau: np.ndarray, sensed: Optional[np.ndarray],
+                 t: float) -> np.ndarray:
+    """One tick of the monitor (CollisionMonitor's state layout) at time ``t`` from the
+    sampled q' = ``v``, the model's A(q) = ``M`` and bias h, the torque ``tau`` that acts over
+    the coming period and J_s^T F (``sensed``): the residual, the baseline, detection, the
+    involved joints and the release rule (module docstring). Returns the new state."""
+    n = len(v)
+    k = 6 * n + n * n
+    new = x.copy()
+    new[3 * n:4 * n] = v
+    new[4 * n:5 * n] = bias - tau
+    new[6 * n:k] = M.reshape(-1)
+    active, count, first, _, hold, started = x[k:k + 6]
+    new[k + 5] = min(started + 1.0, 2.0)
+    if not started:
+        return new
+    th = p.thresholds
+    r = momentum_residual(x[:n], x[6 * n:k].reshape(n, n), x[3 * n:4 * n], x[4 * n:5 * n], v,
+                          p.period, 1.0 if started == 1 else p.a_o, sensed)
+    b = r.copy() if started == 1 else x[n:2 * n]   # seated: what acts at the start is a
+    e = r - b                                     # disturbance (e starts at 0)
+    hit, ratio = detect(e, th)
+    joints = x[5 * n:6 * n]
+    if active:
+        if p.release_fraction is not None and ratio < p.release_fraction:
+            hold += p.period
+            if hold >= p.release_hold - 1e-12:
+                active, hold, b = 0.0, 0.0, r.copy()
+                joints = np.zeros(n)
+        else:
+            hold = 0.0
+    elif hit:
+        active, hold, count = 1.0, 0.0, count + 1.0
+        if first < 0:
+            first = t
+    if active:
+        joints = np.maximum(joints, np.abs(e) >= INVOLVED * th)
+    else:
+        b = b + p.a_b * (r - b)
+    new[:n], new[n:2 * n], new[2 * n:3 * n] = r, b, e
+    new[5 * n:6 * n] = joints
+    new[k:k + 5] = (active, count, first, ratio, hold)
+    return new
+
+
 # --------------------------------------------------------------------------- the systems
 class CollisionMonitor(LeafSystem):
     """Inputs ``task_dynamics`` (abstract TaskDynamics of the controller's model at the
@@ -116,6 +175,8 @@ class CollisionMonitor(LeafSystem):
         self.a_o = 1.0 - math.exp(-observer_gain * self.T)
         self.a_b = first_order_coefficient(self.T, baseline_time_constant)
         self.release_fraction, self.release_hold = release_fraction, float(release_hold)
+        self.params = MonitorParams(self.thresholds, self.T, self.a_o, self.a_b,
+                                    release_fraction, self.release_hold)
         self._dyn = self.DeclareAbstractInputPort("task_dynamics",
                                                   AbstractValue.Make(TaskDynamics()))
         self._tau = self.DeclareVectorInputPort("joint_torque", n)
@@ -152,49 +213,12 @@ class CollisionMonitor(LeafSystem):
         return J.T.dot(F)
 
     def _update(self, context: Context, out: DiscreteValues) -> None:
-        n, k = self.n, self._k
         x = context.get_discrete_state(self._state).get_value()
-        new = x.copy()
         d: TaskDynamics = self._dyn.Eval(context)
-        tau = self._tau.Eval(context)
-        new[3 * n:4 * n] = d.v
-        new[4 * n:5 * n] = d.bias - tau
-        new[6 * n:k] = d.M.reshape(-1)
-        active, count, first, _, hold, started = x[k:k + 6]
-        new[k + 5] = min(started + 1.0, 2.0)
-        if not started:
-            out.set_value(self._state, new)
-            return
-        r_prev, b = x[:n], x[n:2 * n]
-        r = momentum_residual(r_prev, x[6 * n:k].reshape(n, n), x[3 * n:4 * n],
-                              x[4 * n:5 * n], d.v, self.T, 1.0 if started == 1 else self.a_o,
-                              self._sensed(context, d))
-        if started == 1:        # seated: what acts at the start is taken as a disturbance
-            b = r.copy()
-        e = r - b
-        hit, ratio = detect(e, self.thresholds)
-        joints = x[5 * n:6 * n]
-        t = context.get_time()
-        if active:
-            if self.release_fraction is not None and ratio < self.release_fraction:
-                hold += self.T
-                if hold >= self.release_hold - 1e-12:
-                    active, hold, b = 0.0, 0.0, r.copy()
-                    joints = np.zeros(n)
-            else:
-                hold = 0.0
-        elif hit:
-            active, hold, count = 1.0, 0.0, count + 1.0
-            if first < 0:
-                first = t
-        if active:
-            joints = np.maximum(joints, np.abs(e) >= INVOLVED * self.thresholds)
-        else:
-            b = b + self.a_b * (r - b)
-        new[:n], new[n:2 * n], new[2 * n:3 * n] = r, b, e
-        new[5 * n:6 * n] = joints
-        new[k:k + 5] = (active, count, first, ratio, hold)
-        out.set_value(self._state, new)
+        sensed = None if not x[self._k + 5] else self._sensed(context, d)
+        out.set_value(self._state, monitor_step(x, self.params, d.v, d.M, d.bias,
+                                                self._tau.Eval(context), sensed,
+                                                context.get_time()))
 
     def _calc_state(self, context: Context, output: BasicVector) -> None:
         x = context.get_discrete_state(self._state).get_value()
