@@ -18,6 +18,7 @@ from importlib import import_module
 __version__ = "0.1.0"
 
 _EXPORTS = {
+    "CollisionConfig": "drake_imp.control.config",
     "ControllerConfig": "drake_imp.control.config",
     "DobConfig": "drake_imp.control.config",
     "ImpedanceConfig": "drake_imp.control.config",
