@@ -169,6 +169,7 @@ def test_stop_is_gravity_compensation_and_damping(elbow):
     ("reaction", "dodge", "yield_nullspace"),
     ("observer_gain", ".inf", "finite"),
     ("thresholds", "{joint1: 3.0}", "every joint"),
+    ("stop_damping", "1.0e5", "unstable at this period"),
 ])
 def test_bad_monitor_keys_are_one_line_and_exit_2(tmp_path, key, value, words):
     text = ELBOW.read_text().replace(

@@ -747,8 +747,9 @@ def check_model_at_q0(model: MultibodyPlant, ctx, config: ControllerConfig,
     """The controller's model in ``ctx`` (at q0, model errors applied) is one it can control:
     a joint moves the end effector, the mass matrix A(q0) is not singular, the task Jacobian
     has full row rank, and the posture loop is discretely stable (max eig(A^-1 Kd) T < 2,
-    else gains that are stable are suggested). ``bad(key, msg)`` raises; keys are the config's, or
-    end_effector_frame, model_plant, initial_positions. ``A``: A(q0) when the caller has it."""
+    else gains that are stable are suggested), as is a collision stop's damping.
+    ``bad(key, msg)`` raises; keys are the config's, or end_effector_frame, model_plant,
+    initial_positions. ``A``: A(q0) when the caller has it."""
     c, world = config, model.world_frame()
     joints = [joint_name(model, i) for i in range(model.num_velocities())]
     ee = model.GetFrameByName(end_effector_frame)
@@ -771,6 +772,13 @@ def check_model_at_q0(model: MultibodyPlant, ctx, config: ControllerConfig,
         bad("task_axes", f"no joint moves {ee.name()!r} along {', '.join(dead)} at q0 (an "
             f"axis the arm cannot move, or a singular pose); control fewer axes or start "
             f"elsewhere")
+    cc = c.collision
+    if cc is not None and cc.stop_damping is not None:
+        D = per_item(cc.stop_damping, A.shape[0])
+        ratio = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(D))).real)) * c.period
+        if ratio >= 2.0:
+            bad("collision.stop_damping", f"max eig(A(q0)^-1 D) T = {ratio:.3g} >= 2: the stop "
+                f"would be unstable at this period; lower it")
     sv = np.linalg.svd(J, compute_uv=False)
     if len(sv) < len(axes) or sv[-1] <= 1e-6 * sv[0]:
         bad("initial_positions", f"the task Jacobian at q0 has rank < {len(axes)} (singular "
