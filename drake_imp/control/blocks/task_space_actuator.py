@@ -88,8 +88,14 @@ class TaskSpaceActuator(LeafSystem):
         self._qdd = self.DeclareVectorOutputPort("joint_acceleration_command", n, self._calc_qdd,
                                                  prerequisites_of_calc=deps)
 
-    def _null_acceleration(self, context: Context, d: TaskDynamics, fast: bool = False):
-        """a_0 = A^-1 tau_0 - d_hat_q [rad/s^2] (None without posture and joint DOB)."""
+    def _inputs(self, context: Context):
+        """(d_hat_q or None, posture stiffness scale or None) of this tick."""
+        return (None if self._dhat is None else self._dhat.Eval(context),
+                None if self._scale is None else self._scale.Eval(context))
+
+    def null_acceleration(self, d: TaskDynamics, dhat=None, scale=None, fast: bool = False):
+        """a_0 = A^-1 tau_0 - d_hat_q [rad/s^2] (None without posture and joint DOB); the
+        posture stiffness scaled by ``scale`` (per joint) when given."""
         a0 = None
         if self._posture is not None:
             if fast:
@@ -97,23 +103,22 @@ class TaskSpaceActuator(LeafSystem):
                                               self._hi))
             else:
                 tau0 = -self._kp * posture_error(d.q, self._posture) - self._kd * d.v
-            if self._scale is not None:
-                scale = self._scale.Eval(context)
-                if np.any(scale != 1.0):      # -s Kp sat = -Kp sat + (1 - s) Kp sat
-                    tau0 = tau0 + (1.0 - scale) * self._kp * posture_error(d.q, self._posture)
+            if scale is not None and np.any(scale != 1.0):
+                # -s Kp sat = -Kp sat + (1 - s) Kp sat
+                tau0 = tau0 + (1.0 - scale) * self._kp * posture_error(d.q, self._posture)
             a0 = d.solve_mass(tau0)
-        if self._dhat is not None:
-            dhat = self._dhat.Eval(context)
+        if dhat is not None:
             if a0 is None:
                 a0 = -dhat
             else:
                 a0 -= dhat
         return a0
 
-    def _calc_actuation(self, context: Context, output: BasicVector) -> None:
-        d: TaskDynamics = self._dyn.Eval(context)
-        r = self._u.Eval(context) - d.Jdot_v
-        a0 = self._null_acceleration(context, d, fast=True)
+    def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None):
+        """(tau [N m], q''_cmd [rad/s^2]) of the fast form: q''_cmd = Jbar (u - J'q' - J a_0)
+        + a_0, tau = A q''_cmd + C q' + g."""
+        r = u - d.Jdot_v
+        a0 = self.null_acceleration(d, dhat, scale, fast=True)
         if a0 is None:
             qdd = d.Jbar.dot(r)
         else:
@@ -122,12 +127,18 @@ class TaskSpaceActuator(LeafSystem):
             qdd += a0
         tau = d.M.dot(qdd)
         tau += d.bias
+        return tau, qdd
+
+    def _calc_actuation(self, context: Context, output: BasicVector) -> None:
+        tau, qdd = self.torque(self._dyn.Eval(context), self._u.Eval(context),
+                               *self._inputs(context))
         output.SetFromVector(np.concatenate((tau, qdd)))
 
     def _calc_qdd(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
         output.SetFromVector(operational_space_acceleration(
-            d.terms, self._u.Eval(context), d.Jdot_v, self._null_acceleration(context, d)))
+            d.terms, self._u.Eval(context), d.Jdot_v,
+            self.null_acceleration(d, *self._inputs(context))))
 
     def _calc_tau(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
