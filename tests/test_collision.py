@@ -282,20 +282,21 @@ def test_no_false_detections():
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from drake_imp.studies.thresholds import count_detections, propose_thresholds
-    jobs = []
-    for name, source, cases in FALSE_ALARMS:
-        path = REPO / "scenarios" / f"{name}.yaml"
-        if source is None:
-            thresholds = [30.0]
-        else:
-            exp = load_experiment(path)
-            thresholds = propose_thresholds({source: exp.cases[source]}).thresholds
-        jobs += [(name, case, str(path), thresholds) for case in cases]
+    from drake_imp.studies.thresholds import count_detections, propose_for_file
+    path = {name: str(REPO / "scenarios" / f"{name}.yaml") for name, _, _ in FALSE_ALARMS}
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [(name, case, pool.submit(count_detections, path, case, th))
-                   for name, case, path, th in jobs]
-        results = {(name, case): f.result() for name, case, f in futures}
+        # The tool's proposals and the paper's runs (fixed thresholds) first, side by side.
+        proposals = {name: pool.submit(propose_for_file, path[name], [source])
+                     for name, source, _ in FALSE_ALARMS if source is not None}
+        futures = {(name, case): pool.submit(count_detections, path[name], case, [30.0])
+                   for name, source, cases in FALSE_ALARMS if source is None
+                   for case in cases}
+        for name, source, cases in FALSE_ALARMS:
+            if source is not None:
+                thresholds = proposals[name].result()
+                futures.update({(name, case): pool.submit(count_detections, path[name], case,
+                                                          thresholds) for case in cases})
+        results = {key: f.result() for key, f in futures.items()}
     alarms = {k: v for k, v in results.items() if v["detections"]}
     assert not alarms, alarms
     ratios = {f"{n}/{c}": round(v["max_ratio"], 3) for (n, c), v in results.items()}

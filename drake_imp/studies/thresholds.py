@@ -94,3 +94,12 @@ def count_detections(path: str, case: str, thresholds: Optional[List[float]] = N
     c = collision_metrics(r)
     return {"detections": c["detections"], "first_detection_s": c["collision_time_s"],
             "max_ratio": float(r["residual_ratio"].max())}
+
+
+def propose_for_file(path: str, cases: List[str], margin: float = 2.0,
+                     floor: float = 1.0) -> List[float]:
+    """propose_thresholds over ``cases`` of the scenario file at ``path``: the thresholds
+    (a plain function of file names, so that a process pool can run it)."""
+    from drake_imp.sim.scenario import load_experiment
+    exp = load_experiment(path)
+    return propose_thresholds({c: exp.cases[c] for c in cases}, margin, floor).thresholds
