@@ -42,6 +42,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_sweep.py
 	$(BIN)/python benchmarks/bench_live.py
 	$(BIN)/python benchmarks/bench_robot_io.py
+	$(BIN)/python benchmarks/bench_collision.py
 
 clean:
 	rm -rf results .pytest_cache

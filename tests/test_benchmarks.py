@@ -44,3 +44,11 @@ def test_anatomy_and_bench_parse_their_options():
     with pytest.raises(SystemExit) as e:
         bench_closed_loop.main(["--help"])
     assert e.value.code == 0
+
+
+def test_bench_collision_runs(capsys):
+    """bench_collision's three variants build and run (a few ticks)."""
+    import bench_collision
+    assert bench_collision.main(["--duration", "0.01", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "detect only" in out and "yield" in out

@@ -370,7 +370,7 @@ def test_monitor_step_detects_a_step_and_releases_after_the_hold():
     th = np.array([10.0])
 
     def run(release, ext):
-        p = MonitorParams(th, T, 1.0, 1.0 - math.exp(-T / 0.02), release, 0.05)
+        p = MonitorParams(th, 1.0 / th, T, 1.0, 1.0 - math.exp(-T / 0.02), release, 0.05)
         x = np.concatenate([np.zeros(7), [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]])
         v, flags = np.zeros(1), []
         for k, f in enumerate(ext):

@@ -34,7 +34,6 @@ from drake_imp.control.blocks.collision import (
     REACTION_FIELDS,
     STATE_FIELDS,
     CollisionMonitor,
-    CollisionReaction,
     ImpedanceSoftening,
     ReactionGate,
     StopOverride,
@@ -482,10 +481,15 @@ class RobustImpedanceController(Diagram):
         self.nullspace_gains = (kp, kd)
         joint_dob = ns is not None and ns.dob_time_constant is not None
         scale = posture is not None and self._reaction_is("yield_nullspace")
+        gate = joint_dob and self._reaction_is("yield_nullspace", "compliant")
         act = self._add("task_space_actuator", (make_task_space_actuator if self._fast else
                                                 TaskSpaceActuator)(
             self.n, self.m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob,
-            posture_scale=scale))
+            posture_scale=scale, joint_dob_gate=gate))
+        if gate:
+            head = len(REACTION_FIELDS)
+            self._b.Connect(self._select(slice(head, head + self.n), "reaction_joint_gates"),
+                            act.GetInputPort("joint_dob_gate"))
         self._b.Connect(task.GetOutputPort("task_dynamics"), act.GetInputPort("task_dynamics"))
         if scale:
             head = len(REACTION_FIELDS) + self.n
@@ -594,16 +598,14 @@ class RobustImpedanceController(Diagram):
         monitor = self._add("collision_monitor", CollisionMonitor(
             n, self.config.period, per_item(cc.thresholds, n), cc.observer_gain,
             cc.baseline_time_constant, None if release is None else release.fraction,
-            0.0 if release is None else release.hold, model=model))
+            0.0 if release is None else release.hold, model=model, reaction=cc.reaction,
+            reaction_time_constant=cc.reaction_time_constant,
+            posture_stiffness_scale=cc.posture_stiffness_scale,
+            stiffness_scale=cc.stiffness_scale))
         b.Connect(task.GetOutputPort("task_dynamics"), monitor.GetInputPort("task_dynamics"))
         if model is not None:
             b.ExportInput(monitor.GetInputPort("ft_wrench"), "ft_wrench")
-        reaction = self._add("collision_reaction", CollisionReaction(
-            n, cc.reaction, self.config.period, cc.reaction_time_constant,
-            cc.posture_stiffness_scale, cc.stiffness_scale))
-        for port in ("collision_state", "collision_joints"):
-            b.Connect(monitor.GetOutputPort(port), reaction.GetInputPort(port))
-        self._reaction = reaction.GetOutputPort("reaction")
+        self._reaction = monitor.GetOutputPort("reaction")
         return monitor
 
     def _select(self, index, name: str):
@@ -613,16 +615,12 @@ class RobustImpedanceController(Diagram):
         self._b.Connect(self._reaction, sel.get_input_port())
         return sel.get_output_port()
 
-    def _gated(self, port, size: int, name: str, *reactions: str, joints: bool = False):
-        """``port`` times the reaction's gate (per joint: ``joints``) when the reaction is one
-        of ``reactions``."""
+    def _gated(self, port, size: int, name: str, *reactions: str):
+        """``port`` times the reaction's gate when the reaction is one of ``reactions``."""
         if not self._reaction_is(*reactions):
             return port
-        gate = self._add(name, ReactionGate(size, len(REACTION_FIELDS) + 2 * self.n, joints))
+        gate = self._add(name, ReactionGate(size, len(REACTION_FIELDS) + 2 * self.n))
         self._b.Connect(port, gate.GetInputPort("signal"))
-        if joints:
-            self._b.Connect(self.blocks["task_model"].GetOutputPort("task_dynamics"),
-                            gate.GetInputPort("task_dynamics"))
         self._b.Connect(self._reaction, gate.GetInputPort("reaction"))
         return gate.GetOutputPort("gated")
 
@@ -687,8 +685,7 @@ class RobustImpedanceController(Diagram):
         b.Connect(act.GetOutputPort("joint_acceleration_command") if applied is None else
                   applied.GetOutputPort("joint_acceleration_applied"),
                   jdob.GetInputPort("joint_acceleration_command"))
-        b.Connect(self._gated(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"), n,
-                              "joint_dob_gate", "yield_nullspace", "compliant", joints=True),
+        b.Connect(jdob.GetOutputPort("joint_acceleration_disturbance_estimate"),
                   act.GetInputPort("joint_acceleration_disturbance_estimate"))
         return jdob
 

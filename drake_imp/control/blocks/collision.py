@@ -51,10 +51,10 @@ from drake_imp.control.blocks.task_state import TaskDynamics
 #: collision_state entries: latched collision (0/1), detections so far, time of the first [s]
 #: (-1 before any), and the worst joint's |e_i| / threshold_i at this tick.
 STATE_FIELDS = ("collision", "detections", "first_detection_s", "residual_ratio")
-#: reaction entries (CollisionReaction): what the task DOB and ISMC terms are multiplied by
-#: (1 normal, 0 fully yielded), the impedance stiffness scale, stop (0/1) and reseat (1: the
-#: ISMC re-seats its surface this tick); then n joint gates (the joint DOB's estimate, per
-#: joint) and n posture stiffness scales.
+#: The ``reaction`` vector (CollisionMonitor): what the task DOB and ISMC terms are
+#: multiplied by (1 normal, 0 fully yielded), the impedance stiffness scale, stop (0/1) and
+#: reseat (1: the ISMC re-seats its surface this tick); then n joint gates (of the joint
+#: DOB's torque, per joint) and n posture stiffness scales.
 REACTION_FIELDS = ("gate", "stiffness_scale", "stop", "reseat")
 #: A joint carries the contact when its |e_i| exceeded its threshold during the collision
 #: (below it, a joint's residual is what the disturbances may leave).
@@ -74,16 +74,22 @@ def momentum_residual(r_prev: np.ndarray, A_prev: np.ndarray, v_prev: np.ndarray
                       a_o: float, sensed: Optional[np.ndarray] = None) -> np.ndarray:
     """r_k of the discrete momentum observer (module docstring) [N m]: ``h_minus_tau_prev`` =
     h_(k-1) - tau_(k-1), ``sensed`` = J_s^T F_k (None: no sensor)."""
-    w = A_prev.dot(v - v_prev) / period + h_minus_tau_prev
+    w = A_prev.dot(v - v_prev)
+    w /= period
+    w += h_minus_tau_prev
     if sensed is not None:
-        w = w - sensed
-    return r_prev + a_o * (w - r_prev)
+        w -= sensed
+    w -= r_prev
+    w *= a_o
+    w += r_prev
+    return w
 
 
-def detect(e: np.ndarray, thresholds: np.ndarray) -> "tuple[bool, float]":
-    """(any |e_i| > threshold_i, max_i |e_i| / threshold_i)."""
-    ratio = float(np.max(np.abs(e) / thresholds))
-    return bool(np.any(np.abs(e) > thresholds)), ratio
+def detect(e: np.ndarray, inverse_thresholds: np.ndarray):
+    """(|e_i| / threshold_i per joint, their max): a collision where the max exceeds 1."""
+    ratios = np.abs(e)
+    ratios *= inverse_thresholds
+    return ratios, float(ratios.max())
 
 
 @dataclass(frozen=True)
@@ -91,6 +97,7 @@ class MonitorParams:
     """What monitor_step needs: thresholds (n) [N m], period T [s], the observer's and the
     baseline's coefficients a_o, a_b, and the release rule (fraction None: latch)."""
     thresholds: np.ndarray
+    inverse_thresholds: np.ndarray
     period: float
     a_o: float
     a_b: float
@@ -109,18 +116,18 @@ def monitor_step(x: np.ndarray, p: MonitorParams, v: np.ndarray, M: np.ndarray,
     k = 6 * n + n * n
     new = x.copy()
     new[3 * n:4 * n] = v
-    new[4 * n:5 * n] = bias - tau
-    new[6 * n:k] = M.reshape(-1)
-    active, count, first, _, hold, started = x[k:k + 6]
+    np.subtract(bias, tau, out=new[4 * n:5 * n])
+    new[6 * n:k] = M.ravel()
+    active, count, first, _, hold, started = x[k:k + 6].tolist()
     new[k + 5] = min(started + 1.0, 2.0)
     if not started:
         return new
-    th = p.thresholds
     r = momentum_residual(x[:n], x[6 * n:k].reshape(n, n), x[3 * n:4 * n], x[4 * n:5 * n], v,
                           p.period, 1.0 if started == 1 else p.a_o, sensed)
     b = r.copy() if started == 1 else x[n:2 * n]   # seated: what acts at the start is a
     e = r - b                                     # disturbance (e starts at 0)
-    hit, ratio = detect(e, th)
+    ratios, ratio = detect(e, p.inverse_thresholds)
+    hit = ratio > 1.0
     joints = x[5 * n:6 * n]
     if active:
         if p.release_fraction is not None and ratio < p.release_fraction:
@@ -135,7 +142,7 @@ def monitor_step(x: np.ndarray, p: MonitorParams, v: np.ndarray, M: np.ndarray,
         if first < 0:
             first = t
     if active:
-        joints = np.maximum(joints, np.abs(e) >= INVOLVED * th)
+        joints = np.maximum(joints, ratios >= INVOLVED)
     else:
         b = b + p.a_b * (r - b)
     new[:n], new[n:2 * n], new[2 * n:3 * n] = r, b, e
@@ -152,31 +159,38 @@ class CollisionMonitor(LeafSystem):
     ``model`` (a model plant, its context and the hand frame) ``ft_wrench`` (6) [N m, N]: the
     F/T sensor's wrench on the robot, world axes, about the hand point [moment; force].
 
-    Outputs (from the state, no feedthrough): ``collision_state`` (STATE_FIELDS),
-    ``collision_residual`` (n) e = r - b [N m] (what the thresholds judge),
-    ``external_torque_estimate`` (n) r [N m] and ``collision_joints`` (n): 1 on the joints
-    that carry the contact (|e_i| / threshold_i >= INVOLVED at some tick of the collision; a
-    contact on link j loads joints 1..j only), 0 when there is none.
+    Outputs, state output ports (copied in C++, no Python per tick): ``collision_state``
+    (STATE_FIELDS), ``collision_residual`` (n) e = r - b [N m] (what the thresholds judge),
+    ``external_torque_estimate`` (n) r [N m], ``collision_joints`` (n): 1 on the joints
+    that carry the contact (|e_i| >= INVOLVED threshold_i at some tick of the collision; a
+    contact on link j loads joints 1..j only), and ``reaction`` (REACTION_FIELDS, n joint
+    gates, n posture scales): what ``reaction`` makes of it, the blend c following the
+    latched collision with ``reaction_time_constant`` (reaction_blend; stop acts at once).
 
-    Discrete state [r, b, e, v_prev, (h - tau)_prev, A_prev (n^2), joints (n), collision,
-    detections, first, ratio, hold, started], updated every ``period``. The first update
-    only records; the second seats r and b on the first step's external torque (what acts at
-    the start, a wrong model's gravity error say, is a disturbance: e starts at 0, as the
-    ISMC's s does).
+    One Python callback per tick: the periodic update (monitor_step, reaction_blend,
+    reaction_values). The first update only records; the second seats r and b on the first
+    step's external torque (what acts at the start, a wrong model's gravity error say, is a
+    disturbance: e starts at 0, as the ISMC's s does).
     """
 
     def __init__(self, n: int, period: float, thresholds: Sequence[float],
                  observer_gain: float, baseline_time_constant: float,
                  release_fraction: Optional[float] = None, release_hold: float = 0.0,
-                 model=None):
+                 model=None, reaction: str = "none", reaction_time_constant: float = 0.01,
+                 posture_stiffness_scale: float = 0.0, stiffness_scale: float = 1.0):
         super().__init__()
+        if reaction not in REACTIONS:
+            raise ValueError(f"reaction must be one of {REACTIONS}, got {reaction!r}")
         self.n, self.T = n, float(period)
         self.thresholds = np.broadcast_to(np.asarray(thresholds, dtype=float), (n,)).copy()
         self.a_o = 1.0 - math.exp(-observer_gain * self.T)
         self.a_b = first_order_coefficient(self.T, baseline_time_constant)
         self.release_fraction, self.release_hold = release_fraction, float(release_hold)
-        self.params = MonitorParams(self.thresholds, self.T, self.a_o, self.a_b,
-                                    release_fraction, self.release_hold)
+        self.params = MonitorParams(self.thresholds, 1.0 / self.thresholds, self.T, self.a_o,
+                                    self.a_b, release_fraction, self.release_hold)
+        self.reaction = reaction
+        self.a_c = first_order_coefficient(self.T, reaction_time_constant)
+        self._scales = (float(posture_stiffness_scale), float(stiffness_scale))
         self._dyn = self.DeclareAbstractInputPort("task_dynamics",
                                                   AbstractValue.Make(TaskDynamics()))
         self._tau = self.DeclareVectorInputPort("joint_torque", n)
@@ -188,16 +202,16 @@ class CollisionMonitor(LeafSystem):
         self._k = k
         self._state = self.DeclareDiscreteState(np.concatenate(
             [np.zeros(k), [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]]))
+        self._blend = self.DeclareDiscreteState(2 + n)       # [c, stopped, held joints]
+        normal = reaction_values(reaction, 0.0, False, np.zeros(n), *self._scales)
+        groups = {"collision_state": [0.0, 0.0, -1.0, 0.0], "collision_residual": np.zeros(n),
+                  "external_torque_estimate": np.zeros(n), "collision_joints": np.zeros(n),
+                  "reaction": normal}
+        self._out = {}
+        for name, value in groups.items():
+            self._out[name] = self.DeclareDiscreteState(np.asarray(value, dtype=float))
+            self.DeclareStateOutputPort(name, self._out[name])
         self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
-        only_state = {self.xd_ticket()}
-        self.DeclareVectorOutputPort("collision_state", len(STATE_FIELDS), self._calc_state,
-                                     prerequisites_of_calc=only_state)
-        self.DeclareVectorOutputPort("collision_residual", n, self._calc_residual,
-                                     prerequisites_of_calc=only_state)
-        self.DeclareVectorOutputPort("external_torque_estimate", n, self._calc_r,
-                                     prerequisites_of_calc=only_state)
-        self.DeclareVectorOutputPort("collision_joints", n, self._calc_joints,
-                                     prerequisites_of_calc=only_state)
 
     def _sensed(self, context: Context, d: TaskDynamics) -> Optional[np.ndarray]:
         """J_s^T F of the measured wrench (None when there is none)."""
@@ -213,27 +227,44 @@ class CollisionMonitor(LeafSystem):
         return J.T.dot(F)
 
     def _update(self, context: Context, out: DiscreteValues) -> None:
+        n, k = self.n, self._k
         x = context.get_discrete_state(self._state).get_value()
         d: TaskDynamics = self._dyn.Eval(context)
-        sensed = None if not x[self._k + 5] else self._sensed(context, d)
-        out.set_value(self._state, monitor_step(x, self.params, d.v, d.M, d.bias,
-                                                self._tau.Eval(context), sensed,
-                                                context.get_time()))
+        sensed = None if not x[k + 5] else self._sensed(context, d)
+        new = monitor_step(x, self.params, d.v, d.M, d.bias, self._tau.Eval(context), sensed,
+                           context.get_time())
+        out.set_value(self._state, new)
+        o = self._out
+        out.set_value(o["collision_state"], new[k:k + 4])
+        out.set_value(o["collision_residual"], new[2 * n:3 * n])
+        out.set_value(o["external_torque_estimate"], new[:n])
+        active = new[k] > 0.5
+        blend = context.get_discrete_state(self._blend).get_value()
+        if not active and not x[k] and blend[0] == 0.0 and not blend[1]:
+            return        # normal and staying so: the joints, the blend, the reaction hold
+        joints = new[5 * n:6 * n]
+        c, stopped, used, held = reaction_blend(self.reaction, self.a_c, blend[0], blend[1],
+                                                blend[2:], active, joints)
+        out.set_value(self._blend, np.concatenate([[c, stopped], held]))
+        out.set_value(o["collision_joints"], joints)
+        out.set_value(o["reaction"], reaction_values(self.reaction, c, active or bool(stopped),
+                                                     used, *self._scales))
 
-    def _calc_state(self, context: Context, output: BasicVector) -> None:
-        x = context.get_discrete_state(self._state).get_value()
-        output.SetFromVector(x[self._k:self._k + 4])
 
-    def _calc_residual(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[
-            2 * self.n:3 * self.n])
-
-    def _calc_r(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[:self.n])
-
-    def _calc_joints(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[
-            5 * self.n:6 * self.n])
+def reaction_blend(reaction: str, a: float, c: float, stopped: float, held: np.ndarray,
+                   active: bool, joints: np.ndarray):
+    """One tick of the reaction's blend c in [0, 1]: it follows the latched collision (1)
+    or its release (0) as c_k = c_(k-1) + a (target - c_(k-1)); stop acts at once and
+    latches. Returns (c, stopped, the joints it acts on, the joints to hold): while c fades
+    back after a release it keeps acting on the joints of the collision."""
+    used = joints if active else held
+    if reaction == "stop":
+        stopped = 1.0 if (active or stopped) else 0.0
+        return float(stopped), stopped, used, used if stopped else np.zeros_like(used)
+    c = c + a * ((1.0 if active else 0.0) - c)
+    if not active and c < 1e-6:
+        c = 0.0
+    return float(c), stopped, used, used if c > 0 else np.zeros_like(used)
 
 
 def reaction_values(reaction: str, c: float, active: bool, joints: np.ndarray,
@@ -260,83 +291,21 @@ def reaction_values(reaction: str, c: float, active: bool, joints: np.ndarray,
     return np.concatenate([[1.0, 1.0, 0.0, 0.0], ones, ones])
 
 
-class CollisionReaction(LeafSystem):
-    """Inputs ``collision_state`` (STATE_FIELDS) and ``collision_joints`` (n); output
-    ``reaction`` (REACTION_FIELDS, then n joint gates and n posture scales). State: the blend
-    c, which follows the latched collision (1) or its release (0) with the time constant
-    ``time_constant`` [s] (exactly: c_k = c_(k-1) + a (target - c_(k-1))), and the joints
-    it reacts on (held while c fades back); stop acts at once and latches."""
-
-    def __init__(self, n: int, reaction: str, period: float, time_constant: float,
-                 posture_stiffness_scale: float = 0.0, stiffness_scale: float = 1.0):
-        super().__init__()
-        if reaction not in REACTIONS:
-            raise ValueError(f"reaction must be one of {REACTIONS}, got {reaction!r}")
-        self.n, self.reaction = n, reaction
-        self.a = first_order_coefficient(period, time_constant)
-        self._scales = (float(posture_stiffness_scale), float(stiffness_scale))
-        self._in = self.DeclareVectorInputPort("collision_state", len(STATE_FIELDS))
-        self._joints = self.DeclareVectorInputPort("collision_joints", n)
-        self._c = self.DeclareDiscreteState(2 + n)          # [c, stopped, joints]
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("reaction", len(REACTION_FIELDS) + 2 * n, self._calc,
-                                     prerequisites_of_calc={self._in.ticket(),
-                                                            self._joints.ticket(),
-                                                            self.xd_ticket()})
-
-    def _blend(self, context: Context):
-        x = context.get_discrete_state(self._c).get_value()
-        c, stopped, held = x[0], x[1], x[2:]
-        active = self._in.Eval(context)[0] > 0.5
-        joints = self._joints.Eval(context) if active else held
-        if self.reaction == "stop":
-            stopped = 1.0 if (active or stopped) else 0.0
-            return float(stopped), bool(stopped), stopped, joints
-        target = 1.0 if active else 0.0
-        c = c + self.a * (target - c)
-        if not active and c < 1e-6:
-            c = 0.0
-        return float(c), active, stopped, joints
-
-    def _update(self, context: Context, out: DiscreteValues) -> None:
-        c, _, stopped, joints = self._blend(context)
-        out.set_value(self._c, np.concatenate([[c, stopped], joints if c > 0 else
-                                               np.zeros(self.n)]))
-
-    def _calc(self, context: Context, output: BasicVector) -> None:
-        c, active, _, joints = self._blend(context)
-        output.SetFromVector(reaction_values(self.reaction, c, active, joints, *self._scales))
-
-
 class ReactionGate(LeafSystem):
     """Inputs ``signal`` (k) and ``reaction`` (size ``reaction_size``); output ``gated`` (k)
-    = reaction[gate] * signal. With ``joints`` (k = n, the joint DOB's estimate d [rad/s^2])
-    the per-joint gates G act on its *torque*, with input ``task_dynamics``:
-    A^-1 (G (A d)): a contact on link j loads joints 1..j only, but its acceleration reaches
-    every joint through A^-1, so the joints beyond keep cancelling exactly their own
-    disturbance torque."""
+    = reaction[gate] * signal (the compliant reaction's task DOB and ISMC terms; the joint
+    DOB's per-joint gates act in the actuator, TaskSpaceActuator's ``joint_dob_gate``)."""
 
-    def __init__(self, k: int, reaction_size: int, joints: bool = False):
+    def __init__(self, k: int, reaction_size: int):
         super().__init__()
         self._x = self.DeclareVectorInputPort("signal", k)
         self._r = self.DeclareVectorInputPort("reaction", reaction_size)
-        head = len(REACTION_FIELDS)
-        self._slice = slice(head, head + k) if joints else slice(0, 1)
-        self._dyn = (self.DeclareAbstractInputPort("task_dynamics",
-                                                   AbstractValue.Make(TaskDynamics()))
-                     if joints else None)
         self.DeclareVectorOutputPort("gated", k, self._calc)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        g = self._r.Eval(context)[self._slice]
+        g = self._r.Eval(context)[0]
         x = self._x.Eval(context)
-        if np.all(g == 1.0):
-            output.SetFromVector(x)
-        elif self._dyn is None or np.all(g == g[0]):
-            output.SetFromVector(g * x)
-        else:
-            d: TaskDynamics = self._dyn.Eval(context)
-            output.SetFromVector(d.solve_mass(g * d.M.dot(x)))
+        output.SetFromVector(x if g == 1.0 else g * x)
 
 
 class ImpedanceSoftening(LeafSystem):

@@ -53,7 +53,7 @@ class TaskSpaceActuator(LeafSystem):
 
     def __init__(self, n: int, m: int, *, posture: Optional[Sequence[float]],
                  stiffness=0.0, damping=0.0, joint_dob: bool = False, fast: bool = False,
-                 posture_scale: bool = False):
+                 posture_scale: bool = False, joint_dob_gate: bool = False):
         super().__init__()
         self.n, self.m = n, m
         self._posture = None if posture is None else np.asarray(posture, dtype=float)
@@ -68,7 +68,11 @@ class TaskSpaceActuator(LeafSystem):
         # A collision reaction's scale s of the posture stiffness (tau_0 = -s Kp sat - Kd q').
         self._scale = (self.DeclareVectorInputPort("posture_stiffness_scale", n)
                        if posture_scale and posture is not None else None)
-        deps = {p.ticket() for p in (self._dyn, self._u, self._dhat, self._scale)
+        # A collision reaction's per-joint gates G of the joint DOB's *torque*: d_hat_q acts as
+        # A^-1 (G (A d_hat_q)) (blocks/collision.py: the joints beyond a contact keep theirs).
+        self._gate = (self.DeclareVectorInputPort("joint_dob_gate", n)
+                      if joint_dob_gate and joint_dob else None)
+        deps = {p.ticket() for p in (self._dyn, self._u, self._dhat, self._scale, self._gate)
                 if p is not None}
         # The posture PD on the whole state in one product: tau_0 = G sat([q - q_post; v]),
         # G = -[diag(Kp) diag(Kd)], sat clipping only the position half to +-pi.
@@ -89,13 +93,20 @@ class TaskSpaceActuator(LeafSystem):
                                                  prerequisites_of_calc=deps)
 
     def _inputs(self, context: Context):
-        """(d_hat_q or None, posture stiffness scale or None) of this tick."""
+        """(d_hat_q or None, posture stiffness scale or None, joint-DOB gates or None) of
+        this tick."""
         return (None if self._dhat is None else self._dhat.Eval(context),
-                None if self._scale is None else self._scale.Eval(context))
+                None if self._scale is None else self._scale.Eval(context),
+                None if self._gate is None else self._gate.Eval(context))
 
-    def null_acceleration(self, d: TaskDynamics, dhat=None, scale=None, fast: bool = False):
+    def null_acceleration(self, d: TaskDynamics, dhat=None, scale=None, gate=None,
+                          fast: bool = False):
         """a_0 = A^-1 tau_0 - d_hat_q [rad/s^2] (None without posture and joint DOB); the
-        posture stiffness scaled by ``scale`` (per joint) when given."""
+        posture stiffness scaled by ``scale`` (per joint) and d_hat_q's torque by ``gate``
+        (per joint: A^-1 (G (A d_hat_q))) when given."""
+        if gate is not None and dhat is not None and not np.all(gate == 1.0):
+            dhat = gate * dhat if np.all(gate == gate[0]) else d.solve_mass(
+                gate * d.M.dot(dhat))
         a0 = None
         if self._posture is not None:
             if fast:
@@ -114,11 +125,11 @@ class TaskSpaceActuator(LeafSystem):
                 a0 -= dhat
         return a0
 
-    def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None):
+    def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None):
         """(tau [N m], q''_cmd [rad/s^2]) of the fast form: q''_cmd = Jbar (u - J'q' - J a_0)
         + a_0, tau = A q''_cmd + C q' + g."""
         r = u - d.Jdot_v
-        a0 = self.null_acceleration(d, dhat, scale, fast=True)
+        a0 = self.null_acceleration(d, dhat, scale, gate, fast=True)
         if a0 is None:
             qdd = d.Jbar.dot(r)
         else:
@@ -147,7 +158,7 @@ class TaskSpaceActuator(LeafSystem):
 
 def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float]],
                              stiffness=0.0, damping=0.0, joint_dob: bool = False,
-                             posture_scale: bool = False,
+                             posture_scale: bool = False, joint_dob_gate: bool = False,
                              name: str = "task_space_actuator"):
     """The fast TaskSpaceActuator (one Python callback per tick) with a C++ Demultiplexer
     splitting its ``actuation`` into the ports of the plain one: inputs ``task_dynamics``,
@@ -159,7 +170,8 @@ def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float
     b = DiagramBuilder()
     leaf = b.AddSystem(TaskSpaceActuator(n, m, posture=posture, stiffness=stiffness,
                                          damping=damping, joint_dob=joint_dob, fast=True,
-                                         posture_scale=posture_scale))
+                                         posture_scale=posture_scale,
+                                         joint_dob_gate=joint_dob_gate))
     leaf.set_name("actuator")
     split = b.AddSystem(Demultiplexer([n, n]))
     split.set_name("split")
