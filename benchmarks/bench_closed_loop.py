@@ -75,13 +75,20 @@ def scenario_for(links: int, tmp: Path):
     return s
 
 
-def time_closed_loop(s, duration: float) -> float:
-    loop = build_diagram(s)
+def started_loop(s, implementation: str = "fast"):
+    """The scenario's closed loop in a Simulator, at q0, initialized (no simulator config:
+    the default integrator, as the floor's)."""
+    loop = build_diagram(s, implementation=implementation)
     sim = Simulator(loop.diagram)
     ctx = sim.get_mutable_context()
     loop.plant.SetPositions(loop.plant.GetMyMutableContextFromRoot(ctx),
                             np.asarray(s.robot.initial_positions))
     sim.Initialize()
+    return sim
+
+
+def time_closed_loop(s, duration: float, implementation: str = "fast") -> float:
+    sim = started_loop(s, implementation)
     t0 = time.perf_counter()
     sim.AdvanceTo(duration)
     return (time.perf_counter() - t0) / duration
@@ -120,7 +127,7 @@ def main(argv=None) -> int:
           f"median of {a.repeats}")
     print(f"{'arm':>9} {'plant [s/s]':>12} {'floor [s/s]':>12} {'loop [s/s]':>11} "
           f"{'loop/floor':>11} {'loop/plant':>11} {'floor/plant':>12} {'ctrl [us/tick]':>15} "
-          f"{'realtime x':>11}")
+          f"{'realtime x':>11} {'fused/floor':>12}")
     with tempfile.TemporaryDirectory() as tmp:
         arms = [(f"{k} links", k) for k in a.links]
         if a.panda and example_robot_data_root() is not None:
@@ -133,20 +140,28 @@ def main(argv=None) -> int:
             ticks = a.duration / s.controller.period
             time_closed_loop(s, 0.05)                    # warm up (imports, first calls)
             time_floor(s, 2, 0.05)
-            plant, floor, closed = [], [], []
+            from drake_imp.control.fused import scenario_unsupported
+            fusable = not scenario_unsupported(s)
+            plant, floor, closed, fused = [], [], [], []
             for _ in range(a.repeats):                   # interleaved: same machine state
                 plant.append(time_plant_alone(s, a.duration))
                 floor.append(time_floor(s, 2, a.duration))
                 closed.append(time_closed_loop(s, a.duration))
+                if fusable:
+                    fused.append(time_closed_loop(s, a.duration, "fused"))
             mp, mf, mc = (statistics.median(v) for v in (plant, floor, closed))
+            mu = statistics.median(fused) if fused else None
             row = {"arm": label, "plant_s_per_s": mp, "floor_s_per_s": mf, "closed_s_per_s": mc,
                    "loop_over_floor": mc / mf, "ratio": mc / mp, "floor_over_plant": mf / mp,
                    "controller_us_per_tick": (mc - mp) * a.duration / ticks * 1e6,
                    "realtime_factor": 1.0 / mc,
-                   "plant_runs": plant, "floor_runs": floor, "closed_runs": closed}
+                   "fused_s_per_s": mu, "fused_over_floor": None if mu is None else mu / mf,
+                   "plant_runs": plant, "floor_runs": floor, "closed_runs": closed,
+                   "fused_runs": fused}
             rows.append(row)
             print(f"{label:>9} {mp:12.4f} {mf:12.4f} {mc:11.4f} {mc / mf:11.2f} {mc / mp:11.2f} "
-                  f"{mf / mp:12.2f} {row['controller_us_per_tick']:15.1f} {1.0 / mc:11.1f}")
+                  f"{mf / mp:12.2f} {row['controller_us_per_tick']:15.1f} {1.0 / mc:11.1f} "
+                  f"{'-' if mu is None else f'{mu / mf:.2f}':>12}")
     out = {"machine": platform.platform(), "python": platform.python_version(),
            "duration_s": a.duration, "repeats": a.repeats, "rows": rows}
     Path(a.json).write_text(json.dumps(out, indent=2) + "\n")

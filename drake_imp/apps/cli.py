@@ -128,7 +128,7 @@ def _run_cases_parallel(exp: Experiment, cases: List[str], args, finished, faile
         if not args.quiet:
             print(f"engine: {engine.description}", file=sys.stderr)
         futures = [engine.submit(run_case_task, case_text(exp, c, args.duration), base_dir, c,
-                                 key=f"run-{c}") for c in cases]
+                                 args.implementation, key=f"run-{c}") for c in cases]
         by_key = {f"run-{c}": c for c in cases}
         for f in engine.as_completed(futures):
             case = by_key[f.key]
@@ -148,6 +148,14 @@ def cmd_run(args) -> int:
 
     exp = load_experiment(args.scenario, duration=args.duration)
     cases = _select_cases(exp, args.case)
+    if args.implementation == "fused":
+        from drake_imp.control.fused import scenario_unsupported
+        for case in cases:
+            missing = scenario_unsupported(exp.cases[case])
+            if missing:
+                raise CliError(f"--implementation fused: case {case!r} uses "
+                               f"{', '.join(missing)}, which the fused form does not cover "
+                               f"yet (run it without --implementation)")
     out = Path(args.out) if args.out else Path("results") / exp.name
     out.mkdir(parents=True, exist_ok=True)
     # A stale metrics.json from an earlier run must not look like this run's result.
@@ -201,7 +209,7 @@ def cmd_run(args) -> int:
                     meshcat.DeleteAddedControls()
                 try:
                     r = run_case(exp.cases[case], case, progress=Progress(case, args.quiet),
-                                 add_ons=add_ons)
+                                 add_ons=add_ons, implementation=args.implementation)
                 except SimulationFailed as e:
                     failed(case, str(e), e.status)
                     continue
@@ -640,6 +648,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the cases in parallel on a local Dask cluster of this many "
                    "worker processes (default 1: serial, in-process)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument("--implementation", choices=("fast", "reference", "fused"), default="fast",
+                   help="the controller's form: fast (default: the block diagram, C++ "
+                   "primitives where they can be), reference (all-Python blocks) or fused "
+                   "(one LeafSystem; covers the paper's controller so far)")
     r.set_defaults(func=cmd_run)
     g = sub.add_parser("graph", help="draw the closed-loop Diagram with graphviz")
     g.add_argument("scenario")

@@ -62,7 +62,7 @@ from drake_imp.control.config import (
 from drake_imp.control.control_math import impedance_gain_matrix
 from drake_imp.control.model_errors import apply_model_errors
 
-IMPLEMENTATIONS = ("fast", "reference")
+IMPLEMENTATIONS = ("fast", "reference", "fused")
 
 #: Output ports: name -> what it carries (size in terms of n joints, m task axes).
 OUTPUT_PORTS = {
@@ -192,8 +192,11 @@ class RobustImpedanceController(Diagram):
         orientation_base: R_base (3 x 3 or a pydrake RotationMatrix) of rotation task axes:
             the reference's rotation vector r_d means R_d = exp(r_d) R_base; default the end
             effector's orientation at ``initial_positions``.
-        implementation: "fast" (C++ primitives for the linear blocks) or "reference"
-            (all-Python LeafSystems; the straightforward computation the fast one is pinned to).
+        implementation: "fast" (C++ primitives for the linear blocks), "reference"
+            (all-Python LeafSystems; the straightforward computation the fast one is pinned
+            to) or "fused" (one LeafSystem, drake_imp.control.fused: one output computation
+            and one update per tick; it covers the paper's controller so far and refuses
+            the rest with one line).
         live: add run-time inputs ``switches`` (3: DOB, ISMC, force awareness on/off) and
             ``impedance_gains`` (2m: [K; B]), for a live session. Needs config.dob, config.ismc
             and an F/T sensor on ``external_wrench``; the parts run all the time and the
@@ -224,6 +227,9 @@ class RobustImpedanceController(Diagram):
         self._setup_model(model_plant, initial_positions, initial_velocities)
         self._b = DiagramBuilder()
         self.blocks: Dict[str, System] = {}
+        if implementation == "fused":
+            self._build_fused(orientation_base)
+            return
         self._terms = []            # what u_sum adds: u_nom, u_ismc, -d_hat, u_force
         self._ismc_flags = []       # what re-seats (or freezes) the ISMC: clipping, reactions
         task = self._add_task_model(orientation_base)
@@ -261,6 +267,71 @@ class RobustImpedanceController(Diagram):
                     "joint_dob": jdob is not None, "torque_limits": saturation is not None,
                     "collision": monitor is not None}
 
+    # ---------------------------------------------------------------- the fused form
+    def _build_fused(self, orientation_base) -> None:
+        """implementation="fused": the same controller as one FusedController (one output
+        computation and one update per tick), its ``tick`` split into the component's
+        ports by a C++ Demultiplexer. Refuses what the fused form does not cover yet."""
+        from drake_imp.control.fused import FusedController, unsupported
+        c, b, n, m = self.config, self._b, self.n, self.m
+        missing = unsupported(c, self._live, any(a.startswith("r") for a in c.task_axes))
+        if missing:
+            raise ControllerConfigError(
+                f"implementation fused does not cover {', '.join(missing)} yet; use "
+                f"implementation fast (the block diagram)")
+        task = self._add_task_model(orientation_base)
+        ns = c.nullspace
+        posture, kp, kd = None, 0.0, 0.0
+        if ns is not None:
+            posture = self._q0 if ns.posture is None else np.asarray(ns.posture, dtype=float)
+            kp, kd = nullspace_gains(ns, self._A0)
+        self.nullspace_gains = (kp, kd)
+        joint_dob = None if ns is None else ns.dob_time_constant
+        actuator = TaskSpaceActuator(n, m, posture=posture, stiffness=kp, damping=kd,
+                                     joint_dob=joint_dob is not None, fast=True)
+        xdot0 = None
+        if c.dob is not None:
+            xdot0 = compute_task_dynamics(
+                self.model_plant, self._model_context.Clone(),
+                self.model_plant.GetFrameByName(self.end_effector_frame), self.task_rows,
+                np.concatenate([self._q0, self._v0])).xdot
+        K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
+        fused = self._add("fused_controller", FusedController(
+            task, actuator, K, B, c.period,
+            dob=None if c.dob is None else (c.dob.time_constant, c.dob.order),
+            ismc=None if c.ismc is None else (c.ismc.d_max, c.ismc.boundary_layer),
+            joint_dob=joint_dob, xdot0=xdot0, v0=self._v0))
+        b.ExportInput(fused.GetInputPort("estimated_state"), "estimated_state")
+        b.ExportInput(fused.GetInputPort("reference"), "reference")
+        split = self._add("tick", Demultiplexer(list(fused.layout.values())))
+        b.Connect(fused.GetOutputPort("tick"), split.get_input_port())
+        port = {name: split.get_output_port(i) for i, name in enumerate(fused.layout)}
+        Bplus = actuation_pseudoinverse(self.model_plant)
+        actuation = port["tau"]
+        if not np.array_equal(Bplus, np.eye(n)):
+            order = self._add("to_actuator_order", MatrixGain(Bplus))
+            b.Connect(port["tau"], order.get_input_port())
+            actuation = order.get_output_port()
+        b.ExportOutput(actuation, "actuation")
+        b.ExportOutput(port["tau"], "generalized_force")
+        for name in ("task_state", "u_nominal", "u", "disturbance_estimate",
+                     "sliding_variable", "u_ismc", "joint_disturbance_estimate"):
+            b.ExportOutput(port[name], name)
+        b.ExportOutput(port["tau"], "generalized_force_raw")
+        none = {"saturation": np.zeros(n), "collision_state": np.zeros(len(STATE_FIELDS)),
+                "collision_residual": np.zeros(n), "external_torque_estimate": np.zeros(n),
+                "collision_joints": np.zeros(n),
+                "reaction": np.concatenate([[1.0, 1.0, 0.0, 0.0], np.ones(2 * n)])}
+        for name, value in none.items():
+            b.ExportOutput(self._add(f"no_{name}", ConstantVectorSource(value)
+                                     ).get_output_port(), name)
+        b.BuildInto(self)
+        del self._b
+        self.set_name("controller")
+        self.has = {"dob": c.dob is not None, "ismc": c.ismc is not None,
+                    "joint_dob": joint_dob is not None, "torque_limits": False,
+                    "collision": False}
+
     # ---------------------------------------------------------------- construction steps
     def _check_arguments(self, model_plant, config, end_effector_frame, implementation,
                          live) -> None:
@@ -289,7 +360,7 @@ class RobustImpedanceController(Diagram):
         self.task_rows = axis_rows(config.task_axes)
         self.end_effector_frame = end_effector_frame
         self.implementation = implementation
-        self._fast, self._live = implementation == "fast", live
+        self._fast, self._live = implementation in ("fast", "fused"), live
 
     def _setup_model(self, model_plant, initial_positions, initial_velocities) -> None:
         """The controller's own model context (model errors applied), q0, v0 and A(q0)."""
@@ -338,14 +409,17 @@ class RobustImpedanceController(Diagram):
         if orientation_base is not None and hasattr(orientation_base, "matrix"):
             orientation_base = orientation_base.matrix()
         plant.SetPositions(self._model_context, self._q0)   # default R_base: the pose at q0
-        task = self._add("task_model", TaskSpaceModel(
+        task = TaskSpaceModel(
             plant, self._model_context, self.end_effector_frame, c.task_axes,
             reference_math=not self._fast, orientation_base=orientation_base,
             damping=np.where(compensate, D, 0.0),
-            gravity_output=c.robot_compensates_gravity or self._reaction_is("stop")))
-        b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
+            gravity_output=c.robot_compensates_gravity or self._reaction_is("stop"))
         #: Rotation-axis data of the task model (None for position-only tasks).
         self.task_model_orientation = task.orientation
+        if self.implementation == "fused":
+            return task                      # its settings, for FusedController
+        self._add("task_model", task)
+        b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
         return task
 
     def _add_impedance_law(self, task):

@@ -256,7 +256,7 @@ class _LoopBuilder:
 
     def __init__(self, s: Scenario, implementation: str, wiring: Wiring):
         self.s, self.implementation, self.wiring = s, implementation, wiring
-        self.fast = implementation == "fast"
+        self.fast = implementation in ("fast", "fused")    # C++ reference, disturbances
         self.b = DiagramBuilder()
         self.T = s.controller.period
         self.m = len(s.controller.task_axes)

@@ -333,12 +333,12 @@ def case_text(exp, case: str, duration: Optional[float] = None) -> str:
     return yaml.safe_dump(merged, sort_keys=True)
 
 
-def run_case_task(text: str, base_dir: str, case: str):
+def run_case_task(text: str, base_dir: str, case: str, implementation: str = "fast"):
     """Worker side of ``run --jobs``: ("ok", Result) or ("diverged" | "failed", message)."""
     from drake_imp.sim.simulate import SimulationFailed, run_case
     s = next(iter(load_experiment(text=text, base_dir=base_dir).cases.values()))
     try:
-        return "ok", run_case(s, case)
+        return "ok", run_case(s, case, implementation=implementation)
     except SimulationFailed as e:
         return e.status, str(e)
 

@@ -79,6 +79,29 @@ class DisturbanceObserver(LeafSystem):
         discrete_state.set_value(0, x_new)
 
 
+def observer_system(m: int, time_constant: float, order: int, period: float,
+                    initial_velocity=None, known_acceleration: bool = False,
+                    reads_state: bool = False):
+    """The DOB as one discrete linear system: (Ad, B, C, x0) with
+        x[k+1] = Ad x[k] + B [v; u; (w)],    d_hat[k] = C [x[k]; v; (w)],
+    x = [xi; v_prev; u_prev] (x0: v_prev = ``initial_velocity``), v the velocity input, or
+    with ``reads_state`` the whole state [x; x'] (2m) whose x' the matrices select."""
+    q = DiscreteQFilter.design(time_constant, order, period)
+    Ad, Bv, Bu, Cd, Dd = q.observer_matrices(m)
+    if reads_state:
+        select = np.hstack([np.zeros((m, m)), np.eye(m)])         # x' = [0 I] [x; x']
+        Bv, Dd = Bv @ select, Dd @ select
+    if known_acceleration:
+        Bw, Dw = q.known_acceleration_matrices(m)
+        B, C = np.hstack([Bv, Bu, Bw]), np.hstack([Cd, Dd, Dw])
+    else:
+        B, C = np.hstack([Bv, Bu]), np.hstack([Cd, Dd])
+    x0 = np.zeros(Ad.shape[0])
+    if initial_velocity is not None:
+        x0[order * m:order * m + m] = initial_velocity
+    return Ad, B, C, x0
+
+
 def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
                               period: float = 0.001, initial_velocity=None,
                               name: str = "dob", ports: "tuple[str, str, str]" = PORTS,
@@ -97,29 +120,17 @@ def make_disturbance_observer(m: int, time_constant: float, order: int = 2,
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LinearSystem, MatrixGain, Multiplexer
 
-    q = DiscreteQFilter.design(time_constant, order, period)
-    Ad, Bv, Bu, Cd, Dd = q.observer_matrices(m)
+    Ad, B, C, x0 = observer_system(m, time_constant, order, period, initial_velocity,
+                                   known_acceleration, state_port is not None)
     nx = Ad.shape[0]
-    k = m                                   # width of the velocity (or state) input
-    if state_port is not None:
-        select = np.hstack([np.zeros((m, m)), np.eye(m)])         # x' = [0 I] [x; x']
-        Bv, Dd, k = Bv @ select, Dd @ select, 2 * m
+    k = 2 * m if state_port is not None else m    # width of the velocity (or state) input
     b = DiagramBuilder()
-    if known_acceleration:
-        Bw, Dw = q.known_acceleration_matrices(m)
-        inputs = b.AddSystem(Multiplexer([k, m, m]))
-        state = b.AddSystem(LinearSystem(Ad, np.hstack([Bv, Bu, Bw]), np.eye(nx),
-                                         np.zeros((nx, k + 2 * m)), period))
-    else:
-        inputs = b.AddSystem(Multiplexer([k, m]))
-        state = b.AddSystem(LinearSystem(Ad, np.hstack([Bv, Bu]), np.eye(nx),
-                                         np.zeros((nx, k + m)), period))
-    x0 = np.zeros(nx)
-    if initial_velocity is not None:
-        x0[order * m:order * m + m] = initial_velocity
+    widths = [k, m, m] if known_acceleration else [k, m]
+    inputs = b.AddSystem(Multiplexer(widths))
+    state = b.AddSystem(LinearSystem(Ad, B, np.eye(nx), np.zeros((nx, B.shape[1])), period))
     state.configure_default_state(x0)
     stack = b.AddSystem(Multiplexer([nx, k, m] if known_acceleration else [nx, k]))
-    out = b.AddSystem(MatrixGain(np.hstack([Cd, Dd, Dw] if known_acceleration else [Cd, Dd])))
+    out = b.AddSystem(MatrixGain(C))
     b.Connect(inputs.get_output_port(), state.get_input_port())
     b.Connect(state.get_output_port(), stack.get_input_port(0))
     b.Connect(stack.get_output_port(), out.get_input_port())

@@ -183,16 +183,22 @@ class SlidingModeLaw(LeafSystem):
         discrete_state.set_value(0, seat)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        # Scalar math on Python floats: for 2-6 axes, cheaper than a dozen numpy calls.
-        m = self.m
-        e = self._e.Eval(context).tolist()
-        z = self._z.Eval(context).tolist()
-        c = context.get_discrete_state_vector().value().tolist()
-        s2 = [e[m + i] + z[m + i] + c[m + i] for i in range(m)]
-        if self._w is not None:         # W = W_int + c_W + T w (IntegralSlidingMode's W)
-            w, T, k = self._w.Eval(context).tolist(), self.T, 2 * m
-            s2 = [s2[i] - ((z[k + i] + c[k + i]) + T * w[i]) for i in range(m)]
-        output.SetFromVector(s2 + ismc_control_floats(s2, self.d_max, self.phi))
+        output.SetFromVector(sliding_output(
+            self._e.Eval(context).tolist(), self._z.Eval(context).tolist(),
+            context.get_discrete_state_vector().value().tolist(), self.m, self.d_max,
+            self.phi, None if self._w is None else self._w.Eval(context).tolist(), self.T))
+
+
+def sliding_output(e: list, z: list, c: list, m: int, d_max: float, phi: float,
+                   w: "list | None" = None, period: float = 0.0) -> list:
+    """[s2; u_ismc] (2m) of the fast ISMC from e_z (2m), its integral [z_int; W_int] and the
+    seat c = [-e_z(0); -T w(0)], s2 = e' + z_int,2 + c_2 (- (W_int + c_W + T w) with a known
+    acceleration w): scalar math on Python floats, for 2-6 axes cheaper than numpy calls."""
+    s2 = [e[m + i] + z[m + i] + c[m + i] for i in range(m)]
+    if w is not None:               # W = W_int + c_W + T w (IntegralSlidingMode's W)
+        k = 2 * m
+        s2 = [s2[i] - ((z[k + i] + c[k + i]) + period * w[i]) for i in range(m)]
+    return s2 + ismc_control_floats(s2, d_max, phi)
 
 
 def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer: float = 0.0,

@@ -242,15 +242,22 @@ class TaskSpaceModel(LeafSystem):
             self.DeclareVectorOutputPort("gravity_generalized_force", n, self._calc_gravity,
                                          prerequisites_of_calc=state)
 
-    def _calc_dynamics(self, context: Context, value: AbstractValue) -> None:
+    def evaluate(self, state: np.ndarray, reference: "np.ndarray | None", out: TaskDynamics,
+                 copy_state: bool = False) -> TaskDynamics:
+        """compute_task_dynamics with this block's model, context and settings (fills
+        ``out``); ``reference`` (3m) is read for rotation axes only."""
         r_d = None
         if self.orientation is not None:
-            r_d = self._ref.Eval(context)[self.orientation.task_index]
-        compute_task_dynamics(self._plant, self._ctx, self._frame, self._rows,
-                              self._input.Eval(context), self._reference_math,
-                              self.orientation, r_d, self._damping,
-                              out=value.get_mutable_value(), scratch=self._scratch,
-                              copy_state=False, gravity=self._gravity)
+            r_d = reference[self.orientation.task_index]
+        return compute_task_dynamics(self._plant, self._ctx, self._frame, self._rows, state,
+                                     self._reference_math, self.orientation, r_d,
+                                     self._damping, out=out, scratch=self._scratch,
+                                     copy_state=copy_state, gravity=self._gravity)
+
+    def _calc_dynamics(self, context: Context, value: AbstractValue) -> None:
+        self.evaluate(self._input.Eval(context),
+                      None if self.orientation is None else self._ref.Eval(context),
+                      value.get_mutable_value())
 
     def dynamics(self, context: Context) -> TaskDynamics:
         """The cached TaskDynamics of the current plant state."""

@@ -1,0 +1,166 @@
+"""The controller as one LeafSystem (``implementation="fused"``): the same math as the block
+diagram, called in one output computation and one discrete update per tick.
+
+    estimated_state, reference ─► FusedController ─tick─► Demultiplexer ─► the ports
+                                        (state: DOB, ISMC integral, joint DOB; seat)
+
+``tick`` = [tau (n); task_state (2m); u_nom (m); u (m); d_hat (m); s2 (m); u_ismc (m);
+d_hat_q (n); the next state] is computed once per tick, in the output (its cache is what the
+plant's step and every logger read); the periodic update only copies the next state out of
+it. Every term comes from the blocks' own functions and matrices: the task model's
+``evaluate``, the impedance and tracking-error matrices, the DOB's ``observer_system``, the
+ISMC's ``sliding_output`` and integral matrix, the actuator's ``torque``.
+
+This first form covers the paper's controller: position task axes, impedance, task DOB,
+ISMC without anti-windup, null-space posture and joint DOB, model errors and joint-damping
+compensation. ``unsupported`` names what it does not cover yet (the component refuses it).
+"""
+from __future__ import annotations
+
+from typing import List
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+from drake_imp.control.blocks.dob import observer_system
+from drake_imp.control.blocks.ismc import sliding_output
+from drake_imp.control.blocks.task_state import TaskDynamics
+from drake_imp.control.blocks.tracking_error import tracking_error_matrix
+from drake_imp.control.control_math import error_state_matrix, impedance_gain_matrix
+
+
+def unsupported(config, live: bool, rotation: bool) -> List[str]:
+    """The options of ``config`` the fused form does not cover yet (empty: it does)."""
+    c = config
+    out = []
+    if rotation:
+        out.append("rotation task axes")
+    if live:
+        out.append("a live session")
+    if c.torque_limits is not None:
+        out.append("torque_limits")
+    if c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None:
+        out.append("external_force / impedance.inertia")
+    if c.driver_model is not None:
+        out.append("driver_model")
+    if c.collision is not None:
+        out.append("collision")
+    if c.robot_compensates_gravity:
+        out.append("robot_compensates_gravity")
+    return out
+
+
+def scenario_unsupported(s) -> List[str]:
+    """unsupported() for a scenario's case (the app-side check before building it)."""
+    return unsupported(s.controller, False, any(a.startswith("r")
+                                                for a in s.controller.task_axes))
+
+
+class FusedController(LeafSystem):
+    """Inputs ``estimated_state`` (2n), ``reference`` (3m); output ``tick`` (see the module).
+
+    Built by RobustImpedanceController from its own blocks' settings: ``task`` (a
+    TaskSpaceModel, used for its model, context and settings, not as a system), ``actuator``
+    (a fast TaskSpaceActuator, likewise), K, B, the DOB's (tau, order), the ISMC's (d_max,
+    phi) and the joint DOB's tau, at ``period``; ``xdot0``, ``v0``: the task and joint
+    velocities at t = 0 (the observers' memories)."""
+
+    def __init__(self, task, actuator, K, B, period: float, dob=None, ismc=None,
+                 joint_dob=None, xdot0=None, v0=None):
+        super().__init__()
+        self._task, self._act = task, actuator
+        n, m = self.n, self.m = task.n, task.m
+        self.T = float(period)
+        self._d = TaskDynamics()
+        # The impedance law as the block's MatrixGain sums it (Eigen: column by column):
+        # u_nom = (((-K x - B x') + K x_d) + B x_d') + x_d'', elementwise, exactly.
+        D = impedance_gain_matrix(np.asarray(K, float), np.asarray(B, float))
+        self._gains = [np.diag(D[:, j * m:(j + 1) * m]).copy() for j in range(4)]
+        self._E = tracking_error_matrix(m)
+        self._x = self.DeclareVectorInputPort("estimated_state", 2 * n)
+        self._r = self.DeclareVectorInputPort("reference", 3 * m)
+        sizes, x0 = [], []
+        self._dob = self._ismc = self._jdob = None
+        if dob is not None:                       # (Ad, B, C) on [task_state; u]
+            Ad, Bd, Cd, xd0 = observer_system(m, dob[0], dob[1], period, xdot0,
+                                              reads_state=True)
+            self._dob = (Ad, Bd, Cd, slice(sum(sizes), sum(sizes) + len(xd0)))
+            sizes.append(len(xd0))
+            x0.append(xd0)
+        if ismc is not None:                      # z_int[k+1] = z_int + (-T A_z) e_z
+            self._ismc = (-self.T * error_state_matrix(np.asarray(K, float),
+                                                       np.asarray(B, float)),
+                          float(ismc[0]), float(ismc[1]),
+                          slice(sum(sizes), sum(sizes) + 2 * m))
+            sizes.append(2 * m)
+            x0.append(np.zeros(2 * m))
+        if joint_dob is not None:                 # on [q; v] and q''_cmd
+            Aj, Bj, Cj, xj0 = observer_system(n, joint_dob, 2, period, v0, reads_state=True)
+            self._jdob = (Aj, Bj, Cj, slice(sum(sizes), sum(sizes) + len(xj0)))
+            sizes.append(len(xj0))
+            x0.append(xj0)
+        self.nx = int(sum(sizes))
+        self._state = self.DeclareDiscreteState(np.concatenate(x0) if x0 else np.zeros(0))
+        # The ISMC's seat c = -e_z(0): written once, by the initialization event.
+        self._seat = self.DeclareDiscreteState(2 * m)
+        if self._ismc is not None:
+            self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.layout = {"tau": n, "task_state": 2 * m, "u_nominal": m, "u": m,
+                       "disturbance_estimate": m, "sliding_variable": m, "u_ismc": m,
+                       "joint_disturbance_estimate": n}
+        if self.nx:
+            self.layout["next"] = self.nx
+        self._tick = self.DeclareVectorOutputPort(
+            "tick", int(sum(self.layout.values())), self._calc,
+            prerequisites_of_calc={self._x.ticket(), self._r.ticket(), self.xd_ticket()})
+        if self.nx:
+            self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
+
+    def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
+        d = self._task.evaluate(self._x.Eval(context), self._r.Eval(context), TaskDynamics(),
+                                copy_state=True)
+        stack = np.concatenate((d.task_state, self._r.Eval(context)))
+        discrete_state.set_value(self._seat, -self._E.dot(stack))
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        m, n = self.m, self.n
+        x = context.get_discrete_state(self._state).get_value()
+        ref = self._r.Eval(context)
+        d = self._task.evaluate(self._x.Eval(context), ref, self._d)
+        stack = np.concatenate((d.task_state, ref))
+        g = self._gains
+        u_nom = g[0] * stack[:m]
+        for j in range(1, 4):
+            u_nom += g[j] * stack[j * m:(j + 1) * m]
+        u_nom += stack[4 * m:]
+        u = u_nom.copy()
+        nxt = np.empty(self.nx)
+        s2 = u_ismc = d_hat = dhat_q = None
+        if self._ismc is not None:
+            Bz, d_max, phi, sl = self._ismc
+            e_z = self._E.dot(stack)
+            out = sliding_output(e_z.tolist(), x[sl].tolist(),
+                                 context.get_discrete_state(self._seat).get_value().tolist(),
+                                 m, d_max, phi)
+            s2, u_ismc = np.array(out[:m]), np.array(out[m:])
+            u += u_ismc
+            nxt[sl] = x[sl] + Bz.dot(e_z)
+        if self._dob is not None:
+            Ad, Bd, Cd, sl = self._dob
+            d_hat = Cd.dot(np.concatenate((x[sl], d.task_state)))
+            u += -d_hat
+            nxt[sl] = Ad.dot(x[sl]) + Bd.dot(np.concatenate((d.task_state, u)))
+        if self._jdob is not None:
+            Aj, Bj, Cj, sl = self._jdob
+            dhat_q = Cj.dot(np.concatenate((x[sl], d.state)))
+        tau, qdd = self._act.torque(d, u, dhat_q)
+        if self._jdob is not None:
+            nxt[sl] = Aj.dot(x[sl]) + Bj.dot(np.concatenate((d.state, qdd)))
+        zm, zn = np.zeros(m), np.zeros(n)
+        output.SetFromVector(np.concatenate((
+            tau, d.task_state, u_nom, u, zm if d_hat is None else d_hat,
+            zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
+            zn if dhat_q is None else dhat_q, nxt)))
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        discrete_state.set_value(self._state, self._tick.Eval(context)[-self.nx:])
