@@ -274,7 +274,7 @@ class RobustImpedanceController(Diagram):
         ports by a C++ Demultiplexer. Refuses what the fused form does not cover yet."""
         from drake_imp.control.fused import FusedController, unsupported
         c, b, n, m = self.config, self._b, self.n, self.m
-        missing = unsupported(c, self._live, any(a.startswith("r") for a in c.task_axes))
+        missing = unsupported(c, self._live)
         if missing:
             raise ControllerConfigError(
                 f"implementation fused does not cover {', '.join(missing)} yet; use "
@@ -290,35 +290,41 @@ class RobustImpedanceController(Diagram):
         actuator = TaskSpaceActuator(n, m, posture=posture, stiffness=kp, damping=kd,
                                      joint_dob=joint_dob is not None, fast=True)
         xdot0 = None
-        if c.dob is not None:
+        if c.dob is not None:           # as _add_dob: the task velocity at t = 0
+            o = task.orientation
             xdot0 = compute_task_dynamics(
                 self.model_plant, self._model_context.Clone(),
                 self.model_plant.GetFrameByName(self.end_effector_frame), self.task_rows,
-                np.concatenate([self._q0, self._v0])).xdot
+                np.concatenate([self._q0, self._v0]), orientation=o,
+                r_d=None if o is None else np.zeros(len(o.task_index))).xdot
         K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
         fused = self._add("fused_controller", FusedController(
             task, actuator, K, B, c.period,
             dob=None if c.dob is None else (c.dob.time_constant, c.dob.order),
             ismc=None if c.ismc is None else (c.ismc.d_max, c.ismc.boundary_layer),
-            joint_dob=joint_dob, xdot0=xdot0, v0=self._v0))
+            joint_dob=joint_dob, xdot0=xdot0, v0=self._v0,
+            robot_gravity=c.robot_compensates_gravity,
+            torque_limits=None if c.torque_limits is None else per_item(c.torque_limits, n),
+            anti_windup_ismc=c.anti_windup.ismc, anti_windup_dob=c.anti_windup.dob))
         b.ExportInput(fused.GetInputPort("estimated_state"), "estimated_state")
         b.ExportInput(fused.GetInputPort("reference"), "reference")
         split = self._add("tick", Demultiplexer(list(fused.layout.values())))
         b.Connect(fused.GetOutputPort("tick"), split.get_input_port())
         port = {name: split.get_output_port(i) for i, name in enumerate(fused.layout)}
         Bplus = actuation_pseudoinverse(self.model_plant)
-        actuation = port["tau"]
+        actuation = port["command"]
         if not np.array_equal(Bplus, np.eye(n)):
             order = self._add("to_actuator_order", MatrixGain(Bplus))
-            b.Connect(port["tau"], order.get_input_port())
+            b.Connect(port["command"], order.get_input_port())
             actuation = order.get_output_port()
         b.ExportOutput(actuation, "actuation")
-        b.ExportOutput(port["tau"], "generalized_force")
+        b.ExportOutput(port["command"], "generalized_force")
         for name in ("task_state", "u_nominal", "u", "disturbance_estimate",
                      "sliding_variable", "u_ismc", "joint_disturbance_estimate"):
             b.ExportOutput(port[name], name)
-        b.ExportOutput(port["tau"], "generalized_force_raw")
-        none = {"saturation": np.zeros(n), "collision_state": np.zeros(len(STATE_FIELDS)),
+        b.ExportOutput(port["tau_raw"], "generalized_force_raw")
+        b.ExportOutput(port["saturation"], "saturation")
+        none = {"collision_state": np.zeros(len(STATE_FIELDS)),
                 "collision_residual": np.zeros(n), "external_torque_estimate": np.zeros(n),
                 "collision_joints": np.zeros(n),
                 "reaction": np.concatenate([[1.0, 1.0, 0.0, 0.0], np.ones(2 * n)])}
@@ -329,7 +335,8 @@ class RobustImpedanceController(Diagram):
         del self._b
         self.set_name("controller")
         self.has = {"dob": c.dob is not None, "ismc": c.ismc is not None,
-                    "joint_dob": joint_dob is not None, "torque_limits": False,
+                    "joint_dob": joint_dob is not None,
+                    "torque_limits": c.torque_limits is not None,
                     "collision": False}
 
     # ---------------------------------------------------------------- construction steps

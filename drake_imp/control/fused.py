@@ -11,9 +11,10 @@ it. Every term comes from the blocks' own functions and matrices: the task model
 ``evaluate``, the impedance and tracking-error matrices, the DOB's ``observer_system``, the
 ISMC's ``sliding_output`` and integral matrix, the actuator's ``torque``.
 
-This first form covers the paper's controller: position task axes, impedance, task DOB,
-ISMC without anti-windup, null-space posture and joint DOB, model errors and joint-damping
-compensation. ``unsupported`` names what it does not cover yet (the component refuses it).
+This first form covers the paper's controller on any task axes (rotation axes included):
+impedance, task DOB, ISMC without anti-windup, null-space posture and joint DOB, model
+errors, joint-damping compensation and the robot's own gravity compensation (the command
+is tau - g(q)). ``unsupported`` names what it does not cover yet (the component refuses it).
 """
 from __future__ import annotations
 
@@ -26,34 +27,31 @@ from drake_imp.control.blocks.dob import observer_system
 from drake_imp.control.blocks.ismc import sliding_output
 from drake_imp.control.blocks.task_state import TaskDynamics
 from drake_imp.control.blocks.tracking_error import tracking_error_matrix
-from drake_imp.control.control_math import error_state_matrix, impedance_gain_matrix
+from drake_imp.control.control_math import (
+    error_state_matrix,
+    impedance_gain_matrix,
+    ismc_control,
+)
 
 
-def unsupported(config, live: bool, rotation: bool) -> List[str]:
+def unsupported(config, live: bool = False) -> List[str]:
     """The options of ``config`` the fused form does not cover yet (empty: it does)."""
     c = config
     out = []
-    if rotation:
-        out.append("rotation task axes")
     if live:
         out.append("a live session")
-    if c.torque_limits is not None:
-        out.append("torque_limits")
     if c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None:
         out.append("external_force / impedance.inertia")
     if c.driver_model is not None:
         out.append("driver_model")
     if c.collision is not None:
         out.append("collision")
-    if c.robot_compensates_gravity:
-        out.append("robot_compensates_gravity")
     return out
 
 
 def scenario_unsupported(s) -> List[str]:
     """unsupported() for a scenario's case (the app-side check before building it)."""
-    return unsupported(s.controller, False, any(a.startswith("r")
-                                                for a in s.controller.task_axes))
+    return unsupported(s.controller)
 
 
 class FusedController(LeafSystem):
@@ -66,9 +64,18 @@ class FusedController(LeafSystem):
     velocities at t = 0 (the observers' memories)."""
 
     def __init__(self, task, actuator, K, B, period: float, dob=None, ismc=None,
-                 joint_dob=None, xdot0=None, v0=None):
+                 joint_dob=None, xdot0=None, v0=None, robot_gravity: bool = False,
+                 torque_limits=None, anti_windup_ismc: str = "none",
+                 anti_windup_dob: bool = True):
         super().__init__()
         self._task, self._act = task, actuator
+        self._robot_gravity = bool(robot_gravity)      # command = tau + tau_g (= tau - g)
+        # Torque limits (TorqueLimiter's clip); the ISMC re-seated or frozen on a clipped
+        # tick (IntegralSlidingMode's z, no longer the fast integral with its seat), the
+        # DOBs fed what the clipped torque commands (AppliedAcceleration).
+        self._limits = None if torque_limits is None else np.asarray(torque_limits, float)
+        self._aw_ismc = anti_windup_ismc if self._limits is not None else "none"
+        self._applied = self._limits is not None and anti_windup_dob
         n, m = self.n, self.m = task.n, task.m
         self.T = float(period)
         self._d = TaskDynamics()
@@ -87,9 +94,9 @@ class FusedController(LeafSystem):
             self._dob = (Ad, Bd, Cd, slice(sum(sizes), sum(sizes) + len(xd0)))
             sizes.append(len(xd0))
             x0.append(xd0)
-        if ismc is not None:                      # z_int[k+1] = z_int + (-T A_z) e_z
-            self._ismc = (-self.T * error_state_matrix(np.asarray(K, float),
-                                                       np.asarray(B, float)),
+        if ismc is not None:    # z_int[k+1] = z_int + (-T A_z) e_z, or z (anti-windup)
+            TA = self.T * error_state_matrix(np.asarray(K, float), np.asarray(B, float))
+            self._ismc = (TA if self._aw_ismc != "none" else -TA,
                           float(ismc[0]), float(ismc[1]),
                           slice(sum(sizes), sum(sizes) + 2 * m))
             sizes.append(2 * m)
@@ -105,9 +112,9 @@ class FusedController(LeafSystem):
         self._seat = self.DeclareDiscreteState(2 * m)
         if self._ismc is not None:
             self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
-        self.layout = {"tau": n, "task_state": 2 * m, "u_nominal": m, "u": m,
+        self.layout = {"tau": n, "command": n, "task_state": 2 * m, "u_nominal": m, "u": m,
                        "disturbance_estimate": m, "sliding_variable": m, "u_ismc": m,
-                       "joint_disturbance_estimate": n}
+                       "joint_disturbance_estimate": n, "tau_raw": n, "saturation": n}
         if self.nx:
             self.layout["next"] = self.nx
         self._tick = self.DeclareVectorOutputPort(
@@ -120,7 +127,12 @@ class FusedController(LeafSystem):
         d = self._task.evaluate(self._x.Eval(context), self._r.Eval(context), TaskDynamics(),
                                 copy_state=True)
         stack = np.concatenate((d.task_state, self._r.Eval(context)))
-        discrete_state.set_value(self._seat, -self._E.dot(stack))
+        if self._aw_ismc == "none":
+            discrete_state.set_value(self._seat, -self._E.dot(stack))
+        else:                            # IntegralSlidingMode: z(0) = -e_z(0)
+            x = discrete_state.get_value(self._state).copy()
+            x[self._ismc[3]] = -self._E.dot(stack)
+            discrete_state.set_value(self._state, x)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         m, n = self.m, self.n
@@ -136,31 +148,57 @@ class FusedController(LeafSystem):
         u = u_nom.copy()
         nxt = np.empty(self.nx)
         s2 = u_ismc = d_hat = dhat_q = None
+        e_z = None
         if self._ismc is not None:
-            Bz, d_max, phi, sl = self._ismc
+            M, d_max, phi, sl = self._ismc
             e_z = self._E.dot(stack)
-            out = sliding_output(e_z.tolist(), x[sl].tolist(),
-                                 context.get_discrete_state(self._seat).get_value().tolist(),
-                                 m, d_max, phi)
-            s2, u_ismc = np.array(out[:m]), np.array(out[m:])
+            if self._aw_ismc == "none":         # SlidingModeLaw: s2 = e' + z_int + c
+                out = sliding_output(
+                    e_z.tolist(), x[sl].tolist(),
+                    context.get_discrete_state(self._seat).get_value().tolist(), m, d_max,
+                    phi)
+                s2, u_ismc = np.array(out[:m]), np.array(out[m:])
+            else:                               # IntegralSlidingMode: s = e_z + z
+                s2 = (e_z + x[sl])[m:]
+                u_ismc = ismc_control(s2, d_max, phi)
             u += u_ismc
-            nxt[sl] = x[sl] + Bz.dot(e_z)
         if self._dob is not None:
-            Ad, Bd, Cd, sl = self._dob
-            d_hat = Cd.dot(np.concatenate((x[sl], d.task_state)))
+            Ad, Bd, Cd, sl_d = self._dob
+            d_hat = Cd.dot(np.concatenate((x[sl_d], d.task_state)))
             u += -d_hat
-            nxt[sl] = Ad.dot(x[sl]) + Bd.dot(np.concatenate((d.task_state, u)))
         if self._jdob is not None:
-            Aj, Bj, Cj, sl = self._jdob
-            dhat_q = Cj.dot(np.concatenate((x[sl], d.state)))
-        tau, qdd = self._act.torque(d, u, dhat_q)
+            Aj, Bj, Cj, sl_j = self._jdob
+            dhat_q = Cj.dot(np.concatenate((x[sl_j], d.state)))
+        tau_raw, qdd = self._act.torque(d, u, dhat_q)
+        tau, flags, u_dob = tau_raw, np.zeros(n), u
+        if self._limits is not None:
+            tau = np.clip(tau_raw, -self._limits, self._limits)
+            flags = (np.abs(tau_raw) > self._limits).astype(float)
+            if self._applied:                   # what the clipped torque commands
+                qdd = d.solve_mass(tau - d.bias)
+                u_dob = d.J.dot(qdd) + d.Jdot_v
+        if self._ismc is not None:
+            if self._aw_ismc == "none":
+                nxt[sl] = x[sl] + M.dot(e_z)
+            else:
+                z = x[sl]
+                reseat = bool(flags.any())
+                if reseat and self._aw_ismc == "freeze":
+                    nxt[sl] = z
+                else:
+                    if reseat:
+                        z = -e_z
+                    nxt[sl] = z - M.dot(e_z)
+        if self._dob is not None:
+            nxt[sl_d] = Ad.dot(x[sl_d]) + Bd.dot(np.concatenate((d.task_state, u_dob)))
         if self._jdob is not None:
-            nxt[sl] = Aj.dot(x[sl]) + Bj.dot(np.concatenate((d.state, qdd)))
+            nxt[sl_j] = Aj.dot(x[sl_j]) + Bj.dot(np.concatenate((d.state, qdd)))
         zm, zn = np.zeros(m), np.zeros(n)
+        command = tau + d.tau_g if self._robot_gravity else tau
         output.SetFromVector(np.concatenate((
-            tau, d.task_state, u_nom, u, zm if d_hat is None else d_hat,
+            tau, command, d.task_state, u_nom, u, zm if d_hat is None else d_hat,
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
-            zn if dhat_q is None else dhat_q, nxt)))
+            zn if dhat_q is None else dhat_q, tau_raw, flags, nxt)))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         discrete_state.set_value(self._state, self._tick.Eval(context)[-self.nx:])
