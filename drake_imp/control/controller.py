@@ -305,9 +305,12 @@ class RobustImpedanceController(Diagram):
             joint_dob=joint_dob, xdot0=xdot0, v0=self._v0,
             robot_gravity=c.robot_compensates_gravity,
             torque_limits=None if c.torque_limits is None else per_item(c.torque_limits, n),
-            anti_windup_ismc=c.anti_windup.ismc, anti_windup_dob=c.anti_windup.dob))
+            anti_windup_ismc=c.anti_windup.ismc, anti_windup_dob=c.anti_windup.dob,
+            force=self._fused_force()))
         b.ExportInput(fused.GetInputPort("estimated_state"), "estimated_state")
         b.ExportInput(fused.GetInputPort("reference"), "reference")
+        if fused.HasInputPort("external_wrench"):
+            b.ExportInput(fused.GetInputPort("external_wrench"), "external_wrench")
         split = self._add("tick", Demultiplexer(list(fused.layout.values())))
         b.Connect(fused.GetOutputPort("tick"), split.get_input_port())
         port = {name: split.get_output_port(i) for i, name in enumerate(fused.layout)}
@@ -338,6 +341,17 @@ class RobustImpedanceController(Diagram):
                     "joint_dob": joint_dob is not None,
                     "torque_limits": c.torque_limits is not None,
                     "collision": False}
+
+    def _fused_force(self):
+        """(dob, ismc, M_d or None) of force awareness for FusedController, None without
+        (the blocks' _add_force_awareness: the same input exists exactly then)."""
+        c = self.config
+        inertia = c.impedance.inertia
+        if not (c.external_force.dob or c.external_force.ismc or inertia is not None):
+            return None
+        md = None if inertia is None else per_item(inertia, self.m)
+        return (c.dob is not None and c.external_force.dob,
+                c.ismc is not None and c.external_force.ismc, md)
 
     # ---------------------------------------------------------------- construction steps
     def _check_arguments(self, model_plant, config, end_effector_frame, implementation,

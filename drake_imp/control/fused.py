@@ -40,8 +40,10 @@ def unsupported(config, live: bool = False) -> List[str]:
     out = []
     if live:
         out.append("a live session")
-    if c.external_force.dob or c.external_force.ismc or c.impedance.inertia is not None:
-        out.append("external_force / impedance.inertia")
+    known_ismc = c.ismc is not None and c.external_force.ismc
+    limited = c.torque_limits is not None and c.anti_windup.ismc != "none"
+    if known_ismc and limited:
+        out.append("a force-aware ISMC with torque-limit anti-windup")
     if c.driver_model is not None:
         out.append("driver_model")
     if c.collision is not None:
@@ -66,7 +68,7 @@ class FusedController(LeafSystem):
     def __init__(self, task, actuator, K, B, period: float, dob=None, ismc=None,
                  joint_dob=None, xdot0=None, v0=None, robot_gravity: bool = False,
                  torque_limits=None, anti_windup_ismc: str = "none",
-                 anti_windup_dob: bool = True):
+                 anti_windup_dob: bool = True, force=None):
         super().__init__()
         self._task, self._act = task, actuator
         self._robot_gravity = bool(robot_gravity)      # command = tau + tau_g (= tau - g)
@@ -86,21 +88,33 @@ class FusedController(LeafSystem):
         self._E = tracking_error_matrix(m)
         self._x = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._r = self.DeclareVectorInputPort("reference", 3 * m)
+        # Force awareness (ExternalForceAcceleration): ``force`` = (dob, ismc, M_d or None);
+        # input external_wrench F (m): Lambda^-1 F to the DOB, Lambda^-1 F or M_d^-1 F to
+        # the ISMC, and with M_d u += (M_d^-1 - Lambda^-1) F.
+        self._force = force
+        self._f = None
+        if force is not None:
+            self._f = self.DeclareVectorInputPort("external_wrench", m)
+        known_dob = force is not None and force[0]
+        self._known_ismc = force is not None and force[1]
         sizes, x0 = [], []
         self._dob = self._ismc = self._jdob = None
         if dob is not None:                       # (Ad, B, C) on [task_state; u]
             Ad, Bd, Cd, xd0 = observer_system(m, dob[0], dob[1], period, xdot0,
-                                              reads_state=True)
+                                              known_acceleration=known_dob, reads_state=True)
             self._dob = (Ad, Bd, Cd, slice(sum(sizes), sum(sizes) + len(xd0)))
             sizes.append(len(xd0))
             x0.append(xd0)
         if ismc is not None:    # z_int[k+1] = z_int + (-T A_z) e_z, or z (anti-windup)
             TA = self.T * error_state_matrix(np.asarray(K, float), np.asarray(B, float))
-            self._ismc = (TA if self._aw_ismc != "none" else -TA,
+            k = 3 * m if self._known_ismc else 2 * m       # [z_int; W_int] with a known w
+            M = -TA if not self._known_ismc else np.block(
+                [[-TA, np.zeros((2 * m, m))], [np.zeros((m, 2 * m)), self.T * np.eye(m)]])
+            self._ismc = (TA if self._aw_ismc != "none" else M,
                           float(ismc[0]), float(ismc[1]),
-                          slice(sum(sizes), sum(sizes) + 2 * m))
-            sizes.append(2 * m)
-            x0.append(np.zeros(2 * m))
+                          slice(sum(sizes), sum(sizes) + k))
+            sizes.append(k)
+            x0.append(np.zeros(k))
         if joint_dob is not None:                 # on [q; v] and q''_cmd
             Aj, Bj, Cj, xj0 = observer_system(n, joint_dob, 2, period, v0, reads_state=True)
             self._jdob = (Aj, Bj, Cj, slice(sum(sizes), sum(sizes) + len(xj0)))
@@ -109,7 +123,7 @@ class FusedController(LeafSystem):
         self.nx = int(sum(sizes))
         self._state = self.DeclareDiscreteState(np.concatenate(x0) if x0 else np.zeros(0))
         # The ISMC's seat c = -e_z(0): written once, by the initialization event.
-        self._seat = self.DeclareDiscreteState(2 * m)
+        self._seat = self.DeclareDiscreteState(3 * m if self._known_ismc else 2 * m)
         if self._ismc is not None:
             self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.layout = {"tau": n, "command": n, "task_state": 2 * m, "u_nominal": m, "u": m,
@@ -119,7 +133,8 @@ class FusedController(LeafSystem):
             self.layout["next"] = self.nx
         self._tick = self.DeclareVectorOutputPort(
             "tick", int(sum(self.layout.values())), self._calc,
-            prerequisites_of_calc={self._x.ticket(), self._r.ticket(), self.xd_ticket()})
+            prerequisites_of_calc={p.ticket() for p in (self._x, self._r, self._f)
+                                   if p is not None} | {self.xd_ticket()})
         if self.nx:
             self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
 
@@ -128,11 +143,23 @@ class FusedController(LeafSystem):
                                 copy_state=True)
         stack = np.concatenate((d.task_state, self._r.Eval(context)))
         if self._aw_ismc == "none":
-            discrete_state.set_value(self._seat, -self._E.dot(stack))
+            seat = -self._E.dot(stack)
+            if self._known_ismc:                 # W(0) = 0: -T w(0)
+                seat = np.concatenate([seat, -self.T * self._ismc_w(
+                    d, self._f.Eval(context))])
+            discrete_state.set_value(self._seat, seat)
         else:                            # IntegralSlidingMode: z(0) = -e_z(0)
             x = discrete_state.get_value(self._state).copy()
             x[self._ismc[3]] = -self._E.dot(stack)
             discrete_state.set_value(self._state, x)
+
+    def _lambda_inv_f(self, d: TaskDynamics, f: np.ndarray) -> np.ndarray:
+        return d.J.dot(d.solve_mass(d.J.T.dot(f)))
+
+    def _ismc_w(self, d: TaskDynamics, f: np.ndarray) -> np.ndarray:
+        """The ISMC's known acceleration: M_d^-1 F with a target inertia, else Lambda^-1 F."""
+        md = self._force[2]
+        return f / md if md is not None else self._lambda_inv_f(d, f)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         m, n = self.m, self.n
@@ -148,7 +175,14 @@ class FusedController(LeafSystem):
         u = u_nom.copy()
         nxt = np.empty(self.nx)
         s2 = u_ismc = d_hat = dhat_q = None
-        e_z = None
+        e_z = w_ismc = w_dob = None
+        if self._f is not None:
+            f = self._f.Eval(context)
+            lam = self._lambda_inv_f(d, f)
+            md = self._force[2]
+            w_dob = lam if self._force[0] else None
+            if self._known_ismc:
+                w_ismc = f / md if md is not None else lam
         if self._ismc is not None:
             M, d_max, phi, sl = self._ismc
             e_z = self._E.dot(stack)
@@ -156,7 +190,7 @@ class FusedController(LeafSystem):
                 out = sliding_output(
                     e_z.tolist(), x[sl].tolist(),
                     context.get_discrete_state(self._seat).get_value().tolist(), m, d_max,
-                    phi)
+                    phi, None if w_ismc is None else w_ismc.tolist(), self.T)
                 s2, u_ismc = np.array(out[:m]), np.array(out[m:])
             else:                               # IntegralSlidingMode: s = e_z + z
                 s2 = (e_z + x[sl])[m:]
@@ -164,8 +198,11 @@ class FusedController(LeafSystem):
             u += u_ismc
         if self._dob is not None:
             Ad, Bd, Cd, sl_d = self._dob
-            d_hat = Cd.dot(np.concatenate((x[sl_d], d.task_state)))
+            d_hat = Cd.dot(np.concatenate((x[sl_d], d.task_state) if w_dob is None else
+                                          (x[sl_d], d.task_state, w_dob)))
             u += -d_hat
+        if self._f is not None and self._force[2] is not None:     # u_force
+            u += f / self._force[2] - lam
         if self._jdob is not None:
             Aj, Bj, Cj, sl_j = self._jdob
             dhat_q = Cj.dot(np.concatenate((x[sl_j], d.state)))
@@ -179,7 +216,8 @@ class FusedController(LeafSystem):
                 u_dob = d.J.dot(qdd) + d.Jdot_v
         if self._ismc is not None:
             if self._aw_ismc == "none":
-                nxt[sl] = x[sl] + M.dot(e_z)
+                nxt[sl] = x[sl] + M.dot(e_z if w_ismc is None else
+                                        np.concatenate((e_z, w_ismc)))
             else:
                 z = x[sl]
                 reseat = bool(flags.any())
@@ -190,7 +228,8 @@ class FusedController(LeafSystem):
                         z = -e_z
                     nxt[sl] = z - M.dot(e_z)
         if self._dob is not None:
-            nxt[sl_d] = Ad.dot(x[sl_d]) + Bd.dot(np.concatenate((d.task_state, u_dob)))
+            nxt[sl_d] = Ad.dot(x[sl_d]) + Bd.dot(np.concatenate(
+                (d.task_state, u_dob) if w_dob is None else (d.task_state, u_dob, w_dob)))
         if self._jdob is not None:
             nxt[sl_j] = Aj.dot(x[sl_j]) + Bj.dot(np.concatenate((d.state, qdd)))
         zm, zn = np.zeros(m), np.zeros(n)
