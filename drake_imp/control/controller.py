@@ -39,7 +39,7 @@ from drake_imp.control.blocks.collision import (
     StopOverride,
 )
 from drake_imp.control.blocks.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
-from drake_imp.control.blocks.driver_model import DriverTorque
+from drake_imp.control.blocks.driver_model import DriverTorque, lowpass_coefficient
 from drake_imp.control.blocks.external_force import ExternalForceAcceleration
 from drake_imp.control.blocks.impedance import ImpedanceLaw
 from drake_imp.control.blocks.ismc import IntegralSlidingMode, make_integral_sliding_mode
@@ -306,7 +306,7 @@ class RobustImpedanceController(Diagram):
             robot_gravity=c.robot_compensates_gravity,
             torque_limits=None if c.torque_limits is None else per_item(c.torque_limits, n),
             anti_windup_ismc=c.anti_windup.ismc, anti_windup_dob=c.anti_windup.dob,
-            force=self._fused_force()))
+            force=self._fused_force(), driver=self._fused_driver()))
         b.ExportInput(fused.GetInputPort("estimated_state"), "estimated_state")
         b.ExportInput(fused.GetInputPort("reference"), "reference")
         if fused.HasInputPort("external_wrench"):
@@ -341,6 +341,21 @@ class RobustImpedanceController(Diagram):
                     "joint_dob": joint_dob is not None,
                     "torque_limits": c.torque_limits is not None,
                     "collision": False}
+
+    def _fused_driver(self):
+        """(own limiter's max step or None, (delay, a, max step), DOBs see the acting
+        torque) of the driver model for FusedController, None without one."""
+        c, n = self.config, self.n
+        dm = c.driver_model
+        if dm is None:
+            return None
+        rate = None if dm.torque_rate_limit is None else per_item(dm.torque_rate_limit, n)
+        step = None if rate is None else rate * c.period
+        own = step if dm.limit_command and rate is not None else None
+        joint_dob = c.nullspace is not None and c.nullspace.dob_time_constant is not None
+        return (own, (int(dm.command_delay), lowpass_coefficient(c.period,
+                                                                dm.torque_filter_hz), step),
+                c.dob is not None or joint_dob)
 
     def _fused_force(self):
         """(dob, ismc, M_d or None) of force awareness for FusedController, None without

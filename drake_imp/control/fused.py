@@ -24,6 +24,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from drake_imp.control.blocks.dob import observer_system
+from drake_imp.control.blocks.driver_model import driver_step
 from drake_imp.control.blocks.ismc import sliding_output
 from drake_imp.control.blocks.task_state import TaskDynamics
 from drake_imp.control.blocks.tracking_error import tracking_error_matrix
@@ -41,11 +42,10 @@ def unsupported(config, live: bool = False) -> List[str]:
     if live:
         out.append("a live session")
     known_ismc = c.ismc is not None and c.external_force.ismc
-    limited = c.torque_limits is not None and c.anti_windup.ismc != "none"
+    rate = c.driver_model is not None and c.driver_model.torque_rate_limit is not None
+    limited = (c.torque_limits is not None or rate) and c.anti_windup.ismc != "none"
     if known_ismc and limited:
         out.append("a force-aware ISMC with torque-limit anti-windup")
-    if c.driver_model is not None:
-        out.append("driver_model")
     if c.collision is not None:
         out.append("collision")
     return out
@@ -68,7 +68,7 @@ class FusedController(LeafSystem):
     def __init__(self, task, actuator, K, B, period: float, dob=None, ismc=None,
                  joint_dob=None, xdot0=None, v0=None, robot_gravity: bool = False,
                  torque_limits=None, anti_windup_ismc: str = "none",
-                 anti_windup_dob: bool = True, force=None):
+                 anti_windup_dob: bool = True, force=None, driver=None):
         super().__init__()
         self._task, self._act = task, actuator
         self._robot_gravity = bool(robot_gravity)      # command = tau + tau_g (= tau - g)
@@ -76,8 +76,15 @@ class FusedController(LeafSystem):
         # tick (IntegralSlidingMode's z, no longer the fast integral with its seat), the
         # DOBs fed what the clipped torque commands (AppliedAcceleration).
         self._limits = None if torque_limits is None else np.asarray(torque_limits, float)
-        self._aw_ismc = anti_windup_ismc if self._limits is not None else "none"
-        self._applied = self._limits is not None and anti_windup_dob
+        # The driver model (controller.driver_model): ``driver`` = (own max step or None,
+        # replica (delay, a, max step), whether the DOBs see the acting torque). The acting
+        # torque is replica(command) + tau - command, as _add_driver_model wires it.
+        self._driver = driver
+        rate = driver is not None and driver[1][2] is not None
+        self._aw_ismc = anti_windup_ismc if (self._limits is not None or rate) else "none"
+        self._applied = (self._limits is not None and anti_windup_dob) or (
+            driver is not None and driver[2])
+        self._rate_flags = rate and self._limits is None
         n, m = self.n, self.m = task.n, task.m
         self.T = float(period)
         self._d = TaskDynamics()
@@ -115,6 +122,15 @@ class FusedController(LeafSystem):
                           slice(sum(sizes), sum(sizes) + k))
             sizes.append(k)
             x0.append(np.zeros(k))
+        if driver is not None:                    # [own limiter; replica] DriverTorque states
+            own, (delay, _, _), _ = driver
+            self._own = None if own is None else slice(sum(sizes), sum(sizes) + 2 * n)
+            if own is not None:
+                sizes.append(2 * n)
+                x0.append(np.zeros(2 * n))
+            self._replica = slice(sum(sizes), sum(sizes) + (2 + delay) * n)
+            sizes.append((2 + delay) * n)
+            x0.append(np.zeros((2 + delay) * n))
         if joint_dob is not None:                 # on [q; v] and q''_cmd
             Aj, Bj, Cj, xj0 = observer_system(n, joint_dob, 2, period, v0, reads_state=True)
             self._jdob = (Aj, Bj, Cj, slice(sum(sizes), sum(sizes) + len(xj0)))
@@ -211,16 +227,28 @@ class FusedController(LeafSystem):
         if self._limits is not None:
             tau = np.clip(tau_raw, -self._limits, self._limits)
             flags = (np.abs(tau_raw) > self._limits).astype(float)
-            if self._applied:                   # what the clipped torque commands
-                qdd = d.solve_mass(tau - d.bias)
-                u_dob = d.J.dot(qdd) + d.Jdot_v
+        command = tau + d.tau_g if self._robot_gravity else tau
+        acting = tau
+        reseat = bool(flags.any())
+        if self._driver is not None:
+            own, (delay, a, step), _ = self._driver
+            raw = command
+            if own is not None:
+                command, _, nxt[self._own] = driver_step(x[self._own], raw, n, 0, 1.0, own)
+            applied, limited, nxt[self._replica] = driver_step(x[self._replica], command, n,
+                                                               delay, a, step)
+            acting = (applied + tau) + -raw
+            if self._rate_flags:
+                reseat = bool(limited.any())
+        if self._applied:                       # what the acting (clipped) torque commands
+            qdd = d.solve_mass(acting - d.bias)
+            u_dob = d.J.dot(qdd) + d.Jdot_v
         if self._ismc is not None:
             if self._aw_ismc == "none":
                 nxt[sl] = x[sl] + M.dot(e_z if w_ismc is None else
                                         np.concatenate((e_z, w_ismc)))
             else:
                 z = x[sl]
-                reseat = bool(flags.any())
                 if reseat and self._aw_ismc == "freeze":
                     nxt[sl] = z
                 else:
@@ -233,7 +261,6 @@ class FusedController(LeafSystem):
         if self._jdob is not None:
             nxt[sl_j] = Aj.dot(x[sl_j]) + Bj.dot(np.concatenate((d.state, qdd)))
         zm, zn = np.zeros(m), np.zeros(n)
-        command = tau + d.tau_g if self._robot_gravity else tau
         output.SetFromVector(np.concatenate((
             tau, command, d.task_state, u_nom, u, zm if d_hat is None else d_hat,
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,

@@ -38,6 +38,19 @@ def filter_and_limit(command: np.ndarray, y_prev: np.ndarray, r_prev: np.ndarray
     return y, r_prev + step, limited
 
 
+def driver_step(x: np.ndarray, command: np.ndarray, n: int, delay: int, a: float,
+                max_step: Optional[np.ndarray]):
+    """One tick of the torque path on DriverTorque's state x = [y; r; r_(k-1) ... r_(k-d)]:
+    (the torque that acts now, where the rate limit acted, the next state)."""
+    y, r, limited = filter_and_limit(command, x[:n], x[n:2 * n], a, max_step)
+    new = np.empty_like(x)
+    new[:n], new[n:2 * n] = y, r
+    if delay:                                            # shift: newest first
+        new[2 * n:3 * n] = r
+        new[3 * n:] = x[2 * n:(1 + delay) * n]
+    return (r if delay == 0 else x[(1 + delay) * n:]), limited, new
+
+
 class DriverTorque(LeafSystem):
     """Input ``command`` (n) [N m, velocity order]; outputs ``applied`` (n), the torque that
     acts, and ``rate_limited`` (n), 1 where the rate limit changed this tick's command.
@@ -70,14 +83,9 @@ class DriverTorque(LeafSystem):
         return (*filter_and_limit(c, x[:n], x[n:2 * n], self.a, self.max_step), x)
 
     def _update(self, context: Context, out: DiscreteValues) -> None:
-        y, r, _, x = self._step(context)
-        n, d = self.n, self.d
-        new = np.empty_like(x)
-        new[:n], new[n:2 * n] = y, r
-        if d:                                            # shift: newest first
-            new[2 * n:3 * n] = r
-            new[3 * n:] = x[2 * n:(1 + d) * n]
-        out.set_value(self._state, new)
+        x = context.get_discrete_state(self._state).get_value()
+        out.set_value(self._state, driver_step(x, self._cmd.Eval(context), self.n, self.d,
+                                               self.a, self.max_step)[2])
 
     def _calc_applied(self, context: Context, output: BasicVector) -> None:
         if self.d == 0:
