@@ -41,7 +41,8 @@ def expectation(s) -> str:
 #: the DOB's round-off (as it does between the fast and the reference blocks: 3e-6 N m of
 #: torque); measured 2e-12 to 7e-11 m over the second. Their bound [m]:
 AMPLIFIED = {f"elbow_bump/{c}": 1e-9 for c in (
-    "dob", "proposed", "proposed_joint_dob", "disturbed_joint_dob")}
+    "dob", "proposed", "proposed_joint_dob", "disturbed_joint_dob", "monitor_yield",
+    "monitor_compliant", "monitor_stop", "disturbed_monitor")}
 #: Cases whose plant turns round-off into a different motion, as the unit-vector ISMC does:
 #: Coulomb friction (panda_friction_payload: the forms agree to 1e-14 m for 0.4 s, then a
 #: joint's friction switches at another tick, 3.6e-4 m), and the naive proposed controller
@@ -84,6 +85,8 @@ def test_fused_equals_the_blocks_or_refuses_clearly(path, case):
         assert worst <= (1e-3 if s.controller.dob is not None else 0.03), worst
     for key in ("u_nom", "u") + (("d_hat",) if "d_hat" in blocks else ()):
         assert blocks[key].shape == fused[key].shape
+    if "collision" in blocks:           # the monitor: the same detections, tick by tick
+        assert np.array_equal(blocks["collision"], fused["collision"])
 
 
 def python_callbacks(implementation: str, ticks: int = 100) -> float:
@@ -135,8 +138,10 @@ def test_run_implementation_fused_through_the_cli(tmp_path):
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "proposed_bl.npz").exists()
-    p = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run",
-                        str(REPO / "scenarios/elbow_bump.yaml"), "--case", "monitor_yield",
-                        "--implementation", "fused", "--out", str(tmp_path / "x")],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 2 and "collision" in p.stderr and "Traceback" not in p.stderr
+    from drake_imp.control.config import ControllerConfig, DobConfig, IsmcConfig
+    from drake_imp.control.controller import RobustImpedanceController
+    from drake_imp.sim.parts import load_robot
+    s = load_experiment(REPO / "scenarios/paper_fig2_3.yaml").cases["proposed"]
+    config = ControllerConfig(dob=DobConfig(), ismc=IsmcConfig())
+    with pytest.raises(ControllerConfigError, match="live session"):
+        RobustImpedanceController(load_robot(s), config, implementation="fused", live=True)

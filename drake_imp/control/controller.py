@@ -280,6 +280,7 @@ class RobustImpedanceController(Diagram):
                 f"implementation fused does not cover {', '.join(missing)} yet; use "
                 f"implementation fast (the block diagram)")
         task = self._add_task_model(orientation_base)
+        monitor = self._add_collision_monitor(task)
         ns = c.nullspace
         posture, kp, kd = None, 0.0, 0.0
         if ns is not None:
@@ -306,11 +307,14 @@ class RobustImpedanceController(Diagram):
             robot_gravity=c.robot_compensates_gravity,
             torque_limits=None if c.torque_limits is None else per_item(c.torque_limits, n),
             anti_windup_ismc=c.anti_windup.ismc, anti_windup_dob=c.anti_windup.dob,
-            force=self._fused_force(), driver=self._fused_driver()))
+            force=self._fused_force(), driver=self._fused_driver(), monitor=monitor,
+            posture=posture is not None,
+            stop_damping=self._stop_damping() if self._reaction_is("stop") else None))
         b.ExportInput(fused.GetInputPort("estimated_state"), "estimated_state")
         b.ExportInput(fused.GetInputPort("reference"), "reference")
-        if fused.HasInputPort("external_wrench"):
-            b.ExportInput(fused.GetInputPort("external_wrench"), "external_wrench")
+        for name in ("external_wrench", "ft_wrench"):
+            if fused.HasInputPort(name):
+                b.ExportInput(fused.GetInputPort(name), name)
         split = self._add("tick", Demultiplexer(list(fused.layout.values())))
         b.Connect(fused.GetOutputPort("tick"), split.get_input_port())
         port = {name: split.get_output_port(i) for i, name in enumerate(fused.layout)}
@@ -332,15 +336,15 @@ class RobustImpedanceController(Diagram):
                 "collision_joints": np.zeros(n),
                 "reaction": np.concatenate([[1.0, 1.0, 0.0, 0.0], np.ones(2 * n)])}
         for name, value in none.items():
-            b.ExportOutput(self._add(f"no_{name}", ConstantVectorSource(value)
-                                     ).get_output_port(), name)
+            b.ExportOutput(port[name] if name in port else self._add(
+                f"no_{name}", ConstantVectorSource(value)).get_output_port(), name)
         b.BuildInto(self)
         del self._b
         self.set_name("controller")
         self.has = {"dob": c.dob is not None, "ismc": c.ismc is not None,
                     "joint_dob": joint_dob is not None,
                     "torque_limits": c.torque_limits is not None,
-                    "collision": False}
+                    "collision": monitor is not None}
 
     def _fused_driver(self):
         """(own limiter's max step or None, (delay, a, max step), DOBs see the acting
@@ -705,13 +709,16 @@ class RobustImpedanceController(Diagram):
             model = (plant, self._model_context.Clone(),
                      plant.GetFrameByName(self.end_effector_frame))
         release = cc.release
-        monitor = self._add("collision_monitor", CollisionMonitor(
+        monitor = CollisionMonitor(
             n, self.config.period, per_item(cc.thresholds, n), cc.observer_gain,
             cc.baseline_time_constant, None if release is None else release.fraction,
             0.0 if release is None else release.hold, model=model, reaction=cc.reaction,
             reaction_time_constant=cc.reaction_time_constant,
             posture_stiffness_scale=cc.posture_stiffness_scale,
-            stiffness_scale=cc.stiffness_scale))
+            stiffness_scale=cc.stiffness_scale)
+        if self.implementation == "fused":
+            return monitor                   # its settings and tick, for FusedController
+        self._add("collision_monitor", monitor)
         b.Connect(task.GetOutputPort("task_dynamics"), monitor.GetInputPort("task_dynamics"))
         if model is not None:
             b.ExportInput(monitor.GetInputPort("ft_wrench"), "ft_wrench")
@@ -746,10 +753,9 @@ class RobustImpedanceController(Diagram):
         self._b.Connect(self._reaction, soft.GetInputPort("reaction"))
         self._terms.append(soft.GetOutputPort("u_softening"))
 
-    def _add_stop(self, task, tau_raw):
-        """The stop reaction: gravity compensation and damping instead of the torque."""
-        if not self._reaction_is("stop"):
-            return tau_raw
+    def _stop_damping(self) -> np.ndarray:
+        """D_stop [N m s/rad]: collision.stop_damping, else the null-space Kd, else
+        10 A_ii(q0)."""
         cc, ns = self.config.collision, self.config.nullspace
         if cc.stop_damping is not None:
             D = per_item(cc.stop_damping, self.n)
@@ -758,6 +764,13 @@ class RobustImpedanceController(Diagram):
         else:
             D = 10.0 * np.diag(self._A0)
         self.stop_damping = D
+        return D
+
+    def _add_stop(self, task, tau_raw):
+        """The stop reaction: gravity compensation and damping instead of the torque."""
+        if not self._reaction_is("stop"):
+            return tau_raw
+        D = self._stop_damping()
         stop = self._add("collision_stop", StopOverride(D))
         self._b.Connect(tau_raw, stop.GetInputPort("joint_torque_raw"))
         self._b.Connect(task.GetOutputPort("task_dynamics"), stop.GetInputPort("task_dynamics"))

@@ -11,10 +11,12 @@ it. Every term comes from the blocks' own functions and matrices: the task model
 ``evaluate``, the impedance and tracking-error matrices, the DOB's ``observer_system``, the
 ISMC's ``sliding_output`` and integral matrix, the actuator's ``torque``.
 
-This first form covers the paper's controller on any task axes (rotation axes included):
-impedance, task DOB, ISMC without anti-windup, null-space posture and joint DOB, model
-errors, joint-damping compensation and the robot's own gravity compensation (the command
-is tau - g(q)). ``unsupported`` names what it does not cover yet (the component refuses it).
+It covers every option of the block form except a live session's switches: any task axes,
+the impedance law, task DOB, ISMC (with torque-limit anti-windup), null-space posture and
+joint DOB, model errors, joint-damping compensation, torque limits, force awareness and a
+target inertia, the robot's own gravity compensation, the driver model and the collision
+monitor with its reactions. ``unsupported`` names what it does not cover (the component
+refuses it), and a force-aware ISMC under anti-windup.
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from typing import List
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from drake_imp.control.blocks.collision import reaction_values
 from drake_imp.control.blocks.dob import observer_system
 from drake_imp.control.blocks.driver_model import driver_step
 from drake_imp.control.blocks.ismc import sliding_output
@@ -46,8 +49,6 @@ def unsupported(config, live: bool = False) -> List[str]:
     limited = (c.torque_limits is not None or rate) and c.anti_windup.ismc != "none"
     if known_ismc and limited:
         out.append("a force-aware ISMC with torque-limit anti-windup")
-    if c.collision is not None:
-        out.append("collision")
     return out
 
 
@@ -68,7 +69,8 @@ class FusedController(LeafSystem):
     def __init__(self, task, actuator, K, B, period: float, dob=None, ismc=None,
                  joint_dob=None, xdot0=None, v0=None, robot_gravity: bool = False,
                  torque_limits=None, anti_windup_ismc: str = "none",
-                 anti_windup_dob: bool = True, force=None, driver=None):
+                 anti_windup_dob: bool = True, force=None, driver=None, monitor=None,
+                 posture: bool = False, stop_damping=None):
         super().__init__()
         self._task, self._act = task, actuator
         self._robot_gravity = bool(robot_gravity)      # command = tau + tau_g (= tau - g)
@@ -85,6 +87,18 @@ class FusedController(LeafSystem):
         self._applied = (self._limits is not None and anti_windup_dob) or (
             driver is not None and driver[2])
         self._rate_flags = rate and self._limits is None
+        # The collision monitor (a CollisionMonitor, used for its settings and its tick):
+        # its state, blend and reaction vector are this system's state; the reaction read
+        # at a tick is the one the last update wrote, as the block's state output is.
+        self._mon = monitor
+        self._reaction = None if monitor is None else monitor.reaction
+        if monitor is not None and self._reaction in ("compliant", "stop"):
+            self._aw_ismc = "reset" if self._aw_ismc == "none" else self._aw_ismc
+        self._posture_scale = posture and self._reaction == "yield_nullspace"
+        self._jgate = joint_dob is not None and self._reaction in ("yield_nullspace",
+                                                                   "compliant")
+        self._stop_D = None if stop_damping is None else np.asarray(stop_damping, float)
+        self._K = np.asarray(K, float)
         n, m = self.n, self.m = task.n, task.m
         self.T = float(period)
         self._d = TaskDynamics()
@@ -131,6 +145,18 @@ class FusedController(LeafSystem):
             self._replica = slice(sum(sizes), sum(sizes) + (2 + delay) * n)
             sizes.append((2 + delay) * n)
             x0.append(np.zeros((2 + delay) * n))
+        if monitor is not None:                   # [monitor; blend; reaction]
+            k0 = sum(sizes)
+            nm = monitor._k + 6
+            self._mon_sl = (slice(k0, k0 + nm), slice(k0 + nm, k0 + nm + 2 + n),
+                            slice(k0 + nm + 2 + n, k0 + nm + 2 + n + 4 + 2 * n))
+            sizes.append(nm + 2 + n + 4 + 2 * n)
+            x0.append(np.concatenate([np.zeros(monitor._k), [0.0, 0.0, -1.0, 0.0, 0.0, 0.0],
+                                      np.zeros(2 + n),
+                                      reaction_values(monitor.reaction, 0.0, False,
+                                                      np.zeros(n), *monitor._scales)]))
+            self._ft = (self.DeclareVectorInputPort("ft_wrench", 6) if monitor._ft is not None
+                        else None)
         if joint_dob is not None:                 # on [q; v] and q''_cmd
             Aj, Bj, Cj, xj0 = observer_system(n, joint_dob, 2, period, v0, reads_state=True)
             self._jdob = (Aj, Bj, Cj, slice(sum(sizes), sum(sizes) + len(xj0)))
@@ -145,11 +171,16 @@ class FusedController(LeafSystem):
         self.layout = {"tau": n, "command": n, "task_state": 2 * m, "u_nominal": m, "u": m,
                        "disturbance_estimate": m, "sliding_variable": m, "u_ismc": m,
                        "joint_disturbance_estimate": n, "tau_raw": n, "saturation": n}
+        if monitor is not None:
+            self.layout.update({"collision_state": 4, "collision_residual": n,
+                                "external_torque_estimate": n, "collision_joints": n,
+                                "reaction": 4 + 2 * n})
         if self.nx:
             self.layout["next"] = self.nx
         self._tick = self.DeclareVectorOutputPort(
             "tick", int(sum(self.layout.values())), self._calc,
-            prerequisites_of_calc={p.ticket() for p in (self._x, self._r, self._f)
+            prerequisites_of_calc={p.ticket() for p in (self._x, self._r, self._f,
+                                                        getattr(self, "_ft", None))
                                    if p is not None} | {self.xd_ticket()})
         if self.nx:
             self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
@@ -190,6 +221,8 @@ class FusedController(LeafSystem):
         u_nom += stack[4 * m:]
         u = u_nom.copy()
         nxt = np.empty(self.nx)
+        reaction = None if self._mon is None else x[self._mon_sl[2]]
+        gated = self._reaction == "compliant"
         s2 = u_ismc = d_hat = dhat_q = None
         e_z = w_ismc = w_dob = None
         if self._f is not None:
@@ -211,18 +244,26 @@ class FusedController(LeafSystem):
             else:                               # IntegralSlidingMode: s = e_z + z
                 s2 = (e_z + x[sl])[m:]
                 u_ismc = ismc_control(s2, d_max, phi)
-            u += u_ismc
+            u += u_ismc if not gated or reaction[0] == 1.0 else reaction[0] * u_ismc
         if self._dob is not None:
             Ad, Bd, Cd, sl_d = self._dob
             d_hat = Cd.dot(np.concatenate((x[sl_d], d.task_state) if w_dob is None else
                                           (x[sl_d], d.task_state, w_dob)))
-            u += -d_hat
+            u += -d_hat if not gated or reaction[0] == 1.0 else reaction[0] * -d_hat
         if self._f is not None and self._force[2] is not None:     # u_force
             u += f / self._force[2] - lam
+        if gated:                               # ImpedanceSoftening
+            scale = reaction[1]
+            u += np.zeros(m) if scale == 1.0 else (1.0 - scale) * self._K * (
+                d.task_state[:m] - ref[:m])
         if self._jdob is not None:
             Aj, Bj, Cj, sl_j = self._jdob
             dhat_q = Cj.dot(np.concatenate((x[sl_j], d.state)))
-        tau_raw, qdd = self._act.torque(d, u, dhat_q)
+        tau_raw, qdd = self._act.torque(
+            d, u, dhat_q, reaction[4 + n:] if self._posture_scale else None,
+            reaction[4:4 + n] if self._jgate else None)
+        if self._reaction == "stop" and reaction[2] >= 0.5:       # StopOverride
+            tau_raw = -d.tau_g - self._stop_D * d.v
         tau, flags, u_dob = tau_raw, np.zeros(n), u
         if self._limits is not None:
             tau = np.clip(tau_raw, -self._limits, self._limits)
@@ -230,6 +271,8 @@ class FusedController(LeafSystem):
         command = tau + d.tau_g if self._robot_gravity else tau
         acting = tau
         reseat = bool(flags.any())
+        if self._reaction in ("compliant", "stop") and reaction[3] > 0.5:
+            reseat = True
         if self._driver is not None:
             own, (delay, a, step), _ = self._driver
             raw = command
@@ -239,7 +282,7 @@ class FusedController(LeafSystem):
                                                                delay, a, step)
             acting = (applied + tau) + -raw
             if self._rate_flags:
-                reseat = bool(limited.any())
+                reseat = reseat or bool(limited.any())
         if self._applied:                       # what the acting (clipped) torque commands
             qdd = d.solve_mass(acting - d.bias)
             u_dob = d.J.dot(qdd) + d.Jdot_v
@@ -260,11 +303,23 @@ class FusedController(LeafSystem):
                 (d.task_state, u_dob) if w_dob is None else (d.task_state, u_dob, w_dob)))
         if self._jdob is not None:
             nxt[sl_j] = Aj.dot(x[sl_j]) + Bj.dot(np.concatenate((d.state, qdd)))
+        extra = ()
+        if self._mon is not None:
+            mon = self._mon
+            sl_m, sl_b, sl_r = self._mon_sl
+            xm, k = x[sl_m], mon._k
+            sensed = None
+            if self._ft is not None and xm[k + 5]:
+                sensed = mon.sensed_torque(d.q, self._ft.Eval(context))
+            nm, nb, nr = mon.tick(xm, x[sl_b], reaction, d, acting, sensed,
+                                  context.get_time())
+            nxt[sl_m], nxt[sl_b], nxt[sl_r] = nm, nb, nr
+            extra = (xm[k:k + 4], xm[2 * n:3 * n], xm[:n], xm[5 * n:6 * n], reaction)
         zm, zn = np.zeros(m), np.zeros(n)
         output.SetFromVector(np.concatenate((
             tau, command, d.task_state, u_nom, u, zm if d_hat is None else d_hat,
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
-            zn if dhat_q is None else dhat_q, tau_raw, flags, nxt)))
+            zn if dhat_q is None else dhat_q, tau_raw, flags) + extra + (nxt,)))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         discrete_state.set_value(self._state, self._tick.Eval(context)[-self.nx:])

@@ -217,38 +217,52 @@ class CollisionMonitor(LeafSystem):
         """J_s^T F of the measured wrench (None when there is none)."""
         if self._ft is None:
             return None
-        F = self._ft.Eval(context)
+        return self.sensed_torque(d.q, self._ft.Eval(context))
+
+    def sensed_torque(self, q: np.ndarray, F: np.ndarray) -> Optional[np.ndarray]:
+        """J_s^T F [N m] of a 6-D wrench F on the hand at q (None when F is zero)."""
         if not F.any():
             return None
         p = self._plant
-        p.SetPositions(self._ctx, d.q)
+        p.SetPositions(self._ctx, q)
         J = p.CalcJacobianSpatialVelocity(self._ctx, JacobianWrtVariable.kV, self._frame,
                                           np.zeros(3), p.world_frame(), p.world_frame())
         return J.T.dot(F)
+
+    def tick(self, x: np.ndarray, blend: np.ndarray, reaction: np.ndarray, d: TaskDynamics,
+             tau: np.ndarray, sensed, t: float):
+        """One update as values: (monitor state, blend state, reaction vector) next, from
+        the current ones (the fused controller calls it; _update is the same)."""
+        n, k = self.n, self._k
+        new = monitor_step(x, self.params, d.v, d.M, d.bias, tau, sensed, t)
+        active = new[k] > 0.5
+        if not active and not x[k] and blend[0] == 0.0 and not blend[1]:
+            return new, blend, reaction       # normal and staying so
+        c, stopped, used, held = reaction_blend(self.reaction, self.a_c, blend[0], blend[1],
+                                                blend[2:], active, new[5 * n:6 * n])
+        return new, np.concatenate([[c, stopped], held]), reaction_values(
+            self.reaction, c, active or bool(stopped), used, *self._scales)
 
     def _update(self, context: Context, out: DiscreteValues) -> None:
         n, k = self.n, self._k
         x = context.get_discrete_state(self._state).get_value()
         d: TaskDynamics = self._dyn.Eval(context)
         sensed = None if not x[k + 5] else self._sensed(context, d)
-        new = monitor_step(x, self.params, d.v, d.M, d.bias, self._tau.Eval(context), sensed,
-                           context.get_time())
+        blend = context.get_discrete_state(self._blend).get_value()
+        reaction = context.get_discrete_state(self._out["reaction"]).get_value()
+        new, new_blend, new_reaction = self.tick(x, blend, reaction, d,
+                                                 self._tau.Eval(context), sensed,
+                                                 context.get_time())
         out.set_value(self._state, new)
         o = self._out
         out.set_value(o["collision_state"], new[k:k + 4])
         out.set_value(o["collision_residual"], new[2 * n:3 * n])
         out.set_value(o["external_torque_estimate"], new[:n])
-        active = new[k] > 0.5
-        blend = context.get_discrete_state(self._blend).get_value()
-        if not active and not x[k] and blend[0] == 0.0 and not blend[1]:
+        if new_blend is blend:
             return        # normal and staying so: the joints, the blend, the reaction hold
-        joints = new[5 * n:6 * n]
-        c, stopped, used, held = reaction_blend(self.reaction, self.a_c, blend[0], blend[1],
-                                                blend[2:], active, joints)
-        out.set_value(self._blend, np.concatenate([[c, stopped], held]))
-        out.set_value(o["collision_joints"], joints)
-        out.set_value(o["reaction"], reaction_values(self.reaction, c, active or bool(stopped),
-                                                     used, *self._scales))
+        out.set_value(self._blend, new_blend)
+        out.set_value(o["collision_joints"], new[5 * n:6 * n])
+        out.set_value(o["reaction"], new_reaction)
 
 
 def reaction_blend(reaction: str, a: float, c: float, stopped: float, held: np.ndarray,
