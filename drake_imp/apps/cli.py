@@ -651,7 +651,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--implementation", choices=("fast", "reference", "fused"), default="fast",
                    help="the controller's form: fast (default: the block diagram, C++ "
                    "primitives where they can be), reference (all-Python blocks) or fused "
-                   "(one LeafSystem; covers the paper's controller so far)")
+                   "(one LeafSystem, the same controller; not for live sessions)")
     r.set_defaults(func=cmd_run)
     g = sub.add_parser("graph", help="draw the closed-loop Diagram with graphviz")
     g.add_argument("scenario")

@@ -195,8 +195,8 @@ class RobustImpedanceController(Diagram):
         implementation: "fast" (C++ primitives for the linear blocks), "reference"
             (all-Python LeafSystems; the straightforward computation the fast one is pinned
             to) or "fused" (one LeafSystem, drake_imp.control.fused: one output computation
-            and one update per tick; it covers the paper's controller so far and refuses
-            the rest with one line).
+            and one update per tick; every option but ``live``, which it refuses with one
+            line).
         live: add run-time inputs ``switches`` (3: DOB, ISMC, force awareness on/off) and
             ``impedance_gains`` (2m: [K; B]), for a live session. Needs config.dob, config.ismc
             and an F/T sensor on ``external_wrench``; the parts run all the time and the
