@@ -145,3 +145,21 @@ def test_run_implementation_fused_through_the_cli(tmp_path):
     config = ControllerConfig(dob=DobConfig(), ismc=IsmcConfig())
     with pytest.raises(ControllerConfigError, match="live session"):
         RobustImpedanceController(load_robot(s), config, implementation="fused", live=True)
+
+
+def test_graph_of_a_fused_case_draws_the_one_system(tmp_path):
+    import subprocess
+    out = tmp_path / "fused.dot"
+    p = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "graph",
+                        str(REPO / "scenarios/paper_fig2_3.yaml"), "--case", "proposed",
+                        "--implementation", "fused", "-o", str(out)], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "default --implementation draws the paper's blocks" in p.stdout
+    text = out.read_text()
+    assert "fused_controller" in text and "task_space_actuator" not in text
+    blocks = tmp_path / "blocks.dot"
+    subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "graph",
+                    str(REPO / "scenarios/paper_fig2_3.yaml"), "--case", "proposed", "-o",
+                    str(blocks)], check=True, capture_output=True, timeout=120)
+    assert "task_space_actuator" in blocks.read_text()

@@ -566,13 +566,22 @@ def cmd_graph(args) -> int:
     fmt = out.suffix.lstrip(".").lower()
     if fmt not in ("svg", "png", "dot"):
         raise CliError(f"-o {out}: the file must end in .svg, .png or .dot")
-    text = diagram_dot(exp.cases[case], max_depth=args.depth)
+    if args.implementation == "fused":
+        from drake_imp.control.fused import scenario_unsupported
+        missing = scenario_unsupported(exp.cases[case])
+        if missing:
+            raise CliError(f"--implementation fused: case {case!r} uses "
+                           f"{', '.join(missing)}, which the fused form does not cover")
+    text = diagram_dot(exp.cases[case], max_depth=args.depth,
+                       implementation=args.implementation)
     try:
         data = text.encode() if fmt == "dot" else render_dot(text, fmt)
     except (GraphvizMissing, GraphvizFailed) as e:
         raise CliError(str(e), EXIT_FAILED) from None
     atomic_write_bytes(out, data)
-    print(f"wrote {out} (diagram of {exp.name}/{case})")
+    print(f"wrote {out} (diagram of {exp.name}/{case}" + (
+        "; the fused controller is one system: the default --implementation draws the "
+        "paper's blocks)" if args.implementation == "fused" else ")"))
     return 0
 
 
@@ -659,6 +668,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("-o", "--output", help="FILE.svg, FILE.png or FILE.dot")
     g.add_argument("--depth", type=int, default=2, help="levels of nested diagrams to expand "
                    "(default 2: the controller with its blocks inside)")
+    g.add_argument("--implementation", choices=("fast", "reference", "fused"), default="fast",
+                   help="the controller's form to draw (default fast: the paper's blocks; "
+                   "fused: the one system)")
     g.set_defaults(func=cmd_graph)
     i = sub.add_parser("inspect", help="list systems, ports, state, events and connections")
     i.add_argument("scenario")

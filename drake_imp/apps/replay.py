@@ -14,11 +14,13 @@ class GraphvizMissing(RuntimeError):
     """The ``dot`` program (Debian package graphviz) is not installed."""
 
 
-def diagram_dot(s: Scenario, max_depth: int = 2) -> str:
+def diagram_dot(s: Scenario, max_depth: int = 2, implementation: str = "fast") -> str:
     """The scenario's closed-loop Diagram as graphviz text (Drake's own rendering); depth 2
-    draws the controller as one box with its blocks inside."""
+    draws the controller as one box with its blocks inside (with ``implementation``
+    "fused": the one FusedController)."""
     from drake_imp.sim.diagram import build_diagram
-    return build_diagram(s).diagram.GetGraphvizString(max_depth=max_depth)
+    return build_diagram(s, implementation=implementation).diagram.GetGraphvizString(
+        max_depth=max_depth)
 
 
 class GraphvizFailed(RuntimeError):
