@@ -37,6 +37,7 @@ from drake_imp.control.blocks.collision import (
     ImpedanceSoftening,
     ReactionGate,
     StopOverride,
+    normal_reaction,
 )
 from drake_imp.control.blocks.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
 from drake_imp.control.blocks.driver_model import DriverTorque, lowpass_coefficient
@@ -334,7 +335,7 @@ class RobustImpedanceController(Diagram):
         none = {"collision_state": np.zeros(len(STATE_FIELDS)),
                 "collision_residual": np.zeros(n), "external_torque_estimate": np.zeros(n),
                 "collision_joints": np.zeros(n),
-                "reaction": np.concatenate([[1.0, 1.0, 0.0, 0.0], np.ones(2 * n)])}
+                "reaction": normal_reaction(n)}
         for name, value in none.items():
             b.ExportOutput(port[name] if name in port else self._add(
                 f"no_{name}", ConstantVectorSource(value)).get_output_port(), name)
@@ -851,8 +852,8 @@ class RobustImpedanceController(Diagram):
             b.ExportOutput(monitor.GetOutputPort(port) if monitor is not None
                            else zeros(f"no_{port}", size), port)
         b.ExportOutput(self._reaction if monitor is not None else
-                       self._add("no_reaction", ConstantVectorSource(np.concatenate(
-                           [[1.0, 1.0, 0.0, 0.0], np.ones(2 * n)]))).get_output_port(),
+                       self._add("no_reaction", ConstantVectorSource(
+                           normal_reaction(n))).get_output_port(),
                        "reaction")
 
     def model_context(self):

@@ -25,7 +25,6 @@ from typing import List
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from drake_imp.control.blocks.collision import reaction_values
 from drake_imp.control.blocks.dob import observer_system
 from drake_imp.control.blocks.driver_model import driver_step
 from drake_imp.control.blocks.ismc import sliding_output
@@ -151,11 +150,8 @@ class FusedController(LeafSystem):
             self._mon_sl = (slice(k0, k0 + nm), slice(k0 + nm, k0 + nm + 2 + n),
                             slice(k0 + nm + 2 + n, k0 + nm + 2 + n + 4 + 2 * n))
             sizes.append(nm + 2 + n + 4 + 2 * n)
-            x0.append(np.concatenate([np.zeros(monitor._k), [0.0, 0.0, -1.0, 0.0, 0.0, 0.0],
-                                      np.zeros(2 + n),
-                                      reaction_values(monitor.reaction, 0.0, False,
-                                                      np.zeros(n), *monitor._scales)]))
-            self._ft = (self.DeclareVectorInputPort("ft_wrench", 6) if monitor._ft is not None
+            x0.append(np.concatenate(monitor.initial_state()))
+            self._ft = (self.DeclareVectorInputPort("ft_wrench", 6) if monitor.senses_wrench
                         else None)
         if joint_dob is not None:                 # on [q; v] and q''_cmd
             Aj, Bj, Cj, xj0 = observer_system(n, joint_dob, 2, period, v0, reads_state=True)
@@ -203,10 +199,13 @@ class FusedController(LeafSystem):
     def _lambda_inv_f(self, d: TaskDynamics, f: np.ndarray) -> np.ndarray:
         return d.J.dot(d.solve_mass(d.J.T.dot(f)))
 
-    def _ismc_w(self, d: TaskDynamics, f: np.ndarray) -> np.ndarray:
-        """The ISMC's known acceleration: M_d^-1 F with a target inertia, else Lambda^-1 F."""
+    def _ismc_w(self, d: TaskDynamics, f: np.ndarray, lam=None) -> np.ndarray:
+        """The ISMC's known acceleration: M_d^-1 F with a target inertia, else Lambda^-1 F
+        (``lam`` when the caller has it)."""
         md = self._force[2]
-        return f / md if md is not None else self._lambda_inv_f(d, f)
+        if md is not None:
+            return f / md
+        return self._lambda_inv_f(d, f) if lam is None else lam
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         m, n = self.m, self.n
@@ -228,10 +227,9 @@ class FusedController(LeafSystem):
         if self._f is not None:
             f = self._f.Eval(context)
             lam = self._lambda_inv_f(d, f)
-            md = self._force[2]
             w_dob = lam if self._force[0] else None
             if self._known_ismc:
-                w_ismc = f / md if md is not None else lam
+                w_ismc = self._ismc_w(d, f, lam)
         if self._ismc is not None:
             M, d_max, phi, sl = self._ismc
             e_z = self._E.dot(stack)

@@ -200,11 +200,10 @@ class CollisionMonitor(LeafSystem):
             self._ft = self.DeclareVectorInputPort("ft_wrench", 6)
         k = 6 * n + n * n
         self._k = k
-        self._state = self.DeclareDiscreteState(np.concatenate(
-            [np.zeros(k), [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]]))
-        self._blend = self.DeclareDiscreteState(2 + n)       # [c, stopped, held joints]
-        normal = reaction_values(reaction, 0.0, False, np.zeros(n), *self._scales)
-        groups = {"collision_state": [0.0, 0.0, -1.0, 0.0], "collision_residual": np.zeros(n),
+        x0, blend0, normal = self.initial_state()
+        self._state = self.DeclareDiscreteState(x0)
+        self._blend = self.DeclareDiscreteState(blend0)      # [c, stopped, held joints]
+        groups = {"collision_state": x0[k:k + 4], "collision_residual": np.zeros(n),
                   "external_torque_estimate": np.zeros(n), "collision_joints": np.zeros(n),
                   "reaction": normal}
         self._out = {}
@@ -212,6 +211,19 @@ class CollisionMonitor(LeafSystem):
             self._out[name] = self.DeclareDiscreteState(np.asarray(value, dtype=float))
             self.DeclareStateOutputPort(name, self._out[name])
         self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
+
+    @property
+    def senses_wrench(self) -> bool:
+        """The monitor subtracts an F/T wrench (input ``ft_wrench``)."""
+        return self._ft is not None
+
+    def initial_state(self):
+        """(monitor state, blend state, reaction vector) at t = 0: nothing seen, no
+        detection (first detection -1), the reaction normal."""
+        n = self.n
+        x0 = np.concatenate([np.zeros(self._k), [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]])
+        return x0, np.zeros(2 + n), reaction_values(self.reaction, 0.0, False, np.zeros(n),
+                                                    *self._scales)
 
     def _sensed(self, context: Context, d: TaskDynamics) -> Optional[np.ndarray]:
         """J_s^T F of the measured wrench (None when there is none)."""
@@ -302,7 +314,12 @@ def reaction_values(reaction: str, c: float, active: bool, joints: np.ndarray,
     if reaction == "stop":
         head = [0.0 if active else 1.0, 1.0, 1.0 if active else 0.0, 1.0 if active else 0.0]
         return np.concatenate([head, ones, ones])
-    return np.concatenate([[1.0, 1.0, 0.0, 0.0], ones, ones])
+    return normal_reaction(n)
+
+
+def normal_reaction(n: int) -> np.ndarray:
+    """The reaction vector when nothing reacts: gates and scales 1, no stop, no reseat."""
+    return np.concatenate([[1.0, 1.0, 0.0, 0.0], np.ones(2 * n)])
 
 
 class ReactionGate(LeafSystem):
