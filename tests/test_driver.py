@@ -227,12 +227,13 @@ def test_run_reports_the_rate_and_says_when_the_driver_clips(tmp_path):
 @pytest.mark.parametrize("case, driver", DETERMINISTIC, ids=[c for c, _ in DETERMINISTIC])
 def test_station_and_control_in_lockstep_with_the_driver_equal_run(case, driver):
     """The station applies the same driver on the robot side (its status carries what the
-    driver measures); in lockstep over memq:// the loop is run's to 1e-9."""
+    driver measures); in lockstep over memq:// the loop is run's to 1e-9, in the same form
+    of the controller (the robot loop's default is the fused one, run's the blocks)."""
     from drake_imp.apps.robot_io import lockstep_in_process
     s = paper_case(case, driver)
     s.controller.robot_compensates_gravity = True       # as the drivers' robots do
     control, station = lockstep_in_process(s, "panda")
-    r = run_case(s, case)
+    r = run_case(s, case, implementation=control.meta["implementation"])
     k = len(control.t)
     assert k == len(r.t) - 1
     assert np.abs(station["q"] - r["q"][:k]).max() <= 1e-9

@@ -83,8 +83,11 @@ def test_fused_equals_the_blocks_or_refuses_clearly(path, case):
         assert worst <= (AMPLIFIED.get(f"{path.stem}/{case}", 1e-12)), worst
     else:           # the cross-kernel regression's physical bounds (test_regression.py)
         assert worst <= (1e-3 if s.controller.dob is not None else 0.03), worst
-    for key in ("u_nom", "u") + (("d_hat",) if "d_hat" in blocks else ()):
-        assert blocks[key].shape == fused[key].shape
+    # The same npz contents (the fused run logs its controller through one sink).
+    assert sorted(blocks.signals) == sorted(fused.signals)
+    for key in blocks.signals:
+        assert blocks[key].shape == fused[key].shape, key
+    assert np.array_equal(blocks["xd"], fused["xd"])       # the reference read
     if "collision" in blocks:           # the monitor: the same detections, tick by tick
         assert np.array_equal(blocks["collision"], fused["collision"])
 
@@ -143,8 +146,9 @@ def test_run_implementation_fused_through_the_cli(tmp_path):
     from drake_imp.sim.parts import load_robot
     s = load_experiment(REPO / "scenarios/paper_fig2_3.yaml").cases["proposed"]
     config = ControllerConfig(dob=DobConfig(), ismc=IsmcConfig())
-    with pytest.raises(ControllerConfigError, match="live session"):
-        RobustImpedanceController(load_robot(s), config, implementation="fused", live=True)
+    live = RobustImpedanceController(load_robot(s), config, implementation="fused", live=True)
+    for name, size in (("switches", 3), ("impedance_gains", 4), ("external_wrench", 2)):
+        assert live.GetInputPort(name).size() == size
 
 
 def test_graph_of_a_fused_case_draws_the_one_system(tmp_path):
@@ -163,3 +167,162 @@ def test_graph_of_a_fused_case_draws_the_one_system(tmp_path):
                     str(REPO / "scenarios/paper_fig2_3.yaml"), "--case", "proposed", "-o",
                     str(blocks)], check=True, capture_output=True, timeout=120)
     assert "task_space_actuator" in blocks.read_text()
+
+
+def test_one_logger_takes_the_fused_controller():
+    """A fused run logs every controller signal from its tick: three sinks (tick, plant
+    state, joint disturbance) where the blocks have eleven, for the same Result keys."""
+    from pydrake.systems.primitives import VectorLogSink
+
+    from drake_imp.sim.diagram import build_diagram
+    s = load_experiment(REPO / "scenarios/paper_fig2_3.yaml").cases["proposed"]
+
+    def sinks(implementation):
+        loop = build_diagram(s, implementation=implementation)
+        return sum(isinstance(x, VectorLogSink) for x in loop.diagram.GetSystems()), loop
+    fused, loop = sinks("fused")
+    blocks, _ = sinks("fast")
+    assert fused == 3 and blocks >= 10, (fused, blocks)
+    assert {"tau", "x", "u_ismc", "d_hat_q", "xd"} <= set(loop.signals)
+
+
+def test_the_robot_loop_in_lockstep_equals_the_blocks():
+    """control over LCM (memq://, station and control in one process, lockstep): the fused
+    form's commands and the robot's motion against the blocks'. Bitwise without observers
+    (impedance); with the task and joint DOBs (proposed) within round-off: the DOBs' sums
+    in another order (measured 3e-13 N m of torque, 2e-16 rad)."""
+    if example_robot_data_root() is None:
+        pytest.skip("example-robot-data is not installed")
+    from drake_imp.apps.robot_io import lockstep_in_process
+    exp = load_experiment(REPO / "scenarios/panda_circle.yaml")
+    for case, bitwise in (("impedance", True), ("proposed", False)):
+        s = exp.cases[case]
+        (cb, sb), (cf, sf) = (lockstep_in_process(s, duration=0.5, implementation=i)
+                              for i in ("fast", "fused"))
+        assert len(cf.t) == len(cb.t) == 500
+        if bitwise:
+            assert np.array_equal(cb["tau"], cf["tau"]) and np.array_equal(sb["q"], sf["q"])
+        else:
+            assert not np.array_equal(cb["d_hat"], 0.0 * cb["d_hat"])   # the DOB is at work
+            assert np.abs(cb["tau"] - cf["tau"]).max() <= 1e-9
+            assert np.abs(sb["q"] - sf["q"]).max() <= 1e-12
+
+
+def test_where_each_form_is_the_default(tmp_path, monkeypatch):
+    """run, graph and inspect build the blocks; control, sweep, dmax-study and tune the fused
+    form where it covers the case (the blocks where not); the scenario's
+    controller.implementation and a command line's --implementation choose otherwise; a
+    fused form asked for where it does not cover the case is refused in one line."""
+    import copy
+    import subprocess
+
+    from drake_imp.control.fused import choose_implementation
+    s = load_experiment(REPO / "scenarios/paper_fig2_3.yaml").cases["proposed"]
+    c = s.controller
+    assert choose_implementation(c) == "fast"
+    assert choose_implementation(c, default="fused") == "fused"
+    assert choose_implementation(c, "reference", default="fused") == "reference"
+    keyed = copy.deepcopy(c)
+    keyed.implementation = "fast"
+    assert choose_implementation(keyed, default="fused") == "fast"
+    assert choose_implementation(keyed, "fused") == "fused"       # the flag overrides
+    # The fused form covers every option today; were one uncovered, a fused default falls
+    # back to the blocks, and a fused form asked for is refused, in one line, also when
+    # the scenario's key asks for it (checked at load).
+    import drake_imp.control.fused as fused_module
+    from drake_imp.control.config import check_controller_config
+    monkeypatch.setattr(fused_module, "unsupported", lambda config, live=False: ["an option"])
+    assert choose_implementation(c, default="fused") == "fast"
+    with pytest.raises(ValueError, match="uses an option, which the fused form does not"):
+        choose_implementation(c, "fused")
+    said = []
+
+    def bad(key, msg):
+        said.append(f"{key}: {msg}")
+        raise ValueError(msg)
+    with pytest.raises(ValueError):
+        check_controller_config(keyed.__class__(**{**vars(keyed), "implementation": "fused"}),
+                                8, bad)
+    assert said == ["implementation: the fused form does not cover an option; use fast (the "
+                    "block diagram)"]
+    monkeypatch.undo()
+    # The studies' runs (sweep, tune, dmax-study) and the robot loop.
+    import drake_imp.sim.simulate as simulate
+    seen = []
+    real = simulate.run_case
+    monkeypatch.setattr(simulate, "run_case", lambda *a, implementation=None, **k: (
+        seen.append(implementation), real(*a, implementation=implementation, **k))[1])
+    short = copy.deepcopy(s)
+    short.duration = 0.05
+    simulate.run_study_case(short, "proposed")
+    assert seen == ["fused"]
+    from pydrake.lcm import DrakeLcm
+
+    from drake_imp.apps.robot_io import RobotControl
+    if example_robot_data_root() is not None:
+        panda = load_experiment(REPO / "scenarios/panda_circle.yaml").cases["proposed"]
+        assert RobotControl(panda, "panda", DrakeLcm("memq://")).implementation == "fused"
+        assert RobotControl(panda, "panda", DrakeLcm("memq://"),
+                            implementation="fast").implementation == "fast"
+    # The scenario key through the command line: a run of a fused-keyed file is fused.
+    keyed_file = tmp_path / "keyed.yaml"
+    keyed_file.write_text((REPO / "scenarios/paper_fig2_3.yaml").read_text().replace(
+        "  period: 0.001", "  implementation: fused\n  period: 0.001", 1))
+    p = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "graph", str(keyed_file),
+                        "--case", "proposed", "-o", str(tmp_path / "k.dot")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "fused_controller" in (tmp_path / "k.dot").read_text()
+
+
+def test_a_force_aware_ismc_under_anti_windup_equals_the_blocks():
+    """contact_wall's force-aware proposed case with torque limits at 90 % of its peak
+    torques (clipped at 1,446 of 2,001 ticks): IntegralSlidingMode's z with the known
+    acceleration's integral W, re-seated or frozen on a clipped tick, in both forms. Within
+    round-off (a DOB: measured 2e-14 and 4e-15 m)."""
+    import copy
+
+    from drake_imp.control.config import AntiWindupConfig
+    base = load_experiment(REPO / "scenarios/contact_wall.yaml",
+                           duration=2.0).cases["proposed_aware_dist"]
+    peak = np.abs(run_case(base, "peak")["tau"]).max(axis=0)
+    for how in ("reset", "freeze"):
+        s = copy.deepcopy(base)
+        s.controller.torque_limits = [float(v) for v in 0.9 * peak]
+        s.controller.anti_windup = AntiWindupConfig(ismc=how)
+        blocks = run_case(s, how, implementation="fast")
+        fused = run_case(s, how, implementation="fused")
+        clipped = int((blocks["saturated"].max(axis=1) > 0).sum())
+        assert 100 < clipped < len(blocks.t) - 100, clipped
+        assert np.abs(blocks["x"] - fused["x"]).max() <= 1e-12, how
+        assert np.abs(blocks["s"] - fused["s"]).max() <= 1e-9, how
+
+
+def test_a_live_session_is_the_same_in_both_forms():
+    """push_compliance's live case driven headless through its panel (a push, the DOB and
+    the ISMC off and on, a new stiffness, force awareness off and on): the fused form's run
+    against the blocks'. Within round-off (measured 2e-15 m, 5e-12 N m)."""
+    from drake_imp.apps.live import LiveSession
+    s = load_experiment(REPO / "scenarios/push_compliance.yaml").cases["natural"]
+    runs = {}
+    for form in ("fast", "fused"):
+        session = LiveSession.build(s, "natural", realtime_rate=0.0, implementation=form)
+        p = session.panel
+        for t, changes in ((0.3, {p.amplitude: 30.0}), (0.5, {p.push["x"]: 10.0}),
+                           (0.7, {p.switches["dob"]: 0.0}), (0.9, {p.switches["ismc"]: 0.0}),
+                           (1.1, {p.switches["ismc"]: 1.0, p.switches["dob"]: 1.0}),
+                           (1.3, {p.stiffness: 100.0}),
+                           (1.5, {p.switches["force_aware"]: 0.0}),
+                           (1.7, {p.switches["force_aware"]: 1.0})):
+            for name, value in changes.items():
+                session.set(name, value)
+            session.advance(t)
+        runs[form] = session.result()
+        session.meshcat.Delete()
+    blocks, fused = runs["fast"], runs["fused"]
+    assert sorted(blocks.signals) == sorted(fused.signals)
+    switched = blocks["switches"][:, :3]
+    assert (switched == 0).any(axis=0).all()        # every switch was off at some tick
+    assert np.abs(blocks["x"] - fused["x"]).max() <= 1e-12
+    assert np.abs(blocks["tau"] - fused["tau"]).max() <= 1e-9
+    assert np.abs(blocks["u_ismc"] - fused["u_ismc"]).max() <= 1e-9

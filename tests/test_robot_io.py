@@ -52,10 +52,12 @@ def cli(*args):
 @pytest.mark.parametrize("which, duration", [
     (PAPER, 1.0), pytest.param(PANDA, 0.5, marks=needs_erd)], ids=["paper_arm", "panda"])
 def test_lockstep_in_one_process_reproduces_run(which, duration):
-    """Same ordering, no extra delay: station + control over memq:// give run's x."""
+    """Same ordering, no extra delay: station + control over memq:// give run's x (run in
+    the robot loop's form of the controller, the fused one)."""
     s = scenario(*which, duration)
     control, station = lockstep_in_process(s, "panda")
-    r = run_case(s)
+    assert control.meta["implementation"] == "fused"
+    r = run_case(s, implementation="fused")
     k = len(control.t)
     assert k == len(r.t) - 1
     assert np.abs(control["x"] - r["x"][:k]).max() <= 1e-9

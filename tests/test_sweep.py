@@ -49,7 +49,8 @@ def test_grid_on_two_workers_equals_serial_runs_bitwise(tmp_path, capsys):
     par, ser = read_rows(tmp_path / "par"), read_rows(tmp_path / "ser")
     assert len(par) == 12 and all(r["status"] == "ok" for r in par)   # 4 points x 3 cases
     assert comparable(par) == comparable(ser)
-    # ... and each point equals a plain `drake-imp run` of that scenario (metrics.json).
+    # ... and each point equals a plain `drake-imp run` of that scenario (metrics.json), in
+    # the form a study runs (the fused controller; run's default is the blocks).
     for d_max in ("25.0", "92.0"):
         for amp in ("100.0", "500.0"):
             scen = tmp_path / f"point_{d_max}_{amp}.yaml"
@@ -57,7 +58,8 @@ def test_grid_on_two_workers_equals_serial_runs_bitwise(tmp_path, capsys):
                             .replace("d_max: 92.0", f"d_max: {d_max}"))
             out = tmp_path / f"run_{d_max}_{amp}"
             assert main(["run", str(scen), "--duration", "0.3", "--case", "impedance",
-                         "--case", "proposed", "--out", str(out), "--quiet"]) == 0
+                         "--case", "proposed", "--implementation", "fused",
+                         "--out", str(out), "--quiet"]) == 0
             metrics = json.loads((out / "metrics.json").read_text())
             for case in ("impedance", "proposed"):
                 row = next(r for r in par if r["case"] == case and r["disturbance.amplitude"]

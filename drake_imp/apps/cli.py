@@ -118,6 +118,20 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
 
 
 # --------------------------------------------------------------------------- commands
+IMPLEMENTATION_CHOICES = ("fast", "reference", "fused")
+
+
+def _check_implementation(s, case: str, requested: Optional[str],
+                          default: str = "fast") -> str:
+    """The controller form a command builds for ``case`` (see choose_implementation);
+    a fused form asked for where it does not cover the case is one line, exit 2."""
+    from drake_imp.control.fused import choose_implementation
+    try:
+        return choose_implementation(s.controller, requested, default)
+    except ValueError as e:
+        raise CliError(f"case {case!r}: {e}") from None
+
+
 def _run_cases_parallel(exp: Experiment, cases: List[str], args, finished, failed) -> None:
     """The cases of one experiment as tasks on a Dask LocalCluster of ``args.workers`` workers."""
     from drake_imp.studies.engine import DaskEngine
@@ -148,14 +162,8 @@ def cmd_run(args) -> int:
 
     exp = load_experiment(args.scenario, duration=args.duration)
     cases = _select_cases(exp, args.case)
-    if args.implementation == "fused":
-        from drake_imp.control.fused import scenario_unsupported
-        for case in cases:
-            missing = scenario_unsupported(exp.cases[case])
-            if missing:
-                raise CliError(f"--implementation fused: case {case!r} uses "
-                               f"{', '.join(missing)}, which the fused form does not cover "
-                               f"yet (run it without --implementation)")
+    for case in cases:
+        _check_implementation(exp.cases[case], case, args.implementation)
     out = Path(args.out) if args.out else Path("results") / exp.name
     out.mkdir(parents=True, exist_ok=True)
     # A stale metrics.json from an earlier run must not look like this run's result.
@@ -383,7 +391,8 @@ def cmd_live(args) -> int:
         raise CliError(f"a live session needs Meshcat, which could not start: {e}",
                        EXIT_FAILED) from None
     run_live(s, case, out, duration=args.duration, quiet=args.quiet, meshcat=meshcat,
-             optional=optional_output)
+             optional=optional_output,
+             implementation=_check_implementation(s, case, args.implementation))
     return 0
 
 
@@ -518,8 +527,9 @@ def cmd_control(args) -> int:
                                max_start_error=args.max_start_error,
                                status_channel=args.status_channel,
                                command_channel=args.command_channel,
-                               stop_on_collision=args.stop_on_collision)
-    except ProtocolError as e:
+                               stop_on_collision=args.stop_on_collision,
+                               implementation=args.implementation)
+    except (ProtocolError, ValueError) as e:
         raise CliError(str(e)) from None
     code, how = 0, None          # how: the scheduling granted
     try:
@@ -566,12 +576,7 @@ def cmd_graph(args) -> int:
     fmt = out.suffix.lstrip(".").lower()
     if fmt not in ("svg", "png", "dot"):
         raise CliError(f"-o {out}: the file must end in .svg, .png or .dot")
-    if args.implementation == "fused":
-        from drake_imp.control.fused import scenario_unsupported
-        missing = scenario_unsupported(exp.cases[case])
-        if missing:
-            raise CliError(f"--implementation fused: case {case!r} uses "
-                           f"{', '.join(missing)}, which the fused form does not cover")
+    chosen = _check_implementation(exp.cases[case], case, args.implementation)
     text = diagram_dot(exp.cases[case], max_depth=args.depth,
                        implementation=args.implementation)
     try:
@@ -581,7 +586,7 @@ def cmd_graph(args) -> int:
     atomic_write_bytes(out, data)
     print(f"wrote {out} (diagram of {exp.name}/{case}" + (
         "; the fused controller is one system: the default --implementation draws the "
-        "paper's blocks)" if args.implementation == "fused" else ")"))
+        "paper's blocks)" if chosen == "fused" else ")"))
     return 0
 
 
@@ -657,10 +662,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the cases in parallel on a local Dask cluster of this many "
                    "worker processes (default 1: serial, in-process)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
-    r.add_argument("--implementation", choices=("fast", "reference", "fused"), default="fast",
-                   help="the controller's form: fast (default: the block diagram, C++ "
-                   "primitives where they can be), reference (all-Python blocks) or fused "
-                   "(one LeafSystem, the same controller; not for live sessions)")
+    r.add_argument("--implementation", choices=IMPLEMENTATION_CHOICES,
+                   help="the controller's form: fast (the block diagram, C++ primitives "
+                   "where they can be), reference (all-Python blocks) or fused (one "
+                   "LeafSystem, the same controller; not for live sessions). Default: the "
+                   "scenario's controller.implementation, else fast")
     r.set_defaults(func=cmd_run)
     g = sub.add_parser("graph", help="draw the closed-loop Diagram with graphviz")
     g.add_argument("scenario")
@@ -668,9 +674,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("-o", "--output", help="FILE.svg, FILE.png or FILE.dot")
     g.add_argument("--depth", type=int, default=2, help="levels of nested diagrams to expand "
                    "(default 2: the controller with its blocks inside)")
-    g.add_argument("--implementation", choices=("fast", "reference", "fused"), default="fast",
-                   help="the controller's form to draw (default fast: the paper's blocks; "
-                   "fused: the one system)")
+    g.add_argument("--implementation", choices=IMPLEMENTATION_CHOICES,
+                   help="the controller's form to draw (default: the scenario's "
+                   "controller.implementation, else fast: the paper's blocks; fused: the "
+                   "one system)")
     g.set_defaults(func=cmd_graph)
     i = sub.add_parser("inspect", help="list systems, ports, state, events and connections")
     i.add_argument("scenario")
@@ -736,6 +743,10 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             rb.add_argument("--max-start-error", type=float, default=0.1, help="refuse to "
                             "start if the robot is farther than this from q0 [rad]")
+            rb.add_argument("--implementation", choices=IMPLEMENTATION_CHOICES,
+                            help="the controller's form (default: the scenario's "
+                            "controller.implementation, else fused where it covers the "
+                            "case, the fastest: one Python callback per tick)")
             rb.add_argument("--stop-on-collision", action="store_true", help="a detection "
                             "of the case's collision monitor is a watchdog stop (zero torque "
                             "sent, exit status 1) instead of its reaction")
@@ -749,6 +760,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default: until Ctrl-C or the Stop button)")
     lv.add_argument("--out", help="where the session is written (default results/<name>_live/)")
     lv.add_argument("--quiet", action="store_true")
+    lv.add_argument("--implementation", choices=IMPLEMENTATION_CHOICES,
+                    help="the controller's form (default: the scenario's "
+                    "controller.implementation, else fast, the paper's blocks)")
     lv.add_argument("--meshcat-host", default="localhost", help="where Meshcat listens "
                     "(default localhost: no other machine can reach the page; '*' opens it "
                     "to the network, e.g. in a container, and says so)")

@@ -270,7 +270,9 @@ class LiveSession:
 
     @classmethod
     def build(cls, s: Scenario, case: str, meshcat=None, realtime_rate: float = 1.0,
-              poll: float = 0.01) -> "LiveSession":
+              poll: float = 0.01, implementation: Optional[str] = None) -> "LiveSession":
+        """``implementation``: the controller's form (None: the scenario's
+        controller.implementation, else the blocks)."""
         from drake_imp.apps.replay import make_meshcat, visualizer_add_on
         from drake_imp.sim.diagram import build_diagram
         if s.controller.collision is not None and not s.controller.collision.ft_wrench:
@@ -295,7 +297,8 @@ class LiveSession:
                             drawing.GetInputPort("collision_state"))
             return {"live_scene": drawing}
         self.loop = build_diagram(s, add_ons=[visualizer_add_on(meshcat), scene],
-                                  wiring=LiveWiring(self.controls))
+                                  wiring=LiveWiring(self.controls),
+                                  implementation=implementation)
         self.simulator = Simulator(self.loop.diagram)
         ApplySimulatorConfig(s.simulator_config, self.simulator)
         self.simulator.set_target_realtime_rate(realtime_rate)
@@ -335,11 +338,12 @@ class LiveSession:
 
 
 def run_live(s: Scenario, case: str, out: Path, duration: Optional[float] = None,
-             quiet: bool = False, meshcat=None, optional=None) -> Dict[str, float]:
+             quiet: bool = False, meshcat=None, optional=None,
+             implementation: Optional[str] = None) -> Dict[str, float]:
     """Run a live session until Ctrl-C, the Stop button or ``duration``; write it like a run.
     Returns the achieved real-time factor and the simulated time."""
     import sys
-    session = LiveSession.build(s, case, meshcat)
+    session = LiveSession.build(s, case, meshcat, implementation=implementation)
     url = session.meshcat.web_url()
     print(f"live session of {case!r}: open {url} (Stop button or Ctrl-C to end)",
           file=sys.stderr, flush=True)

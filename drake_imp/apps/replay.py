@@ -14,7 +14,7 @@ class GraphvizMissing(RuntimeError):
     """The ``dot`` program (Debian package graphviz) is not installed."""
 
 
-def diagram_dot(s: Scenario, max_depth: int = 2, implementation: str = "fast") -> str:
+def diagram_dot(s: Scenario, max_depth: int = 2, implementation: Optional[str] = None) -> str:
     """The scenario's closed-loop Diagram as graphviz text (Drake's own rendering); depth 2
     draws the controller as one box with its blocks inside (with ``implementation``
     "fused": the one FusedController)."""

@@ -426,7 +426,7 @@ class RobotControl:
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
                  command_channel: Optional[str] = None, warn=_say_stderr,
-                 stop_on_collision: bool = False):
+                 stop_on_collision: bool = False, implementation: Optional[str] = None):
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
 
@@ -439,7 +439,11 @@ class RobotControl:
         self.max_start_error = float(max_start_error)
         from pydrake.systems.primitives import Adder, ConstantVectorSource
         b = DiagramBuilder()
-        self.controller = b.AddSystem(make_controller(s))
+        from drake_imp.control.fused import choose_implementation
+        # The fused form by default: one Python callback per tick (the scenario's
+        # controller.implementation or ``implementation`` choose otherwise).
+        self.implementation = choose_implementation(s.controller, implementation, "fused")
+        self.controller = b.AddSystem(make_controller(s, self.implementation))
         m = self.controller.m
         self.anchor = bool(s.reference.anchor)
         reference = b.AddSystem(make_reference(s))
@@ -480,9 +484,14 @@ class RobotControl:
         self.error: Optional[str] = None
         self.bad = PacketCounter("control", warn)
         self._last_command: Optional[bytes] = None      # re-sent on a repeated status
-        self.rows: Dict[str, list] = {k: [] for k in ("t", "q", "v", "tau", "x", "xd", "d_hat",
-                                                       "s", "collision", "latency",
-                                                       "missed")}
+        n, m = self.n, self.m
+        #: The log: one row per tick, [t, q, v, tau, x, x_d, d_hat, s, collision, latency,
+        #: missed] (one concatenation a tick; split by result()).
+        self.log_layout = {k: w for k, w in (("t", 1), ("q", n), ("v", n), ("tau", n),
+                                              ("x", m), ("xd", m), ("d_hat", m), ("s", m),
+                                              ("collision", 1), ("latency", 1),
+                                              ("missed", 1))}
+        self.rows: List[np.ndarray] = []
         self.k = 0
         self.t0: Optional[int] = None
         self._fixed_state = None
@@ -544,15 +553,11 @@ class RobotControl:
             self._on_collision(utime, t, collision)
         self.send(utime, tau)
         latency = time.perf_counter() - received
-        m, r = self.m, self.rows
-        for key, value in (("t", t), ("q", q), ("v", v), ("tau", tau),
-                           ("x", self._out["task_state"].Eval(self.context)[:m]),
-                           ("xd", self._out["reference"].Eval(self.context)[:m]),
-                           ("d_hat", self._out["disturbance_estimate"].Eval(self.context)),
-                           ("s", self._out["sliding_variable"].Eval(self.context)),
-                           ("collision", collision[:1]),
-                           ("latency", latency), ("missed", float(missed))):
-            r[key].append(np.array(value, dtype=float).copy())
+        m, out, ctx = self.m, self._out, self.context
+        self.rows.append(np.concatenate((
+            (t,), q, v, tau, out["task_state"].Eval(ctx)[:m], out["reference"].Eval(ctx)[:m],
+            out["disturbance_estimate"].Eval(ctx), out["sliding_variable"].Eval(ctx),
+            collision[:1], (latency, float(missed)))))
         self.k += 1
         # The DOB / ISMC update of this tick (it needs this status only), done now, in the
         # idle time before the next status, instead of on its critical path.
@@ -636,14 +641,17 @@ class RobotControl:
 
     def result(self):
         from drake_imp.results.result import Result
-        r = self.rows
-        signals = {k: np.array(v) for k, v in r.items() if k != "t"}
-        for k in ("latency", "missed"):
-            signals[k] = signals[k].reshape(-1, 1)
-        return Result(case="control", t=np.array(r["t"]), signals=signals,
+        width = sum(self.log_layout.values())
+        log = np.array(self.rows, dtype=float).reshape(-1, width)
+        signals, start = {}, 0
+        for key, w in self.log_layout.items():
+            signals[key], start = log[:, start:start + w].copy(), start + w
+        t = signals.pop("t")[:, 0]
+        return Result(case="control", t=t, signals=signals,
                       meta={"n": self.n, "m": self.m, "driver": self.driver.name,
                             "task_axes": list(self.s.controller.task_axes),
-                            "bad_packets": self.bad.count, "collisions": self.collisions})
+                            "bad_packets": self.bad.count, "collisions": self.collisions,
+                            "implementation": self.implementation})
 
 
 def latency_metrics(result) -> Dict[str, float]:

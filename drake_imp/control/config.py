@@ -292,6 +292,12 @@ class ControllerConfig:
         (libfranka, the KUKA FRI in torque mode), so the controller sends tau - g(q) with
         g(q) from its model (default False: the command is the whole torque).
     collision: CollisionConfig, the collision monitor and its reaction (None, default: off).
+    implementation: the controller's form for this scenario: ``fast`` (the paper's blocks
+        on Drake's C++ primitives), ``reference`` (all-Python blocks) or ``fused`` (one
+        LeafSystem, the same math). None (default): each tool's own default, the blocks for
+        ``run``, ``graph`` and ``inspect``, the fused form for ``control``, ``sweep``,
+        ``dmax-study`` and ``tune`` wherever it covers the case. A command line's
+        ``--implementation`` overrides it.
     model, impedance, nullspace: see their classes; nullspace None = no posture control.
     dob: None (default) = no task-space DOB. ismc: None (default) = no sliding mode.
     """
@@ -310,6 +316,7 @@ class ControllerConfig:
     robot_compensates_gravity: StrictBool = False
     driver_model: Optional[DriverModelConfig] = None
     collision: Optional[CollisionConfig] = None
+    implementation: Optional[Literal["fast", "reference", "fused"]] = None
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:
@@ -326,6 +333,12 @@ def check_controller_config(c: ControllerConfig, n: int,
     per joint, for a robot with ``n`` joints. ``bad(key, msg)`` is called (and must raise)
     for the first problem, with the key path relative to the controller."""
     axes = list(c.task_axes)
+    if c.implementation == "fused":
+        from drake_imp.control.fused import unsupported
+        missing = unsupported(c)
+        if missing:
+            bad("implementation", f"the fused form does not cover {', '.join(missing)}; "
+                "use fast (the block diagram)")
     if len(set(axes)) != len(axes):
         bad("task_axes", f"must be distinct axes out of {', '.join(AXES)}, got {axes}")
     m = len(axes)

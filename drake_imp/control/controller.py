@@ -197,7 +197,7 @@ class RobustImpedanceController(Diagram):
             (all-Python LeafSystems; the straightforward computation the fast one is pinned
             to) or "fused" (one LeafSystem, drake_imp.control.fused: one output computation
             and one update per tick; every option but ``live``, which it refuses with one
-            line).
+            line). None (default): ``config.implementation``, else "fast".
         live: add run-time inputs ``switches`` (3: DOB, ISMC, force awareness on/off) and
             ``impedance_gains`` (2m: [K; B]), for a live session. Needs config.dob, config.ismc
             and an F/T sensor on ``external_wrench``; the parts run all the time and the
@@ -222,8 +222,9 @@ class RobustImpedanceController(Diagram):
                  initial_positions: Optional[Sequence[float]] = None,
                  initial_velocities: Optional[Sequence[float]] = None,
                  orientation_base=None,
-                 implementation: str = "fast", live: bool = False):
+                 implementation: Optional[str] = None, live: bool = False):
         Diagram.__init__(self)
+        implementation = implementation or config.implementation or "fast"
         self._check_arguments(model_plant, config, end_effector_frame, implementation, live)
         self._setup_model(model_plant, initial_positions, initial_velocities)
         self._b = DiagramBuilder()
@@ -310,13 +311,19 @@ class RobustImpedanceController(Diagram):
             anti_windup_ismc=c.anti_windup.ismc, anti_windup_dob=c.anti_windup.dob,
             force=self._fused_force(), driver=self._fused_driver(), monitor=monitor,
             posture=posture is not None,
-            stop_damping=self._stop_damping() if self._reaction_is("stop") else None))
+            stop_damping=self._stop_damping() if self._reaction_is("stop") else None,
+            live=self._live))
         b.ExportInput(fused.GetInputPort("estimated_state"), "estimated_state")
         b.ExportInput(fused.GetInputPort("reference"), "reference")
-        for name in ("external_wrench", "ft_wrench"):
+        for name in ("external_wrench", "ft_wrench", "switches", "impedance_gains"):
             if fused.HasInputPort(name):
                 b.ExportInput(fused.GetInputPort(name), name)
         split = self._add("tick", Demultiplexer(list(fused.layout.values())))
+        b.ExportOutput(fused.GetOutputPort("tick"), "tick")     # one logger takes it all
+        offsets = np.cumsum([0] + list(fused.layout.values()))
+        #: {segment: (start, stop)} of the ``tick`` output (the fused form only).
+        self.tick_layout = {name: (int(offsets[i]), int(offsets[i + 1]))
+                            for i, name in enumerate(fused.layout)}
         b.Connect(fused.GetOutputPort("tick"), split.get_input_port())
         port = {name: split.get_output_port(i) for i, name in enumerate(fused.layout)}
         Bplus = actuation_pseudoinverse(self.model_plant)
@@ -367,11 +374,12 @@ class RobustImpedanceController(Diagram):
         (the blocks' _add_force_awareness: the same input exists exactly then)."""
         c = self.config
         inertia = c.impedance.inertia
-        if not (c.external_force.dob or c.external_force.ismc or inertia is not None):
+        if not (c.external_force.dob or c.external_force.ismc or inertia is not None
+                or self._live):
             return None
         md = None if inertia is None else per_item(inertia, self.m)
-        return (c.dob is not None and c.external_force.dob,
-                c.ismc is not None and c.external_force.ismc, md)
+        return (c.dob is not None and (c.external_force.dob or self._live),
+                c.ismc is not None and (c.external_force.ismc or self._live), md)
 
     # ---------------------------------------------------------------- construction steps
     def _check_arguments(self, model_plant, config, end_effector_frame, implementation,

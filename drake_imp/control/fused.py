@@ -4,23 +4,24 @@ diagram, called in one output computation and one discrete update per tick.
     estimated_state, reference ─► FusedController ─tick─► Demultiplexer ─► the ports
                                         (state: DOB, ISMC integral, joint DOB; seat)
 
-``tick`` = [tau (n); task_state (2m); u_nom (m); u (m); d_hat (m); s2 (m); u_ismc (m);
-d_hat_q (n); the next state] is computed once per tick, in the output (its cache is what the
-plant's step and every logger read); the periodic update only copies the next state out of
-it. Every term comes from the blocks' own functions and matrices: the task model's
+``tick`` = [tau (n); command (n); task_state (2m); reference (3m); u_nom (m); u (m);
+d_hat (m); s2 (m); u_ismc (m); d_hat_q (n); tau_raw (n); saturation (n); the monitor's
+outputs; the next state] (``layout``) is computed once per tick, in the output (its cache is
+what the plant's step and the run's one logger read); the periodic update only copies the
+next state out of it. Every term comes from the blocks' own functions and matrices: the task model's
 ``evaluate``, the impedance and tracking-error matrices, the DOB's ``observer_system``, the
 ISMC's ``sliding_output`` and integral matrix, the actuator's ``torque``.
 
-It covers every option of the block form except a live session's switches: any task axes,
-the impedance law, task DOB, ISMC (with torque-limit anti-windup), null-space posture and
-joint DOB, model errors, joint-damping compensation, torque limits, force awareness and a
-target inertia, the robot's own gravity compensation, the driver model and the collision
-monitor with its reactions. ``unsupported`` names what it does not cover (the component
-refuses it), and a force-aware ISMC under anti-windup.
+It covers every option of the block form: any task axes, the impedance law, task DOB,
+ISMC (with torque-limit anti-windup, also force-aware), null-space posture and joint DOB,
+model errors, joint-damping compensation, torque limits, force awareness and a target
+inertia, the robot's own gravity compensation, the driver model, the collision monitor with
+its reactions, and a live session's switches and gains. ``unsupported`` is where an
+uncovered option would be named (the component refuses it; the tools fall back).
 """
 from __future__ import annotations
 
-from typing import List
+from typing import List, Optional
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
@@ -32,23 +33,34 @@ from drake_imp.control.blocks.task_state import TaskDynamics
 from drake_imp.control.blocks.tracking_error import tracking_error_matrix
 from drake_imp.control.control_math import (
     error_state_matrix,
+    impedance_command,
     impedance_gain_matrix,
     ismc_control,
 )
 
 
 def unsupported(config, live: bool = False) -> List[str]:
-    """The options of ``config`` the fused form does not cover yet (empty: it does)."""
-    c = config
-    out = []
-    if live:
-        out.append("a live session")
-    known_ismc = c.ismc is not None and c.external_force.ismc
-    rate = c.driver_model is not None and c.driver_model.torque_rate_limit is not None
-    limited = (c.torque_limits is not None or rate) and c.anti_windup.ismc != "none"
-    if known_ismc and limited:
-        out.append("a force-aware ISMC with torque-limit anti-windup")
-    return out
+    """The options of ``config`` (and a live session) the fused form does not cover, by
+    name (empty: it covers them all, as it does every option today). The component refuses
+    a case with any, in one line, and the tools that default to the fused form build the
+    blocks there instead."""
+    return []
+
+
+def choose_implementation(config, requested: Optional[str] = None, default: str = "fast",
+                          live: bool = False) -> str:
+    """The controller form a run builds: ``requested`` (a command line's flag), else the
+    scenario's ``controller.implementation``, else ``default``. A fused form that was asked
+    for and does not cover the case raises ValueError (one line naming what); a fused
+    *default* falls back to the blocks ("fast") there."""
+    chosen = requested or config.implementation
+    if chosen is None:
+        return "fast" if default == "fused" and unsupported(config, live) else default
+    missing = unsupported(config, live) if chosen == "fused" else []
+    if missing:
+        raise ValueError(f"implementation fused: the case uses {', '.join(missing)}, which "
+                         f"the fused form does not cover (use fast, the block diagram)")
+    return chosen
 
 
 def scenario_unsupported(s) -> List[str]:
@@ -69,7 +81,7 @@ class FusedController(LeafSystem):
                  joint_dob=None, xdot0=None, v0=None, robot_gravity: bool = False,
                  torque_limits=None, anti_windup_ismc: str = "none",
                  anti_windup_dob: bool = True, force=None, driver=None, monitor=None,
-                 posture: bool = False, stop_damping=None):
+                 posture: bool = False, stop_damping=None, live: bool = False):
         super().__init__()
         self._task, self._act = task, actuator
         self._robot_gravity = bool(robot_gravity)      # command = tau + tau_g (= tau - g)
@@ -86,6 +98,11 @@ class FusedController(LeafSystem):
         self._applied = (self._limits is not None and anti_windup_dob) or (
             driver is not None and driver[2])
         self._rate_flags = rate and self._limits is None
+        # A live session: inputs ``switches`` (3: DOB, ISMC, force awareness) and
+        # ``impedance_gains`` (2m: [K; B]); the ISMC is IntegralSlidingMode's (z, re-seated on
+        # any change of either, and while switched off), force awareness always built and
+        # switched (SwitchGate), the impedance law the ImpedanceLaw block's with the gains.
+        self._live = bool(live)
         # The collision monitor (a CollisionMonitor, used for its settings and its tick):
         # its state, blend and reaction vector are this system's state; the reaction read
         # at a tick is the one the last update wrote, as the block's state output is.
@@ -115,6 +132,11 @@ class FusedController(LeafSystem):
         self._f = None
         if force is not None:
             self._f = self.DeclareVectorInputPort("external_wrench", m)
+        self._sw = self._gains_in = None
+        if self._live:
+            from drake_imp.control.blocks.switches import SWITCHES
+            self._sw = self.DeclareVectorInputPort("switches", len(SWITCHES))
+            self._gains_in = self.DeclareVectorInputPort("impedance_gains", 2 * m)
         known_dob = force is not None and force[0]
         self._known_ismc = force is not None and force[1]
         sizes, x0 = [], []
@@ -122,19 +144,35 @@ class FusedController(LeafSystem):
         if dob is not None:                       # (Ad, B, C) on [task_state; u]
             Ad, Bd, Cd, xd0 = observer_system(m, dob[0], dob[1], period, xdot0,
                                               known_acceleration=known_dob, reads_state=True)
+            # (A x) + (B u) as the block's LinearSystem sums it. One product [A B] [x; u]
+            # saves 8 us a tick but sums in another order, which the 1e6 N/m impact of
+            # elbow_bump/disturbed_joint_dob amplified to 5e-5 m within 1 s (measured).
             self._dob = (Ad, Bd, Cd, slice(sum(sizes), sum(sizes) + len(xd0)))
             sizes.append(len(xd0))
             x0.append(xd0)
+        # The ISMC as the blocks build it: without anti-windup and live inputs, the
+        # SlidingModeLaw's integral z_int (from 0) and seat c; otherwise IntegralSlidingMode's
+        # z (seated at -e_z(0)), W_prev with a known w, and live the last switches and gains.
+        self._zmode = ismc is not None and (self._aw_ismc != "none" or self._live)
         if ismc is not None:    # z_int[k+1] = z_int + (-T A_z) e_z, or z (anti-windup)
             TA = self.T * error_state_matrix(np.asarray(K, float), np.asarray(B, float))
-            k = 3 * m if self._known_ismc else 2 * m       # [z_int; W_int] with a known w
-            M = -TA if not self._known_ismc else np.block(
-                [[-TA, np.zeros((2 * m, m))], [np.zeros((m, 2 * m)), self.T * np.eye(m)]])
-            self._ismc = (TA if self._aw_ismc != "none" else M,
-                          float(ismc[0]), float(ismc[1]),
-                          slice(sum(sizes), sum(sizes) + k))
+            k0 = sum(sizes)
+            if self._zmode:
+                k = 2 * m + (m if self._known_ismc else 0) + (3 + 2 * m if self._live else 0)
+                M = TA
+                self._zsl = (slice(k0, k0 + 2 * m), slice(k0 + 2 * m, k0 + 3 * m),
+                             slice(k0 + k - 3 - 2 * m, k0 + k))      # z; W_prev; last
+                start = np.zeros(k)
+                if self._live:
+                    start[-3 - 2 * m:] = np.concatenate([[1.0, 1.0, 0.0], K, B])
+            else:
+                k = 3 * m if self._known_ismc else 2 * m       # [z_int; W_int]
+                M = -TA if not self._known_ismc else np.block(
+                    [[-TA, np.zeros((2 * m, m))], [np.zeros((m, 2 * m)), self.T * np.eye(m)]])
+                start = np.zeros(k)
+            self._ismc = (M, float(ismc[0]), float(ismc[1]), slice(k0, k0 + k))
             sizes.append(k)
-            x0.append(np.zeros(k))
+            x0.append(start)
         if driver is not None:                    # [own limiter; replica] DriverTorque states
             own, (delay, _, _), _ = driver
             self._own = None if own is None else slice(sum(sizes), sum(sizes) + 2 * n)
@@ -164,7 +202,8 @@ class FusedController(LeafSystem):
         self._seat = self.DeclareDiscreteState(3 * m if self._known_ismc else 2 * m)
         if self._ismc is not None:
             self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
-        self.layout = {"tau": n, "command": n, "task_state": 2 * m, "u_nominal": m, "u": m,
+        self.layout = {"tau": n, "command": n, "task_state": 2 * m, "reference": 3 * m,
+                       "u_nominal": m, "u": m,
                        "disturbance_estimate": m, "sliding_variable": m, "u_ismc": m,
                        "joint_disturbance_estimate": n, "tau_raw": n, "saturation": n}
         if monitor is not None:
@@ -176,7 +215,8 @@ class FusedController(LeafSystem):
         self._tick = self.DeclareVectorOutputPort(
             "tick", int(sum(self.layout.values())), self._calc,
             prerequisites_of_calc={p.ticket() for p in (self._x, self._r, self._f,
-                                                        getattr(self, "_ft", None))
+                                                        getattr(self, "_ft", None), self._sw,
+                                                        self._gains_in)
                                    if p is not None} | {self.xd_ticket()})
         if self.nx:
             self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
@@ -185,16 +225,27 @@ class FusedController(LeafSystem):
         d = self._task.evaluate(self._x.Eval(context), self._r.Eval(context), TaskDynamics(),
                                 copy_state=True)
         stack = np.concatenate((d.task_state, self._r.Eval(context)))
-        if self._aw_ismc == "none":
+        w = None
+        if self._known_ismc:
+            f = self._f.Eval(context)
+            w = self._switched(self._lambda_inv_f(d, f), context) if self._live else \
+                self._ismc_w(d, f)
+        if not self._zmode:
             seat = -self._E.dot(stack)
-            if self._known_ismc:                 # W(0) = 0: -T w(0)
-                seat = np.concatenate([seat, -self.T * self._ismc_w(
-                    d, self._f.Eval(context))])
+            if w is not None:                    # W(0) = 0: -T w(0)
+                seat = np.concatenate([seat, -self.T * w])
             discrete_state.set_value(self._seat, seat)
-        else:                            # IntegralSlidingMode: z(0) = -e_z(0)
+        else:                            # IntegralSlidingMode: z(0) = -e_z(0), W_prev = -T w(0)
             x = discrete_state.get_value(self._state).copy()
-            x[self._ismc[3]] = -self._E.dot(stack)
+            z_sl, w_sl, _ = self._zsl
+            x[z_sl] = -self._E.dot(stack)
+            if w is not None:
+                x[w_sl] = -self.T * w
             discrete_state.set_value(self._state, x)
+
+    def _switched(self, value: np.ndarray, context: Context, k: int = 2) -> np.ndarray:
+        """SwitchGate: ``value`` while switch ``k`` (default force awareness) is on, else 0."""
+        return value * (1.0 if self._sw.Eval(context)[k] > 0.5 else 0.0)
 
     def _lambda_inv_f(self, d: TaskDynamics, f: np.ndarray) -> np.ndarray:
         return d.J.dot(d.solve_mass(d.J.T.dot(f)))
@@ -213,11 +264,17 @@ class FusedController(LeafSystem):
         ref = self._r.Eval(context)
         d = self._task.evaluate(self._x.Eval(context), ref, self._d)
         stack = np.concatenate((d.task_state, ref))
-        g = self._gains
-        u_nom = g[0] * stack[:m]
-        for j in range(1, 4):
-            u_nom += g[j] * stack[j * m:(j + 1) * m]
-        u_nom += stack[4 * m:]
+        if self._live:                          # ImpedanceLaw with the live gains
+            kb = self._gains_in.Eval(context)
+            u_nom = impedance_command(d.x, d.xdot, ref[:m], ref[m:2 * m], ref[2 * m:],
+                                      kb[:m], kb[m:])
+        else:
+            g = self._gains
+            u_nom = g[0] * stack[:m]
+            u_nom += g[1] * stack[m:2 * m]
+            u_nom += g[2] * stack[2 * m:3 * m]
+            u_nom += g[3] * stack[3 * m:4 * m]
+            u_nom += stack[4 * m:]
         u = u_nom.copy()
         nxt = np.empty(self.nx)
         reaction = None if self._mon is None else x[self._mon_sl[2]]
@@ -227,27 +284,41 @@ class FusedController(LeafSystem):
         if self._f is not None:
             f = self._f.Eval(context)
             lam = self._lambda_inv_f(d, f)
-            w_dob = lam if self._force[0] else None
-            if self._known_ismc:
-                w_ismc = self._ismc_w(d, f, lam)
+            if self._live:                      # one switched Lambda^-1 F to both
+                lam_on = self._switched(lam, context)
+                w_dob = lam_on if self._force[0] else None
+                w_ismc = lam_on if self._known_ismc else None
+            else:
+                w_dob = lam if self._force[0] else None
+                if self._known_ismc:
+                    w_ismc = self._ismc_w(d, f, lam)
         if self._ismc is not None:
             M, d_max, phi, sl = self._ismc
             e_z = self._E.dot(stack)
-            if self._aw_ismc == "none":         # SlidingModeLaw: s2 = e' + z_int + c
+            if not self._zmode:                 # SlidingModeLaw: s2 = e' + z_int + c
                 out = sliding_output(
                     e_z.tolist(), x[sl].tolist(),
                     context.get_discrete_state(self._seat).get_value().tolist(), m, d_max,
                     phi, None if w_ismc is None else w_ismc.tolist(), self.T)
                 s2, u_ismc = np.array(out[:m]), np.array(out[m:])
-            else:                               # IntegralSlidingMode: s = e_z + z
-                s2 = (e_z + x[sl])[m:]
-                u_ismc = ismc_control(s2, d_max, phi)
+            else:                               # IntegralSlidingMode: s = e_z + z - [0; W]
+                z_sl, w_sl, last_sl = self._zsl
+                s_full = e_z + x[z_sl]
+                if w_ismc is not None:          # W = W_prev + T w
+                    W = x[w_sl] + self.T * w_ismc
+                    s_full[m:] -= W
+                s2 = s_full[m:]
+                u_ismc = np.zeros(m) if self._live and self._sw.Eval(context)[1] < 0.5 \
+                    else ismc_control(s2, d_max, phi)
             u += u_ismc if not gated or reaction[0] == 1.0 else reaction[0] * u_ismc
         if self._dob is not None:
             Ad, Bd, Cd, sl_d = self._dob
             d_hat = Cd.dot(np.concatenate((x[sl_d], d.task_state) if w_dob is None else
                                           (x[sl_d], d.task_state, w_dob)))
-            u += -d_hat if not gated or reaction[0] == 1.0 else reaction[0] * -d_hat
+            if self._live:                      # behind its switch (no reaction gate)
+                u += self._switched(-d_hat, context, 0)
+            else:
+                u += -d_hat if not gated or reaction[0] == 1.0 else reaction[0] * -d_hat
         if self._f is not None and self._force[2] is not None:     # u_force
             u += f / self._force[2] - lam
         if gated:                               # ImpedanceSoftening
@@ -285,17 +356,31 @@ class FusedController(LeafSystem):
             qdd = d.solve_mass(acting - d.bias)
             u_dob = d.J.dot(qdd) + d.Jdot_v
         if self._ismc is not None:
-            if self._aw_ismc == "none":
+            if not self._zmode:
                 nxt[sl] = x[sl] + M.dot(e_z if w_ismc is None else
                                         np.concatenate((e_z, w_ismc)))
-            else:
-                z = x[sl]
+            else:                               # IntegralSlidingMode's update
+                nxt[sl] = x[sl]
+                z = x[z_sl]
+                if w_ismc is not None:
+                    nxt[w_sl] = W
+                reseat = reseat and self._aw_ismc != "none"
                 if reseat and self._aw_ismc == "freeze":
-                    nxt[sl] = z
+                    nxt[z_sl] = z
                 else:
+                    TA = M
+                    if self._live:              # any change of the switches or gains
+                        now = np.concatenate([self._sw.Eval(context), kb])
+                        if now[1] < 0.5 or not np.array_equal(now, x[last_sl]):
+                            reseat = True
+                        nxt[last_sl] = now
+                        TA = self.T * error_state_matrix(kb[:m], kb[m:])
                     if reseat:
                         z = -e_z
-                    nxt[sl] = z - M.dot(e_z)
+                        if w_ismc is not None:
+                            z = z.copy()
+                            z[m:] += W
+                    nxt[z_sl] = z - TA.dot(e_z)
         if self._dob is not None:
             nxt[sl_d] = Ad.dot(x[sl_d]) + Bd.dot(np.concatenate(
                 (d.task_state, u_dob) if w_dob is None else (d.task_state, u_dob, w_dob)))
@@ -315,7 +400,7 @@ class FusedController(LeafSystem):
             extra = (xm[k:k + 4], xm[2 * n:3 * n], xm[:n], xm[5 * n:6 * n], reaction)
         zm, zn = np.zeros(m), np.zeros(n)
         output.SetFromVector(np.concatenate((
-            tau, command, d.task_state, u_nom, u, zm if d_hat is None else d_hat,
+            tau, command, d.task_state, ref, u_nom, u, zm if d_hat is None else d_hat,
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
             zn if dhat_q is None else dhat_q, tau_raw, flags) + extra + (nxt,)))
 

@@ -52,6 +52,10 @@ from drake_imp.sim.systems.driver import DriverSensors, DriverTorque
 from drake_imp.sim.systems.ft_sensor import EnvironmentForces, ForceTorqueSensor
 from drake_imp.sim.systems.joint_friction import JointFriction
 
+#: The fused controller's tick segment behind each of the component's output ports (the
+#: others have the port's name).
+FUSED_SEGMENTS = {"generalized_force": "command", "generalized_force_raw": "tau_raw"}
+
 
 @dataclass
 class LoggedSignal:
@@ -182,7 +186,8 @@ class Wiring:
 
 
 def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
-                  implementation: str = "fast", wiring: Optional[Wiring] = None) -> ClosedLoop:
+                  implementation: Optional[str] = None,
+                  wiring: Optional[Wiring] = None) -> ClosedLoop:
     """Wire the scenario's closed loop. ``s.robot.urdf`` must be resolved (load_experiment
     does that). ``add_ons``: callables that add systems (visualizers, ...) to the builder;
     ``wiring``: an app's changes (Wiring).
@@ -190,10 +195,15 @@ def build_diagram(s: Scenario, add_ons: Sequence[AddOn] = (),
     ``implementation``: "fast" builds the linear parts (reference, impedance law, sinusoidal
     disturbance) from Drake's C++ primitives and uses the closed-form Lambda; "reference" uses
     the Python LeafSystems and the Cholesky/eigen Lambda, the straightforward computation
-    that a test pins the fast path against."""
+    that a test pins the fast path against; "fused" the controller as one LeafSystem
+    (control/fused.py). None: the scenario's ``controller.implementation``, else "fast"."""
+    from drake_imp.control.fused import choose_implementation
+    wiring = wiring or Wiring()
+    implementation = choose_implementation(s.controller, implementation,
+                                           live=wiring.live_controller)
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(f"implementation must be one of {IMPLEMENTATIONS}")
-    loop = _LoopBuilder(s, implementation, wiring or Wiring())
+    loop = _LoopBuilder(s, implementation, wiring)
     loop.add_plant()
     loop.add_controller()
     loop.add_reference()
@@ -439,18 +449,32 @@ class _LoopBuilder:
 
     def add_loggers(self) -> None:
         """Every signal of a result, at the controller period. (One logger on a Multiplexer
-        of all the ports measured no faster.)"""
+        of all the ports measured no faster.) The fused controller's signals are all in its
+        ``tick`` output, computed once per tick: one logger on it takes every one of them
+        (``ctrl_log``)."""
         ctrl, plant, log, n, m = self.ctrl, self.plant, self.log, self.n, self.m
+        ticks = {}                    # fused: the tick's signals, one logger at the end
+
+        def ctrl_log(port: str, names_and_slices, name: str) -> None:
+            if self.implementation != "fused":
+                log(ctrl.GetOutputPort(port), names_and_slices, name)
+                return
+            start = ctrl.tick_layout[FUSED_SEGMENTS.get(port, port)][0]
+            ticks.update({sig: (start + a, start + b)
+                          for sig, (a, b) in names_and_slices.items()})
+
         if self.sensors is None:
-            log(ctrl.GetOutputPort("task_state"), {"x": (0, m), "xdot": (m, 2 * m)},
-                "task_state")
+            ctrl_log("task_state", {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
         else:   # x is the hand's true position; the controller's view is x_measured
             log(self._true_task_state(), {"x": (0, m), "xdot": (m, 2 * m)}, "task_state")
-            log(ctrl.GetOutputPort("task_state"), {"x_measured": (0, m)}, "task_state_measured")
-        log(self.ref_port, {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
+            ctrl_log("task_state", {"x_measured": (0, m)}, "task_state_measured")
+        if self.implementation == "fused":        # the reference the controller read
+            ctrl_log("reference", {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
+        else:
+            log(self.ref_port, {"xd": (0, m), "xd_dot": (m, 2 * m)}, "reference")
         self.wiring.log(log, m)
         log(plant.get_state_output_port(), {"q": (0, n), "v": (n, 2 * n)}, "plant_state")
-        log(ctrl.GetOutputPort("generalized_force"), {"tau": (0, n)}, "tau")
+        ctrl_log("generalized_force", {"tau": (0, n)}, "tau")
         if self.torque_driver is not None:
             log(self.torque_driver.GetOutputPort("applied"), {"tau_applied": (0, n)},
                 "tau_applied")
@@ -466,35 +490,35 @@ class _LoopBuilder:
             log(self.wrench.GetOutputPort("wrench"), {"wrench": (0, 6)}, "wrench")
         self._log_contact()
         if ctrl.has["torque_limits"] or self.s.robot.effort_limits == "urdf":
-            log(ctrl.GetOutputPort("generalized_force_raw"), {"tau_raw": (0, n)}, "tau_raw")
-            log(ctrl.GetOutputPort("saturation"), {"saturated": (0, n)}, "saturation")
+            ctrl_log("generalized_force_raw", {"tau_raw": (0, n)}, "tau_raw")
+            ctrl_log("saturation", {"saturated": (0, n)}, "saturation")
             # net_actuation is in actuator order: logged as B u, in velocity order like tau.
             to_velocity = self.add("net_actuation_by_joint",
                                    MatrixGain(np.asarray(plant.MakeActuationMatrix(),
                                                          dtype=float)))
             self.b.Connect(plant.get_net_actuation_output_port(), to_velocity.get_input_port())
             log(to_velocity.get_output_port(), {"tau_net": (0, n)}, "net_actuation")
-        log(ctrl.GetOutputPort("u_nominal"), {"u_nom": (0, m)}, "u_nom")
-        log(ctrl.GetOutputPort("u"), {"u": (0, m)}, "u")
+        ctrl_log("u_nominal", {"u_nom": (0, m)}, "u_nom")
+        ctrl_log("u", {"u": (0, m)}, "u")
         if ctrl.has["dob"]:
-            log(ctrl.GetOutputPort("disturbance_estimate"), {"d_hat": (0, m)}, "d_hat")
+            ctrl_log("disturbance_estimate", {"d_hat": (0, m)}, "d_hat")
         if ctrl.has["joint_dob"]:
-            log(ctrl.GetOutputPort("joint_disturbance_estimate"), {"d_hat_q": (0, n)},
-                "d_hat_q")
+            ctrl_log("joint_disturbance_estimate", {"d_hat_q": (0, n)}, "d_hat_q")
         if ctrl.has["collision"]:
-            log(ctrl.GetOutputPort("collision_state"),
-                {"collision": (0, 1), "detections": (1, 2), "residual_ratio": (3, 4)},
-                "collision_state")
-            log(ctrl.GetOutputPort("collision_residual"), {"collision_residual": (0, n)},
-                "collision_residual")
-            log(ctrl.GetOutputPort("external_torque_estimate"), {"tau_ext_hat": (0, n)},
-                "external_torque_estimate")
-            log(ctrl.GetOutputPort("reaction"), {"reaction": (0, 4 + 2 * n)}, "reaction")
-            log(ctrl.GetOutputPort("collision_joints"), {"collision_joints": (0, n)},
-                "collision_joints")
+            ctrl_log("collision_state",
+                     {"collision": (0, 1), "detections": (1, 2), "residual_ratio": (3, 4)},
+                     "collision_state")
+            ctrl_log("collision_residual", {"collision_residual": (0, n)},
+                     "collision_residual")
+            ctrl_log("external_torque_estimate", {"tau_ext_hat": (0, n)},
+                     "external_torque_estimate")
+            ctrl_log("reaction", {"reaction": (0, 4 + 2 * n)}, "reaction")
+            ctrl_log("collision_joints", {"collision_joints": (0, n)}, "collision_joints")
         if ctrl.has["ismc"]:
-            log(ctrl.GetOutputPort("sliding_variable"), {"s": (0, m)}, "s")
-            log(ctrl.GetOutputPort("u_ismc"), {"u_ismc": (0, m)}, "u_ismc")
+            ctrl_log("sliding_variable", {"s": (0, m)}, "s")
+            ctrl_log("u_ismc", {"u_ismc": (0, m)}, "u_ismc")
+        if ticks:
+            log(ctrl.GetOutputPort("tick"), ticks, "controller_tick")
 
     def _true_task_state(self):
         """[x; x'] of the true plant state (the controller's own task-model block on a model

@@ -10,6 +10,8 @@ Each is a Drake object built exactly as ``drake-imp run`` builds it.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
@@ -68,9 +70,10 @@ def make_reference(s: Scenario, m: int = None, fast: bool = True) -> System:
     return lissajous_reference(*params, fast=fast)
 
 
-def make_controller(s: Scenario, implementation: str = "fast",
+def make_controller(s: Scenario, implementation: Optional[str] = None,
                     live: bool = False) -> RobustImpedanceController:
-    """The scenario's controller, on its own model plant parsed from the robot's URDF."""
+    """The scenario's controller, on its own model plant parsed from the robot's URDF
+    (``implementation`` None: the scenario's ``controller.implementation``, else "fast")."""
     model = make_model_plant(robot_description(s.robot))
     rpy = s.reference.orientation.rpy
     return RobustImpedanceController(

@@ -43,7 +43,7 @@ def _check_state(loop: ClosedLoop, context, case: str) -> None:
 
 def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = None,
              chunks: int = 100, add_ons: Sequence[AddOn] = (),
-             implementation: str = "fast") -> Result:
+             implementation: Optional[str] = None) -> Result:
     """Simulate ``s`` for ``s.duration`` seconds; raise SimulationDiverged on blow-up.
     ``add_ons``: see build_diagram (a system named ``meshcat_visualizer`` is recorded)."""
     loop = build_diagram(s, add_ons=add_ons, implementation=implementation)
@@ -77,6 +77,15 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
         visualizer.StopRecording()
         visualizer.PublishRecording()
     return collect_result(loop, context, s, case, wall)
+
+
+def run_study_case(s: Scenario, case: str = "main") -> Result:
+    """run_case as the studies and the tuner run a case (many closed loops, no picture):
+    the fused controller by default (the scenario's ``controller.implementation`` when it
+    names one), and the blocks where the fused form does not cover the case."""
+    from drake_imp.control.fused import choose_implementation
+    return run_case(s, case, implementation=choose_implementation(s.controller,
+                                                                  default="fused"))
 
 
 def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: float) -> Result:

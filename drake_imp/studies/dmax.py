@@ -20,7 +20,7 @@ import numpy as np
 
 from drake_imp.results.result import Result
 from drake_imp.sim.schema import IsmcConfig, Scenario
-from drake_imp.sim.simulate import SimulationDiverged, run_case
+from drake_imp.sim.simulate import SimulationDiverged, run_study_case
 
 
 @dataclass
@@ -64,7 +64,7 @@ def find_min_dmax(s: Scenario, baseline: Result, threshold: float, label: str,
             ismc.boundary_layer = boundary_layer_periods * d * sc.controller.period
         sc.controller.ismc = ismc
         try:
-            value = max_deviation(run_case(sc, label), baseline)
+            value = max_deviation(run_study_case(sc, label), baseline)
         except SimulationDiverged:
             value = float("inf")
         evals.append((float(d), value))
@@ -109,7 +109,7 @@ def search_task(case_text: str, baseline_text: str, base_dir: str, threshold: fl
     case = load(case_text)
     if not with_dob:
         case.controller.dob = None
-    base = run_case(load(baseline_text), "baseline")
+    base = run_study_case(load(baseline_text), "baseline")
     return find_min_dmax(case, base, threshold, "with DOB" if with_dob else "without DOB",
                          **kw)
 
@@ -129,7 +129,7 @@ def dmax_study(case: Scenario, baseline: Scenario, threshold: float,
     """Run the study for ``case`` (which should have a DOB) against ``baseline``."""
     if case.controller.dob is None:
         raise ValueError("the d_max study needs a case with a DOB (controller.dob)")
-    base = run_case(baseline, "baseline")
+    base = run_study_case(baseline, "baseline")
     with_dob = find_min_dmax(case, base, threshold, "with DOB", log=log, **kw)
     no_dob = copy.deepcopy(case)
     no_dob.controller.dob = None

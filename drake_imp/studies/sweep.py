@@ -304,13 +304,13 @@ def run_task(text: str, base_dir: str, case: str, save_signals: bool = False
     {status, message, metrics (its own), wall_s, compare (COMPARE_SIGNALS + meta),
     signals?}. Runs are independent; the comparison with the baseline is made afterwards."""
     from drake_imp.results.metrics import case_metrics
-    from drake_imp.sim.simulate import SimulationFailed, run_case
+    from drake_imp.sim.simulate import SimulationFailed, run_study_case
 
     exp = load_experiment(text=text, base_dir=base_dir)
     s = next(iter(exp.cases.values()))
     t0 = time.perf_counter()
     try:
-        r = run_case(s, case)
+        r = run_study_case(s, case)
     except SimulationFailed as e:
         return {"status": e.status, "message": str(e), "metrics": {},
                 "wall_s": time.perf_counter() - t0}
