@@ -1,7 +1,17 @@
 """Real-time robot interface benchmark: station and control in two processes over UDP
-multicast on this host (ttl=0), the Panda of panda_circle (proposed) at 1 kHz.
+multicast on this host (ttl=0), the Panda of panda_circle (proposed) at 1 kHz; first, the
+controller's own tick in one process for both forms of the controller.
 
     .venv/bin/python benchmarks/bench_robot_io.py [--duration 60] [--only normal|realtime]
+                                                  [--implementation fast|fused]
+                                                  [--callgrind | --no-callgrind]
+
+The controller's tick, per form (blocks "fast", "fused"), in one process: 1,000 recorded
+statuses of a lockstep run replayed into RobotControl.handle (benchmarks/robot_tick.py):
+latency p50 / p99 (status to command) and the whole handle (with the DOB / ISMC update and
+the log). With valgrind, also its instructions per tick: callgrind over 100 and 1,100
+ticks, the difference / 1,000 (the start-up cancels). The wall clock here moves by 30 %
+between minutes; the instructions do not.
 
 Runs the pair twice: with normal scheduling, then with ``--realtime`` (SCHED_FIFO, memory
 locked) and a CPU each (station on CPU 0, control on CPU 1), when the system allows it.
@@ -15,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -55,18 +66,62 @@ def run_pair(duration: float, station_flags, control_flags) -> dict:
         return m
 
 
+FORMS = ("fast", "fused")
+TICK = REPO / "benchmarks" / "robot_tick.py"
+
+
+def instructions(implementation: str, states: Path, tmp: Path, ticks=(100, 1100)) -> float:
+    """Callgrind's instructions per controller tick: two replays, their difference."""
+    counts = []
+    for k in ticks:
+        out = tmp / f"cg.{implementation}.{k}"
+        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                        sys.executable, str(TICK), "--states", str(states), "--implementation",
+                        implementation, "--ticks", str(k)], check=True, capture_output=True)
+        summary = next(line for line in out.read_text().splitlines()
+                       if line.startswith("summary:"))
+        counts.append(int(summary.split()[1]))
+    return (counts[1] - counts[0]) / (ticks[1] - ticks[0])
+
+
+def controller_tick(forms, callgrind: bool) -> None:
+    """The controller's tick of each form in one process (see the module)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        states = Path(tmp) / "statuses.npz"
+        subprocess.run([sys.executable, str(TICK), "--record", str(states), "--ticks", "1100"],
+                       check=True)
+        counts = {}
+        for form in forms:
+            subprocess.run([sys.executable, str(TICK), "--states", str(states),
+                            "--implementation", form], check=True)
+            if callgrind:
+                counts[form] = instructions(form, states, Path(tmp))
+                print(f"{form}: {counts[form] / 1e6:.3f} M instructions per tick "
+                      f"(callgrind)", flush=True)
+        if len(counts) == 2:
+            print(f"fused / fast instructions: {counts['fused'] / counts['fast']:.2f}")
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--duration", type=float, default=60.0, help="robot seconds")
     p.add_argument("--only", choices=sorted(SETUPS), help="run one setup only")
+    p.add_argument("--implementation", choices=FORMS, help="one form only (default both "
+                   "for the tick; the two-process runs use control's default, fused)")
+    p.add_argument("--callgrind", action=argparse.BooleanOptionalAction,
+                   default=shutil.which("valgrind") is not None,
+                   help="count instructions with valgrind (default: when installed)")
     a = p.parse_args()
+    forms = (a.implementation,) if a.implementation else FORMS
+    controller_tick(forms, a.callgrind)
+    control_extra = [] if a.implementation is None else ["--implementation", a.implementation]
     for name, (station_flags, control_flags) in SETUPS.items():
         if a.only and name != a.only:
             continue
         if name == "realtime" and (len(os.sched_getaffinity(0)) < 2 or not available()):
             print("realtime: skipped (SCHED_FIFO not permitted, or fewer than 2 CPUs)")
             continue
-        m = run_pair(a.duration, station_flags, control_flags)
+        m = run_pair(a.duration, station_flags, control_flags + control_extra)
         if "ticks" not in m:
             print(f"{name}: the control wrote no metrics (exit {m['exit']})")
             continue

@@ -52,3 +52,18 @@ def test_bench_collision_runs(capsys):
     assert bench_collision.main(["--duration", "0.01", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
     assert "detect only" in out and "yield" in out
+
+
+@pytest.mark.skipif(example_robot_data_root() is None,
+                    reason="example-robot-data is not installed")
+def test_robot_tick_replays_one_status_stream_for_both_forms(capsys, tmp_path):
+    """bench_robot_io's per-form controller tick: the recorded statuses, replayed into each
+    form (a few ticks), report their latency."""
+    import robot_tick
+    states = tmp_path / "statuses.npz"
+    assert robot_tick.main(["--record", str(states), "--ticks", "20"]) == 0
+    for form in ("fast", "fused"):
+        assert robot_tick.main(["--states", str(states), "--implementation", form,
+                                "--ticks", "20"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("20 ticks, latency p50") == 2 and "fused:" in out and "fast:" in out
