@@ -124,12 +124,13 @@ def python_callbacks(implementation: str, ticks: int = 100) -> float:
     return count[0] / ticks
 
 
-def test_the_fused_tick_is_two_python_callbacks():
-    """One output computation and one update per tick, against the blocks' many: the test
-    fails if a change adds a per-tick Python callback to the fused form."""
+def test_the_fused_tick_is_one_python_callback():
+    """One output computation per tick (the state is held by a C++ ZeroOrderHold), against
+    the blocks' four: the test fails if a change adds a per-tick Python callback to the
+    fused form."""
     fused = python_callbacks("fused")
     blocks = python_callbacks("fast")
-    assert fused == pytest.approx(2.0, abs=0.02), fused
+    assert fused == pytest.approx(1.0, abs=0.02), fused
     assert blocks >= 4.0, blocks          # the counter sees the blocks' (4 in this case)
 
 

@@ -28,6 +28,7 @@ from pydrake.systems.primitives import (
     Gain,
     MatrixGain,
     Multiplexer,
+    ZeroOrderHold,
 )
 
 from drake_imp.control.blocks.collision import (
@@ -326,6 +327,10 @@ class RobustImpedanceController(Diagram):
                             for i, name in enumerate(fused.layout)}
         b.Connect(fused.GetOutputPort("tick"), split.get_input_port())
         port = {name: split.get_output_port(i) for i, name in enumerate(fused.layout)}
+        if fused.nx:                    # the state, held by C++ from tick to tick
+            memory = self._add("memory", ZeroOrderHold(c.period, fused.nx))
+            b.Connect(port["next"], memory.get_input_port())
+            b.Connect(memory.get_output_port(), fused.GetInputPort("memory"))
         Bplus = actuation_pseudoinverse(self.model_plant)
         actuation = port["command"]
         if not np.array_equal(Bplus, np.eye(n)):

@@ -197,11 +197,17 @@ class FusedController(LeafSystem):
             sizes.append(len(xj0))
             x0.append(xj0)
         self.nx = int(sum(sizes))
-        self._state = self.DeclareDiscreteState(np.concatenate(x0) if x0 else np.zeros(0))
+        self.x0 = np.concatenate(x0) if x0 else np.zeros(0)
+        # The state [DOB; ISMC; driver; monitor; joint DOB] is held between ticks outside
+        # this system, by a C++ ZeroOrderHold that samples ``next`` at each tick and feeds it
+        # back on ``memory`` (no feedthrough: no loop), so no Python runs for the update.
+        # ``start`` = [t0; x0]: written by the initialization event (x0 with the ISMC's z(0)
+        # seated), read instead of ``memory`` at t0, before the hold's first sample.
+        self._mem = self.DeclareVectorInputPort("memory", self.nx) if self.nx else None
+        self._start = self.DeclareDiscreteState(np.concatenate(([0.0], self.x0)))
         # The ISMC's seat c = -e_z(0): written once, by the initialization event.
         self._seat = self.DeclareDiscreteState(3 * m if self._known_ismc else 2 * m)
-        if self._ismc is not None:
-            self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.layout = {"tau": n, "command": n, "task_state": 2 * m, "reference": 3 * m,
                        "u_nominal": m, "u": m,
                        "disturbance_estimate": m, "sliding_variable": m, "u_ismc": m,
@@ -216,12 +222,14 @@ class FusedController(LeafSystem):
             "tick", int(sum(self.layout.values())), self._calc,
             prerequisites_of_calc={p.ticket() for p in (self._x, self._r, self._f,
                                                         getattr(self, "_ft", None), self._sw,
-                                                        self._gains_in)
+                                                        self._gains_in, self._mem)
                                    if p is not None} | {self.xd_ticket()})
-        if self.nx:
-            self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
+        start = np.concatenate(([context.get_time()], self.x0))
+        discrete_state.set_value(self._start, start)
+        if self._ismc is None:
+            return
         d = self._task.evaluate(self._x.Eval(context), self._r.Eval(context), TaskDynamics(),
                                 copy_state=True)
         stack = np.concatenate((d.task_state, self._r.Eval(context)))
@@ -236,12 +244,12 @@ class FusedController(LeafSystem):
                 seat = np.concatenate([seat, -self.T * w])
             discrete_state.set_value(self._seat, seat)
         else:                            # IntegralSlidingMode: z(0) = -e_z(0), W_prev = -T w(0)
-            x = discrete_state.get_value(self._state).copy()
+            x = start[1:]
             z_sl, w_sl, _ = self._zsl
             x[z_sl] = -self._E.dot(stack)
             if w is not None:
                 x[w_sl] = -self.T * w
-            discrete_state.set_value(self._state, x)
+            discrete_state.set_value(self._start, start)
 
     def _switched(self, value: np.ndarray, context: Context, k: int = 2) -> np.ndarray:
         """SwitchGate: ``value`` while switch ``k`` (default force awareness) is on, else 0."""
@@ -260,7 +268,10 @@ class FusedController(LeafSystem):
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         m, n = self.m, self.n
-        x = context.get_discrete_state(self._state).get_value()
+        x = self.x0
+        if self._mem is not None:          # the held state, or x0 before the first sample
+            start = context.get_discrete_state(self._start).get_value()
+            x = start[1:] if context.get_time() == start[0] else self._mem.Eval(context)
         ref = self._r.Eval(context)
         d = self._task.evaluate(self._x.Eval(context), ref, self._d)
         stack = np.concatenate((d.task_state, ref))
@@ -404,5 +415,3 @@ class FusedController(LeafSystem):
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
             zn if dhat_q is None else dhat_q, tau_raw, flags) + extra + (nxt,)))
 
-    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        discrete_state.set_value(self._state, self._tick.Eval(context)[-self.nx:])
