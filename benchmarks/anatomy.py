@@ -1,7 +1,7 @@
 """Where the closed loop's time goes: the 8-link proposed loop with its Python parts stubbed out
 one after the other (not a physics run: a stubbed loop computes nonsense, only its cost counts).
 
-    python benchmarks/anatomy.py [--repeats 3]
+    python benchmarks/anatomy.py [--repeats 3] [--implementation fast|fused]
 
 Rows, each including the stubs above it:
   full loop                    as in bench_closed_loop.py (loggers of a normal run)
@@ -12,6 +12,15 @@ Rows, each including the stubs above it:
                                two constant callbacks)
   no loggers                   the eleven VectorLogSinks are not added
 The last rows are the cost of the block diagram itself (C++ systems, events, caching).
+
+With ``--implementation fused`` (the controller as one LeafSystem, one callback per tick):
+  full loop                    the fused loop (its one logger on the tick, two on the plant)
+  model -> frozen              compute_task_dynamics copies one precomputed TaskDynamics
+  tick -> constant             FusedController's tick is a copy of its first value (the one
+                               Python callback per tick is all that is left)
+  no loggers                   the three VectorLogSinks are not added
+and, in the same run for reference: the plant alone, the plant with one Python callback that
+copies zeros, and the floor (benchmarks/floor.py levels a, b and d).
 """
 from __future__ import annotations
 
@@ -33,8 +42,8 @@ from drake_imp.control.blocks import ismc, task_space_actuator, task_state  # no
 from drake_imp.sim.scenario import load_experiment  # noqa: E402
 
 
-def time_loop(s, duration: float) -> float:
-    loop = diagram.build_diagram(s)
+def time_loop(s, duration: float, implementation: str = "fast") -> float:
+    loop = diagram.build_diagram(s, implementation=implementation)
     sim = Simulator(loop.diagram)
     loop.plant.SetPositions(loop.plant.GetMyMutableContextFromRoot(sim.get_mutable_context()),
                             np.asarray(s.robot.initial_positions))
@@ -48,6 +57,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--duration", type=float, default=2.0)
+    p.add_argument("--implementation", choices=("fast", "fused"), default="fast")
     a = p.parse_args(argv)
     s = load_experiment(REPO / "scenarios/paper_fig2_3.yaml").cases["proposed"]
     real = task_state.compute_task_dynamics
@@ -72,15 +82,37 @@ def main(argv=None) -> int:
         ("no loggers", diagram, "LogVectorOutput",
          lambda port, builder, publish_period: VectorLogSink(port.size(), publish_period)),
     ]
-    time_loop(s, 0.05)
-    rows = [("full loop", statistics.median(time_loop(s, a.duration) for _ in range(a.repeats)))]
+    if a.implementation == "fused":
+        from drake_imp.control.fused import FusedController
+        first = {}
+
+        def constant_tick(self, c, o):
+            if "tick" not in first:
+                real_tick(self, c, o)
+                first["tick"] = o.get_value().copy()
+            o.SetFromVector(first["tick"])
+        real_tick = FusedController._calc
+        stubs = [stubs[1], ("tick -> constant", FusedController, "_calc", constant_tick),
+                 stubs[-1]]
+        sys.path.insert(0, str(REPO / "benchmarks"))
+        from floor import time_floor
+        for level, label in ((None, "plant alone"), (0, "plant + 1 callback"),
+                             (2, "floor (level d)")):
+            time_floor(s, level, 0.05)
+            us = statistics.median(time_floor(s, level, a.duration)
+                                   for _ in range(a.repeats)) * 1e3
+            print(f"{label:<26} {us:7.1f} us/tick")
+    time_loop(s, 0.05, a.implementation)
+    rows = [("full loop", statistics.median(time_loop(s, a.duration, a.implementation)
+                                            for _ in range(a.repeats)))]
     print(f"{rows[0][0]:<26} {rows[0][1]:7.1f} us/tick")
     saved = []
     try:
         for label, owner, name, stub in stubs:
             saved.append((owner, name, getattr(owner, name)))
             setattr(owner, name, stub)
-            us = statistics.median(time_loop(s, a.duration) for _ in range(a.repeats))
+            us = statistics.median(time_loop(s, a.duration, a.implementation)
+                                   for _ in range(a.repeats))
             print(f"{label:<26} {us:7.1f} us/tick   ({rows[-1][1] - us:+6.1f} us saved)")
             rows.append((label, us))
     finally:

@@ -116,6 +116,7 @@ class FusedController(LeafSystem):
         self._stop_D = None if stop_damping is None else np.asarray(stop_damping, float)
         self._K = np.asarray(K, float)
         n, m = self.n, self.m = task.n, task.m
+        self._zm, self._zn = np.zeros(m), np.zeros(n)
         self.T = float(period)
         self._d = TaskDynamics()
         # The impedance law as the block's MatrixGain sums it (Eigen: column by column):
@@ -344,13 +345,13 @@ class FusedController(LeafSystem):
             reaction[4:4 + n] if self._jgate else None)
         if self._reaction == "stop" and reaction[2] >= 0.5:       # StopOverride
             tau_raw = -d.tau_g - self._stop_D * d.v
-        tau, flags, u_dob = tau_raw, np.zeros(n), u
+        tau, flags, u_dob = tau_raw, self._zn, u
         if self._limits is not None:
             tau = np.clip(tau_raw, -self._limits, self._limits)
             flags = (np.abs(tau_raw) > self._limits).astype(float)
         command = tau + d.tau_g if self._robot_gravity else tau
         acting = tau
-        reseat = bool(flags.any())
+        reseat = self._limits is not None and bool(flags.any())
         if self._reaction in ("compliant", "stop") and reaction[3] > 0.5:
             reseat = True
         if self._driver is not None:
@@ -409,7 +410,7 @@ class FusedController(LeafSystem):
                                   context.get_time())
             nxt[sl_m], nxt[sl_b], nxt[sl_r] = nm, nb, nr
             extra = (xm[k:k + 4], xm[2 * n:3 * n], xm[:n], xm[5 * n:6 * n], reaction)
-        zm, zn = np.zeros(m), np.zeros(n)
+        zm, zn = self._zm, self._zn            # an absent part's diagnostics (read only)
         output.SetFromVector(np.concatenate((
             tau, command, d.task_state, ref, u_nom, u, zm if d_hat is None else d_hat,
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
