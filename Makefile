@@ -39,10 +39,12 @@ check-install:
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_closed_loop.py
 	$(BIN)/python benchmarks/anatomy.py
+	$(BIN)/python benchmarks/anatomy.py --implementation fused
 	$(BIN)/python benchmarks/bench_sweep.py
 	$(BIN)/python benchmarks/bench_live.py
 	$(BIN)/python benchmarks/bench_robot_io.py
 	$(BIN)/python benchmarks/bench_collision.py
+	$(BIN)/python benchmarks/bench_end_to_end.py
 
 clean:
 	rm -rf results .pytest_cache

@@ -7,11 +7,11 @@ controller's own tick in one process for both forms of the controller.
                                                   [--callgrind | --no-callgrind]
 
 The controller's tick, per form (blocks "fast", "fused"), in one process: 1,000 recorded
-statuses of a lockstep run replayed into RobotControl.handle (benchmarks/robot_tick.py):
-latency p50 / p99 (status to command) and the whole handle (with the DOB / ISMC update and
-the log). With valgrind, also its instructions per tick: callgrind over 100 and 1,100
-ticks, the difference / 1,000 (the start-up cancels). The wall clock here moves by 30 %
-between minutes; the instructions do not.
+statuses of a lockstep run replayed into RobotControl.handle (benchmarks/robot_tick.py), the
+forms in turn, three times (medians): latency p50 / p99 (status to command) and the whole
+handle (with the DOB / ISMC update and the log). With valgrind, also its instructions per
+tick: callgrind over 100 and 1,100 ticks, the difference / 1,000 (the start-up cancels).
+The wall clock here moves by 30 % between minutes; the instructions do not.
 
 Runs the pair twice: with normal scheduling, then with ``--realtime`` (SCHED_FIFO, memory
 locked) and a CPU each (station on CPU 0, control on CPU 1), when the system allows it.
@@ -84,22 +84,32 @@ def instructions(implementation: str, states: Path, tmp: Path, ticks=(100, 1100)
     return (counts[1] - counts[0]) / (ticks[1] - ticks[0])
 
 
-def controller_tick(forms, callgrind: bool) -> None:
-    """The controller's tick of each form in one process (see the module)."""
+def controller_tick(forms, callgrind: bool, repeats: int = 3) -> None:
+    """The controller's tick of each form in one process (see the module): the forms
+    replayed in turn, ``repeats`` times (medians of the p50 / p99), then callgrind."""
+    sys.path.insert(0, str(TICK.parent))
+    import robot_tick
+    utime, q, v = robot_tick.record(1100)
+    stats = {form: [] for form in forms}
+    for _ in range(repeats):
+        for form in forms:
+            latency, handle = robot_tick.replay(form, utime, q, v, 1000)
+            stats[form].append([np.percentile(x, p) * 1e3 for x in (latency, handle)
+                                for p in (50, 99)])
+    for form in forms:
+        lp50, lp99, hp50, hp99 = np.median(np.array(stats[form]), axis=0)
+        print(f"{form}: 1000 ticks x {repeats}, latency p50 {lp50:.3f} ms, p99 {lp99:.3f} ms; "
+              f"whole handle p50 {hp50:.3f} ms, p99 {hp99:.3f} ms", flush=True)
+    if not callgrind:
+        return
     with tempfile.TemporaryDirectory() as tmp:
         states = Path(tmp) / "statuses.npz"
-        subprocess.run([sys.executable, str(TICK), "--record", str(states), "--ticks", "1100"],
-                       check=True)
-        counts = {}
-        for form in forms:
-            subprocess.run([sys.executable, str(TICK), "--states", str(states),
-                            "--implementation", form], check=True)
-            if callgrind:
-                counts[form] = instructions(form, states, Path(tmp))
-                print(f"{form}: {counts[form] / 1e6:.3f} M instructions per tick "
-                      f"(callgrind)", flush=True)
-        if len(counts) == 2:
-            print(f"fused / fast instructions: {counts['fused'] / counts['fast']:.2f}")
+        np.savez(states, utime=utime, q=q, v=v)
+        counts = {form: instructions(form, states, Path(tmp)) for form in forms}
+    for form in forms:
+        print(f"{form}: {counts[form] / 1e6:.3f} M instructions per tick (callgrind)")
+    if len(counts) == 2:
+        print(f"fused / fast instructions: {counts['fused'] / counts['fast']:.2f}")
 
 
 def main() -> int:

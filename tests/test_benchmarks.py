@@ -44,6 +44,13 @@ def test_anatomy_and_bench_parse_their_options():
     with pytest.raises(SystemExit) as e:
         bench_closed_loop.main(["--help"])
     assert e.value.code == 0
+    import bench_end_to_end
+    with pytest.raises(SystemExit) as e:
+        bench_end_to_end.main(["--help"])
+    assert e.value.code == 0
+    with pytest.raises(SystemExit) as e:
+        anatomy.main(["--implementation", "fused", "--help"])
+    assert e.value.code == 0
 
 
 def test_bench_collision_runs(capsys):

@@ -39,8 +39,11 @@ def expectation(s) -> str:
 
 #: Cases whose links hit an obstacle at 1e6 N/m (elbow_bump's post): the impact amplifies
 #: the DOB's round-off (as it does between the fast and the reference blocks: 3e-6 N m of
-#: torque); measured 2e-12 to 7e-11 m over the second. Their bound [m]:
-AMPLIFIED = {f"elbow_bump/{c}": 1e-9 for c in (
+#: torque); measured 2e-12 to 7e-11 m over the second here. Summed in another order (the
+#: DOB update as one product [A B] [x; u], as another CPU's BLAS kernel may sum numpy's
+#: products), disturbed_joint_dob measured 4.7e-5 m. Their bound [m]: 1e-4, the physics of a
+#: stiff impact rather than the code (it is the unit-vector cases' kind of bound).
+AMPLIFIED = {f"elbow_bump/{c}": 1e-4 for c in (
     "dob", "proposed", "proposed_joint_dob", "disturbed_joint_dob", "monitor_yield",
     "monitor_compliant", "monitor_stop", "disturbed_monitor")}
 #: Cases whose plant turns round-off into a different motion, as the unit-vector ISMC does:
