@@ -1,16 +1,19 @@
 """The controller as one LeafSystem (``implementation="fused"``): the same math as the block
-diagram, called in one output computation and one discrete update per tick.
+diagram, called in one output computation per tick (one Python callback).
 
-    estimated_state, reference ─► FusedController ─tick─► Demultiplexer ─► the ports
-                                        (state: DOB, ISMC integral, joint DOB; seat)
+    estimated_state, reference, memory ─► FusedController ─tick─► Demultiplexer ─► the ports
+                  ▲                                                   │ next
+                  └──────────────── ZeroOrderHold (C++) ◄─────────────┘
 
 ``tick`` = [tau (n); command (n); task_state (2m); reference (3m); u_nom (m); u (m);
 d_hat (m); s2 (m); u_ismc (m); d_hat_q (n); tau_raw (n); saturation (n); the monitor's
 outputs; the next state] (``layout``) is computed once per tick, in the output (its cache is
-what the plant's step and the run's one logger read); the periodic update only copies the
-next state out of it. Every term comes from the blocks' own functions and matrices: the task model's
-``evaluate``, the impedance and tracking-error matrices, the DOB's ``observer_system``, the
-ISMC's ``sliding_output`` and integral matrix, the actuator's ``torque``.
+what the plant's step, the hold and the run's one logger read). The state (DOB, ISMC
+integral, driver replica, monitor, joint DOB) is the hold's: it samples ``next`` at each tick
+and returns it on ``memory`` at the next. Every term comes from the blocks' own functions and
+matrices: the task model's ``evaluate``, the impedance and tracking-error matrices, the
+DOB's ``observer_system``, the ISMC's ``sliding_output`` and integral matrix, the actuator's
+``torque``.
 
 It covers every option of the block form: any task axes, the impedance law, task DOB,
 ISMC (with torque-limit anti-windup, also force-aware), null-space posture and joint DOB,
@@ -69,7 +72,9 @@ def scenario_unsupported(s) -> List[str]:
 
 
 class FusedController(LeafSystem):
-    """Inputs ``estimated_state`` (2n), ``reference`` (3m); output ``tick`` (see the module).
+    """Inputs ``estimated_state`` (2n), ``reference`` (3m), ``memory`` (nx: the held next
+    state, see the module; with force awareness ``external_wrench``, with a sensing monitor
+    ``ft_wrench``, live ``switches`` and ``impedance_gains``); output ``tick``.
 
     Built by RobustImpedanceController from its own blocks' settings: ``task`` (a
     TaskSpaceModel, used for its model, context and settings, not as a system), ``actuator``
