@@ -74,3 +74,15 @@ def test_robot_tick_replays_one_status_stream_for_both_forms(capsys, tmp_path):
                                 "--ticks", "20"]) == 0
     out = capsys.readouterr().out
     assert out.count("20 ticks, latency p50") == 2 and "fused:" in out and "fast:" in out
+
+
+def test_compiled_ceiling_says_what_it_needs(capsys):
+    """The compiled-kernel experiment needs numba, which drake_imp does not depend on: one
+    line and exit 2 without it."""
+    import importlib.util
+    if importlib.util.find_spec("numba") is not None:
+        pytest.skip("numba is installed: the experiment would run")
+    import compiled_ceiling
+    assert compiled_ceiling.main([]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs numba" in err[0]
