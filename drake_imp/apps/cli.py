@@ -577,8 +577,7 @@ def cmd_graph(args) -> int:
     if fmt not in ("svg", "png", "dot"):
         raise CliError(f"-o {out}: the file must end in .svg, .png or .dot")
     chosen = _check_implementation(exp.cases[case], case, args.implementation)
-    text = diagram_dot(exp.cases[case], max_depth=args.depth,
-                       implementation=args.implementation)
+    text = diagram_dot(exp.cases[case], max_depth=args.depth, implementation=chosen)
     try:
         data = text.encode() if fmt == "dot" else render_dot(text, fmt)
     except (GraphvizMissing, GraphvizFailed) as e:
@@ -665,7 +664,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--implementation", choices=IMPLEMENTATION_CHOICES,
                    help="the controller's form: fast (the block diagram, C++ primitives "
                    "where they can be), reference (all-Python blocks) or fused (one "
-                   "LeafSystem, the same controller; not for live sessions). Default: the "
+                   "LeafSystem, the same controller). Default: the "
                    "scenario's controller.implementation, else fast")
     r.set_defaults(func=cmd_run)
     g = sub.add_parser("graph", help="draw the closed-loop Diagram with graphviz")

@@ -197,8 +197,8 @@ class RobustImpedanceController(Diagram):
         implementation: "fast" (C++ primitives for the linear blocks), "reference"
             (all-Python LeafSystems; the straightforward computation the fast one is pinned
             to) or "fused" (one LeafSystem, drake_imp.control.fused: one output computation
-            and one update per tick; every option but ``live``, which it refuses with one
-            line). None (default): ``config.implementation``, else "fast".
+            per tick, its state held by a C++ ZeroOrderHold; every option, ``live``
+            included). None (default): ``config.implementation``, else "fast".
         live: add run-time inputs ``switches`` (3: DOB, ISMC, force awareness on/off) and
             ``impedance_gains`` (2m: [K; B]), for a live session. Needs config.dob, config.ismc
             and an F/T sensor on ``external_wrench``; the parts run all the time and the
@@ -273,8 +273,9 @@ class RobustImpedanceController(Diagram):
     # ---------------------------------------------------------------- the fused form
     def _build_fused(self, orientation_base) -> None:
         """implementation="fused": the same controller as one FusedController (one output
-        computation and one update per tick), its ``tick`` split into the component's
-        ports by a C++ Demultiplexer. Refuses what the fused form does not cover yet."""
+        computation per tick; its next state held by a C++ ZeroOrderHold and fed back), its
+        ``tick`` split into the component's ports by a C++ Demultiplexer. Refuses what the
+        fused form does not cover (``unsupported``)."""
         from drake_imp.control.fused import FusedController, unsupported
         c, b, n, m = self.config, self._b, self.n, self.m
         missing = unsupported(c, self._live)
@@ -293,14 +294,7 @@ class RobustImpedanceController(Diagram):
         joint_dob = None if ns is None else ns.dob_time_constant
         actuator = TaskSpaceActuator(n, m, posture=posture, stiffness=kp, damping=kd,
                                      joint_dob=joint_dob is not None, fast=True)
-        xdot0 = None
-        if c.dob is not None:           # as _add_dob: the task velocity at t = 0
-            o = task.orientation
-            xdot0 = compute_task_dynamics(
-                self.model_plant, self._model_context.Clone(),
-                self.model_plant.GetFrameByName(self.end_effector_frame), self.task_rows,
-                np.concatenate([self._q0, self._v0]), orientation=o,
-                r_d=None if o is None else np.zeros(len(o.task_index))).xdot
+        xdot0 = None if c.dob is None else self._initial_task_velocity(task)
         K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
         fused = self._add("fused_controller", FusedController(
             task, actuator, K, B, c.period,
@@ -358,6 +352,15 @@ class RobustImpedanceController(Diagram):
                     "joint_dob": joint_dob is not None,
                     "torque_limits": c.torque_limits is not None,
                     "collision": monitor is not None}
+
+    def _initial_task_velocity(self, task) -> np.ndarray:
+        """x'(0) = J(q0) v0 on the model (the DOB's velocity memory at t = 0)."""
+        o = task.orientation
+        return compute_task_dynamics(
+            self.model_plant, self._model_context.Clone(),
+            self.model_plant.GetFrameByName(self.end_effector_frame), self.task_rows,
+            np.concatenate([self._q0, self._v0]), orientation=o,
+            r_d=None if o is None else np.zeros(len(o.task_index))).xdot
 
     def _fused_driver(self):
         """(own limiter's max step or None, (delay, a, max step), DOBs see the acting
@@ -542,16 +545,9 @@ class RobustImpedanceController(Diagram):
             return None
         known = c.external_force.dob or self._live
         if self._fast:
-            plant = self.model_plant
-            orientation = task.orientation
-            xdot0 = compute_task_dynamics(
-                plant, self._model_context.Clone(),
-                plant.GetFrameByName(self.end_effector_frame), self.task_rows,
-                np.concatenate([self._q0, self._v0]), orientation=orientation,
-                r_d=None if orientation is None else np.zeros(
-                    len(orientation.task_index))).xdot
             dob = self._add("dob", make_disturbance_observer(
-                m, c.dob.time_constant, c.dob.order, c.period, initial_velocity=xdot0,
+                m, c.dob.time_constant, c.dob.order, c.period,
+                initial_velocity=self._initial_task_velocity(task),
                 known_acceleration=known, state_port="task_state"))
         else:
             dob = self._add("dob", DisturbanceObserver(m, c.dob.time_constant, c.dob.order,

@@ -333,8 +333,9 @@ def case_text(exp, case: str, duration: Optional[float] = None) -> str:
     return yaml.safe_dump(merged, sort_keys=True)
 
 
-def run_case_task(text: str, base_dir: str, case: str, implementation: str = "fast"):
-    """Worker side of ``run --jobs``: ("ok", Result) or ("diverged" | "failed", message)."""
+def run_case_task(text: str, base_dir: str, case: str, implementation: Optional[str] = None):
+    """Worker side of ``run --jobs``: ("ok", Result) or ("diverged" | "failed", message);
+    ``implementation`` as run_case's (None: the scenario's, else the blocks)."""
     from drake_imp.sim.simulate import SimulationFailed, run_case
     s = next(iter(load_experiment(text=text, base_dir=base_dir).cases.values()))
     try:
