@@ -190,12 +190,21 @@ class DriverModelConfig:
     driver on its own command), and the ISMC's anti-windup takes the rate limit as a clip.
     ``limit_command``: the controller rate-limits its own command to ``torque_rate_limit``,
     so that the robot's limiter never acts (a low-pass of a rate-limited signal stays within
-    the limit). ``mirror`` (scenario files): take the three values from ``robot.driver``."""
+    the limit). ``measurement_delay``: periods by which the state the controller reads lags
+    the robot's; the DOBs then compare it with the torque that acted as long before (the
+    replica delayed by ``command_delay + measurement_delay``, ``replica_delay``). ``mirror``
+    (scenario files): take the values from ``robot.driver``."""
     command_delay: Periods = 0
     torque_filter_hz: Optional[Positive] = None
     torque_rate_limit: Optional[Positives] = None     # N m/s, one value or per joint
     limit_command: StrictBool = False
     mirror: StrictBool = False
+    measurement_delay: Periods = 0
+
+    @property
+    def replica_delay(self) -> int:
+        """Periods from a command to the motion the controller sees it cause [periods]."""
+        return int(self.command_delay) + int(self.measurement_delay)
 
 
 @schema

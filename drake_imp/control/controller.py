@@ -373,8 +373,8 @@ class RobustImpedanceController(Diagram):
         step = None if rate is None else rate * c.period
         own = step if dm.limit_command and rate is not None else None
         joint_dob = c.nullspace is not None and c.nullspace.dob_time_constant is not None
-        return (own, (int(dm.command_delay), lowpass_coefficient(c.period,
-                                                                dm.torque_filter_hz), step),
+        return (own, (dm.replica_delay, lowpass_coefficient(c.period, dm.torque_filter_hz),
+                      step),
                 c.dob is not None or joint_dob)
 
     def _fused_force(self):
@@ -660,7 +660,7 @@ class RobustImpedanceController(Diagram):
             b.Connect(raw, own.GetInputPort("command"))
             command = own.GetOutputPort("applied")
         replica = self._add("driver_model", DriverTorque(n, self.config.period,
-                                                         dm.command_delay,
+                                                         dm.replica_delay,
                                                          dm.torque_filter_hz, rate))
         b.Connect(command, replica.GetInputPort("command"))
         joint_dob = self.config.nullspace is not None and \

@@ -247,13 +247,17 @@ def driver_loop_verdict(s: Scenario):
     from drake_imp.control.stability import check_linear_loop, check_posture_loop
     from drake_imp.sim.robot import shared_model_plant
     dr, c = s.robot.driver, s.controller
-    if not (dr.command_delay or dr.torque_filter_hz is not None):
+    # A measurement delay adds to the command's: the loop's delay is their sum.
+    delay = dr.command_delay + dr.measurement_delay
+    fv = dr.velocity.differentiate
+    if not (delay or dr.torque_filter_hz is not None or fv):
         return None
     aware = c.driver_model is not None
     verdict = check_linear_loop(c.impedance.stiffness, c.impedance.damping, c.period,
-                                dr.command_delay, dr.torque_filter_hz,
+                                delay, dr.torque_filter_hz,
                                 None if c.dob is None else c.dob.time_constant,
-                                2 if c.dob is None else c.dob.order, aware=aware)
+                                2 if c.dob is None else c.dob.order, aware=aware,
+                                differentiate_hz=fv)
     ns = c.nullspace
     if not verdict.stable or ns is None:
         return verdict
@@ -262,8 +266,8 @@ def driver_loop_verdict(s: Scenario):
     model.SetPositions(ctx, np.asarray(s.robot.initial_positions, dtype=float))
     A = model.CalcMassMatrix(ctx)
     Kp, Kd = nullspace_gains(ns, A)
-    posture = check_posture_loop(A, Kp, Kd, c.period, dr.command_delay, dr.torque_filter_hz,
-                                 ns.dob_time_constant, aware=aware)
+    posture = check_posture_loop(A, Kp, Kd, c.period, delay, dr.torque_filter_hz,
+                                 ns.dob_time_constant, aware=aware, differentiate_hz=fv)
     if posture.stable or posture.key != "nullspace" or not posture.fix:
         return posture
     scale = float(posture.fix)          # a setting that passes, in the scenario's own terms
@@ -279,8 +283,15 @@ def driver_loop_verdict(s: Scenario):
 
 def driver_loop_message(s: Scenario, verdict) -> str:
     dr = s.robot.driver
-    what = f"the driver's {dr.command_delay}-period delay" + (
-        f" and {dr.torque_filter_hz:g} Hz low-pass" if dr.torque_filter_hz else "")
+    parts = [f"{dr.command_delay}-period delay" if not dr.measurement_delay else
+             f"{dr.command_delay}-period command and {dr.measurement_delay}-period "
+             "measurement delay"]
+    if dr.torque_filter_hz:
+        parts.append(f"{dr.torque_filter_hz:g} Hz low-pass")
+    if dr.velocity.differentiate:
+        parts.append(f"velocity differentiated through {dr.velocity.differentiate:g} Hz")
+    what = "the driver's " + (" and ".join(parts) if len(parts) < 3 else
+                              ", ".join(parts[:-1]) + " and " + parts[-1])
     fix = f"; stable with {verdict.fix}" if verdict.fix else ""
     part = "the null-space posture loop (its fastest mode of A(q0))" if \
         verdict.part == "posture" else "the linear loop (impedance + DOB, one decoupled " \
@@ -388,11 +399,12 @@ def _check_controller(s: Scenario, info, bad) -> None:
     dr = s.robot.driver
     dm = c.driver_model
     if dm is not None and dm.mirror:
-        if dm.command_delay or dm.torque_filter_hz is not None or \
+        if dm.command_delay or dm.measurement_delay or dm.torque_filter_hz is not None or \
                 dm.torque_rate_limit is not None:
             bad("controller.driver_model.mirror", "takes the robot's driver values "
                 "(robot.driver); give mirror or the values, not both")
         dm.command_delay, dm.torque_filter_hz = dr.command_delay, dr.torque_filter_hz
+        dm.measurement_delay = dr.measurement_delay
         dm.torque_rate_limit = None if dr.torque_rate_limit is None else \
             list(dr.torque_rate_limit)
     for key, vec in (("torque_rate_limit", dr.torque_rate_limit),

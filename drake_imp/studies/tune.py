@@ -66,6 +66,7 @@ def default_search(s: Scenario) -> Dict[str, List[Any]]:
     dr = s.robot.driver
     if dr.torque_path():
         mirror = {"command_delay": dr.command_delay, "torque_filter_hz": dr.torque_filter_hz,
+                  "measurement_delay": dr.measurement_delay,
                   "torque_rate_limit": None if dr.torque_rate_limit is None
                   else list(dr.torque_rate_limit)}
         options: List[Any] = [None, mirror]

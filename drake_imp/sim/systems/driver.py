@@ -12,6 +12,10 @@ Measurement path (``DriverSensors``), m_k from the true state at t_k:
     v_m = v + n_v,                      n_v ~ N(0, velocity_noise^2)     (the driver's estimate)
      or v_m,k = a (q_m,k - q_m,k-1) / T + (1 - a) v_m,k-1                (differentiate: f_c)
     delay       the controller reads m_{k-d_m}; before t = 0 the robot was at rest at x_0.
+Before the initialization event has run, the output is m_0 of a robot at rest (a system whose
+own initialization event reads it, e.g. the ISMC seating s(0) = 0, sees what it will see at
+t = 0, not the default state's zeros: Drake evaluates every initialization event on the
+context as it was before any of them).
 Noise is drawn per tick from (seed, k): the same seed gives a bitwise equal run.
 """
 from __future__ import annotations
@@ -41,7 +45,8 @@ def tick_noise(seed: int, tick: int, n: int, which: int) -> np.ndarray:
 # --------------------------------------------------------------------------- the system
 class DriverSensors(LeafSystem):
     """Input ``plant_state`` [q; v] (2n); output ``measured_state`` [q_m; v_m] (2n), what the
-    controller reads. Discrete state [q_m,k-1; v_m,k-1; m_{k-1} ... m_{k-d_m}]."""
+    controller reads. Discrete state [q_m,k-1; v_m,k-1; m_{k-1} ... m_{k-d_m}] and a second
+    group [initialized] (0 until the initialization event)."""
 
     def __init__(self, n: int, period: float, delay: int = 0,
                  encoder_resolution: Optional[float] = None,
@@ -57,10 +62,11 @@ class DriverSensors(LeafSystem):
         self.seed = int(seed)
         self._in = self.DeclareVectorInputPort("plant_state", 2 * n)
         self._state = self.DeclareDiscreteState(2 * n + self.d * 2 * n)
+        self._initialized = self.DeclareDiscreteState(1)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
-        deps = {self._in.ticket(), self.xd_ticket(), self.time_ticket()} if self.d == 0 else \
-            {self.xd_ticket()}
+        # Before initialization the output reads the input (m_0 at rest), whatever the delay.
+        deps = {self._in.ticket(), self.xd_ticket(), self.time_ticket()}
         self.DeclareVectorOutputPort("measured_state", 2 * n, self._calc,
                                      prerequisites_of_calc=deps)
 
@@ -85,6 +91,7 @@ class DriverSensors(LeafSystem):
     def _initialize(self, context: Context, out: DiscreteValues) -> None:
         m0 = self._measure(context, None)
         out.set_value(self._state, np.tile(m0, 1 + self.d))
+        out.set_value(self._initialized, [1.0])
 
     def _update(self, context: Context, out: DiscreteValues) -> None:
         x = context.get_discrete_state(self._state).get_value()
@@ -98,6 +105,9 @@ class DriverSensors(LeafSystem):
         out.set_value(self._state, new)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
+        if context.get_discrete_state(self._initialized).get_value()[0] < 0.5:
+            output.SetFromVector(self._measure(context, None))    # m_0, at rest
+            return
         x = context.get_discrete_state(self._state).get_value()
         if self.d == 0:
             output.SetFromVector(self._measure(context, x[:2 * self.n]))
