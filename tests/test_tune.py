@@ -73,21 +73,31 @@ def test_tune_refuses_the_baseline_and_a_case_with_nothing_to_tune(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.skipif(example_robot_data_root() is None, reason="needs example-robot-data")
-def test_tune_on_panda_circle_franka_holds_the_drivers_limit_within_half_a_mm(tmp_path):
-    """The issue's target: the tuned case stays at or below 1000 N m/s on every joint at every
-    tick, within 0.5 mm of the same-driver nominal (candidates of 2 s, where the largest
-    deviation is; measured: 0.094 mm at 466 N m/s with the full default grid over 2 s, and the
-    same over the scenario's 10 s)."""
-    mirror = "{command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: [1000.0]}"
-    out = cli("tune", REPO / "scenarios" / "panda_circle_franka.yaml", "--case", "proposed",
-              "--out", tmp_path / "t", "--quiet", "--duration", 2,
-              "--param", "controller.dob.time_constant=[0.002, 0.005]",
-              "--param", "controller.ismc.d_max=2.5",
-              "--param", "controller.ismc.boundary_layer=[0.05, 0.3]",
-              "--param", f"controller.driver_model=[null, {mirror}]")
+def test_tune_on_panda_circle_franka_with_the_full_driver_holds_within_a_fifth_of_a_mm(tmp_path):
+    """The default grid on panda_circle_franka behind libfranka's path with its sensors
+    (1.2e-5 rad encoders, a velocity differentiated through 100 Hz): the chosen case is
+    within 0.2 mm of the same-driver nominal, its command never above 1000 N m/s, and run
+    as tuned.yaml the robot's limiter never acts. Candidates of 1 s: the largest deviation
+    is at the start, 0.16 s in, where the reference's initial speed asks for a torque step
+    that 1000 N m/s spreads out (measured: 0.172 mm over 2 s and 10 s alike, DOB 1 ms,
+    d_max 2.5, phi 0.3, limit_command; before s(0) = 0 was mended behind the sensors the
+    best feasible candidate was 3.86 mm, the boundary layer changing nothing)."""
+    import yaml
+    raw = yaml.safe_load((REPO / "scenarios" / "panda_circle_franka.yaml").read_text())
+    raw["robot"]["driver"].update(encoder_resolution=1.2e-5, velocity={"differentiate": 100.0})
+    scenario = tmp_path / "franka_sensors.yaml"
+    scenario.write_text(yaml.safe_dump(raw, sort_keys=False))
+    out = cli("tune", scenario, "--case", "proposed", "--out", tmp_path / "t", "--quiet",
+              "--duration", 1, "--workers", 2)
     assert out.returncode == 0, out.stderr
     rows = list(csv.DictReader((tmp_path / "t" / "candidates.csv").open()))
     chosen = next(r for r in rows if r["chosen"] == "1")
-    assert float(chosen["peak_torque_rate_Nm_per_s"]) <= 1000.0
-    assert float(chosen["max_dev_m"]) <= 0.5e-3
+    assert float(chosen["peak_torque_rate_Nm_per_s"]) <= 1000.0 * (1 + 1e-9)
+    assert float(chosen["max_dev_m"]) <= 0.2e-3
     assert all(r["feasible"] == "0" for r in rows if r["controller.driver_model"] == "null")
+    run = cli("run", tmp_path / "t" / "tuned.yaml", "--case", "proposed_tuned", "--out",
+              tmp_path / "r", "--quiet", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())["proposed_tuned"]
+    assert sum(m["rate_limited_ticks"]) == 0 and m["max_dev_m"] <= 0.2e-3
+    assert max(m["max_torque_rate"]) <= 1000.0 * (1 + 1e-9)

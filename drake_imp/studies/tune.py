@@ -57,7 +57,10 @@ def default_search(s: Scenario) -> Dict[str, List[Any]]:
     """The search space for one case: only the parts the case has, around its own values."""
     c, grid = s.controller, {}
     if c.dob is not None:
-        grid["controller.dob.time_constant"] = sorted({0.002, 0.005, c.dob.time_constant})
+        # 1 ms: what holds the Panda within 0.2 mm behind libfranka's path with encoders and
+        # a differentiated velocity (docs/driver.md)
+        grid["controller.dob.time_constant"] = sorted({0.001, 0.002, 0.005,
+                                                       c.dob.time_constant})
     if c.ismc is not None:
         d = float(c.ismc.d_max)
         grid["controller.ismc.d_max"] = sorted({d, round(d / 4, 6)})
