@@ -1,5 +1,6 @@
 """Scenario files: every listed bad input gives a one-line error naming file and key path."""
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -199,7 +200,12 @@ def test_every_scenario_file_smoke_runs(tmp_path):
                               text=True, cwd=REPO)
     with ThreadPoolExecutor(max_workers=2) as pool:
         done = list(pool.map(run, files))
+    from drake_imp.apps.cli import table_columns
     for f, proc in zip(files, done):
         assert proc.returncode == 0, (f.name, proc.stderr)
         metrics = json.loads((tmp_path / f.stem / "metrics.json").read_text())
         assert set(metrics) == set(load_experiment(f).cases)
+        # The run table: no two titles touch (two spaces at least between any two).
+        header = next(line for line in proc.stdout.splitlines() if line.startswith("case "))
+        titles = [h for _, h, _ in table_columns(metrics)]
+        assert re.split(r"\s{2,}", header.strip()) == ["case", *titles], (f.name, header)

@@ -80,7 +80,8 @@ def _select_cases(exp: Experiment, cases: Optional[Sequence[str]]) -> List[str]:
     return selected
 
 
-def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
+def table_columns(metrics: Dict[str, Dict[str, float]]) -> List[Tuple[str, str, float]]:
+    """The run table's columns (metric key, title, scale) for these cases' metrics."""
     cols = [("rms_error_m", "rms err [mm]", 1e3), ("max_error_m", "max err [mm]", 1e3),
             ("rms_dev_m", "rms dev [mm]", 1e3), ("max_dev_m", "max dev [mm]", 1e3),
             ("peak_torque_Nm", "peak tau [Nm]", 1.0),
@@ -99,8 +100,16 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
     if any("max_dev_rad" in mt for mt in metrics.values()):
         cols[4:4] = [("rms_error_rad", "rms err [mrad]", 1e3),
                      ("max_dev_rad", "max dev [mrad]", 1e3)]
+    return cols
+
+
+def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
+    """One line per case, a column per metric (table_columns), titles never touching."""
+    cols = table_columns(metrics)
     width = max(len(c) for c in metrics) + 2
-    head = "case".ljust(width) + "".join(h.rjust(18) for _, h, _ in cols)
+    # Each column as wide as its title or a value (%.4g: at most 10 characters), two apart.
+    widths = [max(len(h), 10) + 2 for _, h, _ in cols]
+    head = "case".ljust(width) + "".join(h.rjust(w) for (_, h, _), w in zip(cols, widths))
     lines = [head, "-" * len(head)]
     for case, mt in metrics.items():
         if mt.get("diverged") or mt.get("failed"):
@@ -108,11 +117,11 @@ def format_table(metrics: Dict[str, Dict[str, float]]) -> str:
             lines.append(case.ljust(width) + f"  {word}: " + mt["message"])
             continue
         cells = []
-        for key, _, scale in cols:
+        for (key, _, scale), w in zip(cols, widths):
             if key in mt and mt[key] is None:
-                cells.append("never".rjust(18))
+                cells.append("never".rjust(w))
             else:
-                cells.append(f"{mt[key] * scale:18.4g}" if key in mt else "-".rjust(18))
+                cells.append(f"{mt[key] * scale:{w}.4g}" if key in mt else "-".rjust(w))
         lines.append(case.ljust(width) + "".join(cells))
     return "\n".join(lines)
 
@@ -247,9 +256,14 @@ def cmd_run(args) -> int:
     # metrics.json first: whatever an optional tool does next, the numbers are written.
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     figures = []
+    if not args.quiet:
+        print(f"writing the figures (PNG) to {out}/ ...", file=sys.stderr, flush=True)
     with optional_output("the figures (PNG)"):
         figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
     from drake_imp.apps.replay import write_diagram_files
+    if not args.quiet:
+        print("writing the diagram drawing (diagram.dot, diagram.svg) ...", file=sys.stderr,
+              flush=True)
     with optional_output("the diagram drawing (diagram.dot, diagram.svg)"):
         why = write_diagram_files(first, out)
         if why is not None:
