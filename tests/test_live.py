@@ -110,6 +110,9 @@ def test_live_command_writes_the_session(tmp_path, capsys):
                  str(out)]) == 0
     err = capsys.readouterr().err
     assert "http://" in err and "real-time factor" in err
+    # Every step after the session that takes a while says what it writes, before it does.
+    assert err.index("writing the figures (PNG)") < err.index("writing the 3-D replay") < \
+        err.index("real-time factor"), err
     data = np.load(out / "natural.npz")
     for key in ("switches", "impedance_gains", "push", "push_measured", "joint_amplitude"):
         assert key in data.files

@@ -186,6 +186,17 @@ def test_cli_run_writes_the_results_contract(tmp_path, capsys):
     assert "pd" in stdout and "nominal" in stdout
 
 
+def test_run_says_what_it_writes_after_the_cases(tmp_path, capsys):
+    """The steps after the simulation that take a while (figures, the diagram drawing) each
+    say what they write, before they write it."""
+    f = tmp_path / "exp.yaml"
+    f.write_text("name: tiny\nduration: 0.05\n")
+    code, _, err = _cli(["run", str(f), "--out", str(tmp_path / "o")], capsys)
+    assert code == 0
+    assert err.index("writing the figures (PNG)") < err.index("writing the diagram drawing") \
+        < err.index("wrote "), err
+
+
 def test_every_scenario_file_smoke_runs(tmp_path):
     """Every shipped scenario runs 0.05 s of each case through the console script (two at a
     time: the machine has two cores and the runs are independent)."""

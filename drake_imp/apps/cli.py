@@ -205,6 +205,9 @@ def cmd_run(args) -> int:
         save_npz(out / f"{case}.npz", r)
         if meshcat is not None:
             from drake_imp.apps.replay import save_replay
+            if not args.quiet:
+                print(f"writing the 3-D replay {out}/{case}.html ...", file=sys.stderr,
+                      flush=True)
             with optional_output(f"the 3-D replay {case}.html"):
                 save_replay(meshcat, r, out / f"{case}.html",
                             exp.cases[case].controller.task_axes)

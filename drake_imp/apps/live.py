@@ -361,7 +361,8 @@ def run_live(s: Scenario, case: str, out: Path, duration: Optional[float] = None
     sim_t = ctx.get_time()
     r = session.result()
     r.wall_s = wall
-    write_session(session, r, out, optional)
+    write_session(session, r, out, optional,
+                  say=None if quiet else (lambda m: print(m, file=sys.stderr, flush=True)))
     rtf = sim_t / wall if wall > 0 else 0.0
     if not quiet:
         print(f"ran {sim_t:.2f} s in {wall:.2f} s (real-time factor {rtf:.3f}); wrote {out}/",
@@ -369,10 +370,11 @@ def run_live(s: Scenario, case: str, out: Path, duration: Optional[float] = None
     return {"realtime_factor": rtf, "simulated_s": sim_t, "wall_s": wall}
 
 
-def write_session(session: LiveSession, r, out: Path, optional=None) -> None:
+def write_session(session: LiveSession, r, out: Path, optional=None, say=None) -> None:
     """npz (with the control signals), metrics.json, figures and a replay HTML. ``optional``:
     a context manager f(what) around the by-products (figures, replay), so that a failing
-    tool skips them with a warning instead of failing the session."""
+    tool skips them with a warning instead of failing the session. ``say``: a one-line
+    message before each step that takes a while (the figures, the replay)."""
     import json
     from contextlib import nullcontext
 
@@ -385,11 +387,14 @@ def write_session(session: LiveSession, r, out: Path, optional=None) -> None:
     metrics = {session.case: case_metrics(r)}
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     guard = optional or (lambda what: nullcontext())
+    say = say or (lambda m: None)
+    say(f"writing the figures (PNG) to {out}/ ...")
     with guard("the figures (PNG)"):
         make_figures({session.case: r}, session.scenario.controller.task_axes, session.case,
                      out)
     vis = session.loop.systems.get("meshcat_visualizer")
     if vis is not None:
+        say(f"writing the 3-D replay {out}/{session.case}.html ...")
         with guard(f"the 3-D replay {session.case}.html"):
             vis.StopRecording()
             vis.PublishRecording()
