@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast lint check-install bench sysdeps clean
+.PHONY: demo test test-fast notebook lint check-install bench sysdeps clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,11 +23,20 @@ demo: $(STAMP) sysdeps
 	$(BIN)/drake-imp run scenarios/paper_fig4.yaml
 	@echo "results in results/paper_fig2_3/ and results/paper_fig4/"
 
+# The tests that measure time or need the machine to itself (marked serial: real time,
+# latency) alone, then the rest on both cores (pytest-xdist, a worker per core); each part
+# lists its slowest 10 tests.
 test: $(STAMP) sysdeps
-	$(BIN)/python -m pytest -q -ra
+	$(BIN)/python -m pytest -q -ra -m serial --durations=10
+	$(BIN)/python -m pytest -q -ra -n 2 -m "not serial" --durations=10
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 -m "not slow and not serial" --durations=10
+
+# The tutorial in Jupyter (not a dependency: .venv/bin/pip install notebook).
+notebook: $(STAMP)
+	@test -x $(BIN)/jupyter-notebook || { echo "Jupyter is not installed in .venv (it is not a dependency): .venv/bin/pip install notebook, then make notebook"; exit 2; }
+	$(BIN)/jupyter-notebook notebooks/tutorial.ipynb
 
 lint: $(STAMP)
 	$(BIN)/ruff check drake_imp tests examples benchmarks tools

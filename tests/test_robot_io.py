@@ -31,7 +31,10 @@ PAPER = (REPO / "scenarios/paper_fig2_3.yaml", "proposed_bl")
 PANDA = (REPO / "scenarios/panda_circle.yaml", "proposed")
 needs_erd = pytest.mark.skipif(example_robot_data_root() is None,
                                reason="example-robot-data is not installed")
-_ports = itertools.count(7701 + (os.getpid() % 50) * 4)
+# Multicast ports of this process: apart for each pytest-xdist worker (gw0, gw1, ...) and,
+# within a worker's range, for each process.
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").lstrip("gw") or 0)
+_ports = itertools.count(7701 + 1000 * _WORKER + (os.getpid() % 50) * 16)
 
 
 def url() -> str:
@@ -88,6 +91,7 @@ def test_lockstep_in_two_processes_over_udp_reproduces_run(tmp_path, which):
     assert np.abs(logged["x"] - r["x"][:k]).max() <= 1e-9
 
 
+@pytest.mark.serial
 def test_killed_controller_gets_hold_then_damp_within_10_ms(tmp_path):
     """The station (real time) holds the last command for at most 10 ms of robot time after
     the controller dies, then applies zero torque plus joint damping, and says so. (The
@@ -115,6 +119,7 @@ def test_killed_controller_gets_hold_then_damp_within_10_ms(tmp_path):
     assert held >= 1 and "zero torque plus joint damping" in err
 
 
+@pytest.mark.serial
 def test_killed_station_stops_the_control_with_one_line_and_a_log(tmp_path):
     path, case = PAPER
     lcm = url()
@@ -190,6 +195,7 @@ def test_a_nan_in_a_status_stops_the_controller_with_zero_torque():
 
 @needs_erd
 @pytest.mark.slow
+@pytest.mark.serial
 def test_real_time_two_processes_panda_circle(tmp_path):
     """10 s of panda_circle (proposed) at 1 kHz, station and control in real time; the
     deviation from the in-process run is reported, and below 0.1 mm when no period was
@@ -389,7 +395,8 @@ def _publish_bad_packets_during(lcm_url: str, processes, per_channel: int = 20) 
     return {c: per_channel for c in kinds}
 
 
-@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "real_time"])
+@pytest.mark.parametrize("lockstep", [True, pytest.param(False, marks=pytest.mark.serial)],
+                         ids=["lockstep", "real_time"])
 def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep):
     """Station and control in two processes over UDP (ttl=0); a third (this test) sends 20
     bad packets on each channel. Both finish with exit 0 (in real time, the control may stop
