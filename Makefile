@@ -28,10 +28,10 @@ demo: $(STAMP) sysdeps
 # lists its slowest 10 tests.
 test: $(STAMP) sysdeps
 	$(BIN)/python -m pytest -q -ra -m serial --durations=10
-	$(BIN)/python -m pytest -q -ra -n 2 -m "not serial" --durations=10
+	$(BIN)/python -m pytest -q -ra -n 2 --dist worksteal -m "not serial" --durations=10
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 -m "not slow and not serial" --durations=10
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal -m "not slow and not serial" --durations=10
 
 # The tutorial in Jupyter (not a dependency: .venv/bin/pip install notebook).
 notebook: $(STAMP)

@@ -21,3 +21,10 @@ def scenario(text: str = "", case: str | None = None, **kw):
 @pytest.fixture
 def repo() -> Path:
     return REPO
+
+
+def pytest_collection_modifyitems(config, items):
+    """On several workers (pytest-xdist, make test), the long runs (marked slow) first, so
+    that none of them starts last and holds the suite up alone."""
+    if getattr(config.option, "numprocesses", None):
+        items.sort(key=lambda item: 0 if item.get_closest_marker("slow") else 1)

@@ -430,7 +430,7 @@ class RobotControl:
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
 
-        from drake_imp.sim.parts import make_controller, make_reference
+        from drake_imp.sim.parts import make_controller, make_gain_source, make_reference
         self.s, self.driver, self.lcm = s, drivers()[driver], lcm
         self.status_channel = status_channel or self.driver.status_channel
         self.command_channel = command_channel or self.driver.command_channel
@@ -454,6 +454,10 @@ class RobotControl:
             b.Connect(self._offset.get_output_port(), shifted.get_input_port(1))
             reference = shifted
         b.Connect(reference.get_output_port(), self.controller.GetInputPort("reference"))
+        gains = make_gain_source(s)             # a variable impedance's schedule
+        if gains is not None:
+            b.AddSystem(gains)
+            b.Connect(gains.get_output_port(), self.controller.GetInputPort("impedance_gains"))
         b.ExportInput(self.controller.GetInputPort("estimated_state"), "estimated_state")
         names = ("generalized_force", "task_state", "disturbance_estimate", "sliding_variable",
                  "collision_state", "collision_residual")

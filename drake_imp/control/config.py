@@ -114,6 +114,47 @@ class ModelConfig:
 
 
 @schema
+class GainSchedule:
+    """A stiffness that changes with time, per task axis [1/s^2] (a scenario's source feeds
+    the component's ``impedance_gains`` input with it every tick):
+
+    - points: ``times`` [s] (increasing) and ``stiffness``, one row per time (one value or
+      one per task axis), held from each time to the next (``interpolation: hold``) or
+      linear between them (``linear``); before the first time the first row;
+    - or a sinusoid: ``mean`` + ``amplitude`` sin(``angular_frequency`` t + ``phase``).
+
+    ``time_constant`` [s]: a first-order smoothing of K (None: none), as franka_ros' filter
+    or franky's gains_time_constant. ``damping_ratio`` zeta: B = 2 zeta sqrt(K) at every
+    tick (exact for the decoupled law's unit mass); None: the impedance's ``damping``."""
+    times: Optional[List[Float]] = None
+    stiffness: Optional[List[NonNegatives]] = None
+    interpolation: Literal["hold", "linear"] = "hold"
+    mean: Optional[NonNegatives] = None
+    amplitude: Optional[NonNegatives] = None
+    angular_frequency: NonNegative = 0.0           # rad/s
+    phase: Float = 0.0                             # rad
+    time_constant: Optional[NonNegative] = None
+    damping_ratio: Optional[NonNegative] = None
+
+
+@schema
+class TankConfig:
+    """An energy tank for a changing stiffness (Ferraguti, Secchi and Fantuzzi, "A tank-based
+    approach to impedance control with variable stiffness", ICRA 2013). Each tick the energy a
+    change of K adds, 1/2 e^T (K_k - K_k-1) e, is drawn from the tank (a softer K gives its
+    energy back); the damping's dissipation T e'^T B e' refills it, up to ``max``. A change
+    the tank cannot pay for without going below ``min`` is scaled down to what it can.
+    ``refill``: the fraction of the dissipation that goes into the tank (1: all of it, the
+    paper's tank: the storage stays bounded; below 1 the rest is lost, so a schedule that
+    keeps pumping cannot hold the error up and it decays). Energies per unit mass of the
+    decoupled law [J/kg = m^2/s^2]."""
+    initial: NonNegative = 0.5
+    max: NonNegative = 1.0
+    min: NonNegative = 0.0
+    refill: Annotated[Float, Field(ge=0.0, le=1.0)] = 1.0
+
+
+@schema
 class ImpedanceConfig:
     """Desired error dynamics e'' + B e' + K e = 0 per task axis (paper Eq. 5).
 
@@ -121,10 +162,24 @@ class ImpedanceConfig:
     (critically damped with K = 400). inertia: target inertia M_d [kg or kg m^2] per task
     axis; None (default) keeps the natural Lambda(q) (the paper). With it, u gains
     (M_d^-1 - Lambda^-1) F_ext (the measured external wrench), so that
-    M_d e'' + M_d B e' + M_d K e = F_ext."""
+    M_d e'' + M_d B e' + M_d K e = F_ext.
+
+    Variable impedance (docs/variable_impedance.md): ``gains_input`` true gives the component
+    an input ``impedance_gains`` (2m: [K; B]) that sets the gains every tick (a policy, a
+    trajectory source); ``schedule`` (scenario files) is such a source and implies it;
+    stiffness and damping are then the gains before the first tick. ``tank``: an energy tank
+    between the gains asked for and the ones the law uses."""
     stiffness: NonNegatives = field(default_factory=lambda: [400.0])
     damping: NonNegatives = field(default_factory=lambda: [40.0])
     inertia: Optional[Positives] = None
+    gains_input: StrictBool = False
+    schedule: Optional[GainSchedule] = None
+    tank: Optional[TankConfig] = None
+
+    @property
+    def variable(self) -> bool:
+        """The gains come from the ``impedance_gains`` input (a schedule's or anyone's)."""
+        return bool(self.gains_input or self.schedule is not None)
 
 
 @schema
@@ -372,3 +427,43 @@ def check_controller_config(c: ControllerConfig, n: int,
         if values is not None and len(values) not in sizes:
             bad(key, f"needs {' or '.join(map(str, sizes))} values (one per {what}), got "
                 f"{len(values)}")
+    _check_variable_impedance(c.impedance, m, bad)
+
+
+def _check_variable_impedance(imp: ImpedanceConfig, m: int,
+                              bad: Callable[[str, str], None]) -> None:
+    """A schedule is points or a sinusoid, its stiffness never negative; a tank's bounds
+    hold its initial energy."""
+    sc = imp.schedule
+    if sc is not None:
+        key = "impedance.schedule"
+        points = sc.times is not None or sc.stiffness is not None
+        if points == (sc.mean is not None):
+            bad(key, "give either times and stiffness (points) or mean and amplitude (a "
+                "sinusoid)")
+        if points:
+            if sc.times is None or sc.stiffness is None or len(sc.times) != len(sc.stiffness) \
+                    or not sc.times:
+                bad(key, "times and stiffness need the same number of entries (one row of "
+                    "stiffness per time)")
+            if any(b <= a for a, b in zip(sc.times, sc.times[1:])):
+                bad(f"{key}.times", f"must increase, got {sc.times}")
+            for i, row in enumerate(sc.stiffness):
+                if len(row) not in (1, m):
+                    bad(f"{key}.stiffness[{i}]", f"needs 1 or {m} values (one per task "
+                        f"axis), got {len(row)}")
+        else:
+            amp = sc.amplitude or [0.0]
+            for k, v in (("mean", sc.mean), ("amplitude", amp)):
+                if len(v) not in (1, m):
+                    bad(f"{key}.{k}", f"needs 1 or {m} values (one per task axis), got "
+                        f"{len(v)}")
+            low = np.broadcast_to(np.asarray(sc.mean, float), (m,)) - \
+                np.broadcast_to(np.asarray(amp, float), (m,))
+            if np.any(low < 0.0):
+                bad(f"{key}.amplitude", f"mean - amplitude = {low.tolist()}: the stiffness "
+                    "would be negative")
+    tank = imp.tank
+    if tank is not None and not tank.min <= tank.initial <= tank.max:
+        bad("impedance.tank", f"needs min <= initial <= max, got {tank.min}, {tank.initial}, "
+            f"{tank.max}")

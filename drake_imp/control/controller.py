@@ -43,9 +43,10 @@ from drake_imp.control.blocks.collision import (
 from drake_imp.control.blocks.dob import JOINT_PORTS, DisturbanceObserver, make_disturbance_observer
 from drake_imp.control.blocks.driver_model import DriverTorque, lowpass_coefficient
 from drake_imp.control.blocks.external_force import ExternalForceAcceleration
-from drake_imp.control.blocks.impedance import ImpedanceLaw
+from drake_imp.control.blocks.impedance import GainGuard, ImpedanceLaw
 from drake_imp.control.blocks.ismc import IntegralSlidingMode, make_integral_sliding_mode
 from drake_imp.control.blocks.switches import SwitchGate
+from drake_imp.control.blocks.tank import EnergyTank
 from drake_imp.control.blocks.task_space_actuator import TaskSpaceActuator, make_task_space_actuator
 from drake_imp.control.blocks.task_state import (
     SPATIAL_INDEX,
@@ -237,6 +238,7 @@ class RobustImpedanceController(Diagram):
         self._ismc_flags = []       # what re-seats (or freezes) the ISMC: clipping, reactions
         task = self._add_task_model(orientation_base)
         monitor = self._add_collision_monitor(task)
+        tank = self._add_gains(task)
         stack, u_nominal = self._add_impedance_law(task)
         ismc = self._add_ismc(task, stack)
         dob = self._add_dob(task)
@@ -262,13 +264,20 @@ class RobustImpedanceController(Diagram):
             self._b.Connect(acting, monitor.GetInputPort("joint_torque"))
         self._export(task, u_nominal, usum, dob, ismc, jdob, tau, tau_raw, saturation,
                      monitor)
+        if self._gains is not None:
+            self._b.ExportOutput(self._gains, "impedance_gains_used")
+        if tank is not None:
+            self._b.ExportOutput(tank.GetOutputPort("tank"), "tank")
         self._b.BuildInto(self)
         del self._b
         self.set_name("controller")
         #: Which optional parts this instance has (the diagnostics of the others are 0).
         self.has = {"dob": dob is not None, "ismc": ismc is not None,
                     "joint_dob": jdob is not None, "torque_limits": saturation is not None,
-                    "collision": monitor is not None}
+                    "collision": monitor is not None,
+                    # a schedule's or a policy's gains (a live session logs its panel's)
+                    "variable": self._gains is not None and not self._live,
+                    "tank": tank is not None}
 
     # ---------------------------------------------------------------- the fused form
     def _build_fused(self, orientation_base) -> None:
@@ -479,6 +488,33 @@ class RobustImpedanceController(Diagram):
         b.ExportInput(task.GetInputPort("plant_state"), "estimated_state")
         return task
 
+    def _add_gains(self, task):
+        """The gains the law and the ISMC use each tick, when they vary (a live session, a
+        schedule or a policy at the ``impedance_gains`` input): that input, or behind an
+        energy tank (``impedance.tank``). Sets self._gains (None: fixed gains); returns the
+        tank (or None)."""
+        c, b, m = self.config, self._b, self.m
+        self._gains = self._tank_error = None
+        if not (self._live or c.impedance.variable):
+            return None
+        tank_cfg = c.impedance.tank
+        K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
+        guard = self._add("impedance_gains_guard", GainGuard(K, B, c.period))
+        b.ExportInput(guard.GetInputPort("impedance_gains"), "impedance_gains")
+        if tank_cfg is None:
+            self._gains = guard.GetOutputPort("gains")
+            return None
+        tank = self._add("energy_tank", EnergyTank(m, c.period, tank_cfg.initial,
+                                                   tank_cfg.max, tank_cfg.min,
+                                                   tank_cfg.refill))
+        b.Connect(guard.GetOutputPort("gains"), tank.GetInputPort("requested_gains"))
+        err = self._add("tank_error", make_tracking_error(m))
+        b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
+        b.Connect(err.GetOutputPort("error_state"), tank.GetInputPort("error_state"))
+        self._tank_error = err
+        self._gains = tank.GetOutputPort("impedance_gains")
+        return tank
+
     def _add_impedance_law(self, task):
         """u_nom = x_d'' - B e' - K e. Fast: a MatrixGain on one shared Multiplexer
         [task_state; reference] (C++, no Python per tick), which the tracking error reuses.
@@ -486,7 +522,8 @@ class RobustImpedanceController(Diagram):
         c, b, m = self.config, self._b, self.m
         K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
         stack = None
-        if self._fast and not self._live:
+        variable = self._live or c.impedance.variable
+        if self._fast and not variable:
             stack = self._add("task_and_reference", Multiplexer([2 * m, 3 * m]))
             b.Connect(task.GetOutputPort("task_state"), stack.get_input_port(0))
             b.ExportInput(stack.get_input_port(1), "reference")
@@ -494,12 +531,14 @@ class RobustImpedanceController(Diagram):
             b.Connect(stack.get_output_port(), imp.get_input_port())
             u_nominal = imp.get_output_port()
         else:
-            imp = self._add("impedance_law", ImpedanceLaw(K, B, gains_input=self._live))
+            imp = self._add("impedance_law", ImpedanceLaw(K, B, gains_input=variable))
             b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
             b.ExportInput(imp.GetInputPort("reference"), "reference")
             u_nominal = imp.GetOutputPort("u_nominal")
-        if self._live:
-            b.ExportInput(imp.GetInputPort("impedance_gains"), "impedance_gains")
+        if variable:
+            b.Connect(self._gains, imp.GetInputPort("impedance_gains"))
+        if self._tank_error is not None:
+            b.ConnectInput("reference", self._tank_error.GetInputPort("reference"))
         if task.orientation is not None:
             b.ConnectInput("reference", task.GetInputPort("reference"))
         self._terms.append(u_nominal)
@@ -531,8 +570,11 @@ class RobustImpedanceController(Diagram):
                                   else IntegralSlidingMode)(
             K, B, c.ismc.d_max, c.ismc.boundary_layer, c.period,
             anti_windup=anti_windup,
-            known_acceleration=c.external_force.ismc or self._live, live=self._live))
+            known_acceleration=c.external_force.ismc or self._live, live=self._live,
+            gains_input=self._gains is not None))
         b.Connect(error_state, ismc.GetInputPort("error_state"))
+        if self._gains is not None and not self._live:      # live: _add_force_awareness
+            b.Connect(self._gains, ismc.GetInputPort("impedance_gains"))
         self._terms.append(self._gated(ismc.GetOutputPort("u_ismc"), m, "ismc_gate",
                                        "compliant"))
         return ismc
@@ -588,7 +630,7 @@ class RobustImpedanceController(Diagram):
             b.Connect(fgate.GetOutputPort("gated"), dob.GetInputPort("known_acceleration"))
             b.Connect(fgate.GetOutputPort("gated"), ismc.GetInputPort("known_acceleration"))
             b.ConnectInput("switches", ismc.GetInputPort("switches"))
-            b.ConnectInput("impedance_gains", ismc.GetInputPort("impedance_gains"))
+            b.Connect(self._gains, ismc.GetInputPort("impedance_gains"))
             return
         if dob is not None and c.external_force.dob:
             b.Connect(force.GetOutputPort("lambda_inv_f"), dob.GetInputPort("known_acceleration"))

@@ -44,10 +44,18 @@ from drake_imp.control.control_math import (
 
 def unsupported(config, live: bool = False) -> List[str]:
     """The options of ``config`` (and a live session) the fused form does not cover, by
-    name (empty: it covers them all, as it does every option today). The component refuses
-    a case with any, in one line, and the tools that default to the fused form build the
-    blocks there instead."""
-    return []
+    name (empty: it covers them all). The component refuses a case with any, in one line,
+    and the tools that default to the fused form build the blocks there instead. Not yet:
+    a variable impedance outside a live session (a schedule or the gains input) and its
+    energy tank."""
+    imp = config.impedance
+    missing = []
+    if imp.variable and not live:
+        missing.append("impedance.schedule" if imp.schedule is not None else
+                       "impedance.gains_input")
+    if imp.tank is not None:
+        missing.append("impedance.tank")
+    return missing
 
 
 def choose_implementation(config, requested: Optional[str] = None, default: str = "fast",
@@ -386,9 +394,9 @@ class FusedController(LeafSystem):
                     nxt[z_sl] = z
                 else:
                     TA = M
-                    if self._live:              # any change of the switches or gains
-                        now = np.concatenate([self._sw.Eval(context), kb])
-                        if now[1] < 0.5 or not np.array_equal(now, x[last_sl]):
+                    if self._live:              # any change of the switches re-seats;
+                        now = np.concatenate([self._sw.Eval(context), kb])   # gains: followed
+                        if now[1] < 0.5 or not np.array_equal(now[:3], x[last_sl][:3]):
                             reseat = True
                         nxt[last_sl] = now
                         TA = self.T * error_state_matrix(kb[:m], kb[m:])

@@ -289,6 +289,31 @@ def plot_force(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
     return _save(fig, out_dir / "force.png")
 
 
+def plot_energy(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
+    """A variable impedance: the stiffness the law used (first task axis) and the storage
+    V = 1/2 e'^T e' + 1/2 e^T K e (log scale), with each tank's level (dashed) and its
+    bound V(0) + the tank's initial energy (dotted). Drawn when a case logs ``K``."""
+    from drake_imp.results.metrics import storage_function
+    cases = {c: r for c, r in results.items() if "K" in r and "xdot" in r and "xd_dot" in r}
+    if not cases:
+        return None
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for i, (case, r) in enumerate(cases.items()):
+        style = case_style(case, i)
+        axs[0].plot(r.t, r["K"][:, 0], label=case, **style)
+        V = storage_function(r)
+        axs[1].semilogy(r.t, np.maximum(V, 1e-12), label=f"{case}: V", **style)
+        if "tank_level" in r:
+            color = axs[1].lines[-1].get_color()
+            axs[1].semilogy(r.t, np.maximum(r["tank_level"][:, 0], 1e-12), ls="--",
+                            color=color, lw=0.9, label=f"{case}: tank")
+            axs[1].axhline(V[0] + r["tank_level"][0, 0], color=color, ls=":", lw=0.8,
+                           label=f"{case}: V(0) + tank(0)")
+    return _two_panels(fig, axs, "Variable impedance: stiffness and stored energy",
+                       ["K (first task axis) [1/s^2]", "energy [J/kg]"], out_dir / "energy.png",
+                       fontsize=7)
+
+
 def plot_torque_rate(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
     """max over joints of |tau[k+1] - tau[k]| / T for each case, on a log scale, with the
     driver's rate limit (dotted): what a real driver's limiter sees. Drawn when a case has a
@@ -364,6 +389,7 @@ def make_figures(results: Dict[str, Result], axes_names: Sequence[str], baseline
               plot_dob(results, out_dir, axes_names), plot_orientation_error(results, out_dir),
               plot_saturation(results, out_dir), plot_windup(results, out_dir),
               plot_force(results, out_dir), plot_torque_rate(results, out_dir),
+              plot_energy(results, out_dir),
               plot_collision(results, out_dir)):
         if p is not None:
             paths.append(p)

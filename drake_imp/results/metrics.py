@@ -119,6 +119,7 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
     - with rotation task axes: the ``_m`` metrics are over the linear axes only, and
       rms_error_rad / max_error_rad / rms_dev_rad / max_dev_rad over the rotation axes
       (x - x_d there is the SO(3) error log(R R_d^T); deviations compare those errors)
+    - with a variable impedance: impedance_energy_metrics
     """
     axes = r.meta.get("task_axes") or ["x"] * r["x"].shape[1]
     lin = [i for i, a in enumerate(axes) if not a.startswith("r")]
@@ -176,6 +177,7 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
             if np.any(mag > 0):
                 out[f"mean_force_{name}_N"] = float(mag[mag > 0].mean())
     out.update(collision_metrics(r))
+    out.update(impedance_energy_metrics(r))
     if baseline is not None:
         out.update(baseline_metrics(r, baseline))
     for key, value in out.items():
@@ -183,6 +185,32 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
             continue
         if value is not None and not np.all(np.isfinite(value)):
             raise ValueError(f"metric {key} of case {r.case!r} is not finite")
+    return out
+
+
+def storage_function(r: Result) -> np.ndarray:
+    """V = 1/2 e'^T e' + 1/2 e^T K e at every sample [J/kg] (the decoupled law's unit mass)
+    with the gains the law used (``K``); e = x - x_d, e' = x' - x_d'."""
+    e = r["x"] - r["xd"]
+    edot = r["xdot"] - r["xd_dot"]
+    return 0.5 * np.einsum("ij,ij->i", edot, edot) + 0.5 * np.einsum("ij,ij,ij->i", e, r["K"], e)
+
+
+def impedance_energy_metrics(r: Result) -> Dict[str, object]:
+    """With a variable impedance (``K`` logged): storage_initial_J, storage_max_J (V above);
+    with an energy tank: energy_injected_J (the sum of what the changes of K added, where
+    positive), tank_min_J, and passive: V never above V(0) + the tank's initial energy
+    (1e-9 relative)."""
+    if "K" not in r or "xdot" not in r or "xd_dot" not in r:
+        return {}
+    V = storage_function(r)
+    out: Dict[str, object] = {"storage_initial_J": float(V[0]), "storage_max_J": float(V.max())}
+    if "tank_level" in r:
+        added = r["tank_added"][:, 0]
+        budget = float(V[0] + r["tank_level"][0, 0])
+        out["energy_injected_J"] = float(added[added > 0].sum())
+        out["tank_min_J"] = float(r["tank_level"].min())
+        out["passive"] = bool(V.max() <= budget * (1 + 1e-9))
     return out
 
 

@@ -40,7 +40,7 @@ from drake_imp.control.controller import (
     actuation_pseudoinverse,
 )
 from drake_imp.sim.environment import ContactMaterial, ContactSetup, StaticObject, Tool
-from drake_imp.sim.parts import make_controller, make_reference
+from drake_imp.sim.parts import make_controller, make_gain_source, make_reference
 from drake_imp.sim.robot import add_simulated_plant, shared_model_plant
 from drake_imp.sim.schema import Scenario, broadcast, robot_description, tool_material
 from drake_imp.sim.systems.disturbance import (
@@ -295,6 +295,16 @@ class _LoopBuilder:
             self.s, self.implementation, live=self.wiring.live_controller))
         self.b.Connect(self.measured_state_port(), self.ctrl.GetInputPort("estimated_state"))
         self.wiring.connect_controller(self.b, self.ctrl)
+        self.add_gain_schedule()
+
+    def add_gain_schedule(self) -> None:
+        """A variable impedance outside a live session: the schedule's source (or the fixed
+        gains, for ``gains_input`` alone) at the controller's ``impedance_gains``."""
+        source = None if self.wiring.live_controller else make_gain_source(self.s)
+        if source is None:
+            return
+        self.add("gain_schedule", source)
+        self.b.Connect(source.get_output_port(), self.ctrl.GetInputPort("impedance_gains"))
 
     def measured_state_port(self):
         """The state the controller reads: the plant's, or through the driver's sensors."""
@@ -514,6 +524,11 @@ class _LoopBuilder:
                      "external_torque_estimate")
             ctrl_log("reaction", {"reaction": (0, 4 + 2 * n)}, "reaction")
             ctrl_log("collision_joints", {"collision_joints": (0, n)}, "collision_joints")
+        if ctrl.has.get("variable"):
+            ctrl_log("impedance_gains_used", {"K": (0, m), "B": (m, 2 * m)}, "gains_used")
+        if ctrl.has.get("tank"):
+            ctrl_log("tank", {"tank_level": (0, 1), "tank_added": (1, 2), "storage": (2, 3)},
+                     "tank")
         if ctrl.has["ismc"]:
             ctrl_log("sliding_variable", {"s": (0, m)}, "s")
             ctrl_log("u_ismc", {"u_ismc": (0, m)}, "u_ismc")

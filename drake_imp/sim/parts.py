@@ -82,3 +82,19 @@ def make_controller(s: Scenario, implementation: Optional[str] = None,
         initial_velocities=s.robot.initial_velocities,
         orientation_base=None if rpy is None else RollPitchYaw(rpy).ToRotationMatrix(),
         implementation=implementation, live=live)
+
+
+def make_gain_source(s: Scenario) -> Optional[System]:
+    """The source of the controller's ``impedance_gains`` input [K; B] (2m) for a variable
+    impedance: the schedule's (GainScheduleSource), or the fixed gains for ``gains_input``
+    alone; None when the gains are fixed."""
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from drake_imp.sim.systems.gain_schedule import GainScheduleSource
+    imp, m = s.controller.impedance, len(s.controller.task_axes)
+    if not imp.variable:
+        return None
+    K, B = broadcast(imp.stiffness, m), broadcast(imp.damping, m)
+    if imp.schedule is not None:
+        return GainScheduleSource(imp.schedule, m, s.controller.period, B)
+    return ConstantVectorSource(np.concatenate([K, B]))

@@ -33,7 +33,8 @@ class IntegralSlidingMode(LeafSystem):
 
     def __init__(self, stiffness, damping, d_max: float, boundary_layer: float = 0.0,
                  period: float = 0.001, anti_windup: str = "none",
-                 known_acceleration: bool = False, live: bool = False, fast: bool = False):
+                 known_acceleration: bool = False, live: bool = False, fast: bool = False,
+                 gains_input: bool = False):
         super().__init__()
         K = np.asarray(stiffness, dtype=float)
         B = np.asarray(damping, dtype=float)
@@ -56,12 +57,17 @@ class IntegralSlidingMode(LeafSystem):
         self._sat = (self.DeclareVectorInputPort("saturated", 1) if anti_windup != "none"
                      else None)
         # Live: inputs ``switches`` (3: DOB, ISMC, force awareness; ISMC off: u_ismc = 0 and
-        # the surface is re-seated every tick, so switching on starts from s = 0, no jump) and
-        # ``impedance_gains`` (2m: [K; B]). Any change of either re-seats the surface: from
-        # then on the ISMC keeps the response of the controller as it now is, instead of
-        # undoing what happened under the old one.
+        # the surface is re-seated every tick, so switching on starts from s = 0, no jump; any
+        # change of them re-seats it) and ``impedance_gains`` (2m: [K; B], the gains the
+        # impedance law uses at this tick). Gains that change are followed, not re-seated:
+        # z integrates the time-varying nominal z[k+1] = z[k] - T A_z(K_k, B_k) e_z[k], so s2
+        # stays exactly 0 while the loop moves like the digital impedance with the gains of
+        # each tick (docs/variable_impedance.md).
+        # ``gains_input`` (without ``live``): only ``impedance_gains``, a schedule's or a
+        # policy's gains, followed the same way.
         self._switches = self.DeclareVectorInputPort("switches", 3) if live else None
-        self._gains = self.DeclareVectorInputPort("impedance_gains", 2 * m) if live else None
+        self._gains = (self.DeclareVectorInputPort("impedance_gains", 2 * m)
+                       if live or gains_input else None)
         self.DeclareDiscreteState(2 * m)
         if self._w is not None:
             self.DeclareDiscreteState(m)      # W_prev = T sum_{j<k} w[j]
@@ -129,16 +135,16 @@ class IntegralSlidingMode(LeafSystem):
         if reseat and self.anti_windup == "freeze":
             discrete_state.set_value(0, z)                 # z[k+1] = z[k]
             return
-        if self._switches is not None:
-            switches = self._switches.Eval(context)
+        if self._gains is not None:
             gains = self._gains.Eval(context)
-            now = np.concatenate([switches, gains])
-            last = context.get_discrete_state(self._last_group).get_value()
-            if switches[1] < 0.5 or not np.array_equal(now, last):
-                reseat = True
-            discrete_state.set_value(self._last_group, now)
             m = self.m
             TA = self.T * error_state_matrix(gains[:m], gains[m:])
+        if self._switches is not None:
+            switches = self._switches.Eval(context)
+            last = context.get_discrete_state(self._last_group).get_value()
+            if switches[1] < 0.5 or not np.array_equal(switches, last[:3]):
+                reseat = True
+            discrete_state.set_value(self._last_group, np.concatenate([switches, gains]))
         if reseat:
             z = -e                                         # re-seat: s = 0 at this tick
             if W is not None:
@@ -204,7 +210,7 @@ def sliding_output(e: list, z: list, c: list, m: int, d_max: float, phi: float,
 def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer: float = 0.0,
                                period: float = 0.001, anti_windup: str = "none",
                                known_acceleration: bool = False, live: bool = False,
-                               name: str = "ismc"):
+                               name: str = "ismc", gains_input: bool = False):
     """The fast ISMC, with the ports of IntegralSlidingMode: same inputs, outputs
     ``sliding_variable`` and ``u_ismc`` (a C++ Demultiplexer splits [s2; u_ismc]).
 
@@ -219,7 +225,7 @@ def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer:
     m = len(K)
     T = float(period)
     b = DiagramBuilder()
-    if anti_windup == "none" and not live:
+    if anti_windup == "none" and not live and not gains_input:
         # The integral in C++: [z_int; W_int][k+1] = [z_int; W_int] + [-T A_z 0; 0 T I] [e_z; w]
         TA = T * error_state_matrix(K, np.asarray(damping, dtype=float))
         k = 3 * m if known_acceleration else 2 * m
@@ -241,7 +247,7 @@ def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer:
     else:
         leaf = b.AddSystem(IntegralSlidingMode(stiffness, damping, d_max, boundary_layer,
                                                period, anti_windup, known_acceleration, live,
-                                               fast=True))
+                                               fast=True, gains_input=gains_input))
         for i in range(leaf.num_input_ports()):
             port = leaf.get_input_port(i)
             b.ExportInput(port, port.get_name())
