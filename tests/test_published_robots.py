@@ -141,8 +141,14 @@ def test_icub_singular_mass_matrix_names_the_neck():
     with pytest.raises(ScenarioError) as info:
         load_experiment(text=f"robot: {{urdf: '{ERD}/icub_description/robots/icub.urdf', "
                              f"end_effector_frame: r_hand, gravity: [0, 0, -9.81], "
-                             f"initial_positions: {{}}}}\ncontroller: {{task_axes: [x, z]}}\n")
+                             f"initial_positions: {{l_elbow: 0.5, r_elbow: 0.5}}}}\n"
+                             f"controller: {{task_axes: [x, z]}}\n")
     assert "mass matrix is singular at q0" in str(info.value) and "neck_yaw" in str(info.value)
+    with pytest.raises(ScenarioError) as info:          # all zero: the elbows' limits first
+        load_experiment(text=f"robot: {{urdf: '{ERD}/icub_description/robots/icub.urdf', "
+                             f"end_effector_frame: r_hand, gravity: [0, 0, -9.81], "
+                             f"initial_positions: {{}}}}\ncontroller: {{task_axes: [x, z]}}\n")
+    assert "joint 'l_elbow' at 0 is outside its position limits" in str(info.value)
 
 
 def test_posture_gain_advice_is_a_setting_that_loads():
@@ -182,6 +188,24 @@ def test_kinova_runs_with_the_lenient_pass_and_says_what_it_mended(tmp_path):
     notes = [line for line in out.stderr.splitlines() if line.startswith("note:")]
     assert any("kinova.urdf:353: material 'carbon_fiber' defined again" in n for n in notes)
     assert (tmp_path / "out" / "metrics.json").is_file()
+
+
+def test_a_q0_outside_a_joints_limits_is_refused_at_load(tmp_path):
+    """kinova's joint 5 starts at 0.524 rad (its URDF <limit lower>): a q0 of 0.1 there, which
+    a discrete plant throws back at t = 0, is refused in one line naming the joint, the value
+    and the limits."""
+    f = tmp_path / "kinova.yaml"
+    f.write_text(f"robot: {{urdf: '{ERD}/kinova_description/robots/kinova.urdf', "
+                 f"end_effector_frame: j2s6s200_end_effector, gravity: [0, 0, -9.81], "
+                 f"initial_positions: {{j2s6s200_joint_2: 2.6, j2s6s200_joint_3: 1.2, "
+                 f"j2s6s200_joint_5: 0.1}}}}\n"
+                 f"controller: {{task_axes: [x, y, z], nullspace: {{natural_frequency: 5}}}}\n"
+                 f"reference: {{type: setpoint, position: 0.3}}\n")
+    out = cli("run", f, "--out", tmp_path / "out", "--duration", 0.05)
+    lines = [ln for ln in out.stderr.splitlines() if not ln.startswith("note:")]
+    assert out.returncode == 2 and len(lines) == 1, out.stderr
+    assert "robot.initial_positions: joint 'j2s6s200_joint_5' at 0.1 is outside its position " \
+           "limits [0.523599, 5.75959]" in lines[0], lines[0]
 
 
 def test_per_joint_keys_take_a_joint_mapping():

@@ -613,6 +613,21 @@ def _resolve_joint_maps(s: Scenario, info, bad) -> None:
         setattr(holder, key, values)
 
 
+def _check_q0_in_limits(model, q0: np.ndarray, bad) -> None:
+    """q0 inside every joint's position limits (the URDF's <limit lower upper>): a q0 beyond
+    one is thrown back at t = 0 by a discrete plant's joint limits (a kinova below its joint
+    5's limit moved the hand 49 mm in the first step)."""
+    lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
+    for index in model.GetJointIndices():         # the model's joints (locked ones removed)
+        joint = model.get_joint(index)
+        for k in range(joint.num_positions()):
+            p = joint.position_start() + k
+            if not lo[p] - 1e-9 <= q0[p] <= hi[p] + 1e-9:
+                bad("robot.initial_positions", f"joint {joint.name()!r} at {q0[p]:.6g} is "
+                    f"outside its position limits [{lo[p]:.6g}, {hi[p]:.6g}] (the URDF's "
+                    f"<limit>)")
+
+
 def _check_robot_at_q0(s: Scenario, info, bad) -> None:
     """The controller's model at q0 (check_model_at_q0), its keys as the scenario's."""
     from drake_imp.control.controller import check_model_at_q0
@@ -623,7 +638,9 @@ def _check_robot_at_q0(s: Scenario, info, bad) -> None:
     ctx = model.CreateDefaultContext()
     apply_model_errors(model, ctx, c.model.mass_scale, c.model.payload_mass,
                        s.robot.end_effector_frame, c.model.com_offset)
-    model.SetPositions(ctx, np.asarray(s.robot.initial_positions, dtype=float))
+    q0 = np.asarray(s.robot.initial_positions, dtype=float)
+    _check_q0_in_limits(model, q0, bad)
+    model.SetPositions(ctx, q0)
     robot_keys = {"end_effector_frame": "robot.end_effector_frame",
                   "model_plant": "robot.urdf", "initial_positions": "robot.initial_positions"}
     check_model_at_q0(model, ctx, c, s.robot.end_effector_frame,
