@@ -59,9 +59,12 @@ def test_the_loop_is_the_time_varying_error_dynamics_and_s_stays_zero():
     disturbance, a stiffness that changes at every tick (a 37 rad/s sinusoid, smoothed over
     10 ms, B = 2 zeta sqrt(K)): the nominal and the proposed loop both equal the error
     dynamics e'' = -K_k e - B_k e' integrated in numpy with the plant's discretisation
-    (semi-implicit Euler at T) to 1e-9 m, and the ISMC's s stays within 1e-9 of 0."""
+    (semi-implicit Euler at T) to 1e-9 m, and the ISMC's s stays within 1e-9 of 0; both forms
+    of the controller (the blocks and the fused form)."""
     exp = load_experiment(text=GANTRY)
     r = {c: run_case(s, c) for c, s in exp.cases.items()}
+    r.update({f"{c}_fused": run_case(s, c, implementation="fused")
+              for c, s in exp.cases.items()})
     t = r["nominal"].t
     # The schedule and the loop, by hand.
     a = T / (T + 0.01)
@@ -80,10 +83,11 @@ def test_the_loop_is_the_time_varying_error_dynamics_and_s_stays_zero():
         x = x + T * v
     xs, Ks = np.array(xs), np.array(Ks)
     assert np.ptp(np.diff(Ks[:, 0])) > 0 and np.all(np.diff(Ks[:, 0]) != 0)  # every tick
-    for case in ("nominal", "proposed"):
+    for case in ("nominal", "proposed", "nominal_fused", "proposed_fused"):
         assert np.abs(r[case]["x"] - xs).max() <= 1e-9, case
         assert np.abs(r[case]["K"] - Ks).max() <= 1e-9, case
     assert np.abs(r["proposed"]["s"]).max() <= 1e-9
+    assert np.abs(r["proposed_fused"]["s"]).max() <= 1e-9
     assert np.abs(xs[-1] - goal).max() < 0.5 * np.abs(goal).max()      # it moved
 
 
@@ -123,6 +127,9 @@ def test_stiffness_pumping_grows_without_the_tank_and_decays_with_it():
     m = case_metrics(tank)
     assert m["passive"] and m["tank_min_J"] >= 0.0 and m["energy_injected_J"] > 0.0
     assert not case_metrics(pumped).get("passive", False)
+    fused = run_case(exp.cases["tank"], "tank", implementation="fused")   # the same tank
+    assert np.abs(fused["x"] - tank["x"]).max() <= 1e-12
+    assert np.abs(fused["tank_level"] - tank["tank_level"]).max() <= 1e-12
 
 
 @pytest.mark.slow

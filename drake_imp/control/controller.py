@@ -316,12 +316,22 @@ class RobustImpedanceController(Diagram):
             force=self._fused_force(), driver=self._fused_driver(), monitor=monitor,
             posture=posture is not None,
             stop_damping=self._stop_damping() if self._reaction_is("stop") else None,
-            live=self._live))
+            live=self._live, gains_input=c.impedance.variable and not self._live,
+            tank=None if c.impedance.tank is None else (
+                c.impedance.tank.initial, c.impedance.tank.max, c.impedance.tank.min,
+                c.impedance.tank.refill)))
         b.ExportInput(fused.GetInputPort("estimated_state"), "estimated_state")
         b.ExportInput(fused.GetInputPort("reference"), "reference")
+        variable = c.impedance.variable and not self._live
         for name in ("external_wrench", "ft_wrench", "switches", "impedance_gains"):
-            if fused.HasInputPort(name):
+            if fused.HasInputPort(name) and not (variable and name == "impedance_gains"):
                 b.ExportInput(fused.GetInputPort(name), name)
+        if variable:        # a schedule's or a policy's gains, checked (as the blocks do)
+            guard = self._add("impedance_gains_guard", GainGuard(
+                per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m),
+                c.period))
+            b.ExportInput(guard.GetInputPort("impedance_gains"), "impedance_gains")
+            b.Connect(guard.GetOutputPort("gains"), fused.GetInputPort("impedance_gains"))
         split = self._add("tick", Demultiplexer(list(fused.layout.values())))
         b.ExportOutput(fused.GetOutputPort("tick"), "tick")     # one logger takes it all
         offsets = np.cumsum([0] + list(fused.layout.values()))
@@ -347,6 +357,9 @@ class RobustImpedanceController(Diagram):
             b.ExportOutput(port[name], name)
         b.ExportOutput(port["tau_raw"], "generalized_force_raw")
         b.ExportOutput(port["saturation"], "saturation")
+        for name in ("impedance_gains_used", "tank"):      # a variable impedance's
+            if name in port:
+                b.ExportOutput(port[name], name)
         none = {"collision_state": np.zeros(len(STATE_FIELDS)),
                 "collision_residual": np.zeros(n), "external_torque_estimate": np.zeros(n),
                 "collision_joints": np.zeros(n),
@@ -360,7 +373,9 @@ class RobustImpedanceController(Diagram):
         self.has = {"dob": c.dob is not None, "ismc": c.ismc is not None,
                     "joint_dob": joint_dob is not None,
                     "torque_limits": c.torque_limits is not None,
-                    "collision": monitor is not None}
+                    "collision": monitor is not None,
+                    "variable": c.impedance.variable and not self._live,
+                    "tank": c.impedance.tank is not None}
 
     def _initial_task_velocity(self, task) -> np.ndarray:
         """x'(0) = J(q0) v0 on the model (the DOB's velocity memory at t = 0)."""

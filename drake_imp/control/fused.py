@@ -32,6 +32,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 from drake_imp.control.blocks.dob import observer_system
 from drake_imp.control.blocks.driver_model import driver_step
 from drake_imp.control.blocks.ismc import sliding_output
+from drake_imp.control.blocks.tank import storage, tank_step
 from drake_imp.control.blocks.task_state import TaskDynamics
 from drake_imp.control.blocks.tracking_error import tracking_error_matrix
 from drake_imp.control.control_math import (
@@ -45,17 +46,8 @@ from drake_imp.control.control_math import (
 def unsupported(config, live: bool = False) -> List[str]:
     """The options of ``config`` (and a live session) the fused form does not cover, by
     name (empty: it covers them all). The component refuses a case with any, in one line,
-    and the tools that default to the fused form build the blocks there instead. Not yet:
-    a variable impedance outside a live session (a schedule or the gains input) and its
-    energy tank."""
-    imp = config.impedance
-    missing = []
-    if imp.variable and not live:
-        missing.append("impedance.schedule" if imp.schedule is not None else
-                       "impedance.gains_input")
-    if imp.tank is not None:
-        missing.append("impedance.tank")
-    return missing
+    and the tools that default to the fused form build the blocks there instead."""
+    return []
 
 
 def choose_implementation(config, requested: Optional[str] = None, default: str = "fast",
@@ -94,7 +86,8 @@ class FusedController(LeafSystem):
                  joint_dob=None, xdot0=None, v0=None, robot_gravity: bool = False,
                  torque_limits=None, anti_windup_ismc: str = "none",
                  anti_windup_dob: bool = True, force=None, driver=None, monitor=None,
-                 posture: bool = False, stop_damping=None, live: bool = False):
+                 posture: bool = False, stop_damping=None, live: bool = False,
+                 gains_input: bool = False, tank=None):
         super().__init__()
         self._task, self._act = task, actuator
         self._robot_gravity = bool(robot_gravity)      # command = tau + tau_g (= tau - g)
@@ -116,6 +109,9 @@ class FusedController(LeafSystem):
         # any change of either, and while switched off), force awareness always built and
         # switched (SwitchGate), the impedance law the ImpedanceLaw block's with the gains.
         self._live = bool(live)
+        # ``gains_input`` (a schedule's or a policy's gains, without a live panel): input
+        # ``impedance_gains`` only, the impedance law and IntegralSlidingMode's z with them.
+        self._variable = self._live or bool(gains_input)
         # The collision monitor (a CollisionMonitor, used for its settings and its tick):
         # its state, blend and reaction vector are this system's state; the reaction read
         # at a tick is the one the last update wrote, as the block's state output is.
@@ -150,6 +146,7 @@ class FusedController(LeafSystem):
         if self._live:
             from drake_imp.control.blocks.switches import SWITCHES
             self._sw = self.DeclareVectorInputPort("switches", len(SWITCHES))
+        if self._variable:
             self._gains_in = self.DeclareVectorInputPort("impedance_gains", 2 * m)
         known_dob = force is not None and force[0]
         self._known_ismc = force is not None and force[1]
@@ -167,7 +164,7 @@ class FusedController(LeafSystem):
         # The ISMC as the blocks build it: without anti-windup and live inputs, the
         # SlidingModeLaw's integral z_int (from 0) and seat c; otherwise IntegralSlidingMode's
         # z (seated at -e_z(0)), W_prev with a known w, and live the last switches and gains.
-        self._zmode = ismc is not None and (self._aw_ismc != "none" or self._live)
+        self._zmode = ismc is not None and (self._aw_ismc != "none" or self._variable)
         if ismc is not None:    # z_int[k+1] = z_int + (-T A_z) e_z, or z (anti-windup)
             TA = self.T * error_state_matrix(np.asarray(K, float), np.asarray(B, float))
             k0 = sum(sizes)
@@ -205,6 +202,14 @@ class FusedController(LeafSystem):
             x0.append(np.concatenate(monitor.initial_state()))
             self._ft = (self.DeclareVectorInputPort("ft_wrench", 6) if monitor.senses_wrench
                         else None)
+        # The energy tank (control/blocks/tank.py's tank_step): ``tank`` = (initial, max, min,
+        # refill); state [level; K_k-1], K_-1 the stiffness asked for at t0 (the
+        # initialization event seats it, as EnergyTank does).
+        self._tank = None
+        if tank is not None:
+            self._tank = (tuple(float(v) for v in tank), slice(sum(sizes), sum(sizes) + 1 + m))
+            sizes.append(1 + m)
+            x0.append(np.concatenate([[float(tank[0])], np.asarray(K, float)]))
         if joint_dob is not None:                 # on [q; v] and q''_cmd
             Aj, Bj, Cj, xj0 = observer_system(n, joint_dob, 2, period, v0, reads_state=True)
             self._jdob = (Aj, Bj, Cj, slice(sum(sizes), sum(sizes) + len(xj0)))
@@ -226,6 +231,10 @@ class FusedController(LeafSystem):
                        "u_nominal": m, "u": m,
                        "disturbance_estimate": m, "sliding_variable": m, "u_ismc": m,
                        "joint_disturbance_estimate": n, "tau_raw": n, "saturation": n}
+        if self._variable and not self._live:
+            self.layout["impedance_gains_used"] = 2 * m
+        if self._tank is not None:
+            self.layout["tank"] = 3
         if monitor is not None:
             self.layout.update({"collision_state": 4, "collision_residual": n,
                                 "external_torque_estimate": n, "collision_joints": n,
@@ -241,6 +250,8 @@ class FusedController(LeafSystem):
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
         start = np.concatenate(([context.get_time()], self.x0))
+        if self._tank is not None:                  # K_-1: the stiffness asked for at t0
+            start[1:][self._tank[1]][1:] = self._gains_in.Eval(context)[:self.m]
         discrete_state.set_value(self._start, start)
         if self._ismc is None:
             return
@@ -289,8 +300,16 @@ class FusedController(LeafSystem):
         ref = self._r.Eval(context)
         d = self._task.evaluate(self._x.Eval(context), ref, self._d)
         stack = np.concatenate((d.task_state, ref))
-        if self._live:                          # ImpedanceLaw with the live gains
+        tank_out = None
+        if self._variable:                      # ImpedanceLaw with the gains of the tick
             kb = self._gains_in.Eval(context)
+            if self._tank is not None:          # EnergyTank: what the law may use
+                (_, hi, lo, refill), sl_t = self._tank
+                ez = self._E.dot(stack)
+                K, added, level = tank_step(x[sl_t][0], x[sl_t][1:], kb[:m], kb[m:], ez[:m],
+                                            ez[m:], self.T, lo, hi, refill)
+                tank_out = (x[sl_t][0], added, storage(K, ez[:m], ez[m:]), level, K)
+                kb = np.concatenate([K, kb[m:]])
             u_nom = impedance_command(d.x, d.xdot, ref[:m], ref[m:2 * m], ref[2 * m:],
                                       kb[:m], kb[m:])
         else:
@@ -302,6 +321,8 @@ class FusedController(LeafSystem):
             u_nom += stack[4 * m:]
         u = u_nom.copy()
         nxt = np.empty(self.nx)
+        if tank_out is not None:
+            nxt[self._tank[1]] = np.concatenate([[tank_out[3]], tank_out[4]])
         reaction = None if self._mon is None else x[self._mon_sl[2]]
         gated = self._reaction == "compliant"
         s2 = u_ismc = d_hat = dhat_q = None
@@ -399,6 +420,7 @@ class FusedController(LeafSystem):
                         if now[1] < 0.5 or not np.array_equal(now[:3], x[last_sl][:3]):
                             reseat = True
                         nxt[last_sl] = now
+                    if self._variable:
                         TA = self.T * error_state_matrix(kb[:m], kb[m:])
                     if reseat:
                         z = -e_z
@@ -427,5 +449,7 @@ class FusedController(LeafSystem):
         output.SetFromVector(np.concatenate((
             tau, command, d.task_state, ref, u_nom, u, zm if d_hat is None else d_hat,
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
-            zn if dhat_q is None else dhat_q, tau_raw, flags) + extra + (nxt,)))
+            zn if dhat_q is None else dhat_q, tau_raw, flags)
+            + ((kb,) if self._variable and not self._live else ())
+            + ((np.array(tank_out[:3]),) if tank_out is not None else ()) + extra + (nxt,)))
 

@@ -525,7 +525,8 @@ class _LoopBuilder:
             ctrl_log("reaction", {"reaction": (0, 4 + 2 * n)}, "reaction")
             ctrl_log("collision_joints", {"collision_joints": (0, n)}, "collision_joints")
         if ctrl.has.get("variable"):
-            ctrl_log("impedance_gains_used", {"K": (0, m), "B": (m, 2 * m)}, "gains_used")
+            log(ctrl.GetOutputPort("impedance_gains_used"), {"K": (0, m), "B": (m, 2 * m)},
+                "gains_used")               # outside the fused form's tick: its own logger
         if ctrl.has.get("tank"):
             ctrl_log("tank", {"tank_level": (0, 1), "tank_added": (1, 2), "storage": (2, 3)},
                      "tank")
