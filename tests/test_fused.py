@@ -57,10 +57,13 @@ AMPLIFIED.update({"panda_friction_payload/dob": 1e-3,
 
 
 def cases():
+    """Every case of every scenario; all but the paper's experiment marked slow (make
+    test-fast keeps those, make test runs all of them)."""
     out = []
     for f in FILES:
         for case in load_experiment(f).cases:
-            out.append(pytest.param(f, case, id=f"{f.stem}/{case}"))
+            marks = () if f.stem == "paper_fig2_3" else (pytest.mark.slow,)
+            out.append(pytest.param(f, case, id=f"{f.stem}/{case}", marks=marks))
     return out
 
 
@@ -279,6 +282,7 @@ def test_where_each_form_is_the_default(tmp_path, monkeypatch):
     assert "fused_controller" in (tmp_path / "k.dot").read_text()
 
 
+@pytest.mark.slow
 def test_a_force_aware_ismc_under_anti_windup_equals_the_blocks():
     """contact_wall's force-aware proposed case with torque limits at 90 % of its peak
     torques (clipped at 1,446 of 2,001 ticks): IntegralSlidingMode's z with the known

@@ -108,6 +108,7 @@ def test_progress_is_shown_and_quiet_silences_it(tmp_path, capsys):
     assert "simulated" not in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_meshcat_replay_renders_in_headless_chromium(tmp_path, capsys):
     require("chromium")
     out = tmp_path / "r"

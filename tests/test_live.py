@@ -91,6 +91,7 @@ def test_changing_the_stiffness_changes_the_compliance(session):
     assert r["impedance_gains"][-1, 2] == pytest.approx(2 * 1.0 * 10.0)   # B = 2 zeta sqrt K
 
 
+@pytest.mark.slow
 def test_the_live_page_renders_in_headless_chromium(session):
     require("chromium")
     from browser import screenshot

@@ -47,6 +47,7 @@ def test_a_notebook_is_stored_without_outputs(path):
             assert cell.outputs == [] and cell.execution_count is None, cell.source[:80]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_a_notebook_runs_top_to_bottom(path):
     """Every cell runs; the tutorial's figures are the paper's (axis_x, axis_y, deviation

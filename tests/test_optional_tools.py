@@ -149,6 +149,7 @@ def test_live_without_meshcat_is_one_line(tmp_path, monkeypatch, capsys):
                                  "not start: every port 7000-7099 is in use"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("host", [None, "*"], ids=["default", "opened"])
 def test_the_live_command_binds_meshcat_where_it_says(tmp_path, host):
     """`drake-imp live` as a user runs it: while the session runs, its Meshcat port listens

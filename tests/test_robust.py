@@ -212,6 +212,7 @@ def test_dob_estimates_the_true_task_disturbance_in_the_loop():
     assert np.sqrt(np.mean(err ** 2)) < 0.02 * np.sqrt(np.mean(size ** 2))
 
 
+@pytest.mark.slow
 def test_proposed_controller_recovers_the_exact_model_response_under_model_error():
     """30% heavier model links and a phantom 1 kg payload, no disturbance: PD impedance
     deviates by over 10 mm from the exact-model response, DOB + ISMC by under 2 mm."""

@@ -197,6 +197,7 @@ def test_run_says_what_it_writes_after_the_cases(tmp_path, capsys):
         < err.index("wrote "), err
 
 
+@pytest.mark.slow
 def test_every_scenario_file_smoke_runs(tmp_path):
     """Every shipped scenario runs 0.05 s of each case through the console script (two at a
     time: the machine has two cores and the runs are independent)."""

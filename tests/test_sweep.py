@@ -40,6 +40,7 @@ def comparable(rows):
             for r in rows}
 
 
+@pytest.mark.slow
 def test_grid_on_two_workers_equals_serial_runs_bitwise(tmp_path, capsys):
     f = study_file(tmp_path, GRID)
     assert main(["sweep", str(f), "--workers", "2", "--out", str(tmp_path / "par"),
@@ -117,6 +118,7 @@ def test_random_draws_are_reproducible():
     assert 0.002 <= min(tc) and max(tc) <= 0.01
 
 
+@pytest.mark.slow
 def test_interrupted_study_resumes_only_the_missing_runs(tmp_path):
     study = load_study(study_file(tmp_path, GRID))
     out = tmp_path / "out"
@@ -145,6 +147,7 @@ def test_interrupted_study_resumes_only_the_missing_runs(tmp_path):
     assert third.ran == 2 and third.reused == distinct - 2      # proposed at d_max 50 x 2
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_survived_or_reported(tmp_path):
     study = load_study(study_file(tmp_path, GRID))
     out = tmp_path / "out"
@@ -217,6 +220,7 @@ def test_sweep_on_an_external_dask_cluster(tmp_path, capsys):
                 p.wait()
 
 
+@pytest.mark.slow
 def test_run_jobs_equals_serial_and_an_interrupted_run_says_so(tmp_path):
     assert main(["run", str(PAPER), "--duration", "0.3", "--workers", "2", "--out",
                  str(tmp_path / "par"), "--quiet"]) == 0

@@ -18,6 +18,7 @@ def cli(*args, cwd=REPO, timeout=900):
                           capture_output=True, text=True, cwd=cwd, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_tune_chooses_the_best_feasible_candidate_and_writes_a_runnable_case(tmp_path):
     """The paper's arm behind a 1-period delay, the 100 Hz filter and a 20,000 N m/s rate
     limit, 0.3 s: the naive controller with phi = 0.1 cycles and exceeds the limit

@@ -103,6 +103,7 @@ def test_fixed_gains_through_the_gains_input_change_nothing():
     assert np.abs(fixed["s"] - varied["s"]).max() <= 1e-9
 
 
+@pytest.mark.slow
 # --------------------------------------------------------------------------- the scenarios
 def test_stiffness_pumping_grows_without_the_tank_and_decays_with_it():
     """K = 100 + 30 sin(20 t) on a lightly damped impedance (zeta 0.02), no disturbance:
