@@ -265,3 +265,14 @@ def test_a_live_stiffness_change_is_followed_without_a_reseat_kick():
     assert np.abs(r["s"][r.t < change]).max() > 1e-5          # s was not 0 before
     assert ds[at].max() <= 5 * ds[before].max(), (ds[at].max(), ds[before].max())
     assert du[at].max() <= 5 * du[before].max(), (du[at].max(), du[before].max())
+
+
+def test_the_robot_loop_feeds_the_schedule_as_run_does():
+    """drake-imp control's loop (station and control in lockstep over memq://) with a
+    schedule and a tank: the same torques as run, tick by tick."""
+    from drake_imp.apps.robot_io import lockstep_in_process
+    s = load_experiment(REPO / "scenarios" / "stiffness_pumping.yaml", duration=0.3).cases["tank"]
+    control, _ = lockstep_in_process(s, "panda")
+    r = run_case(s, "tank", implementation=control.meta["implementation"])
+    k = min(len(control.t), len(r.t))
+    assert k >= 299 and np.abs(control["tau"][:k] - r["tau"][:k]).max() <= 1e-9
