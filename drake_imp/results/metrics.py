@@ -161,6 +161,7 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
     vel = r.meta.get("velocity_limits")
     if vel is not None and np.all(np.isfinite(vel)):
         out["max_joint_rate_ratio"] = float((np.abs(r["v"]) / np.asarray(vel)).max())
+    out.update(limit_margins(r))
     limits = r.meta.get("torque_limits")
     if "tau_raw" in r and limits is not None:
         limits = np.asarray(limits, dtype=float)
@@ -181,10 +182,36 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
     if baseline is not None:
         out.update(baseline_metrics(r, baseline))
     for key, value in out.items():
-        if key == "collision_joints":           # names
+        if key in ("collision_joints", "position_margin_joint"):           # names
             continue
         if value is not None and not np.all(np.isfinite(value)):
             raise ValueError(f"metric {key} of case {r.case!r} is not finite")
+    return out
+
+
+def limit_margins(r: Result) -> Dict[str, object]:
+    """How close the run came to the robot's envelope: min_position_margin_rad (the closest
+    approach of any joint to its position limit, negative beyond it) and that joint's name
+    (position_margin_joint), where the URDF gives finite limits; peak_torque_rate_ratio
+    (the command's peak rate over the driver's rate limit) with a driver rate limit."""
+    out: Dict[str, object] = {}
+    lim = r.meta.get("position_limits")
+    if lim is not None and "q" in r:
+        lo, hi = (np.asarray(v, dtype=float) for v in lim)
+        finite = np.isfinite(lo) & np.isfinite(hi)
+        if finite.any() and r["q"].shape[1] == len(lo):
+            q = r["q"][:, finite]
+            margin = np.minimum(q - lo[finite], hi[finite] - q).min(axis=0)
+            j = int(np.argmin(margin))
+            out["min_position_margin_rad"] = float(margin[j])
+            index = int(np.flatnonzero(finite)[j])
+            names = r.meta.get("joint_names")
+            out["position_margin_joint"] = names[index] if names else index
+    rate = r.meta.get("driver_rate_limit")
+    if rate and len(r.t) > 1:
+        period = float(r.meta.get("period") or (r.t[1] - r.t[0]))
+        peak = np.abs(np.diff(r["tau"], axis=0)).max(axis=0) / period
+        out["peak_torque_rate_ratio"] = float((peak / np.asarray(rate, dtype=float)).max())
     return out
 
 

@@ -75,6 +75,7 @@ class ClosedLoop:
     m: int = 0
     notices: List[str] = field(default_factory=list)   # what loading the robot changed
     velocity_limits: Optional[List[float]] = None      # URDF joint velocity limits [rad/s]
+    position_limits: Optional[List[List[float]]] = None   # [lower, upper] per joint (q = v)
     measured_wrench: bool = False                      # the wrench disturbance is measured
     objects: List[str] = field(default_factory=list)   # environment objects (f_objects order)
 
@@ -572,6 +573,14 @@ class _LoopBuilder:
             log(sensor.GetOutputPort("hydroelastic_contact"),
                 {"contact_area": (0, 1), "peak_pressure": (1, 2)}, "hydroelastic_contact")
 
+    def _position_limits(self) -> Optional[List[List[float]]]:
+        """[lower, upper] of each joint in velocity order (None for a plant whose q and v
+        differ in size, a quaternion joint say)."""
+        if self.plant.num_positions() != self.plant.num_velocities():
+            return None
+        return [[float(v) for v in self.plant.GetPositionLowerLimits()],
+                [float(v) for v in self.plant.GetPositionUpperLimits()]]
+
     def finish(self) -> ClosedLoop:
         diagram = self.b.Build()
         diagram.set_name(self.s.name)
@@ -586,5 +595,6 @@ class _LoopBuilder:
             diagram=diagram, plant=self.plant, systems=self.systems, controller=ctrl,
             signals=self.signals, n=self.n, m=self.m, notices=notices,
             velocity_limits=[float(v) for v in self.robot_info.velocity_limits],
+            position_limits=self._position_limits(),
             measured_wrench=self.measured and "push" not in self.systems,   # app's: unknown
             objects=[o.name for o in self.s.environment])

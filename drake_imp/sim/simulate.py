@@ -108,6 +108,7 @@ def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: floa
                         "task_axes": list(s.controller.task_axes), "notices": loop.notices,
                         "torque_limits": s.controller.torque_limits,
                         "velocity_limits": loop.velocity_limits, "objects": loop.objects,
+                        "position_limits": loop.position_limits,
                         "driver_rate_limit": driver_rate_limit(s, loop.n),
                         "joint_names": [joint_name(loop.plant, i) for i in range(loop.n)],
                         **collision_meta(s, loop.n)})
