@@ -568,6 +568,8 @@ class RobustImpedanceController(Diagram):
             err = self._add("tracking_error", MatrixGain(tracking_error_matrix(m)))
             b.Connect(stack.get_output_port(), err.get_input_port())
             error_state = err.get_output_port()
+        elif self._tank_error is not None:      # the tank's e_z: computed once a tick
+            error_state = self._tank_error.GetOutputPort("error_state")
         else:
             err = self._add("tracking_error", make_tracking_error(m))
             b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))

@@ -51,8 +51,8 @@ def gains_problem(gains: np.ndarray, m: int) -> Optional[str]:
 class GainGuard(LeafSystem):
     """Input ``impedance_gains`` (2m: [K; B], from a schedule, a policy, a panel); output
     ``gains`` (2m): the input when it can be used, else the last gains that could (a gain
-    that is not finite or negative), said once on stderr. Discrete state [last good (2m);
-    ticks refused (1)], the configured gains before the first tick."""
+    that is not finite or negative), said once on stderr. Discrete state: the last good
+    gains (2m), the configured ones before the first tick."""
 
     def __init__(self, stiffness, damping, period: float):
         super().__init__()
@@ -60,7 +60,7 @@ class GainGuard(LeafSystem):
         m = self.m = len(K)
         self._in = self.DeclareVectorInputPort("impedance_gains", 2 * m)
         self._state = self.DeclareDiscreteState(np.concatenate(
-            [K, np.broadcast_to(np.asarray(damping, dtype=float), (m,)), [0.0]]))
+            [K, np.broadcast_to(np.asarray(damping, dtype=float), (m,))]))
         self.DeclarePeriodicDiscreteUpdateEvent(float(period), 0.0, self._update)
         self.DeclareVectorOutputPort("gains", 2 * m, self._calc,
                                      prerequisites_of_calc={self._in.ticket(),
@@ -71,7 +71,7 @@ class GainGuard(LeafSystem):
         g = self._in.Eval(context)
         x = context.get_discrete_state(self._state).get_value()
         why = gains_problem(g, self.m)
-        return (g, x, None) if why is None else (x[:2 * self.m], x, why)
+        return (g, x, None) if why is None else (x, x, why)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._choose(context)[0])
@@ -84,4 +84,4 @@ class GainGuard(LeafSystem):
             print(f"drake-imp: warning: impedance_gains at t = {context.get_time():.3f} s "
                   f"refused ({why}); the last good gains are kept (said once)",
                   file=sys.stderr)
-        out.set_value(self._state, np.concatenate([g, [x[-1] + (why is not None)]]))
+        out.set_value(self._state, g)
