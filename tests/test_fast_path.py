@@ -203,19 +203,38 @@ def test_fast_bias_carries_only_the_compensated_damping(tmp_path):
 
 def test_spd_inverse_of_larger_matrices_floors_only_when_ill_conditioned():
     """m >= 3: the plain inverse when tr(G) tr(G^-1) <= max_condition, else the eigenvalue
-    floor; both against the eigen-decomposition formula."""
+    floor of the diagonally scaled G; both against the eigen-decomposition formula."""
     rng = np.random.default_rng(5)
 
     def floored(G, c=1e4):
-        w, V = np.linalg.eigh(G)
-        return (V / np.maximum(w, w[-1] / c)) @ V.T
+        d = 1.0 / np.sqrt(np.diag(G))
+        w, V = np.linalg.eigh(G * np.outer(d, d))
+        return (V / np.maximum(w, w[-1] / c)) @ V.T * np.outer(d, d)
 
     for cond in (10.0, 1e3, 1e6, 1e9):
         Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
         G = (Q * np.geomspace(1.0, 1.0 / cond, 6)) @ Q.T
         np.testing.assert_allclose(spd_inverse(G), floored(G), rtol=1e-8,
                                    atol=1e-8 * np.abs(floored(G)).max())
-    assert np.linalg.eigvalsh(spd_inverse(G)).max() == pytest.approx(1e4, rel=1e-6)
+    d = np.sqrt(np.diag(G))
+    assert np.linalg.eigvalsh(spd_inverse(G) * np.outer(d, d)).max() == pytest.approx(
+        1e4 / np.linalg.eigvalsh(G * np.outer(1 / d, 1 / d)).max(), rel=1e-6)
+
+
+def test_spd_inverse_is_exact_for_axes_of_other_units_and_a_light_wrist():
+    """An SPD G whose condition number (1e5) comes from the scale of its axes, not from a
+    loss of rank (the FR3's J A^-1 J^T at its start posture: m/s^2 per N against rad/s^2 per
+    N m through a flange of 1e-4 kg m^2), is inverted exactly; a rank-deficient one is still
+    floored."""
+    rng = np.random.default_rng(7)
+    Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    C = (Q * np.geomspace(1.0, 0.2, 6)) @ Q.T              # well conditioned (cond 5)
+    S = np.diag([0.3, 0.3, 0.3, 40.0, 40.0, 9000.0]) ** 0.5
+    G = S @ C @ S
+    assert np.linalg.cond(G) > 1e4
+    np.testing.assert_allclose(spd_inverse(G) @ G, np.eye(6), atol=1e-9)
+    singular = S @ (Q[:, :5] @ Q[:, :5].T) @ S            # rank 5
+    assert np.isfinite(spd_inverse(singular)).all()
 
 
 def test_dob_reading_the_state_equals_the_dob_reading_the_velocity():

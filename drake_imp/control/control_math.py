@@ -35,10 +35,14 @@ class TaskSpaceTerms:
 
 def spd_inverse(G: np.ndarray, max_condition: float = 1e4, inverse=np.linalg.inv
                 ) -> np.ndarray:
-    """Inverse of a small SPD matrix G = V diag(w) V^T, eigenvalues below w_max / max_condition
-    raised to that floor (singularity-robust). Closed form for 1 x 1 and 2 x 2; larger G are
-    inverted by ``inverse`` when tr(G) tr(G^-1) <= max_condition (a bound on the condition
-    number, so no eigenvalue is below the floor), else through the eigen-decomposition."""
+    """Inverse of a small SPD matrix G, singularity-robust. Exact when G is well conditioned
+    (closed form for 1 x 1 and 2 x 2; larger G inverted by ``inverse`` when tr(G) tr(G^-1) <=
+    max_condition, a bound on the condition number). Otherwise judged on the scaled
+    Gs = D G D, D = diag(G)^-1/2, which does not see the units of the task axes (m against rad)
+    nor the spread of the arm's inertia (an FR3's flange turns 1e5 times more easily about its
+    axis than it moves: cond(G) ~ 1e5 away from any singularity), only a loss of rank: exact
+    when Gs is well conditioned, else Gs = V diag(w) V^T has its eigenvalues below
+    w_max / max_condition raised to that floor, G^-1 ~ D V diag(w)^-1 V^T D."""
     m = G.shape[0]
     if m == 1:
         return np.array([[1.0 / max(G[0, 0], 1e-300)]])
@@ -56,9 +60,16 @@ def spd_inverse(G: np.ndarray, max_condition: float = 1e4, inverse=np.linalg.inv
         step = slice(None, None, m + 1)                  # the diagonal of the flat array
         if sum(G.ravel()[step].tolist()) * sum(Gi.ravel()[step].tolist()) <= max_condition:
             return Gi                                    # (False for NaN: singular G)
-    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    return _scaled_floor_inverse(G, max_condition)
+
+
+def _scaled_floor_inverse(G: np.ndarray, max_condition: float) -> np.ndarray:
+    """D (Gs floored)^-1 D, Gs = D G D, D = diag(G)^-1/2 (spd_inverse)."""
+    d = 1.0 / np.sqrt(np.maximum(np.diag(G), 1e-300))
+    Gs = 0.5 * (G + G.T) * d[:, None] * d[None, :]
+    w, V = np.linalg.eigh(Gs)
     w = np.maximum(w, w[-1] / max_condition)
-    return (V / w) @ V.T
+    return ((V / w) @ V.T) * d[:, None] * d[None, :]
 
 
 def lambda_and_jbar(M_inv: np.ndarray, J: np.ndarray, max_condition: float = 1e4,
@@ -78,8 +89,9 @@ def task_space_terms(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4,
     One inverse A^-1 per state (``M_inv`` when the caller already has it), shared by Lambda,
     Jbar and everything else that needs A^-1 (the posture term, the DOBs' applied
     acceleration); Lambda = (J A^-1 J^T)^-1 by ``spd_inverse``: near a kinematic singularity,
-    where J A^-1 J^T loses rank and Lambda would blow up, eigenvalues below w_max /
-    ``max_condition`` are raised to that floor. Away from singularities the result is exact.
+    where J A^-1 J^T loses rank and Lambda would blow up, the eigenvalues of its diagonally
+    scaled form below w_max / ``max_condition`` are raised to that floor. Away from
+    singularities the result is exact, whatever the units of the axes and the arm's inertia.
     """
     Lambda, Jbar = lambda_and_jbar(inverse(M) if M_inv is None else M_inv, J, max_condition,
                                    inverse)
@@ -92,9 +104,7 @@ def task_space_terms_reference(M: np.ndarray, J: np.ndarray, max_condition: floa
     kept to pin that the fast path computes the same thing."""
     L = np.linalg.cholesky(M)
     X = np.linalg.solve(L, J.T)
-    w, V = np.linalg.eigh(X.T @ X)
-    w = np.maximum(w, w[-1] / max_condition)
-    Lambda = (V / w) @ V.T
+    Lambda = _scaled_floor_inverse(X.T @ X, max_condition)
     return TaskSpaceTerms(Lambda=Lambda, Jbar=np.linalg.solve(L.T, X) @ Lambda, J=J)
 
 
