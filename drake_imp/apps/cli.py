@@ -532,6 +532,8 @@ def cmd_station(args) -> int:
 
 
 def cmd_control(args) -> int:
+    if args.driver == "franka":
+        return cmd_control_franka(args)
     from pydrake.lcm import DrakeLcm
 
     from drake_imp.apps.robot_io import ProtocolError, RobotControl, RobotStopped, latency_metrics
@@ -575,6 +577,86 @@ def cmd_control(args) -> int:
         with optional_output("the session's figures (PNG)"):
             make_figures({case: seen}, s.controller.task_axes, case, out)
     return code
+
+
+def cmd_control_franka(args) -> int:
+    """``control --driver franka --host HOST``: the case on a Franka through libfranka."""
+    from drake_imp.apps import franka_io as fio
+    from drake_imp.apps.robot_io import ProtocolError, RobotStopped, latency_metrics
+    if not args.host:
+        raise CliError("--driver franka needs --host (the robot's or an FCI emulator's "
+                       "address)")
+    if args.lcm or args.status_channel or args.command_channel or args.lockstep:
+        raise CliError("--driver franka talks to the robot through libfranka: --lcm, "
+                       "--status-channel, --command-channel and --lockstep do not apply")
+    exp, case, s, _ = _robot_case(args)
+    if args.no_robot_gravity:
+        raise CliError("--no-robot-gravity: a Franka in torque mode always adds its own "
+                       "gravity compensation")
+    try:
+        fio.import_franky()
+        robot = fio.connect(args.host)
+        served = robot.model_urdf
+    except fio.FrankaUnavailable as e:
+        raise CliError(str(e)) from None
+    except Exception as e:  # noqa: BLE001 - libfranka's errors on the model query
+        raise CliError(f"the robot at {args.host} did not serve its model: "
+                       f"{' '.join(str(e).split())}") from None
+    urdf = Path(str(s.robot.urdf))
+    if urdf.is_file():
+        differ = fio.compare_models(served, Path(urdf).read_text())
+        if differ:
+            print(f"control: the scenario's URDF disagrees with the one the robot serves: "
+                  f"{'; '.join(differ[:4])}{' ...' if len(differ) > 4 else ''}",
+                  file=sys.stderr)
+    try:
+        control = fio.FrankaControl.for_robot(
+            s, robot, stop_on_collision=args.stop_on_collision,
+            implementation=args.implementation)
+    except (ProtocolError, ValueError) as e:
+        raise CliError(str(e)) from None
+    code, how, stop = 0, None, None
+    try:
+        with _scheduling(args) as how:
+            if not args.quiet:
+                print(f"control: {exp.name}/{case} on the Franka at {args.host} (libfranka, "
+                      f"cutoff {control.path.cutoff_frequency:g} Hz, max_delta_tau "
+                      f"{control.path.max_delta_tau:g} N m), {how}", file=sys.stderr)
+            control.run(args.duration)
+    except ProtocolError as e:
+        print(f"drake-imp: error: {e}", file=sys.stderr)
+        code = EXIT_USAGE
+    except fio.FrankaStopped as e:
+        print(f"drake-imp: stopped: {e}", file=sys.stderr)
+        code, stop = EXIT_FAILED, {"message": str(e), "errors": e.errors}
+    except RobotStopped as e:
+        print(f"drake-imp: stopped: {e}", file=sys.stderr)
+        code, stop = EXIT_FAILED, {"message": str(e), "errors": []}
+    except KeyboardInterrupt:
+        code = 130
+    r = control.result()
+    out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
+    metrics = {**latency_metrics(r), **fio.session_metrics(r, control.T),
+               "stopped": stop, "scheduling": how, "collisions": control.collisions}
+    _write_session(out, r, metrics)
+    if not args.quiet and len(r.t):
+        print(f"control: {len(r.t)} cycles, max error after 1 s "
+              f"{_mm(metrics['max_error_after_1s_m'])}, max command rate "
+              f"{metrics['max_command_rate']:.4g} N m/s, command success rate >= "
+              f"{metrics['min_success_rate']:.3g}, compute p50 / p99 "
+              f"{metrics['latency_p50_s'] * 1e3:.2f} / {metrics['latency_p99_s'] * 1e3:.2f} ms; "
+              f"wrote {out}/", file=sys.stderr)
+    if len(r.t) > 1:
+        from drake_imp.results.figures import make_figures
+        from drake_imp.results.result import Result
+        seen = Result(case, r.t, {k: r[k] for k in ("x", "xd", "q", "v", "tau")}, meta=r.meta)
+        with optional_output("the session's figures (PNG)"):
+            make_figures({case: seen}, s.controller.task_axes, case, out)
+    return code
+
+
+def _mm(x) -> str:
+    return "-" if x is None else f"{x * 1e3:.3g} mm"
 
 
 def _one_case(args):
@@ -733,7 +815,10 @@ def build_parser() -> argparse.ArgumentParser:
         rb.add_argument("--case", help="case to run (default: the baseline)")
         rb.add_argument("--lcm", help="LCM URL (default Drake's, UDP multicast with ttl=0: "
                         "packets stay on this host; memq:// in one process)")
-        rb.add_argument("--driver", choices=("panda", "iiwa"), default="panda")
+        rb.add_argument("--driver", choices=("panda", "iiwa") + (("franka",) if name ==
+                        "control" else ()), default="panda", help="the robot's messages "
+                        "(panda, iiwa: Drake's LCM drivers)" + ("; franka: libfranka through "
+                        "franky-control, with --host" if name == "control" else ""))
         rb.add_argument("--duration", type=float, help="robot time to run [s] (default: the "
                         "scenario's for the station, until stopped for the control)")
         rb.add_argument("--status-channel", help="rename the status channel")
@@ -763,6 +848,8 @@ def build_parser() -> argparse.ArgumentParser:
                             help="the controller's form (default: the scenario's "
                             "controller.implementation, else fused where it covers the "
                             "case, the fastest: one Python callback per tick)")
+            rb.add_argument("--host", help="--driver franka: the robot's (or an FCI "
+                            "emulator's) address")
             rb.add_argument("--stop-on-collision", action="store_true", help="a detection "
                             "of the case's collision monitor is a watchdog stop (zero torque "
                             "sent, exit status 1) instead of its reaction")

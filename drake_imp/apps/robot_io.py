@@ -126,7 +126,9 @@ class Driver:
 def drivers() -> Dict[str, Driver]:
     from pydrake.manipulation import kIiwaLcmStatusPeriod
     return {"panda": Driver("panda", "PANDA_STATUS", "PANDA_COMMAND", 0.001),
-            "iiwa": Driver("iiwa", "IIWA_STATUS", "IIWA_COMMAND", float(kIiwaLcmStatusPeriod))}
+            "iiwa": Driver("iiwa", "IIWA_STATUS", "IIWA_COMMAND", float(kIiwaLcmStatusPeriod)),
+            # libfranka through franky (apps/franka_io.py): no channels, 1 kHz torque mode.
+            "franka": Driver("franka", "", "", 0.001)}
 
 
 # --------------------------------------------------------------------------- messages
@@ -499,7 +501,8 @@ class RobotControl:
         self.k = 0
         self.t0: Optional[int] = None
         self._fixed_state = None
-        lcm.Subscribe(self.status_channel, self._on_status)
+        if lcm is not None:         # None: another transport calls handle() and sends
+            lcm.Subscribe(self.status_channel, self._on_status)
 
     def _on_status(self, data: bytes) -> None:
         received = time.perf_counter()

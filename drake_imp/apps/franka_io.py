@@ -1,0 +1,316 @@
+"""Drive a Franka (FR3, Panda) through its own client library, libfranka, with franky-control
+(``pip install 'drake-imp[franka]'``) as the transport: the robot loop of ``robot_io``
+(RobotControl: the watchdog, anchored reference, log, collision monitor) fed by libfranka's
+1 kHz torque-control callback instead of LCM messages.
+
+The command path is the robot's: each cycle's state reaches the callback, the torque computed
+from it is handed to franky's SimpleTorqueMotion (``set_torque``; its per-cycle step limit
+``max_delta_tau`` and 50 ms signal watchdog), sent by libfranka through its low-pass
+(``cutoff_frequency``) and, when asked, its rate limiter; the robot adds its own gravity
+compensation. The scenario's ``robot.driver`` names that path (``torque_filter_hz`` the
+cutoff, ``torque_rate_limit`` x period franky's ``max_delta_tau``, ``command_delay`` the cycles
+between a state and the torque that answers it), so ``controller.driver_model: {mirror:
+true}`` is the controller's model of it; ``identify_command_path`` measures it from a log.
+
+Stops: a reflex or a libfranka error is a FrankaStopped naming it (libfranka's error names,
+e.g. ``joint_velocity_violation``); a robot that cannot be reached, answers with another
+protocol version, or a missing franky is a FrankaUnavailable. Neither is a traceback.
+"""
+from __future__ import annotations
+
+import re
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from drake_imp.apps.robot_io import ProtocolError, RobotControl, RobotStopped, _say_stderr
+
+FRANKY_MISSING = ("the franka driver needs franky-control (libfranka's Python client): "
+                  "pip install 'drake-imp[franka]'")
+
+#: libfranka's ``kMaxCutoffFrequency``: the low-pass off.
+MAX_CUTOFF_FREQUENCY = 1000.0
+
+
+class FrankaUnavailable(RuntimeError):
+    """The robot cannot be driven: franky missing, host unreachable, another server version."""
+
+
+class FrankaStopped(RobotStopped):
+    """The robot stopped the motion (a reflex, a libfranka error) or the connection broke;
+    ``errors``: libfranka's error names, when it gave them."""
+
+    def __init__(self, message: str, errors: Optional[List[str]] = None):
+        super().__init__(message)
+        self.errors = list(errors or [])
+
+
+def import_franky():
+    try:
+        import franky
+    except ImportError:
+        raise FrankaUnavailable(FRANKY_MISSING) from None
+    return franky
+
+
+def error_names(message: str) -> List[str]:
+    """libfranka's error names (franky.Errors' fields) mentioned in an exception's text."""
+    try:
+        known = {n for n in dir(import_franky().Errors) if not n.startswith("_")}
+    except FrankaUnavailable:
+        known = set()
+    words = re.findall(r"[A-Za-z]+(?:_[A-Za-z]+)+", message)
+    found = []
+    for w in words:
+        w = w.lower()
+        if w in known and w not in found:
+            found.append(w)
+    return found
+
+
+@dataclass(frozen=True)
+class CommandPath:
+    """What libfranka and franky do to the torque between the callback and the joints."""
+    cutoff_frequency: float = 100.0          # Hz, libfranka's first-order low-pass
+    limit_rate: bool = False                 # libfranka's own rate limiter (franky: off)
+    max_delta_tau: float = 1.0               # N m per cycle, franky's step limit
+
+    @classmethod
+    def from_driver(cls, driver, period: float) -> "CommandPath":
+        """From a scenario's ``robot.driver``: its low-pass is libfranka's cutoff (none: off),
+        its rate limit times the period franky's step limit (none: 1000 N m, off). Measured on
+        franky-sim: the step limit acts on the *filtered* torque the robot was last sent, so a
+        step it clips reaches the joints at a x max_delta_tau a cycle (a the filter's gain,
+        0.386 at 100 Hz); docs/franka.md."""
+        rate = driver.torque_rate_limit
+        step = 1000.0 if rate is None else float(np.min(np.asarray(rate, dtype=float))) * period
+        return cls(cutoff_frequency=MAX_CUTOFF_FREQUENCY if driver.torque_filter_hz is None
+                   else float(driver.torque_filter_hz), max_delta_tau=step)
+
+
+def _revolute_joints(urdf_text: str) -> Dict[str, Dict[str, float]]:
+    root = ET.fromstring(urdf_text)
+    joints = {}
+    for j in root.iter("joint"):
+        if j.get("type") not in ("revolute", "continuous", "prismatic"):
+            continue
+        lim = j.find("limit")
+        joints[j.get("name")] = {} if lim is None else {
+            k: float(lim.get(k)) for k in ("lower", "upper", "velocity", "effort")
+            if lim.get(k) is not None}
+    return joints
+
+
+def compare_models(served: str, scenario: str, tolerance: float = 1e-6) -> List[str]:
+    """Where the scenario's URDF disagrees with the one the robot serves (joint names and
+    limits), one phrase each; empty when they agree."""
+    a, b = _revolute_joints(served), _revolute_joints(scenario)
+    if list(a) != list(b):
+        return [f"joints {list(b)} in the scenario's URDF, {list(a)} on the robot"]
+    out = []
+    for name in a:
+        for k, v in a[name].items():
+            w = b[name].get(k)
+            if w is None or abs(w - v) > tolerance * max(1.0, abs(v)):
+                out.append(f"{name} {k} {w} in the scenario's URDF, {v:g} on the robot")
+    return out
+
+
+def connect(host: str, timeout_hint: str = ""):
+    """franky.Robot(host) without real-time enforcement checks of its own (the loop's
+    scheduling is --realtime's), or FrankaUnavailable in one line."""
+    franky = import_franky()
+    try:
+        return franky.Robot(host, realtime_config=franky.RealtimeConfig.Ignore)
+    except franky.IncompatibleVersionException as e:
+        raise FrankaUnavailable(f"the robot at {host} speaks another protocol version than "
+                                f"this libfranka: {' '.join(str(e).split())}") from None
+    except Exception as e:  # noqa: BLE001 - NetworkException and libfranka's others
+        raise FrankaUnavailable(f"cannot reach a Franka at {host}{timeout_hint}: "
+                                f"{' '.join(str(e).split())}") from None
+
+
+class FrankaControl(RobotControl):
+    """The scenario's controller on a Franka through libfranka (module docstring). Build it
+    with the robot's first state as q0 (``for_robot``)."""
+
+    def __init__(self, s, robot, path: Optional[CommandPath] = None, warn=_say_stderr,
+                 **options):
+        super().__init__(s, "franka", None, warn=warn, **options)
+        self.robot = robot
+        self.path = path or CommandPath.from_driver(s.robot.driver, self.T)
+        self.motion = None
+        self.failure: Optional[BaseException] = None
+        self.done = False
+        self.duration: Optional[float] = None
+        #: Per tick, what the robot reports: tau_J_d (the torque it was commanded, after
+        #: libfranka's filter), tau_J (measured), control_command_success_rate.
+        self.robot_rows: List[np.ndarray] = []
+        self._zero = np.zeros(self.n)
+
+    @classmethod
+    def for_robot(cls, s, robot, **kw) -> "FrankaControl":
+        """q0 (the controller's posture and the stability check's) from the robot's state."""
+        q = np.array(robot.state.q, dtype=float)
+        if len(q) != len(s.robot.initial_positions):
+            raise ProtocolError(f"the robot has {len(q)} joints, the scenario's "
+                                f"robot.initial_positions {len(s.robot.initial_positions)}")
+        s.robot.initial_positions = q.tolist()
+        s.robot.initial_velocities = None
+        return cls(s, robot, max_start_error=np.inf, **kw)
+
+    def send(self, utime: int, tau) -> None:
+        if self.motion is not None:
+            self.motion.set_torque(np.asarray(tau, dtype=float))
+
+    def _callback(self, state, time_step, rel_time, abs_time, signal) -> None:
+        """libfranka's control thread, once a cycle: never raises (an exception here would
+        end the process); a stop sends zero torque and is reported by run()."""
+        received = time.perf_counter()
+        if self.failure is not None or self.done:
+            self.send(0, self._zero)
+            return
+        try:
+            utime = int(round(state.time.to_sec() * 1e6))
+            self.handle(received, utime, np.array(state.q), np.array(state.dq))
+            self.robot_rows.append(np.concatenate((
+                state.tau_J_d, state.tau_J, (state.control_command_success_rate,))))
+            if self.duration is not None and \
+                    (utime - self.t0) * 1e-6 >= self.duration - 1e-9:
+                self.done = True
+        except BaseException as e:  # noqa: BLE001 - RobotStopped, ProtocolError, bugs
+            self.failure = e
+            try:
+                self.send(0, self._zero)
+            except Exception:  # noqa: BLE001
+                pass
+
+    def run(self, duration: Optional[float] = None, poll: float = 0.02) -> None:
+        """Until robot time ``duration`` (None: until Ctrl-C). Then franky's TorqueStopMotion
+        ramps the torque to a damping law and the arm comes to rest. Raises FrankaStopped (a
+        reflex, a libfranka error, the connection lost), RobotStopped / ProtocolError (the
+        watchdog, as over LCM)."""
+        franky = import_franky()
+        self.duration = duration
+        motion = franky.SimpleTorqueMotion(max_delta_tau=self.path.max_delta_tau)
+        motion.register_callback(self._callback)
+        self.motion = motion
+        stopping = False
+        try:
+            self.robot.move(motion, asynchronous=True, limit_rate=self.path.limit_rate,
+                            cutoff_frequency=self.path.cutoff_frequency)
+            while not self.robot.join_motion(timeout=poll):     # True once it has ended
+                if (self.done or self.failure is not None) and not stopping:
+                    self.robot.move(franky.TorqueStopMotion(), asynchronous=True)
+                    stopping = True
+        except KeyboardInterrupt:
+            self.failure = self.failure or KeyboardInterrupt()
+            self._stop_now(franky)
+            raise
+        except Exception as e:  # noqa: BLE001 - franky.ControlException, NetworkException..
+            text = " ".join(str(e).split())
+            names = error_names(text)
+            what = ("the robot stopped the motion: " + ", ".join(names)) if names else \
+                f"libfranka: {text[:300]}"
+            t = self.k * self.T
+            raise FrankaStopped(f"{what} at t = {t:.3f} s (libfranka: {text[:200]})",
+                                names) from None
+        if self.failure is not None:
+            raise self.failure
+
+    def _stop_now(self, franky) -> None:
+        try:
+            self.robot.move(franky.TorqueStopMotion(), asynchronous=True)
+            self.robot.join_motion(timeout=3.0)
+        except Exception:  # noqa: BLE001 - the robot's own stop is what is left
+            try:
+                self.robot.stop()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def result(self):
+        r = super().result()
+        k = len(r.t)
+        rows = np.array(self.robot_rows[:k], dtype=float).reshape(-1, 2 * self.n + 1)
+        if len(rows) == k:
+            r.signals["tau_J_d"] = rows[:, :self.n]
+            r.signals["tau_J"] = rows[:, self.n:2 * self.n]
+            r.signals["success_rate"] = rows[:, -1:]
+        r.meta.update({"cutoff_frequency": self.path.cutoff_frequency,
+                       "max_delta_tau": self.path.max_delta_tau,
+                       "limit_rate": self.path.limit_rate})
+        return r
+
+
+def lowpass(u: np.ndarray, cutoff: float, period: float, y0=None) -> np.ndarray:
+    """libfranka's lowpassFilter, sample by sample: y_k = a u_k + (1 - a) y_{k-1},
+    a = 2 pi T f / (2 pi T f + 1) (none at or above kMaxCutoffFrequency)."""
+    if cutoff >= MAX_CUTOFF_FREQUENCY:
+        return np.array(u, dtype=float)
+    g = 2 * np.pi * period * cutoff
+    a = g / (g + 1)
+    y = np.empty_like(np.asarray(u, dtype=float))
+    prev = np.zeros(y.shape[1:]) if y0 is None else np.asarray(y0, dtype=float)
+    for k in range(len(y)):
+        prev = a * u[k] + (1 - a) * prev
+        y[k] = prev
+    return y
+
+
+def identify_command_path(tau_command: np.ndarray, tau_seen: np.ndarray, period: float,
+                          max_delay: int = 5, max_delta_tau: Optional[float] = None) -> dict:
+    """The delay d [cycles] and first-order cutoff f [Hz] that best explain what the robot
+    reports (``tau_seen``: its tau_J_d, a row per tick) from the torques the loop computed
+    (``tau_command``, the same ticks), by one-step prediction:
+
+        tau_seen_k = a c_k + (1 - a) tau_seen_{k-1},  c_k = clip(tau_command_{k-d},
+                     tau_seen_{k-1} +- max_delta_tau),  a = 2 pi T f / (2 pi T f + 1)
+
+    (libfranka's low-pass after franky's step limit, which acts on the filtered torque the
+    robot was last sent; None: no step limit). For each d in 0..max_delay, a by least
+    squares; the d with the smallest residual. Returns delay, cutoff_hz, the rms residual
+    [N m] and the rms of the signal's change per cycle (what the prediction had to
+    explain)."""
+    u, y = np.asarray(tau_command, dtype=float), np.asarray(tau_seen, dtype=float)
+    prev, now = y[max_delay:-1], y[max_delay + 1:]
+    best = None
+    for d in range(max_delay + 1):
+        c = u[max_delay + 1 - d:len(u) - d]
+        if max_delta_tau is not None:
+            c = np.clip(c, prev - max_delta_tau, prev + max_delta_tau)
+        # now - prev = a (c - prev): a by least squares for this d, then f from a.
+        x, z = (c - prev).ravel(), (now - prev).ravel()
+        a = float(np.clip(x.dot(z) / max(x.dot(x), 1e-300), 1e-6, 1.0))
+        res = float(np.sqrt(np.mean((a * x - z) ** 2)))
+        if best is None or res < best[0]:
+            best = (res, d, a)
+    res, d, a = best
+    f = MAX_CUTOFF_FREQUENCY if a >= 1.0 - 1e-9 else a / ((1 - a) * 2 * np.pi * period)
+    return {"delay": d, "cutoff_hz": float(f), "rms_residual": res,
+            "rms_change": float(np.sqrt(np.mean((now - prev) ** 2)))}
+
+def session_metrics(result, period: float) -> dict:
+    """What a Franka session shows: the hand's error to the reference after the first
+    second [m] (position axes), the command's peak rate [N m/s], the lowest
+    control_command_success_rate, and the command path identified from tau_J_d."""
+    t = result.t
+    out = {"max_error_after_1s_m": None, "max_command_rate": 0.0, "min_success_rate": None,
+           "identified_path": None}
+    if len(t) == 0:
+        return out
+    axes = [i for i, a in enumerate(result.meta.get("task_axes", [])) if a in ("x", "y", "z")]
+    if axes and (t >= 1.0).any():
+        e = np.linalg.norm(result["x"][:, axes] - result["xd"][:, axes], axis=1)
+        out["max_error_after_1s_m"] = float(e[t >= 1.0].max())
+    if len(t) > 1:
+        out["max_command_rate"] = float(np.abs(np.diff(result["tau"], axis=0)).max() / period)
+    if "success_rate" in result.signals:
+        out["min_success_rate"] = float(result["success_rate"].min())
+        if len(t) > 50:
+            out["identified_path"] = identify_command_path(
+                result["tau"], result["tau_J_d"], period,
+                max_delta_tau=result.meta.get("max_delta_tau"))
+    return out

@@ -1,0 +1,159 @@
+"""A Franka through libfranka (franky-control), against franky-sim's MuJoCo FR3 serving the
+real FCI protocol on a 127.x.y.z address, started and stopped by each test that needs it."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from drake_imp.apps.franka_io import (
+    FRANKY_MISSING,
+    CommandPath,
+    compare_models,
+    identify_command_path,
+)
+
+FR3 = REPO / "scenarios/fr3_circle.yaml"
+needs_emulator = pytest.mark.skipif(
+    any(__import__("importlib").util.find_spec(m) is None for m in ("franky", "franky_sim")),
+    reason="franky-control and franky-sim are not installed")
+
+
+def test_identify_recovers_a_known_command_path():
+    """A path simulated here (independently of the code under test): franky's step limit on
+    the filtered torque, libfranka's 100 Hz low-pass, two cycles of delay."""
+    rng = np.random.default_rng(0)
+    T, n, d, f, step = 1e-3, 3, 2, 100.0, 1.0
+    u = np.cumsum(rng.normal(scale=0.4, size=(3000, n)), axis=0)   # a wandering command
+    g = 2 * np.pi * T * f
+    a = g / (g + 1)
+    y = np.zeros_like(u)
+    for k in range(1, len(u)):
+        c = u[k - d] if k >= d else np.zeros(n)
+        c = np.clip(c, y[k - 1] - step, y[k - 1] + step)
+        y[k] = a * c + (1 - a) * y[k - 1]
+    found = identify_command_path(u, y, T, max_delta_tau=step)
+    assert found["delay"] == d
+    assert found["cutoff_hz"] == pytest.approx(f, rel=1e-6)
+    # Without the step limit in the model, the fit is worse but the delay is still found.
+    loose = identify_command_path(u, y, T)
+    assert loose["rms_residual"] > 10 * found["rms_residual"]
+
+
+def test_the_served_model_is_checked_against_the_scenarios():
+    text = (REPO / "models/fr3/fr3.urdf").read_text()
+    assert compare_models(text, text) == []
+    changed = text.replace('upper="2.9007" velocity="2.62"', 'upper="2.8" velocity="2.62"', 1)
+    differ = compare_models(text, changed)
+    assert len(differ) == 1 and "joint1 upper 2.8" in differ[0]
+
+
+def test_the_command_path_comes_from_the_scenarios_driver():
+    from drake_imp.sim.scenario import load_experiment
+    s = load_experiment(FR3).cases["proposed"]
+    path = CommandPath.from_driver(s.robot.driver, s.controller.period)
+    assert path == CommandPath(cutoff_frequency=100.0, limit_rate=False, max_delta_tau=1.0)
+
+
+def cli(*args):
+    return [sys.executable, "-m", "drake_imp.apps.cli", *map(str, args)]
+
+
+def test_without_franky_the_driver_says_how_to_install_it(tmp_path):
+    code = ("import sys; sys.modules['franky'] = None; from drake_imp.apps.cli import main; "
+            f"sys.exit(main(['control', {str(FR3)!r}, '--driver', 'franka', '--host', "
+            "'127.0.0.1']))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       cwd=tmp_path, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert FRANKY_MISSING in p.stderr and "Traceback" not in p.stderr
+
+
+@needs_emulator
+def test_a_host_without_a_robot_is_one_line(tmp_path):
+    p = subprocess.run(cli("control", FR3, "--driver", "franka", "--host", "127.3.2.1",
+                           "--out", tmp_path), capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert "cannot reach a Franka at 127.3.2.1" in p.stderr and "Traceback" not in p.stderr
+
+
+class Emulator:
+    """tools/run_franky_sim.py in a subprocess; ``host`` once it listens."""
+
+    def __enter__(self):
+        self.p = subprocess.Popen([sys.executable, str(REPO / "tools/run_franky_sim.py")],
+                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                  start_new_session=True)
+        line = self.p.stdout.readline()
+        assert line.startswith("HOST "), line
+        self.host = line.split()[1]
+        return self
+
+    def kill(self):
+        if self.p.poll() is None:
+            os.killpg(self.p.pid, signal.SIGKILL)
+            self.p.wait(timeout=10)
+
+    def __exit__(self, *exc):
+        self.kill()
+
+
+def _control(host, case, out, duration):
+    return subprocess.Popen(cli("control", FR3, "--driver", "franka", "--host", host,
+                                "--case", case, "--duration", duration, "--out", out),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@needs_emulator
+@pytest.mark.serial
+def test_impedance_and_dob_on_franky_sim_through_libfranka(tmp_path):
+    """Each case on a fresh emulator, 2 s of robot time: it runs to the end, the command
+    never exceeds 1000 N m/s, every command arrives, the identified path is libfranka's
+    100 Hz low-pass behind 2 cycles (what tau_J_d shows), and the DOB holds the hand more
+    than 5 times closer to the reference than plain impedance does."""
+    import json
+    errors = {}
+    for case in ("impedance", "dob"):
+        with Emulator() as emu:
+            p = _control(emu.host, case, tmp_path / case, 2.0)
+            out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+        assert "Traceback" not in err
+        m = json.loads((tmp_path / case / "metrics.json").read_text())
+        assert m["ticks"] == 2001 and m["stopped"] is None
+        assert m["min_success_rate"] >= 0.99
+        assert m["max_command_rate"] <= 1000.0 + 1e-6
+        path = m["identified_path"]
+        assert path["delay"] == 2 and path["cutoff_hz"] == pytest.approx(100.0, rel=0.2)
+        errors[case] = m["max_error_after_1s_m"]
+    assert errors["dob"] < errors["impedance"] / 5, errors
+
+
+@needs_emulator
+@pytest.mark.serial
+def test_an_emulator_that_dies_mid_run_is_one_line_and_the_log_is_kept(tmp_path):
+    with Emulator() as emu:
+        p = _control(emu.host, "dob", tmp_path, 20.0)
+        time.sleep(6.0)
+        emu.kill()
+        out, err = p.communicate(timeout=120)
+    assert p.returncode == 1, err
+    assert "drake-imp: stopped:" in err and "Traceback" not in err
+    assert (tmp_path / "control.npz").exists() and (tmp_path / "metrics.json").exists()
+
+
+def test_the_fr3_nominal_circle_obeys_the_impedance():
+    """The FR3's nominal 6-D case (exact model, the scenario's driver mirrored): e'' + B e'
+    + K e = 0 from e(0) = 0, e'(0) = -x_d'(0) decays as t exp(-20 t): below 1e-9 m after
+    1 s, so the hand is on the circle to the driver's small lag. Before Lambda's floor was
+    judged on the scaled J A^-1 J^T, the light wrist (cond 1e5) floored it and the posture
+    leaked into the task: 29 mm."""
+    from drake_imp.sim.scenario import load_experiment
+    from drake_imp.sim.simulate import run_case
+    r = run_case(load_experiment(FR3, duration=2.0).cases["nominal"])
+    e = np.linalg.norm(r["x"][:, :3] - r["xd"][:, :3], axis=1)
+    assert e[r.t >= 1.0].max() < 5e-5
