@@ -110,27 +110,45 @@ def _control(host, case, out, duration):
 
 @needs_emulator
 @pytest.mark.serial
-def test_impedance_and_dob_on_franky_sim_through_libfranka(tmp_path):
-    """Each case on a fresh emulator, 2 s of robot time: it runs to the end, the command
-    never exceeds 1000 N m/s, every command arrives, the identified path is libfranka's
-    100 Hz low-pass behind 2 cycles (what tau_J_d shows), and the DOB holds the hand more
-    than 5 times closer to the reference than plain impedance does."""
+def test_every_case_on_franky_sim_through_libfranka(tmp_path):
+    """Each case of the shipped FR3 scenario on a fresh emulator, 3 s of robot time: it runs
+    to the end, the command never exceeds 1000 N m/s, every command arrives, and the hand's
+    error to the reference after the first second is within 0.3 mm for the proposed case,
+    at least 10 times that for plain impedance, the DOB in between (20 s, measured:
+    1.93 / 0.209 / 0.029 mm; docs/franka.md)."""
     import json
     errors = {}
-    for case in ("impedance", "dob"):
+    for case in ("impedance", "dob", "proposed"):
         with Emulator() as emu:
-            p = _control(emu.host, case, tmp_path / case, 2.0)
+            p = _control(emu.host, case, tmp_path / case, 3.0)
             out, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
         assert "Traceback" not in err
         m = json.loads((tmp_path / case / "metrics.json").read_text())
-        assert m["ticks"] == 2001 and m["stopped"] is None
+        assert m["ticks"] == 3001 and m["stopped"] is None
         assert m["min_success_rate"] >= 0.99
         assert m["max_command_rate"] <= 1000.0 + 1e-6
-        path = m["identified_path"]
-        assert path["delay"] == 2 and path["cutoff_hz"] == pytest.approx(100.0, rel=0.2)
         errors[case] = m["max_error_after_1s_m"]
-    assert errors["dob"] < errors["impedance"] / 5, errors
+    assert errors["proposed"] <= 0.3e-3, errors
+    assert errors["impedance"] >= 10 * errors["proposed"], errors
+    assert errors["proposed"] < errors["dob"] < errors["impedance"] / 5, errors
+
+
+@needs_emulator
+@pytest.mark.serial
+def test_identify_finds_the_path_tau_J_d_shows(tmp_path):
+    """--identify on franky-sim: tau_J_d is libfranka's 100 Hz low-pass (within 20 %) of the
+    command two cycles behind, which the scenario writes as command_delay: 1."""
+    import json
+    with Emulator() as emu:
+        p = subprocess.run(cli("control", FR3, "--driver", "franka", "--host", emu.host,
+                               "--identify", "--out", tmp_path), capture_output=True,
+                           text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    found = json.loads((tmp_path / "metrics.json").read_text())["identified_path"]
+    assert found["delay"] == 2 and found["command_delay"] == 1
+    assert found["cutoff_hz"] == pytest.approx(100.0, rel=0.2)
+    assert "robot.driver: {command_delay: 1, torque_filter_hz:" in p.stderr
 
 
 @needs_emulator
@@ -151,9 +169,49 @@ def test_the_fr3_nominal_circle_obeys_the_impedance():
     + K e = 0 from e(0) = 0, e'(0) = -x_d'(0) decays as t exp(-20 t): below 1e-9 m after
     1 s, so the hand is on the circle to the driver's small lag. Before Lambda's floor was
     judged on the scaled J A^-1 J^T, the light wrist (cond 1e5) floored it and the posture
-    leaked into the task: 29 mm."""
+    leaked into the task: 29 mm. (The served URDF as it is: without rotor inertia.)"""
     from drake_imp.sim.scenario import load_experiment
     from drake_imp.sim.simulate import run_case
-    r = run_case(load_experiment(FR3, duration=2.0).cases["nominal"])
+    s = load_experiment(FR3, duration=2.0).cases["nominal"]
+    s.robot.rotor_inertia = None
+    r = run_case(s)
     e = np.linalg.norm(r["x"][:, :3] - r["xd"][:, :3], axis=1)
     assert e[r.t >= 1.0].max() < 5e-5
+
+
+def test_a_case_without_the_command_path_is_refused_before_it_reaches_the_robot(tmp_path):
+    """What a user writes first (the robust case with the perfect-robot settings) is refused
+    with the key that fixes it, before any connection (no robot at the host is needed)."""
+    text = FR3.read_text().replace("  driver_model: {mirror: true, limit_command: true}\n", "")
+    path = tmp_path / "fr3_no_model.yaml"
+    path.write_text(text.replace("urdf: models/fr3/fr3.urdf", f"urdf: {REPO}/models/fr3/fr3.urdf"))
+    p = subprocess.run(cli("control", path, "--driver", "franka", "--host", "127.3.2.1",
+                           "--case", "proposed"), capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert "controller.driver_model: {mirror: true, limit_command: true}" in p.stderr
+    assert "cannot reach" not in p.stderr
+
+
+def test_rotor_inertia_is_added_to_the_mass_matrix_of_plant_and_model():
+    """robot.rotor_inertia adds its values to A(q)'s diagonal, in the simulated plant and the
+    controller's model alike (against a plain Drake plant of the same URDF)."""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    import drake_imp
+    from drake_imp.sim.scenario import load_experiment
+    s = load_experiment(FR3).cases["proposed"]
+    q0 = np.asarray(s.robot.initial_positions)
+    plain = MultibodyPlant(0.0)
+    Parser(plain).AddModels(str(REPO / "models/fr3/fr3.urdf"))
+    plain.WeldFrames(plain.world_frame(), plain.GetFrameByName("base"))
+    plain.Finalize()
+    ctx = plain.CreateDefaultContext()
+    plain.SetPositions(ctx, q0)
+    expected = plain.CalcMassMatrix(ctx) + np.diag(s.robot.rotor_inertia)
+    plant = drake_imp.load_robot(s)
+    pc = plant.CreateDefaultContext()
+    plant.SetPositions(pc, q0)
+    np.testing.assert_allclose(plant.CalcMassMatrix(pc), expected, rtol=1e-12, atol=1e-12)
+    controller = drake_imp.make_controller(s)
+    np.testing.assert_allclose(controller._A0, expected, rtol=1e-12, atol=1e-12)

@@ -593,6 +593,9 @@ def cmd_control_franka(args) -> int:
     if args.no_robot_gravity:
         raise CliError("--no-robot-gravity: a Franka in torque mode always adds its own "
                        "gravity compensation")
+    refused = fio.refuse_for_franka(s)
+    if refused:
+        raise CliError(f"{exp.path}: case {case!r}: {refused}")
     try:
         fio.import_franky()
         robot = fio.connect(args.host)
@@ -612,7 +615,8 @@ def cmd_control_franka(args) -> int:
     try:
         control = fio.FrankaControl.for_robot(
             s, robot, stop_on_collision=args.stop_on_collision,
-            implementation=args.implementation)
+            implementation=args.implementation,
+            excitation=IDENTIFY_EXCITATION if args.identify else 0.0)
     except (ProtocolError, ValueError) as e:
         raise CliError(str(e)) from None
     code, how, stop = 0, None, None
@@ -622,7 +626,7 @@ def cmd_control_franka(args) -> int:
                 print(f"control: {exp.name}/{case} on the Franka at {args.host} (libfranka, "
                       f"cutoff {control.path.cutoff_frequency:g} Hz, max_delta_tau "
                       f"{control.path.max_delta_tau:g} N m), {how}", file=sys.stderr)
-            control.run(args.duration)
+            control.run(1.0 if args.identify and args.duration is None else args.duration)
     except ProtocolError as e:
         print(f"drake-imp: error: {e}", file=sys.stderr)
         code = EXIT_USAGE
@@ -646,6 +650,13 @@ def cmd_control_franka(args) -> int:
               f"{metrics['min_success_rate']:.3g}, compute p50 / p99 "
               f"{metrics['latency_p50_s'] * 1e3:.2f} / {metrics['latency_p99_s'] * 1e3:.2f} ms; "
               f"wrote {out}/", file=sys.stderr)
+    found = metrics["identified_path"]
+    if args.identify and found is not None:
+        print(f"identified: tau_J_d lags the command by {found['delay']} cycles through a "
+              f"{found['cutoff_hz']:.4g} Hz low-pass (rms residual {found['rms_residual']:.2g} "
+              f"of a {found['rms_change']:.2g} N m change a cycle); in the scenario: "
+              f"robot.driver: {{command_delay: {found['command_delay']}, torque_filter_hz: "
+              f"{found['cutoff_hz']:.4g}}}", file=sys.stderr)
     if len(r.t) > 1:
         from drake_imp.results.figures import make_figures
         from drake_imp.results.result import Result
@@ -653,6 +664,10 @@ def cmd_control_franka(args) -> int:
         with optional_output("the session's figures (PNG)"):
             make_figures({case: seen}, s.controller.task_axes, case, out)
     return code
+
+
+#: --identify: the dither added to the command [N m] (each joint's sign every 10 cycles).
+IDENTIFY_EXCITATION = 0.5
 
 
 def _mm(x) -> str:
@@ -850,6 +865,10 @@ def build_parser() -> argparse.ArgumentParser:
                             "case, the fastest: one Python callback per tick)")
             rb.add_argument("--host", help="--driver franka: the robot's (or an FCI "
                             "emulator's) address")
+            rb.add_argument("--identify", action="store_true", help="--driver franka: add a "
+                            f"small dither (+-{IDENTIFY_EXCITATION:g} N m) to the command and "
+                            "say which delay and low-pass explain the robot's tau_J_d, as "
+                            "robot.driver keys (default --duration 1)")
             rb.add_argument("--stop-on-collision", action="store_true", help="a detection "
                             "of the case's collision monitor is a watchdog stop (zero torque "
                             "sent, exit status 1) instead of its reaction")

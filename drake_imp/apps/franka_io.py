@@ -91,6 +91,23 @@ class CommandPath:
                    else float(driver.torque_filter_hz), max_delta_tau=step)
 
 
+def refuse_for_franka(s) -> Optional[str]:
+    """Why a case must not reach a Franka (None: it may), naming the key that fixes it. A
+    controller that does not model the robot's command path (libfranka's low-pass, the step
+    limit, the delay: ``robot.driver``) is lost there: measured on franky-sim, the proposed
+    case with the perfect-robot settings leaves the joint speed limits within 0.5 s."""
+    d = s.robot.driver
+    if d.torque_filter_hz is None and d.torque_rate_limit is None and d.command_delay == 0:
+        return ("robot.driver is a perfect robot; a Franka's command path is libfranka's "
+                "low-pass and franky's step limit behind one cycle: robot.driver: "
+                "{command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0}")
+    robust = s.controller.dob is not None or s.controller.ismc is not None
+    if robust and s.controller.driver_model is None:
+        return ("its DOB / ISMC do not model the robot's command path; give "
+                "controller.driver_model: {mirror: true, limit_command: true}")
+    return None
+
+
 def _revolute_joints(urdf_text: str) -> Dict[str, Dict[str, float]]:
     root = ET.fromstring(urdf_text)
     joints = {}
@@ -138,8 +155,15 @@ class FrankaControl(RobotControl):
     with the robot's first state as q0 (``for_robot``)."""
 
     def __init__(self, s, robot, path: Optional[CommandPath] = None, warn=_say_stderr,
-                 **options):
+                 excitation: float = 0.0, **options):
+        """``excitation`` [N m] > 0: a small dither added to every command (each joint's sign
+        drawn every 10 cycles), so that the command path can be identified from tau_J_d
+        (identify_command_path needs a command that changes; a smooth one leaves the delay
+        and the cutoff unresolved)."""
         super().__init__(s, "franka", None, warn=warn, **options)
+        self.excitation = float(excitation)
+        self._rng = np.random.default_rng(0)
+        self._dither = np.zeros(self.n)
         self.robot = robot
         self.path = path or CommandPath.from_driver(s.robot.driver, self.T)
         self.motion = None
@@ -150,6 +174,7 @@ class FrankaControl(RobotControl):
         #: libfranka's filter), tau_J (measured), control_command_success_rate.
         self.robot_rows: List[np.ndarray] = []
         self._zero = np.zeros(self.n)
+        self._sent = np.zeros(self.n)
 
     @classmethod
     def for_robot(cls, s, robot, **kw) -> "FrankaControl":
@@ -163,8 +188,14 @@ class FrankaControl(RobotControl):
         return cls(s, robot, max_start_error=np.inf, **kw)
 
     def send(self, utime: int, tau) -> None:
+        tau = np.asarray(tau, dtype=float)
+        if self.excitation > 0.0 and self.failure is None and not self.done:
+            if self.k % 10 == 0:
+                self._dither = self.excitation * self._rng.choice((-1.0, 1.0), self.n)
+            tau = tau + self._dither
+        self._sent = tau
         if self.motion is not None:
-            self.motion.set_torque(np.asarray(tau, dtype=float))
+            self.motion.set_torque(tau)
 
     def _callback(self, state, time_step, rel_time, abs_time, signal) -> None:
         """libfranka's control thread, once a cycle: never raises (an exception here would
@@ -177,7 +208,8 @@ class FrankaControl(RobotControl):
             utime = int(round(state.time.to_sec() * 1e6))
             self.handle(received, utime, np.array(state.q), np.array(state.dq))
             self.robot_rows.append(np.concatenate((
-                state.tau_J_d, state.tau_J, (state.control_command_success_rate,))))
+                state.tau_J_d, state.tau_J, (state.control_command_success_rate,),
+                self._sent)))
             if self.duration is not None and \
                     (utime - self.t0) * 1e-6 >= self.duration - 1e-9:
                 self.done = True
@@ -234,12 +266,15 @@ class FrankaControl(RobotControl):
     def result(self):
         r = super().result()
         k = len(r.t)
-        rows = np.array(self.robot_rows[:k], dtype=float).reshape(-1, 2 * self.n + 1)
+        n = self.n
+        rows = np.array(self.robot_rows[:k], dtype=float).reshape(-1, 3 * n + 1)
         if len(rows) == k:
-            r.signals["tau_J_d"] = rows[:, :self.n]
-            r.signals["tau_J"] = rows[:, self.n:2 * self.n]
-            r.signals["success_rate"] = rows[:, -1:]
-        r.meta.update({"cutoff_frequency": self.path.cutoff_frequency,
+            r.signals["tau_J_d"] = rows[:, :n]
+            r.signals["tau_J"] = rows[:, n:2 * n]
+            r.signals["success_rate"] = rows[:, 2 * n:2 * n + 1]
+            r.signals["tau_sent"] = rows[:, 2 * n + 1:]      # tau plus the excitation
+        r.meta.update({"excitation": self.excitation,
+                       "cutoff_frequency": self.path.cutoff_frequency,
                        "max_delta_tau": self.path.max_delta_tau,
                        "limit_rate": self.path.limit_rate})
         return r
@@ -271,9 +306,10 @@ def identify_command_path(tau_command: np.ndarray, tau_seen: np.ndarray, period:
 
     (libfranka's low-pass after franky's step limit, which acts on the filtered torque the
     robot was last sent; None: no step limit). For each d in 0..max_delay, a by least
-    squares; the d with the smallest residual. Returns delay, cutoff_hz, the rms residual
-    [N m] and the rms of the signal's change per cycle (what the prediction had to
-    explain)."""
+    squares; the d with the smallest residual. Returns delay (the cycles by which tau_J_d
+    lags the command), command_delay (the scenario key: delay - 1, since tau_J_d at tick k
+    is the torque that acted over the step ending at k), cutoff_hz, the rms residual [N m]
+    and the rms of the signal's change per cycle (what the prediction had to explain)."""
     u, y = np.asarray(tau_command, dtype=float), np.asarray(tau_seen, dtype=float)
     prev, now = y[max_delay:-1], y[max_delay + 1:]
     best = None
@@ -290,7 +326,10 @@ def identify_command_path(tau_command: np.ndarray, tau_seen: np.ndarray, period:
     res, d, a = best
     f = MAX_CUTOFF_FREQUENCY if a >= 1.0 - 1e-9 else a / ((1 - a) * 2 * np.pi * period)
     return {"delay": d, "cutoff_hz": float(f), "rms_residual": res,
-            "rms_change": float(np.sqrt(np.mean((now - prev) ** 2)))}
+            "rms_change": float(np.sqrt(np.mean((now - prev) ** 2))),
+            # tau_J_d in the state of tick k is the torque that acted over the step that
+            # ended there: a robot without delay shows the answer to state k at k + 1.
+            "command_delay": max(d - 1, 0)}
 
 def session_metrics(result, period: float) -> dict:
     """What a Franka session shows: the hand's error to the reference after the first
@@ -305,12 +344,13 @@ def session_metrics(result, period: float) -> dict:
     if axes and (t >= 1.0).any():
         e = np.linalg.norm(result["x"][:, axes] - result["xd"][:, axes], axis=1)
         out["max_error_after_1s_m"] = float(e[t >= 1.0].max())
-    if len(t) > 1:
-        out["max_command_rate"] = float(np.abs(np.diff(result["tau"], axis=0)).max() / period)
+    if len(t) > 1:          # what was sent (with --identify's dither), else what was computed
+        sent = result["tau_sent"] if "tau_sent" in result.signals else result["tau"]
+        out["max_command_rate"] = float(np.abs(np.diff(sent, axis=0)).max() / period)
     if "success_rate" in result.signals:
         out["min_success_rate"] = float(result["success_rate"].min())
         if len(t) > 50:
             out["identified_path"] = identify_command_path(
-                result["tau"], result["tau_J_d"], period,
+                result["tau_sent"], result["tau_J_d"], period,
                 max_delta_tau=result.meta.get("max_delta_tau"))
     return out

@@ -50,7 +50,8 @@ def make_reference(s: Scenario, m: int = None, fast: bool = True) -> System:
             return setpoint_reference(broadcast(r.position, m), fast)
         return lissajous_reference(broadcast(r.amplitude, m),
                                    broadcast(r.angular_frequency, m),
-                                   broadcast(r.phase, m), broadcast(r.center, m), fast)
+                                   broadcast(r.phase, m), broadcast(r.center, m), fast,
+                                   start_from_rest=r.start_from_rest)
     k = len(linear)
     if r.type == "setpoint":
         lin = (np.zeros(k), np.zeros(k), np.zeros(k), broadcast(r.position, k))
@@ -67,7 +68,8 @@ def make_reference(s: Scenario, m: int = None, fast: bool = True) -> System:
         else:
             j = linear.index(a)
             params[:, i] = [lin[0][j], lin[1][j], lin[2][j], lin[3][j]]
-    return lissajous_reference(*params, fast=fast)
+    return lissajous_reference(*params, fast=fast,
+                               start_from_rest=getattr(r, "start_from_rest", 0.0))
 
 
 def make_controller(s: Scenario, implementation: Optional[str] = None,

@@ -15,12 +15,27 @@ def lissajous(t: float, amplitude: np.ndarray, omega: np.ndarray, phase: np.ndar
     return center + amplitude * s, amplitude * omega * c, -amplitude * omega ** 2 * s
 
 
+def start_from_rest(t: float, ramp: float) -> Tuple[float, float, float]:
+    """A time warp tau(t) that starts the reference from rest: tau' = b(t / ramp), b(s) =
+    3 s^2 - 2 s^3 (0 -> 1, flat at both ends), so tau = ramp (s^3 - s^4 / 2) before ``ramp``
+    and t - ramp / 2 after [s]; returns (tau, tau', tau'')."""
+    if t >= ramp:
+        return t - 0.5 * ramp, 1.0, 0.0
+    s = max(t, 0.0) / ramp
+    return ramp * (s ** 3 - 0.5 * s ** 4), 3 * s ** 2 - 2 * s ** 3, (6 * s - 6 * s ** 2) / ramp
+
+
 class ReferenceTrajectory(LeafSystem):
     """Output ``reference`` (3m) = [x_d; x_d'; x_d''] at the context time (a setpoint is the
-    curve with zero amplitude centred at the setpoint)."""
+    curve with zero amplitude centred at the setpoint). ``start_from_rest`` T [s]: the curve
+    on the time warp of start_from_rest, x_d(t) = x(tau), x_d' = x'(tau) tau',
+    x_d'' = x''(tau) tau'^2 + x'(tau) tau'': at rest at t = 0, on the curve (T / 2 behind)
+    from T on."""
 
-    def __init__(self, amplitude, angular_frequency, phase, center):
+    def __init__(self, amplitude, angular_frequency, phase, center,
+                 start_from_rest: float = 0.0):
         super().__init__()
+        self._ramp = float(start_from_rest)
         self._A = np.asarray(amplitude, dtype=float)
         self._w = np.asarray(angular_frequency, dtype=float)
         self._phi = np.asarray(phase, dtype=float)
@@ -30,7 +45,13 @@ class ReferenceTrajectory(LeafSystem):
                                      prerequisites_of_calc={self.time_ticket()})
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        xd, vd, ad = lissajous(context.get_time(), self._A, self._w, self._phi, self._c)
+        t = context.get_time()
+        if self._ramp > 0.0:
+            tau, dtau, ddtau = start_from_rest(t, self._ramp)
+            xd, vd, ad = lissajous(tau, self._A, self._w, self._phi, self._c)
+            xd, vd, ad = xd, vd * dtau, ad * dtau ** 2 + vd * ddtau
+        else:
+            xd, vd, ad = lissajous(t, self._A, self._w, self._phi, self._c)
         output.SetFromVector(np.concatenate([xd, vd, ad]))
 
 
@@ -70,13 +91,17 @@ def make_reference_source(amplitude, angular_frequency, phase, center, name: str
 
 
 def lissajous_reference(amplitude, angular_frequency, phase=0.0, center=0.0,
-                        fast: bool = True) -> System:
+                        fast: bool = True, start_from_rest: float = 0.0) -> System:
     """x_d = c + A sin(w t + phi) per task axis (each argument a scalar or one per axis), as
     a system whose output ``reference`` is [x_d; x_d'; x_d''] (3m) [m, m/s, m/s^2]. ``fast``:
-    Drake C++ primitives; otherwise the Python ReferenceTrajectory (same values)."""
+    Drake C++ primitives; otherwise the Python ReferenceTrajectory (same values).
+    ``start_from_rest`` T > 0 [s]: the curve on a time warp that starts it at rest
+    (ReferenceTrajectory; Python)."""
     args = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in
                                  (amplitude, angular_frequency, phase, center)))
     args = [a.copy() for a in args]
+    if start_from_rest > 0.0:
+        return ReferenceTrajectory(*args, start_from_rest=start_from_rest)
     return make_reference_source(*args) if fast else ReferenceTrajectory(*args)
 
 

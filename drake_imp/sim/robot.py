@@ -60,11 +60,28 @@ class RobotDescription:
     base_position: Sequence[float] = (0.0, 0.0, 0.0)           # m
     base_rpy: Sequence[float] = (0.0, 0.0, 0.0)                # rad
     locked_joints: Dict[str, float] = field(default_factory=dict)   # joint -> rad or m
+    # Reflected motor inertia per moving joint (one value: every joint) [kg m^2 or kg].
+    rotor_inertia: Tuple[float, ...] = ()
     # Simulated plant only (parse_robot(..., simulated=True)); the model never has them:
     payload: Optional[Tuple[str, float, Tuple[float, float, float]]] = None  # body, kg, com
     effort_limits: bool = False             # the plant clamps actuation at the URDF limits
     strict: bool = False                    # Drake's strict parser only: no lenient fixes
     link_collision: bool = False            # the links' collision geometry is needed
+
+
+def _set_rotor_inertia(plant, moving_joints, values: List[float]) -> None:
+    """Each moving joint's actuator gets rotor inertia ``values[i]`` with gear ratio 1: its
+    reflected inertia, added to A(q)'s diagonal by MultibodyPlant."""
+    if len(values) == 1:
+        values = values * len(moving_joints)
+    if len(values) != len(moving_joints):
+        raise RobotModelError("rotor_inertia", f"{len(values)} values for "
+                              f"{len(moving_joints)} moving joints")
+    by_joint = {plant.get_joint_actuator(a).joint().index(): plant.get_joint_actuator(a)
+                for a in plant.GetJointActuatorIndices()}
+    for j, value in zip(moving_joints, values):
+        by_joint[j.index()].set_default_gear_ratio(1.0)
+        by_joint[j.index()].set_default_rotor_inertia(float(value))
 
 
 @dataclass
@@ -277,6 +294,9 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
         if j.index() not in actuated:
             effort = limits.get(j.name(), (math.inf, math.inf))[0]
             plant.AddJointActuator(f"{j.name()}_actuator", j, effort_limit=effort)
+    if robot.rotor_inertia:
+        _set_rotor_inertia(plant, [j for j in joints if j.num_velocities() == 1],
+                           list(robot.rotor_inertia))
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(robot.gravity, dtype=float))
     if not (simulated and robot.effort_limits):
         plant.RemoveAllJointActuatorEffortLimits()   # limits are data (RobotInfo), not physics

@@ -213,6 +213,10 @@ class RobotConfig:
     # true: Drake's strict parser only (the lenient pass that mends authoring slips is off)
     urdf_strict: StrictBool = False
     driver: DriverConfig = field(default_factory=DriverConfig)   # delays, filter, sensors
+    # The motors' reflected inertia (armature) [kg m^2 or kg] per joint, in the plant and the
+    # controller's model alike (Drake's rotor inertia with gear ratio 1); a URDF may leave it
+    # out (the FR3's served model does: its wrist is then 600 times lighter than the arm's).
+    rotor_inertia: Optional[per_joint(NonNegative)] = None
 
 
 @variant
@@ -276,6 +280,9 @@ class Lissajous(_Reference):
     angular_frequency: Vector = field(default_factory=lambda: [0.2, 0.37])  # rad/s
     phase: Vector = field(default_factory=lambda: [0.0])                  # rad
     center: Vector = field(default_factory=lambda: [0.0])                 # m
+    # T [s] > 0: the curve starts at rest and is on it (T / 2 behind) from T on (a time warp
+    # with a smooth speed-up: a hand at rest is not asked to jump to the curve's speed).
+    start_from_rest: NonNegative = 0.0
 
 
 @variant
@@ -497,6 +504,7 @@ def robot_description(robot: RobotConfig):
                             base_position=tuple(robot.base_pose.position),
                             base_rpy=tuple(robot.base_pose.rpy),
                             locked_joints=dict(robot.locked_joints),
+                            rotor_inertia=tuple(robot.rotor_inertia or ()),
                             strict=robot.urdf_strict,
                             link_collision=robot.collision == "links")
 
