@@ -5,13 +5,23 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast notebook lint check-install bench sysdeps clean
+.PHONY: demo test test-fast notebook lint check-install bench sysdeps franka-sim clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
+
+# franka-sim (an FR3 emulator with the robot's reflexes) pins numpy 1.26 and mujoco < 3.3:
+# a venv of its own, for tests/test_franka.py (tools/run_franka_sim.py runs in it).
+FSIM := .venv-franka-sim
+$(FSIM)/.installed-stamp:
+	test -x $(FSIM)/bin/python || $(PYTHON) -m venv $(FSIM)
+	$(FSIM)/bin/python -m pip install --quiet 'franka-sim==1.1.7'
+	touch $@
+
+franka-sim: $(FSIM)/.installed-stamp
 
 # graphviz (diagram.svg) and chromium (the 3-D replay test) come from Debian's packages;
 # installed when missing and apt-get is usable, else the features report what is missing.
@@ -26,7 +36,7 @@ demo: $(STAMP) sysdeps
 # The tests that measure time or need the machine to itself (marked serial: real time,
 # latency) alone, then the rest on both cores (pytest-xdist, a worker per core); each part
 # lists its slowest 10 tests.
-test: $(STAMP) sysdeps
+test: $(STAMP) sysdeps $(FSIM)/.installed-stamp
 	$(BIN)/python -m pytest -q -ra -m serial --durations=10
 	$(BIN)/python -m pytest -q -ra -n 2 --dist worksteal -m "not serial" --durations=10
 

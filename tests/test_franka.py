@@ -1,7 +1,5 @@
 """A Franka through libfranka (franky-control), against franky-sim's MuJoCo FR3 serving the
 real FCI protocol on a 127.x.y.z address, started and stopped by each test that needs it."""
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -10,7 +8,10 @@ import numpy as np
 import pytest
 from conftest import REPO
 
-from drake_imp.apps.franka_io import (
+sys.path.insert(0, str(REPO / "tools"))
+from franka_emulators import FSIM_PYTHON, Emulator  # noqa: E402
+
+from drake_imp.apps.franka_io import (  # noqa: E402
     FRANKY_MISSING,
     CommandPath,
     compare_models,
@@ -18,6 +19,8 @@ from drake_imp.apps.franka_io import (
 )
 
 FR3 = REPO / "scenarios/fr3_circle.yaml"
+needs_franka_sim = pytest.mark.skipif(not FSIM_PYTHON.exists(),
+                                      reason="franka-sim's venv is missing (make franka-sim)")
 needs_emulator = pytest.mark.skipif(
     any(__import__("importlib").util.find_spec(m) is None for m in ("franky", "franky_sim")),
     reason="franky-control and franky-sim are not installed")
@@ -81,30 +84,9 @@ def test_a_host_without_a_robot_is_one_line(tmp_path):
     assert "cannot reach a Franka at 127.3.2.1" in p.stderr and "Traceback" not in p.stderr
 
 
-class Emulator:
-    """tools/run_franky_sim.py in a subprocess; ``host`` once it listens."""
-
-    def __enter__(self):
-        self.p = subprocess.Popen([sys.executable, str(REPO / "tools/run_franky_sim.py")],
-                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                                  start_new_session=True)
-        line = self.p.stdout.readline()
-        assert line.startswith("HOST "), line
-        self.host = line.split()[1]
-        return self
-
-    def kill(self):
-        if self.p.poll() is None:
-            os.killpg(self.p.pid, signal.SIGKILL)
-            self.p.wait(timeout=10)
-
-    def __exit__(self, *exc):
-        self.kill()
-
-
-def _control(host, case, out, duration):
-    return subprocess.Popen(cli("control", FR3, "--driver", "franka", "--host", host,
-                                "--case", case, "--duration", duration, "--out", out),
+def _control(host, case, out, duration, scenario=FR3, *extra):
+    return subprocess.Popen(cli("control", scenario, "--driver", "franka", "--host", host,
+                                "--case", case, "--duration", duration, "--out", out, *extra),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -215,3 +197,37 @@ def test_rotor_inertia_is_added_to_the_mass_matrix_of_plant_and_model():
     np.testing.assert_allclose(plant.CalcMassMatrix(pc), expected, rtol=1e-12, atol=1e-12)
     controller = drake_imp.make_controller(s)
     np.testing.assert_allclose(controller._A0, expected, rtol=1e-12, atol=1e-12)
+
+
+@needs_emulator
+@needs_franka_sim
+@pytest.mark.serial
+def test_franka_sim_with_the_robots_reflexes(tmp_path):
+    """franka-sim with the motion limits and communication constraints enforced (on CPU 0,
+    the loop on CPU 1: Emulator's docstring). The DOB case runs 3 s without a reflex and
+    without losing the hand. (How close it holds depends on whether the emulator keeps its
+    1 kHz on this machine: 0.21-2.1 mm measured here, docs/franka.md; the accuracy is
+    asserted on franky-sim.) A reference that leaves the workspace (x out to +0.5 m) must
+    trip a reflex: it does, and the stop names it (exit 1, the log kept)."""
+    import json
+    with Emulator("franka-sim", cpu=0) as emu:
+        p = _control(emu.host, "dob", tmp_path / "dob", 3.0, FR3, "--cpu", "1")
+        out, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    m = json.loads((tmp_path / "dob" / "metrics.json").read_text())
+    assert m["stopped"] is None and m["ticks"] >= 2900     # its clock may skip a cycle
+    assert m["max_error_after_1s_m"] < 5e-3 and m["max_command_rate"] <= 1000.0 + 1e-6
+    reach = tmp_path / "fr3_reach.yaml"
+    reach.write_text(FR3.read_text()
+                     .replace("urdf: models/fr3/fr3.urdf", f"urdf: {REPO}/models/fr3/fr3.urdf")
+                     .replace("amplitude: [0.0, 0.05, 0.05]", "amplitude: [0.5, 0.0, 0.0]")
+                     .replace("angular_frequency: [0.0, 1.5, 1.5]",
+                              "angular_frequency: [0.5, 0.0, 0.0]"))
+    with Emulator("franka-sim", cpu=0) as emu:
+        p = _control(emu.host, "impedance", tmp_path / "reach", 6.0, reach, "--cpu", "1")
+        out, err = p.communicate(timeout=300)
+    assert p.returncode == 1 and "Traceback" not in err
+    assert "the robot stopped the motion: joint_velocity_violation" in err
+    m = json.loads((tmp_path / "reach" / "metrics.json").read_text())
+    assert m["stopped"]["errors"] == ["joint_velocity_violation"]
+    assert (tmp_path / "reach" / "control.npz").exists()

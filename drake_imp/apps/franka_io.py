@@ -334,7 +334,8 @@ def identify_command_path(tau_command: np.ndarray, tau_seen: np.ndarray, period:
 def session_metrics(result, period: float) -> dict:
     """What a Franka session shows: the hand's error to the reference after the first
     second [m] (position axes), the command's peak rate [N m/s], the lowest
-    control_command_success_rate, and the command path identified from tau_J_d."""
+    control_command_success_rate after the first 0.1 s, and the command path identified
+    from tau_J_d."""
     t = result.t
     out = {"max_error_after_1s_m": None, "max_command_rate": 0.0, "min_success_rate": None,
            "identified_path": None}
@@ -348,7 +349,11 @@ def session_metrics(result, period: float) -> dict:
         sent = result["tau_sent"] if "tau_sent" in result.signals else result["tau"]
         out["max_command_rate"] = float(np.abs(np.diff(sent, axis=0)).max() / period)
     if "success_rate" in result.signals:
-        out["min_success_rate"] = float(result["success_rate"].min())
+        # libfranka's rate counts the commands of the last cycles: over the first 0.1 s it
+        # starts from nothing answered yet (measured on franka-sim: 0 at the first state,
+        # 1/3 at the third).
+        rate = result["success_rate"][t >= 0.1] if (t >= 0.1).any() else result["success_rate"]
+        out["min_success_rate"] = float(rate.min())
         if len(t) > 50:
             out["identified_path"] = identify_command_path(
                 result["tau_sent"], result["tau_J_d"], period,
