@@ -652,9 +652,10 @@ def cmd_control_franka(args) -> int:
               f"wrote {out}/", file=sys.stderr)
     found = metrics["identified_path"]
     if args.identify and found is not None:
-        print(f"identified: tau_J_d lags the command by {found['delay']} cycles through a "
-              f"{found['cutoff_hz']:.4g} Hz low-pass (rms residual {found['rms_residual']:.2g} "
-              f"of a {found['rms_change']:.2g} N m change a cycle); in the scenario: "
+        print(f"identified: tau_J_d lags the command by {found['delay']} cycles (on "
+              f"{found['share']:.0%} of them) through a {found['cutoff_hz']:.4g} Hz low-pass "
+              f"(rms residual {found['rms_residual']:.2g} of a {found['rms_change']:.2g} N m "
+              f"change a cycle); in the scenario: "
               f"robot.driver: {{command_delay: {found['command_delay']}, torque_filter_hz: "
               f"{found['cutoff_hz']:.4g}}}", file=sys.stderr)
     if len(r.t) > 1:

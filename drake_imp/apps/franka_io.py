@@ -305,31 +305,41 @@ def identify_command_path(tau_command: np.ndarray, tau_seen: np.ndarray, period:
                      tau_seen_{k-1} +- max_delta_tau),  a = 2 pi T f / (2 pi T f + 1)
 
     (libfranka's low-pass after franky's step limit, which acts on the filtered torque the
-    robot was last sent; None: no step limit). For each d in 0..max_delay, a by least
-    squares; the d with the smallest residual. Returns delay (the cycles by which tau_J_d
-    lags the command), command_delay (the scenario key: delay - 1, since tau_J_d at tick k
+    robot was last sent; None: no step limit). Each tick's best d; the most common one is
+    the path's delay, and a is fitted by least squares on its ticks alone. Returns delay
+    (the cycles by which tau_J_d lags the command), share (the ticks at that delay),
+    command_delay (the scenario key: delay - 1, since tau_J_d at tick k
     is the torque that acted over the step ending at k), cutoff_hz, the rms residual [N m]
     and the rms of the signal's change per cycle (what the prediction had to explain)."""
     u, y = np.asarray(tau_command, dtype=float), np.asarray(tau_seen, dtype=float)
     prev, now = y[max_delay:-1], y[max_delay + 1:]
-    best = None
+    z = now - prev
+    xs, per_tick = [], []
     for d in range(max_delay + 1):
         c = u[max_delay + 1 - d:len(u) - d]
         if max_delta_tau is not None:
             c = np.clip(c, prev - max_delta_tau, prev + max_delta_tau)
-        # now - prev = a (c - prev): a by least squares for this d, then f from a.
-        x, z = (c - prev).ravel(), (now - prev).ravel()
-        a = float(np.clip(x.dot(z) / max(x.dot(x), 1e-300), 1e-6, 1.0))
-        res = float(np.sqrt(np.mean((a * x - z) ** 2)))
-        if best is None or res < best[0]:
-            best = (res, d, a)
-    res, d, a = best
+        x = c - prev                     # now - prev = a (c - prev)
+        a = float(np.clip((x * z).sum() / max((x * x).sum(), 1e-300), 1e-6, 1.0))
+        xs.append(x)
+        per_tick.append(np.abs(a * x - z).max(axis=1))
+    # Each tick's best delay; the most common is the path's. A tick the robot answered
+    # late (an older command held: on a busy machine, 2-40 % of them) would bias a fit over
+    # all ticks, so the cutoff is fitted on the ticks of that delay alone.
+    best = np.argmin(np.array(per_tick), axis=0)
+    d = int(np.bincount(best, minlength=max_delay + 1).argmax())
+    keep = best == d
+    x, zk = xs[d][keep].ravel(), z[keep].ravel()
+    a = float(np.clip(x.dot(zk) / max(x.dot(x), 1e-300), 1e-6, 1.0))
+    res = float(np.sqrt(np.mean((a * x - zk) ** 2)))
     f = MAX_CUTOFF_FREQUENCY if a >= 1.0 - 1e-9 else a / ((1 - a) * 2 * np.pi * period)
     return {"delay": d, "cutoff_hz": float(f), "rms_residual": res,
-            "rms_change": float(np.sqrt(np.mean((now - prev) ** 2))),
+            "rms_change": float(np.sqrt(np.mean(z ** 2))),
+            "share": float(keep.mean()),     # of the ticks, those at this delay
             # tau_J_d in the state of tick k is the torque that acted over the step that
             # ended there: a robot without delay shows the answer to state k at k + 1.
             "command_delay": max(d - 1, 0)}
+
 
 def session_metrics(result, period: float) -> dict:
     """What a Franka session shows: the hand's error to the reference after the first
