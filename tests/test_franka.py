@@ -233,3 +233,17 @@ def test_franka_sim_with_the_robots_reflexes(tmp_path):
     m = json.loads((tmp_path / "reach" / "metrics.json").read_text())
     assert m["stopped"]["errors"] == ["joint_velocity_violation"]
     assert (tmp_path / "reach" / "control.npz").exists()
+
+
+@needs_emulator
+@pytest.mark.serial
+def test_the_served_model_can_be_the_controllers(tmp_path):
+    """--served-model: the controller runs on the URDF the robot serves, written beside the
+    log; the run is the scenario's otherwise."""
+    with Emulator() as emu:
+        p = _control(emu.host, "dob", tmp_path, 0.5, FR3, "--served-model")
+        out, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    assert "disagrees" not in err
+    assert (tmp_path / "served.urdf").read_text().startswith("<?xml")
+    assert (tmp_path / "control.npz").exists()

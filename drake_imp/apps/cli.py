@@ -605,8 +605,13 @@ def cmd_control_franka(args) -> int:
     except Exception as e:  # noqa: BLE001 - libfranka's errors on the model query
         raise CliError(f"the robot at {args.host} did not serve its model: "
                        f"{' '.join(str(e).split())}") from None
+    out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
+    if args.served_model:            # the robot's own model; the scenario keeps the rest
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "served.urdf", served)
+        s.robot.urdf = str((out / "served.urdf").resolve())
     urdf = Path(str(s.robot.urdf))
-    if urdf.is_file():
+    if urdf.is_file() and not args.served_model:
         differ = fio.compare_models(served, Path(urdf).read_text())
         if differ:
             print(f"control: the scenario's URDF disagrees with the one the robot serves: "
@@ -639,7 +644,6 @@ def cmd_control_franka(args) -> int:
     except KeyboardInterrupt:
         code = 130
     r = control.result()
-    out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
     metrics = {**latency_metrics(r), **fio.session_metrics(r, control.T),
                "stopped": stop, "scheduling": how, "collisions": control.collisions}
     _write_session(out, r, metrics)
@@ -866,6 +870,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "case, the fastest: one Python callback per tick)")
             rb.add_argument("--host", help="--driver franka: the robot's (or an FCI "
                             "emulator's) address")
+            rb.add_argument("--served-model", action="store_true", help="--driver franka: "
+                            "the controller's model is the URDF the robot serves (written as "
+                            "served.urdf in --out) instead of the scenario's")
             rb.add_argument("--identify", action="store_true", help="--driver franka: add a "
                             f"small dither (+-{IDENTIFY_EXCITATION:g} N m) to the command and "
                             "say which delay and low-pass explain the robot's tau_J_d, as "
