@@ -101,8 +101,10 @@ def test_every_case_on_franky_sim_through_libfranka(tmp_path):
     import json
     errors = {}
     for case in ("impedance", "dob", "proposed"):
-        with Emulator() as emu:
-            p = _control(emu.host, case, tmp_path / case, 3.0)
+        # The emulator on CPU 0, the loop on CPU 1 (a loop starved below its 1 ms cycle
+        # loses the proposed case: docs/franka.md).
+        with Emulator(cpu=0) as emu:
+            p = _control(emu.host, case, tmp_path / case, 3.0, FR3, "--cpu", "1")
             out, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
         assert "Traceback" not in err
