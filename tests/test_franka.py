@@ -47,6 +47,16 @@ def test_identify_recovers_a_known_command_path():
     assert loose["rms_residual"] > 10 * found["rms_residual"]
 
 
+def test_identify_refuses_what_is_not_a_session_log(tmp_path):
+    bad = tmp_path / "x.npz"
+    bad.write_bytes(b"not a zip")
+    other = tmp_path / "other.npz"
+    np.savez(other, t=np.zeros(3), tau=np.zeros((3, 7)))
+    for path, says in ((bad, "not a session log"), (other, "no tau_J_d in it")):
+        p = subprocess.run(cli("identify", path), capture_output=True, text=True, timeout=120)
+        assert p.returncode == 2 and says in p.stderr and "Traceback" not in p.stderr
+
+
 def test_the_served_model_is_checked_against_the_scenarios():
     text = (REPO / "models/fr3/fr3.urdf").read_text()
     assert compare_models(text, text) == []
@@ -135,6 +145,13 @@ def test_identify_finds_the_path_tau_J_d_shows(tmp_path):
     assert found["delay"] == 2 and found["command_delay"] == 1
     assert found["cutoff_hz"] == pytest.approx(100.0, rel=0.2)
     assert "robot.driver: {command_delay: 1, torque_filter_hz:" in p.stderr
+    # The same from the log alone (drake-imp identify), with the session's step limit.
+    q = subprocess.run(cli("identify", tmp_path / "control.npz"), capture_output=True,
+                       text=True, timeout=120)
+    assert q.returncode == 0, q.stderr
+    again = json.loads(q.stdout)
+    assert again["delay"] == found["delay"] and again["command_delay"] == 1
+    assert again["cutoff_hz"] == pytest.approx(found["cutoff_hz"], rel=1e-9)
 
 
 @needs_emulator

@@ -671,6 +671,37 @@ def cmd_control_franka(args) -> int:
     return code
 
 
+def cmd_identify(args) -> int:
+    """``identify LOG.npz``: the command path of a Franka session's log (control.npz)."""
+    from drake_imp.apps.franka_io import identify_command_path
+    path = Path(args.log)
+    try:
+        data = np.load(path)
+    except (OSError, ValueError) as e:
+        raise CliError(f"{path}: not a session log ({' '.join(str(e).split())[:120]})"
+                       ) from None
+    sent = "tau_sent" if "tau_sent" in data else "tau"
+    missing = [k for k in (sent, "tau_J_d") if k not in data]
+    if missing:
+        raise CliError(f"{path}: no {', '.join(missing)} in it (a log of drake-imp control "
+                       f"--driver franka has them)")
+    if not args.period > 0:
+        raise CliError(f"--period: must be positive, got {args.period:g}")
+    u, y = data[sent], data["tau_J_d"]
+    if len(u) < 50 or u.shape != y.shape or not (np.isfinite(u).all() and
+                                                  np.isfinite(y).all()):
+        raise CliError(f"{path}: {sent} and tau_J_d must be finite, of one shape, with at "
+                       f"least 50 ticks (got {u.shape} and {y.shape})")
+    found = identify_command_path(u, y, args.period,
+                                  max_delta_tau=args.max_delta_tau or None)
+    print(json.dumps(found, indent=2))
+    print(f"identified: tau_J_d lags the command by {found['delay']} cycles (on "
+          f"{found['share']:.0%} of them) through a {found['cutoff_hz']:.4g} Hz low-pass; in "
+          f"the scenario: robot.driver: {{command_delay: {found['command_delay']}, "
+          f"torque_filter_hz: {found['cutoff_hz']:.4g}}}", file=sys.stderr)
+    return 0
+
+
 #: --identify: the dither added to the command [N m] (each joint's sign every 10 cycles).
 IDENTIFY_EXCITATION = 0.5
 
@@ -826,6 +857,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "without the DOB in parallel on a local Dask cluster")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_dmax_study)
+    idf = sub.add_parser("identify", help="the command path (delay, low-pass) of a Franka "
+                         "session's log: which explain its tau_J_d from what was sent")
+    idf.add_argument("log", help="a control.npz written by drake-imp control --driver franka")
+    idf.add_argument("--max-delta-tau", type=float, default=1.0, help="franky's step limit "
+                     "the session ran with [N m a cycle] (default 1.0; 0: none)")
+    idf.add_argument("--period", type=float, default=0.001, help="the cycle [s]")
+    idf.set_defaults(func=cmd_identify)
     for name, help_text in (("station", "run the scenario's plant as a robot behind Drake's "
                              "Panda / IIWA driver messages over LCM"),
                             ("control", "run the scenario's controller against a robot over "
