@@ -343,7 +343,8 @@ def identify_command_path(tau_command: np.ndarray, tau_seen: np.ndarray, period:
 
 def session_metrics(result, period: float) -> dict:
     """What a Franka session shows: the hand's error to the reference after the first
-    second [m] (position axes), the command's peak rate [N m/s], the lowest
+    second [m] (position axes), the command's peak rate [N m/s, between consecutive
+    commands over the time between them], the lowest
     control_command_success_rate after the first 0.1 s, and the command path identified
     from tau_J_d."""
     t = result.t
@@ -357,7 +358,10 @@ def session_metrics(result, period: float) -> dict:
         out["max_error_after_1s_m"] = float(e[t >= 1.0].max())
     if len(t) > 1:          # what was sent (with --identify's dither), else what was computed
         sent = result["tau_sent"] if "tau_sent" in result.signals else result["tau"]
-        out["max_command_rate"] = float(np.abs(np.diff(sent, axis=0)).max() / period)
+        # Over the time between the commands: a cycle libfranka skipped (the loop answered
+        # late) is 2 ms, over which the controller's own rate limit allows two steps.
+        dt = np.maximum(np.diff(t), period)[:, None]
+        out["max_command_rate"] = float((np.abs(np.diff(sent, axis=0)) / dt).max())
     if "success_rate" in result.signals:
         # libfranka's rate counts the commands of the last cycles: over the first 0.1 s it
         # starts from nothing answered yet (measured on franka-sim: 0 at the first state,
