@@ -136,7 +136,7 @@ def compare_models(served: str, scenario: str, tolerance: float = 1e-6) -> List[
     return out
 
 
-def connect(host: str, timeout_hint: str = ""):
+def connect(host: str):
     """franky.Robot(host) without real-time enforcement checks of its own (the loop's
     scheduling is --realtime's), or FrankaUnavailable in one line."""
     franky = import_franky()
@@ -146,7 +146,7 @@ def connect(host: str, timeout_hint: str = ""):
         raise FrankaUnavailable(f"the robot at {host} speaks another protocol version than "
                                 f"this libfranka: {' '.join(str(e).split())}") from None
     except Exception as e:  # noqa: BLE001 - NetworkException and libfranka's others
-        raise FrankaUnavailable(f"cannot reach a Franka at {host}{timeout_hint}: "
+        raise FrankaUnavailable(f"cannot reach a Franka at {host}: "
                                 f"{' '.join(str(e).split())}") from None
 
 
@@ -278,21 +278,6 @@ class FrankaControl(RobotControl):
                        "max_delta_tau": self.path.max_delta_tau,
                        "limit_rate": self.path.limit_rate})
         return r
-
-
-def lowpass(u: np.ndarray, cutoff: float, period: float, y0=None) -> np.ndarray:
-    """libfranka's lowpassFilter, sample by sample: y_k = a u_k + (1 - a) y_{k-1},
-    a = 2 pi T f / (2 pi T f + 1) (none at or above kMaxCutoffFrequency)."""
-    if cutoff >= MAX_CUTOFF_FREQUENCY:
-        return np.array(u, dtype=float)
-    g = 2 * np.pi * period * cutoff
-    a = g / (g + 1)
-    y = np.empty_like(np.asarray(u, dtype=float))
-    prev = np.zeros(y.shape[1:]) if y0 is None else np.asarray(y0, dtype=float)
-    for k in range(len(y)):
-        prev = a * u[k] + (1 - a) * prev
-        y[k] = prev
-    return y
 
 
 def identify_command_path(tau_command: np.ndarray, tau_seen: np.ndarray, period: float,
