@@ -2,6 +2,7 @@
 messages) and the control (the scenario's controller), in one process over memq:// and in two
 processes over UDP multicast on this host only (ttl=0, a test-only port)."""
 import itertools
+import json
 import os
 import signal
 import subprocess
@@ -193,6 +194,21 @@ def test_a_nan_in_a_status_stops_the_controller_with_zero_torque():
     assert len(sent) == 6 and np.array_equal(sent[-1][1], np.zeros(8))
 
 
+def test_every_skipped_status_is_a_missed_period():
+    """Statuses at 0, 1, 3, 4 and 7 ms (one period skipped, then two): the log's ``missed``
+    is the number of periods skipped before each answered status, 0 0 1 0 2."""
+    s = scenario(*PAPER, 1.0)
+    lcm = DrakeLcm("memq://")
+    control = RobotControl(s, "panda", lcm)
+    q0 = np.asarray(s.robot.initial_positions)
+    for ms in (0, 1, 3, 4, 7):
+        control.statuses.append((time.perf_counter(), (ms * 1000, q0, np.zeros(8))))
+    control.run(duration=0.007, lockstep=True)
+    r = control.result()
+    assert np.allclose(r.t, [0.0, 0.001, 0.003, 0.004, 0.007])
+    assert r["missed"][:, 0].tolist() == [0, 0, 1, 0, 2]
+
+
 @needs_erd
 @pytest.mark.slow
 @pytest.mark.serial
@@ -219,16 +235,26 @@ def test_real_time_two_processes_panda_circle(tmp_path):
     finally:
         station.kill()
     # On a loaded (or slow) 2-core machine a > 6 ms gap can trip the watchdog (3 missed
-    # periods), and a stall beyond the station's 10 ms hold (zero torque, damping) can throw
-    # the arm past a joint velocity limit: that is the watchdog doing its job, reported, not
-    # a failure of the loop. A velocity stop without a missed period would be one.
+    # periods); a status the control skipped, or a command late at the station (which then
+    # holds the previous one), is a period of extra delay, and a few of them can destabilise
+    # this perfect-robot case (its light wrist, docs/robot.md) past a joint velocity limit:
+    # the watchdog doing its job, reported, not a failure of the loop. A velocity stop
+    # without any timing fault would be one.
     assert control.returncode in (0, 1), control.stderr
     logged = np.load(tmp_path / "control" / "control.npz")
+    held = np.load(tmp_path / "station" / "station.npz")
+    mode, t_station = held["station_mode"][:, 0], held["t"]
+    first = int(np.argmax(mode == 0))                          # the first command
+    between = (t_station >= t_station[first]) & (t_station <= logged["t"][-1] + 1e-9)
+    held = int((mode[between] != 0).sum())                     # held or damped ticks
     missed = int(logged["missed"].sum())
     too_fast = "exceeds its URDF velocity limit" in control.stderr
+    stalls = json.loads((tmp_path / "station" / "metrics.json").read_text())["stalls"]
+    print(f"missed statuses {missed}, station ticks without a fresh command {held}, "
+          f"station stalls {stalls}")
     if control.returncode == 1:
-        assert "periods without a status" in control.stderr or (too_fast and missed > 0), \
-            control.stderr
+        assert "periods without a status" in control.stderr or \
+            (too_fast and missed + held > 0), control.stderr
     r = run_case(scenario(path, case, 10.0))
     # Align on robot time (a late status is skipped, so rows are not one per tick).
     idx = np.round(logged["t"] / 1e-3).astype(int)
@@ -244,7 +270,7 @@ def test_real_time_two_processes_panda_circle(tmp_path):
     assert logged["t"][-1] >= (9.9 if control.returncode == 0 else 0.0)
     if missed <= 20 and not too_fast:   # an idle fast machine: 0-16 missed, 0.018-0.024 mm
         assert dev < 1e-3
-    if missed == 0:
+    if missed + held == 0:
         assert dev < 1e-4
 
 

@@ -527,6 +527,7 @@ def cmd_station(args) -> int:
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_station"
     _write_session(out, r, {"steps": int(len(r.t)), "held_steps": int((modes == 1).sum()),
                             "damped_steps": int((modes == 2).sum()),
+                            "stalls": station.slips, "stalled_s": station.slipped,
                             "bad_packets": station.bad.count, "scheduling": how})
     return code
 

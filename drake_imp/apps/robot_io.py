@@ -264,6 +264,8 @@ class RobotStation:
     #: DrakeLcm subscription keeps only the newest message between two handle calls, so a
     #: status or command can be displaced by another packet on its channel).
     RESEND = 0.020
+    #: Real time: a step this many periods late re-bases the schedule (robot time pauses).
+    SLIP = 1.0
 
     def __init__(self, s, driver: str, lcm, hold: float = 0.010,
                  status_channel: Optional[str] = None,
@@ -304,6 +306,7 @@ class RobotStation:
         self.applied = np.zeros(self.n)
         self.mode = 0
         self.steps = 0
+        self.slips, self.slipped = 0, 0.0        # station stalls: count, wall time [s]
         self.log = StationLog()
         self.error: Optional[str] = None
         self.bad = PacketCounter("station", warn)
@@ -395,6 +398,15 @@ class RobotStation:
                     self.lcm.HandleSubscriptions(5)
             else:                   # commands as they come, until this period's deadline
                 deadline = start + k * self.T
+                behind = time.perf_counter() - deadline
+                if behind > self.SLIP * self.T:
+                    # The station itself stalled (a real robot's clock does not): robot time
+                    # pauses instead of catching up in a burst of steps that no command
+                    # could answer in time (held, then damped, commands).
+                    start += behind
+                    deadline += behind
+                    self.slips += 1
+                    self.slipped += behind
                 while True:
                     left = deadline - time.perf_counter()
                     if left <= 0:
@@ -521,8 +533,9 @@ class RobotControl:
         self.send(utime, np.zeros(self.n))
         raise RobotStopped(why)
 
-    def handle(self, received: float, utime: int, q, v, missed: bool = False) -> None:
-        """One status: check it, compute and publish the command, log."""
+    def handle(self, received: float, utime: int, q, v, missed: int = 0) -> None:
+        """One status (``missed``: the periods skipped before it): check it, compute and
+        publish the command, log."""
         if self.t0 is None:
             self.t0 = utime
             if self.anchor:
@@ -639,10 +652,12 @@ class RobotControl:
                 if utime == last_utime and self._last_command is not None:
                     self.lcm.Publish(self.command_channel, self._last_command)  # was lost
                 continue                            # a repeat of a status already answered
-            late = last_utime is not None and (utime - last_utime) * 1e-6 > 2 * self.T + 1e-9
+            # Periods whose status never came (robot time is on the period grid).
+            skipped = 0 if last_utime is None else \
+                max(0, round((utime - last_utime) * 1e-6 / self.T) - 1)
             missed = 0
             last_utime = utime
-            self.handle(received, utime, q, v, missed=late)
+            self.handle(received, utime, q, v, missed=skipped)
             if duration is not None and (utime - self.t0) * 1e-6 >= duration - 1e-9:
                 return
 
