@@ -18,6 +18,31 @@ def scenario(text: str = "", case: str | None = None, **kw):
     return exp.cases[case or next(iter(exp.cases))]
 
 
+def gantry(impedance: str, name: str = "gantry", duration: float = 1.0) -> str:
+    """An inline experiment on the Cartesian gantry (tests/data/gantry_xy.urdf: the plant is
+    exactly x'' = F / m on x and y) with an exact model, no disturbance and a setpoint 3 cm,
+    -2 cm away: the controller's ``impedance`` (YAML flow text), cases nominal (no DOB, no
+    ISMC) and proposed (DOB 5 ms, ISMC d_max 5, boundary layer 0.05)."""
+    return f"""
+name: {name}
+duration: {duration}
+robot: {{urdf: {REPO}/tests/data/gantry_xy.urdf, end_effector_frame: hand,
+        gravity: [0, 0, -9.81], initial_positions: [0.0, 0.0]}}
+plant_config: {{time_step: 0.001, use_sampled_output_ports: false}}
+controller:
+  task_axes: [x, y]
+  nullspace: null
+  impedance: {impedance}
+  dob: {{time_constant: 0.005}}
+  ismc: {{d_max: 5.0, boundary_layer: 0.05}}
+reference: {{type: setpoint, position: [0.03, -0.02]}}
+disturbance: null
+cases:
+  nominal: {{controller: {{dob: null, ismc: null}}}}
+  proposed: {{}}
+"""
+
+
 @pytest.fixture
 def repo() -> Path:
     return REPO

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import REPO
 
+from drake_imp.control.config import impedance_axes
 from drake_imp.control.controller import ControllerConfigError
 from drake_imp.control.fused import scenario_unsupported
 from drake_imp.sim.parts import make_controller
@@ -32,8 +33,13 @@ def expectation(s) -> str:
     c = s.controller
     observers = c.dob is not None or (c.nullspace is not None and
                                       c.nullspace.dob_time_constant is not None)
+    # A full-matrix impedance (a frame of its own): the law's MatrixGain sums each row of
+    # the dense matrices in Eigen's GEMV order, numpy's dot in another.
+    dense = impedance_axes(c.impedance, c.task_axes).frame is not None
     if not observers:
-        return "bitwise" if c.ismc is None or c.ismc.boundary_layer > 0 else "physical"
+        if c.ismc is not None and c.ismc.boundary_layer == 0:
+            return "physical"
+        return "1e-12" if dense else "bitwise"
     return "physical" if c.ismc is not None and c.ismc.boundary_layer == 0 else "1e-12"
 
 
@@ -86,6 +92,7 @@ def test_fused_equals_the_blocks_or_refuses_clearly(path, case):
         for key in ("x", "q", "v", "tau"):
             assert np.array_equal(blocks[key], fused[key]), key
     elif how == "1e-12":
+        print(f"{path.stem}/{case}: {worst:.3g} m apart")
         assert worst <= (AMPLIFIED.get(f"{path.stem}/{case}", 1e-12)), worst
     else:           # the cross-kernel regression's physical bounds (test_regression.py)
         assert worst <= (1e-3 if s.controller.dob is not None else 0.03), worst

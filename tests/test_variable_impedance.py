@@ -3,7 +3,7 @@ against the time-varying error dynamics integrated independently, the ISMC follo
 schedule (s = 0, no kick), the energy tank, bad gains."""
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import REPO, gantry
 
 from drake_imp.control.blocks.tank import storage, tank_step
 from drake_imp.sim.robot import example_robot_data_root
@@ -11,26 +11,9 @@ from drake_imp.sim.scenario import ScenarioError, load_experiment
 from drake_imp.sim.simulate import run_case
 
 T = 0.001
-GANTRY = f"""
-name: gantry
-duration: 1.0
-robot: {{urdf: {REPO}/tests/data/gantry_xy.urdf, end_effector_frame: hand,
-        gravity: [0, 0, -9.81], initial_positions: [0.0, 0.0]}}
-plant_config: {{time_step: 0.001, use_sampled_output_ports: false}}
-controller:
-  task_axes: [x, y]
-  nullspace: null
-  impedance: {{stiffness: 100.0, damping: 4.0,
-              schedule: {{mean: [100.0, 60.0], amplitude: [40.0, 20.0], angular_frequency: 37.0,
-                         time_constant: 0.01, damping_ratio: 0.2}}}}
-  dob: {{time_constant: 0.005}}
-  ismc: {{d_max: 5.0, boundary_layer: 0.05}}
-reference: {{type: setpoint, position: [0.03, -0.02]}}
-disturbance: null
-cases:
-  nominal: {{controller: {{dob: null, ismc: null}}}}
-  proposed: {{}}
-"""
+GANTRY = gantry("""{stiffness: 100.0, damping: 4.0,
+              schedule: {mean: [100.0, 60.0], amplitude: [40.0, 20.0], angular_frequency: 37.0,
+                         time_constant: 0.01, damping_ratio: 0.2}}""")
 
 
 # --------------------------------------------------------------------------- the math

@@ -25,7 +25,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from drake_imp.control.blocks.switches import SWITCHES
-from drake_imp.control.config import per_item
+from drake_imp.control.config import impedance_axes, per_item
 from drake_imp.sim.diagram import Wiring
 from drake_imp.sim.schema import Scenario
 from drake_imp.sim.systems.disturbance import PushWrench, ScaledSine
@@ -71,8 +71,8 @@ class LiveControls(LeafSystem):
         c = s.controller
         self.axes = list(c.task_axes)
         m = self.m = len(self.axes)
-        K0 = float(per_item(c.impedance.stiffness, m)[0])
-        B0 = float(per_item(c.impedance.damping, m)[0])
+        imp = impedance_axes(c.impedance, self.axes)
+        K0, B0 = float(imp.K[0]), float(imp.B[0])
         zeta0 = B0 / (2.0 * math.sqrt(K0)) if K0 > 0 else 1.0
         sines = [d for d in (s.disturbance or []) if d.type == "sinusoid"]
         a0 = float(sines[0].amplitude[0]) if sines else 0.0

@@ -14,7 +14,7 @@ a plain float is accepted too. Units are SI: task accelerations (u, d_hat, d_max
 gains per unit task error, torques in N m.
 """
 
-from dataclasses import field
+from dataclasses import dataclass, field
 from typing import Annotated, Callable, Dict, List, Literal, Optional, Union
 
 import numpy as np
@@ -82,6 +82,20 @@ def values(item=Float):
 
 
 Vector, Positives, NonNegatives = values(), values(Positive), values(NonNegative)
+
+
+
+
+def _gains_kind(value) -> str:
+    rows = value.tolist() if isinstance(value, np.ndarray) else value
+    return "form=matrix" if isinstance(rows, list) and rows and isinstance(rows[0], list) \
+        else "form=values"
+
+
+#: Task-space gains: one value per axis (or one for all), or a full m x m matrix.
+Gains = Annotated[Union[Annotated[List[NonNegative], Tag("form=values")],
+                        Annotated[List[List[Float]], Tag("form=matrix")]],
+                  Discriminator(_gains_kind), BeforeValidator(_one_or_list)]
 Vec3 = Annotated[List[Float], Field(min_length=3, max_length=3)]     # x, y, z (or r, p, y)
 
 
@@ -155,11 +169,29 @@ class TankConfig:
 
 
 @schema
-class ImpedanceConfig:
-    """Desired error dynamics e'' + B e' + K e = 0 per task axis (paper Eq. 5).
+class FrameRpy:
+    """A frame of the impedance by its roll-pitch-yaw [rad] in the world (Drake's
+    RollPitchYaw: R = Rz(yaw) Ry(pitch) Rx(roll)); it turns the position axes x, y, z and the
+    rotation axes rx, ry, rz alike."""
+    rpy: Vec3
 
-    stiffness: K [1/s^2], default 400 (omega_n = 20 rad/s). damping: B [1/s], default 40
-    (critically damped with K = 400). inertia: target inertia M_d [kg or kg m^2] per task
+
+@schema
+class ImpedanceConfig:
+    """Desired error dynamics e'' + B e' + K e = 0 (paper Eq. 5), per task axis or with full
+    matrices.
+
+    stiffness: K [1/s^2], default 400 (omega_n = 20 rad/s): one value per task axis (or one
+    for all), or a symmetric positive semidefinite m x m matrix in task coordinates (CRISP's
+    and the Cartesian-Impedance-Controller's 6 x 6). damping: B [1/s], default 40 (critically
+    damped with K = 400), the same forms; a matrix must share the stiffness's principal axes
+    (K B = B K). damping_ratio: zeta, B = 2 zeta sqrt(K) on every axis of the impedance's
+    frame (instead of ``damping``). frame: the axes along which per-axis gains act, an m x m
+    orthonormal matrix whose columns are the axes in task coordinates, or {rpy: [r, p, y]}
+    (task axes among x, y, z, rx, ry, rz); None: the task axes. A matrix stiffness is its
+    own frame (its eigenvectors). In a frame V the law is u_nom = x_d'' - V B V^T e' -
+    V K V^T e, and so are the ISMC's nominal and the tank (docs/variable_impedance.md).
+    inertia: target inertia M_d [kg or kg m^2] per task
     axis; None (default) keeps the natural Lambda(q) (the paper). With it, u gains
     (M_d^-1 - Lambda^-1) F_ext (the measured external wrench), so that
     M_d e'' + M_d B e' + M_d K e = F_ext.
@@ -169,8 +201,10 @@ class ImpedanceConfig:
     trajectory source); ``schedule`` (scenario files) is such a source and implies it;
     stiffness and damping are then the gains before the first tick. ``tank``: an energy tank
     between the gains asked for and the ones the law uses."""
-    stiffness: NonNegatives = field(default_factory=lambda: [400.0])
-    damping: NonNegatives = field(default_factory=lambda: [40.0])
+    stiffness: Gains = field(default_factory=lambda: [400.0])
+    damping: Gains = field(default_factory=lambda: [40.0])
+    damping_ratio: Optional[NonNegative] = None
+    frame: Optional[tagged(None, {"map": FrameRpy, "list": List[List[Float]]})] = None
     inertia: Optional[Positives] = None
     gains_input: StrictBool = False
     schedule: Optional[GainSchedule] = None
@@ -391,6 +425,149 @@ def per_item(values: Vector, size: int) -> np.ndarray:
     return np.broadcast_to(arr, (size,)).copy()
 
 
+class GainsError(ValueError):
+    """A task-space gain that cannot be used: ``key`` (relative to the controller) and why."""
+
+    def __init__(self, key: str, why: str):
+        super().__init__(f"{key}: {why}")
+        self.key, self.why = key, why
+
+
+@dataclass(frozen=True)
+class ImpedanceAxes:
+    """The impedance resolved for m task axes: per-axis stiffness K (m) [1/s^2] and damping
+    B (m) [1/s] along the columns of ``frame`` V (m x m orthonormal, task coordinates; None:
+    the task axes), so that the law's matrices are V diag(K) V^T and V diag(B) V^T."""
+    K: np.ndarray
+    B: np.ndarray
+    frame: Optional[np.ndarray]
+
+    def matrices(self):
+        """(K, B) as m x m matrices in task coordinates."""
+        V = np.eye(len(self.K)) if self.frame is None else self.frame
+        return (V * self.K) @ V.T, (V * self.B) @ V.T
+
+
+def _symmetric(key: str, M: np.ndarray, m: int) -> np.ndarray:
+    if M.shape != (m, m):
+        raise GainsError(key, f"a matrix must be {m} x {m} (one row per task axis), got "
+                         f"{' x '.join(map(str, M.shape))}")
+    scale = max(float(np.abs(M).max()), 1e-300)
+    if np.abs(M - M.T).max() > 1e-9 * scale:
+        raise GainsError(key, "the matrix must be symmetric")
+    return 0.5 * (M + M.T)
+
+
+def _frame_matrix(frame, axes) -> Optional[np.ndarray]:
+    """The frame key as an m x m orthonormal matrix (columns: the axes), or None."""
+    m = len(axes)
+    if frame is None:
+        return None
+    if isinstance(frame, FrameRpy):
+        from pydrake.math import RollPitchYaw
+        R = RollPitchYaw(np.asarray(frame.rpy, dtype=float)).ToRotationMatrix().matrix()
+        V = np.eye(m)
+        for group in (("x", "y", "z"), ("rx", "ry", "rz")):
+            present = [a in axes for a in group]
+            if any(present) and not all(present):
+                raise GainsError("impedance.frame", f"rpy turns {', '.join(group)} together: "
+                                 f"the task axes {list(axes)} have only some of them (give the "
+                                 f"frame as a {m} x {m} matrix)")
+            if all(present):
+                idx = [axes.index(a) for a in group]
+                V[np.ix_(idx, idx)] = R
+        return V
+    V = np.asarray(frame, dtype=float)
+    if V.shape != (m, m):
+        raise GainsError("impedance.frame", f"must be {m} x {m} (one column per impedance "
+                         f"axis, in task coordinates), got {' x '.join(map(str, V.shape))}")
+    if np.abs(V.T @ V - np.eye(m)).max() > 1e-9:
+        raise GainsError("impedance.frame", "must be orthonormal (V^T V = I)")
+    return V
+
+
+def impedance_axes(imp: ImpedanceConfig, axes) -> ImpedanceAxes:
+    """Resolve the impedance keys (ImpedanceConfig) for the task ``axes``: per-axis K and B
+    and their frame (raises GainsError naming the key)."""
+    m = len(axes)
+    K = np.asarray(imp.stiffness, dtype=float)
+    B = np.asarray(imp.damping, dtype=float)
+    V = _frame_matrix(imp.frame, list(axes))
+    if B.ndim == 2:                 # checked even where damping_ratio replaces it
+        _symmetric("impedance.damping", B, m)
+    elif len(B) not in (1, m):
+        raise GainsError("impedance.damping", f"needs 1 or {m} values (one per task axis), "
+                         f"or a {m} x {m} matrix, got {len(B)}")
+    if K.ndim == 2:
+        if V is not None:
+            raise GainsError("impedance.frame", "a matrix stiffness is its own frame: give "
+                             "per-axis stiffness with a frame, or the matrix alone")
+        if imp.schedule is not None:
+            raise GainsError("impedance.stiffness", "a schedule changes per-axis values: give "
+                             "them with impedance.frame instead of a matrix")
+        K = _symmetric("impedance.stiffness", K, m)
+        if np.count_nonzero(K - np.diag(np.diag(K))) == 0 and (
+                B.ndim == 1 or np.count_nonzero(B - np.diag(np.diag(B))) == 0):
+            K = np.diag(K).copy()                   # diagonal: the task axes themselves
+            B = np.diag(B).copy() if B.ndim == 2 else B
+            return impedance_axes(ImpedanceConfig(stiffness=K.tolist(), damping=B.tolist(),
+                                                  damping_ratio=imp.damping_ratio), axes)
+        Bm = None
+        if imp.damping_ratio is None:
+            if B.ndim == 2:
+                Bm = _symmetric("impedance.damping", B, m)
+            elif len(B) == 1 or np.all(B == B[0]):
+                Bm = float(B[0]) * np.eye(m)
+            else:
+                raise GainsError("impedance.damping", "with a matrix stiffness give one "
+                                 "value, a matrix, or impedance.damping_ratio")
+        # A frame that diagonalises both (K B = B K): the eigenvectors of a generic
+        # combination, checked on each.
+        mix = K if Bm is None else K + (0.7548776662 * np.abs(K).max() /
+                                        max(np.abs(Bm).max(), 1e-300)) * Bm
+        _, V = np.linalg.eigh(mix)
+        Kd = V.T @ K @ V
+        scale = max(float(np.abs(K).max()), 1e-300)
+        if np.abs(Kd - np.diag(np.diag(Kd))).max() > 1e-9 * scale:
+            raise GainsError("impedance.damping", "the damping matrix must share the "
+                             "stiffness's principal axes (K B = B K), or give "
+                             "impedance.damping_ratio")
+        K = np.diag(Kd).copy()
+        if Bm is not None:
+            Bd = V.T @ Bm @ V
+            if np.abs(Bd - np.diag(np.diag(Bd))).max() > 1e-9 * max(
+                    float(np.abs(Bm).max()), 1e-300):
+                raise GainsError("impedance.damping", "the damping matrix must share the "
+                                 "stiffness's principal axes (K B = B K), or give "
+                                 "impedance.damping_ratio")
+            B = np.diag(Bd).copy()
+        K[np.abs(K) <= 1e-12 * scale] = 0.0
+        if np.any(K < 0.0):
+            raise GainsError("impedance.stiffness", f"must be positive semidefinite, its "
+                             f"eigenvalues are {np.round(K, 6).tolist()}")
+    else:
+        if len(K) not in (1, m):
+            raise GainsError("impedance.stiffness", f"needs 1 or {m} values (one per task "
+                             f"axis), or a {m} x {m} matrix, got {len(K)}")
+        K = np.broadcast_to(K, (m,)).copy()
+        if imp.damping_ratio is None:
+            if B.ndim == 2:
+                if V is not None:
+                    raise GainsError("impedance.damping", "give per-axis damping in the frame")
+                raise GainsError("impedance.damping", "a matrix damping needs a matrix "
+                                 "stiffness (or per-axis values)")
+    if imp.damping_ratio is not None:
+        B = 2.0 * float(imp.damping_ratio) * np.sqrt(K)
+    elif B.ndim == 1:
+        B = np.broadcast_to(B, (m,)).copy()
+    if np.any(B < 0.0):
+        raise GainsError("impedance.damping", f"must be positive semidefinite, its "
+                         f"eigenvalues are {np.round(B, 6).tolist()}")
+    if V is not None and np.abs(V - np.eye(m)).max() == 0.0:
+        V = None
+    return ImpedanceAxes(K, B, V)
+
+
 def check_controller_config(c: ControllerConfig, n: int,
                             bad: Callable[[str, str], None]) -> None:
     """What the schema cannot check: distinct task axes and the lengths per task axis and
@@ -406,9 +583,11 @@ def check_controller_config(c: ControllerConfig, n: int,
     if len(set(axes)) != len(axes):
         bad("task_axes", f"must be distinct axes out of {', '.join(AXES)}, got {axes}")
     m = len(axes)
-    lengths = {"impedance.stiffness": (c.impedance.stiffness, (1, m), "task axis"),
-               "impedance.damping": (c.impedance.damping, (1, m), "task axis"),
-               "impedance.inertia": (c.impedance.inertia, (1, m), "task axis"),
+    try:
+        impedance_axes(c.impedance, axes)
+    except GainsError as e:
+        bad(e.key, e.why)
+    lengths = {"impedance.inertia": (c.impedance.inertia, (1, m), "task axis"),
                "torque_limits": (c.torque_limits, (1, n), "joint")}
     if c.collision is not None:
         lengths["collision.thresholds"] = (c.collision.thresholds, (1, n), "joint")

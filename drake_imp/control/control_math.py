@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from math import factorial
+from typing import Optional
 
 import numpy as np
 
@@ -137,17 +138,32 @@ def operational_space_acceleration(terms: TaskSpaceTerms, u: np.ndarray, Jdot_v:
     return qdd
 
 
-def impedance_gain_matrix(K: np.ndarray, B: np.ndarray) -> np.ndarray:
+def gain_matrices(K: np.ndarray, B: np.ndarray, frame: Optional[np.ndarray] = None):
+    """(V diag(K) V^T, V diag(B) V^T) of per-axis gains along the columns of ``frame`` V
+    (m x m orthonormal; None: the task axes, diag(K) and diag(B))."""
+    K, B = np.asarray(K, dtype=float), np.asarray(B, dtype=float)
+    if frame is None:
+        return np.diag(K), np.diag(B)
+    V = np.asarray(frame, dtype=float)
+    return (V * K) @ V.T, (V * B) @ V.T
+
+
+def impedance_gain_matrix(K: np.ndarray, B: np.ndarray,
+                          frame: Optional[np.ndarray] = None) -> np.ndarray:
     """D with u_nom = D [x; x'; x_d; x_d'; x_d''] (the impedance law as one linear map)."""
-    m = len(K)
-    I = np.eye(m)
-    return np.hstack([-np.diag(K), -np.diag(B), np.diag(K), np.diag(B), I])
+    Km, Bm = gain_matrices(K, B, frame)
+    return np.hstack([-Km, -Bm, Km, Bm, np.eye(len(Km))])
 
 
 def impedance_command(x: np.ndarray, xdot: np.ndarray, xd: np.ndarray, xd_dot: np.ndarray,
-                      xd_ddot: np.ndarray, K: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """u_nom = x_d'' - B e' - K e with e = x - x_d (paper Eq. 6, B_K e' not e'')."""
-    return xd_ddot - B * (xdot - xd_dot) - K * (x - xd)
+                      xd_ddot: np.ndarray, K: np.ndarray, B: np.ndarray,
+                      frame: Optional[np.ndarray] = None) -> np.ndarray:
+    """u_nom = x_d'' - B e' - K e with e = x - x_d (paper Eq. 6, B_K e' not e''); K and B
+    per axis of ``frame`` V (None: the task axes): x_d'' - V (B * V^T e') - V (K * V^T e)."""
+    if frame is None:
+        return xd_ddot - B * (xdot - xd_dot) - K * (x - xd)
+    V = frame
+    return xd_ddot - V @ (B * (V.T @ (xdot - xd_dot)) + K * (V.T @ (x - xd)))
 
 
 def ismc_control_floats(s2: list, d_max: float, boundary_layer: float = 0.0) -> list:
@@ -168,13 +184,16 @@ def ismc_control(s2: np.ndarray, d_max: float, boundary_layer: float = 0.0) -> n
                                         boundary_layer))
 
 
-def error_state_matrix(K: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """A_z = [[0, I], [-K, -B]] of the error state e_z = [e; e'] (paper Eq. 15)."""
-    m = len(K)
+def error_state_matrix(K: np.ndarray, B: np.ndarray,
+                       frame: Optional[np.ndarray] = None) -> np.ndarray:
+    """A_z = [[0, I], [-K, -B]] of the error state e_z = [e; e'] (paper Eq. 15); K, B per
+    axis of ``frame`` (gain_matrices)."""
+    Km, Bm = gain_matrices(K, B, frame)
+    m = len(Km)
     A = np.zeros((2 * m, 2 * m))
     A[:m, m:] = np.eye(m)
-    A[m:, :m] = -np.diag(K)
-    A[m:, m:] = -np.diag(B)
+    A[m:, :m] = -Km
+    A[m:, m:] = -Bm
     return A
 
 

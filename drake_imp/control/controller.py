@@ -59,6 +59,7 @@ from drake_imp.control.blocks.tracking_error import make_tracking_error, trackin
 from drake_imp.control.config import (
     ControllerConfig,
     check_controller_config,
+    impedance_axes,
     nullspace_gains,
     per_item,
 )
@@ -304,9 +305,9 @@ class RobustImpedanceController(Diagram):
         actuator = TaskSpaceActuator(n, m, posture=posture, stiffness=kp, damping=kd,
                                      joint_dob=joint_dob is not None, fast=True)
         xdot0 = None if c.dob is None else self._initial_task_velocity(task)
-        K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
+        K, B = self.impedance.K, self.impedance.B
         fused = self._add("fused_controller", FusedController(
-            task, actuator, K, B, c.period,
+            task, actuator, K, B, c.period, frame=self.impedance.frame,
             dob=None if c.dob is None else (c.dob.time_constant, c.dob.order),
             ismc=None if c.ismc is None else (c.ismc.d_max, c.ismc.boundary_layer),
             joint_dob=joint_dob, xdot0=xdot0, v0=self._v0,
@@ -328,8 +329,7 @@ class RobustImpedanceController(Diagram):
                 b.ExportInput(fused.GetInputPort(name), name)
         if variable:        # a schedule's or a policy's gains, checked (as the blocks do)
             guard = self._add("impedance_gains_guard", GainGuard(
-                per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m),
-                c.period))
+                self.impedance.K, self.impedance.B, c.period))
             b.ExportInput(guard.GetInputPort("impedance_gains"), "impedance_gains")
             b.Connect(guard.GetOutputPort("gains"), fused.GetInputPort("impedance_gains"))
         split = self._add("tick", Demultiplexer(list(fused.layout.values())))
@@ -439,6 +439,8 @@ class RobustImpedanceController(Diagram):
         self.n, self.m, self.config = n, len(config.task_axes), config
         self.task_axes = list(config.task_axes)
         self.task_rows = axis_rows(config.task_axes)
+        #: The impedance per axis of its frame (control/config.py: ImpedanceAxes).
+        self.impedance = impedance_axes(config.impedance, self.task_axes)
         self.end_effector_frame = end_effector_frame
         self.implementation = implementation
         self._fast, self._live = implementation in ("fast", "fused"), live
@@ -513,7 +515,7 @@ class RobustImpedanceController(Diagram):
         if not (self._live or c.impedance.variable):
             return None
         tank_cfg = c.impedance.tank
-        K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
+        K, B = self.impedance.K, self.impedance.B
         guard = self._add("impedance_gains_guard", GainGuard(K, B, c.period))
         b.ExportInput(guard.GetInputPort("impedance_gains"), "impedance_gains")
         if tank_cfg is None:
@@ -521,7 +523,8 @@ class RobustImpedanceController(Diagram):
             return None
         tank = self._add("energy_tank", EnergyTank(m, c.period, tank_cfg.initial,
                                                    tank_cfg.max, tank_cfg.min,
-                                                   tank_cfg.refill))
+                                                   tank_cfg.refill,
+                                                   frame=self.impedance.frame))
         b.Connect(guard.GetOutputPort("gains"), tank.GetInputPort("requested_gains"))
         err = self._add("tank_error", make_tracking_error(m))
         b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
@@ -535,18 +538,19 @@ class RobustImpedanceController(Diagram):
         [task_state; reference] (C++, no Python per tick), which the tracking error reuses.
         Returns (that Multiplexer or None, the u_nominal port)."""
         c, b, m = self.config, self._b, self.m
-        K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
+        K, B, frame = self.impedance.K, self.impedance.B, self.impedance.frame
         stack = None
         variable = self._live or c.impedance.variable
         if self._fast and not variable:
             stack = self._add("task_and_reference", Multiplexer([2 * m, 3 * m]))
             b.Connect(task.GetOutputPort("task_state"), stack.get_input_port(0))
             b.ExportInput(stack.get_input_port(1), "reference")
-            imp = self._add("impedance_law", MatrixGain(impedance_gain_matrix(K, B)))
+            imp = self._add("impedance_law", MatrixGain(impedance_gain_matrix(K, B, frame)))
             b.Connect(stack.get_output_port(), imp.get_input_port())
             u_nominal = imp.get_output_port()
         else:
-            imp = self._add("impedance_law", ImpedanceLaw(K, B, gains_input=variable))
+            imp = self._add("impedance_law", ImpedanceLaw(K, B, gains_input=variable,
+                                                          frame=frame))
             b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
             b.ExportInput(imp.GetInputPort("reference"), "reference")
             u_nominal = imp.GetOutputPort("u_nominal")
@@ -575,7 +579,7 @@ class RobustImpedanceController(Diagram):
             b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
             b.ConnectInput("reference", err.GetInputPort("reference"))
             error_state = err.GetOutputPort("error_state")
-        K, B = per_item(c.impedance.stiffness, m), per_item(c.impedance.damping, m)
+        K, B = self.impedance.K, self.impedance.B
         limited = c.torque_limits is not None or (
             c.driver_model is not None and c.driver_model.torque_rate_limit is not None)
         anti_windup = c.anti_windup.ismc if limited else "none"
@@ -588,7 +592,7 @@ class RobustImpedanceController(Diagram):
             K, B, c.ismc.d_max, c.ismc.boundary_layer, c.period,
             anti_windup=anti_windup,
             known_acceleration=c.external_force.ismc or self._live, live=self._live,
-            gains_input=self._gains is not None))
+            gains_input=self._gains is not None, frame=self.impedance.frame))
         b.Connect(error_state, ismc.GetInputPort("error_state"))
         if self._gains is not None and not self._live:      # live: _add_force_awareness
             b.Connect(self._gains, ismc.GetInputPort("impedance_gains"))
@@ -815,8 +819,7 @@ class RobustImpedanceController(Diagram):
         if not self._reaction_is("compliant"):
             return
         soft = self._add("impedance_softening", ImpedanceSoftening(
-            per_item(self.config.impedance.stiffness, self.m),
-            len(REACTION_FIELDS) + 2 * self.n))
+            self.impedance.K, len(REACTION_FIELDS) + 2 * self.n, frame=self.impedance.frame))
         self._b.Connect(task.GetOutputPort("task_state"), soft.GetInputPort("task_state"))
         self._b.ConnectInput("reference", soft.GetInputPort("reference"))
         self._b.Connect(self._reaction, soft.GetInputPort("reaction"))

@@ -87,9 +87,11 @@ class FusedController(LeafSystem):
                  torque_limits=None, anti_windup_ismc: str = "none",
                  anti_windup_dob: bool = True, force=None, driver=None, monitor=None,
                  posture: bool = False, stop_damping=None, live: bool = False,
-                 gains_input: bool = False, tank=None):
+                 gains_input: bool = False, tank=None, frame=None):
         super().__init__()
         self._task, self._act = task, actuator
+        # K, B per axis of ``frame`` V (None: the task axes; see ImpedanceLaw).
+        self._frame = None if frame is None else np.asarray(frame, dtype=float)
         self._robot_gravity = bool(robot_gravity)      # command = tau + tau_g (= tau - g)
         # Torque limits (TorqueLimiter's clip); the ISMC re-seated or frozen on a clipped
         # tick (IntegralSlidingMode's z, no longer the fast integral with its seat), the
@@ -130,8 +132,9 @@ class FusedController(LeafSystem):
         self._d = TaskDynamics()
         # The impedance law as the block's MatrixGain sums it (Eigen: column by column):
         # u_nom = (((-K x - B x') + K x_d) + B x_d') + x_d'', elementwise, exactly.
-        D = impedance_gain_matrix(np.asarray(K, float), np.asarray(B, float))
+        D = impedance_gain_matrix(np.asarray(K, float), np.asarray(B, float), self._frame)
         self._gains = [np.diag(D[:, j * m:(j + 1) * m]).copy() for j in range(4)]
+        self._D = D if self._frame is not None else None        # full matrices: one product
         self._E = tracking_error_matrix(m)
         self._x = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._r = self.DeclareVectorInputPort("reference", 3 * m)
@@ -166,7 +169,8 @@ class FusedController(LeafSystem):
         # z (seated at -e_z(0)), W_prev with a known w, and live the last switches and gains.
         self._zmode = ismc is not None and (self._aw_ismc != "none" or self._variable)
         if ismc is not None:    # z_int[k+1] = z_int + (-T A_z) e_z, or z (anti-windup)
-            TA = self.T * error_state_matrix(np.asarray(K, float), np.asarray(B, float))
+            TA = self.T * error_state_matrix(np.asarray(K, float), np.asarray(B, float),
+                                             self._frame)
             k0 = sum(sizes)
             if self._zmode:
                 k = 2 * m + (m if self._known_ismc else 0) + (3 + 2 * m if self._live else 0)
@@ -306,12 +310,16 @@ class FusedController(LeafSystem):
             if self._tank is not None:          # EnergyTank: what the law may use
                 (_, hi, lo, refill), sl_t = self._tank
                 ez = self._E.dot(stack)
+                if self._frame is not None:     # the tank's energies in the frame's axes
+                    ez = np.concatenate([self._frame.T @ ez[:m], self._frame.T @ ez[m:]])
                 K, added, level = tank_step(x[sl_t][0], x[sl_t][1:], kb[:m], kb[m:], ez[:m],
                                             ez[m:], self.T, lo, hi, refill)
                 tank_out = (x[sl_t][0], added, storage(K, ez[:m], ez[m:]), level, K)
                 kb = np.concatenate([K, kb[m:]])
             u_nom = impedance_command(d.x, d.xdot, ref[:m], ref[m:2 * m], ref[2 * m:],
-                                      kb[:m], kb[m:])
+                                      kb[:m], kb[m:], self._frame)
+        elif self._D is not None:
+            u_nom = self._D.dot(stack)
         else:
             g = self._gains
             u_nom = g[0] * stack[:m]
@@ -369,8 +377,10 @@ class FusedController(LeafSystem):
             u += f / self._force[2] - lam
         if gated:                               # ImpedanceSoftening
             scale = reaction[1]
-            u += np.zeros(m) if scale == 1.0 else (1.0 - scale) * self._K * (
-                d.task_state[:m] - ref[:m])
+            if scale != 1.0:
+                e = d.task_state[:m] - ref[:m]
+                u += (1.0 - scale) * (self._K * e if self._frame is None else
+                                      self._frame @ (self._K * (self._frame.T @ e)))
         if self._jdob is not None:
             Aj, Bj, Cj, sl_j = self._jdob
             dhat_q = Cj.dot(np.concatenate((x[sl_j], d.state)))
@@ -421,7 +431,7 @@ class FusedController(LeafSystem):
                             reseat = True
                         nxt[last_sl] = now
                     if self._variable:
-                        TA = self.T * error_state_matrix(kb[:m], kb[m:])
+                        TA = self.T * error_state_matrix(kb[:m], kb[m:], self._frame)
                     if reseat:
                         z = -e_z
                         if w_ismc is not None:

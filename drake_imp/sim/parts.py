@@ -96,7 +96,9 @@ def make_gain_source(s: Scenario) -> Optional[System]:
     imp, m = s.controller.impedance, len(s.controller.task_axes)
     if not imp.variable:
         return None
-    K, B = broadcast(imp.stiffness, m), broadcast(imp.damping, m)
+    from drake_imp.control.config import impedance_axes
+    axes = impedance_axes(imp, s.controller.task_axes)      # per axis of the frame
+    K, B = axes.K, axes.B
     if imp.schedule is not None:
         return GainScheduleSource(imp.schedule, m, s.controller.period, B)
     return ConstantVectorSource(np.concatenate([K, B]))

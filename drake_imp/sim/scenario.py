@@ -253,7 +253,9 @@ def driver_loop_verdict(s: Scenario):
     if not (delay or dr.torque_filter_hz is not None or fv):
         return None
     aware = c.driver_model is not None
-    verdict = check_linear_loop(c.impedance.stiffness, c.impedance.damping, c.period,
+    from drake_imp.control.config import impedance_axes
+    imp = impedance_axes(c.impedance, c.task_axes)     # the loop per axis of its frame
+    verdict = check_linear_loop(imp.K, imp.B, c.period,
                                 delay, dr.torque_filter_hz,
                                 None if c.dob is None else c.dob.time_constant,
                                 2 if c.dob is None else c.dob.order, aware=aware,

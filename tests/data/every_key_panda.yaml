@@ -32,7 +32,7 @@ environment:
 controller:
   task_axes: [x, y, z]
   nullspace: {natural_frequency: 20.0, damping_ratio: 1.0, dob_time_constant: 0.005}
-  impedance: {stiffness: [400.0], damping: [40.0], inertia: [2.0, 2.0, 2.0]}
+  impedance: {stiffness: [400.0], damping: [40.0], damping_ratio: 1.0, frame: {rpy: [0.1, 0.2, 0.3]}, inertia: [2.0, 2.0, 2.0]}
   dob: {time_constant: 0.005}
   ismc: {d_max: 10.0, boundary_layer: 0.05}
   torque_limits: urdf

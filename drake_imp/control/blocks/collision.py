@@ -345,10 +345,13 @@ class ImpedanceSoftening(LeafSystem):
     (1 - scale) K (x - x_d) [m/s^2], which added to u_nom = x_d'' - B e' - K e gives
     x_d'' - B e' - scale K e."""
 
-    def __init__(self, stiffness: Sequence[float], reaction_size: int):
+    def __init__(self, stiffness: Sequence[float], reaction_size: int, frame=None):
         super().__init__()
         self.K = np.asarray(stiffness, dtype=float)
         m = len(self.K)
+        if frame is not None:               # per axis of a frame V: the matrix V K V^T
+            V = np.asarray(frame, dtype=float)
+            self.K = (V * self.K) @ V.T
         self._x = self.DeclareVectorInputPort("task_state", 2 * m)
         self._ref = self.DeclareVectorInputPort("reference", 3 * m)
         self._r = self.DeclareVectorInputPort("reaction", reaction_size)
@@ -361,7 +364,8 @@ class ImpedanceSoftening(LeafSystem):
             output.SetFromVector(np.zeros(m))
             return
         e = self._x.Eval(context)[:m] - self._ref.Eval(context)[:m]
-        output.SetFromVector((1.0 - scale) * self.K * e)
+        Ke = self.K @ e if self.K.ndim == 2 else self.K * e
+        output.SetFromVector((1.0 - scale) * Ke)
 
 
 class StopOverride(LeafSystem):

@@ -11,12 +11,14 @@ from drake_imp.control.control_math import impedance_command
 
 class ImpedanceLaw(LeafSystem):
     """Inputs ``task_state`` (2m: x, x') and ``reference`` (3m: x_d, x_d', x_d'');
-    output ``u_nominal`` (m) [m/s^2]. K [1/s^2] and B [1/s] are per-axis vectors."""
+    output ``u_nominal`` (m) [m/s^2]. K [1/s^2] and B [1/s] are per-axis vectors, along the
+    columns of ``frame`` V (m x m orthonormal; None: the task axes)."""
 
-    def __init__(self, stiffness, damping, gains_input: bool = False):
+    def __init__(self, stiffness, damping, gains_input: bool = False, frame=None):
         super().__init__()
         self.K = np.asarray(stiffness, dtype=float)
         self.B = np.asarray(damping, dtype=float)
+        self.frame = None if frame is None else np.asarray(frame, dtype=float)
         m = self.m = len(self.K)
         self._state = self.DeclareVectorInputPort("task_state", 2 * m)
         self._ref = self.DeclareVectorInputPort("reference", 3 * m)
@@ -34,7 +36,7 @@ class ImpedanceLaw(LeafSystem):
             g = self._gains.Eval(context)
             K, B = g[:m], g[m:]
         output.SetFromVector(impedance_command(xs[:m], xs[m:], r[:m], r[m:2 * m], r[2 * m:],
-                                               K, B))
+                                               K, B, self.frame))
 
 
 def gains_problem(gains: np.ndarray, m: int) -> Optional[str]:

@@ -34,13 +34,16 @@ class IntegralSlidingMode(LeafSystem):
     def __init__(self, stiffness, damping, d_max: float, boundary_layer: float = 0.0,
                  period: float = 0.001, anti_windup: str = "none",
                  known_acceleration: bool = False, live: bool = False, fast: bool = False,
-                 gains_input: bool = False):
+                 gains_input: bool = False, frame=None):
         super().__init__()
         K = np.asarray(stiffness, dtype=float)
         B = np.asarray(damping, dtype=float)
         m = self.m = len(K)
         self.T, self.d_max, self.phi = float(period), float(d_max), float(boundary_layer)
-        self.A = error_state_matrix(K, B)
+        # K, B per axis of ``frame`` (None: the task axes): A_z's -V diag(K) V^T (the sliding
+        # law's |s2| does not depend on the frame).
+        self.frame = None if frame is None else np.asarray(frame, dtype=float)
+        self.A = error_state_matrix(K, B, self.frame)
         self._TA = self.T * self.A
         self._e = self.DeclareVectorInputPort("error_state", 2 * m)
         # Force awareness: a known acceleration w (m; Lambda^-1 F_ext, or M_d^-1 F_ext with a
@@ -138,7 +141,7 @@ class IntegralSlidingMode(LeafSystem):
         if self._gains is not None:
             gains = self._gains.Eval(context)
             m = self.m
-            TA = self.T * error_state_matrix(gains[:m], gains[m:])
+            TA = self.T * error_state_matrix(gains[:m], gains[m:], self.frame)
         if self._switches is not None:
             switches = self._switches.Eval(context)
             last = context.get_discrete_state(self._last_group).get_value()
@@ -210,7 +213,7 @@ def sliding_output(e: list, z: list, c: list, m: int, d_max: float, phi: float,
 def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer: float = 0.0,
                                period: float = 0.001, anti_windup: str = "none",
                                known_acceleration: bool = False, live: bool = False,
-                               name: str = "ismc", gains_input: bool = False):
+                               name: str = "ismc", gains_input: bool = False, frame=None):
     """The fast ISMC, with the ports of IntegralSlidingMode: same inputs, outputs
     ``sliding_variable`` and ``u_ismc`` (a C++ Demultiplexer splits [s2; u_ismc]).
 
@@ -227,7 +230,7 @@ def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer:
     b = DiagramBuilder()
     if anti_windup == "none" and not live and not gains_input:
         # The integral in C++: [z_int; W_int][k+1] = [z_int; W_int] + [-T A_z 0; 0 T I] [e_z; w]
-        TA = T * error_state_matrix(K, np.asarray(damping, dtype=float))
+        TA = T * error_state_matrix(K, np.asarray(damping, dtype=float), frame)
         k = 3 * m if known_acceleration else 2 * m
         Bz = -TA if not known_acceleration else np.block(
             [[-TA, np.zeros((2 * m, m))], [np.zeros((m, 2 * m)), T * np.eye(m)]])
@@ -247,7 +250,8 @@ def make_integral_sliding_mode(stiffness, damping, d_max: float, boundary_layer:
     else:
         leaf = b.AddSystem(IntegralSlidingMode(stiffness, damping, d_max, boundary_layer,
                                                period, anti_windup, known_acceleration, live,
-                                               fast=True, gains_input=gains_input))
+                                               fast=True, gains_input=gains_input,
+                                               frame=frame))
         for i in range(leaf.num_input_ports()):
             port = leaf.get_input_port(i)
             b.ExportInput(port, port.get_name())

@@ -47,9 +47,11 @@ class EnergyTank(LeafSystem):
     (no change at the first tick)."""
 
     def __init__(self, m: int, period: float, initial: float, maximum: float,
-                 minimum: float = 0.0, refill: float = 1.0):
+                 minimum: float = 0.0, refill: float = 1.0, frame=None):
         super().__init__()
         self.m, self.T, self.refill = m, float(period), float(refill)
+        # Gains per axis of ``frame`` V (None: the task axes): the energies take V^T e.
+        self.frame = None if frame is None else np.asarray(frame, dtype=float)
         self.lo, self.hi = float(minimum), float(maximum)
         self._req = self.DeclareVectorInputPort("requested_gains", 2 * m)
         self._e = self.DeclareVectorInputPort("error_state", 2 * m)
@@ -68,6 +70,8 @@ class EnergyTank(LeafSystem):
         x = context.get_discrete_state(self._state).get_value()
         req = self._req.Eval(context)
         ez = self._e.Eval(context)
+        if self.frame is not None:
+            ez = np.concatenate([self.frame.T @ ez[:m], self.frame.T @ ez[m:]])
         K_prev = x[1:] if context.get_discrete_state(self._started).get_value()[0] > 0.5 \
             else req[:m]
         K, added, nxt = tank_step(x[0], K_prev, req[:m], req[m:], ez[:m], ez[m:], self.T,
