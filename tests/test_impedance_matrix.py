@@ -199,3 +199,19 @@ def test_the_panda_keeps_a_six_by_six_stiffness_under_disturbance():
           f"{dev('impedance') * 1e3:.2f} mm")
     assert dev("proposed") < 0.5e-3
     assert dev("impedance") > 20 * dev("proposed")
+
+
+def test_the_robot_loop_runs_a_stiffness_matrix_as_run_does():
+    """drake-imp control's loop (station and control in lockstep over memq://) on the
+    Panda's 6 x 6 stiffness: run's trajectory, to 1e-9 m."""
+    from drake_imp.apps.robot_io import lockstep_in_process
+    from drake_imp.sim.robot import example_robot_data_root
+    if example_robot_data_root() is None:
+        pytest.skip("example-robot-data is not installed")
+    s = load_experiment(REPO / "scenarios" / "panda_stiffness_matrix.yaml",
+                        duration=0.3).cases["proposed"]
+    s.controller.robot_compensates_gravity = True
+    control, _ = lockstep_in_process(s, "panda")
+    r = run_case(s, implementation="fused")
+    k = len(control.t)
+    assert k == len(r.t) - 1 and np.abs(control["x"] - r["x"][:k]).max() <= 1e-9
