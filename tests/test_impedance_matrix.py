@@ -10,6 +10,7 @@ from conftest import REPO, gantry
 
 from drake_imp.control.config import ImpedanceConfig, impedance_axes
 from drake_imp.control.control_math import impedance_command
+from drake_imp.results.metrics import storage_function
 from drake_imp.sim.scenario import ScenarioError, load_experiment
 from drake_imp.sim.simulate import run_case
 
@@ -128,9 +129,10 @@ def test_a_frame_by_rpy_equals_the_matrix_it_stands_for():
 
 
 def test_the_tank_counts_energy_in_the_frames_axes():
-    """A tank under a schedule in a frame turned by 30 degrees: the logged storage is
-    V = 1/2 e'^T e' + 1/2 e^T (R diag(K) R^T) e of the logged motion at every tick (blocks
-    and fused), which it is not with diag(K) in the task axes."""
+    """A tank under a schedule in a frame turned by 30 degrees: the logged storage, and the
+    one the metrics and figures compute, is V = 1/2 e'^T e' + 1/2 e^T (R diag(K) R^T) e of
+    the logged motion at every tick (blocks and fused), which it is not with diag(K) in the
+    task axes."""
     R, r = turned_frame_runs(", tank: {initial: 0.01, max: 0.05}")
     for case in ("nominal", "proposed", "nominal_fused", "proposed_fused"):
         x = r[case]
@@ -138,6 +140,7 @@ def test_the_tank_counts_energy_in_the_frames_axes():
         Ks = [R @ np.diag(k) @ R.T for k in x["K"]]
         V = [0.5 * v @ v + 0.5 * q @ K @ q for v, q, K in zip(ed, e, Ks)]
         assert np.abs(x["storage"][:, 0] - V).max() <= 1e-9, case
+        assert np.abs(storage_function(x) - V).max() <= 1e-9, case      # metrics, figures
         wrong = [0.5 * v @ v + 0.5 * q @ (k * q) for v, q, k in zip(ed, e, x["K"])]
         assert np.abs(x["storage"][:, 0] - wrong).max() > 1e-6, case
 

@@ -217,9 +217,13 @@ def limit_margins(r: Result) -> Dict[str, object]:
 
 def storage_function(r: Result) -> np.ndarray:
     """V = 1/2 e'^T e' + 1/2 e^T K e at every sample [J/kg] (the decoupled law's unit mass)
-    with the gains the law used (``K``); e = x - x_d, e' = x' - x_d'."""
+    with the gains the law used (``K``, per axis of the impedance's frame V when the run has
+    one: e^T V diag(K) V^T e); e = x - x_d, e' = x' - x_d'."""
     e = r["x"] - r["xd"]
     edot = r["xdot"] - r["xd_dot"]
+    frame = r.meta.get("impedance_frame")
+    if frame is not None:
+        e = e @ np.asarray(frame, dtype=float)        # rows: V^T e
     return 0.5 * np.einsum("ij,ij->i", edot, edot) + 0.5 * np.einsum("ij,ij,ij->i", e, r["K"], e)
 
 

@@ -111,7 +111,16 @@ def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: floa
                         "position_limits": loop.position_limits,
                         "driver_rate_limit": driver_rate_limit(s, loop.n),
                         "joint_names": [joint_name(loop.plant, i) for i in range(loop.n)],
+                        "impedance_frame": impedance_frame(s),
                         **collision_meta(s, loop.n)})
+
+
+def impedance_frame(s: Scenario) -> Optional[list]:
+    """The frame the per-axis gains (``K``, ``B`` logged) act along, as a list of rows (None:
+    the task axes; control/config.py: ImpedanceAxes)."""
+    from drake_imp.control.config import impedance_axes
+    frame = impedance_axes(s.controller.impedance, s.controller.task_axes).frame
+    return None if frame is None else frame.tolist()
 
 
 def collision_meta(s: Scenario, n: int) -> Dict[str, object]:
