@@ -247,9 +247,9 @@ def cmd_run(args) -> int:
     results = {c: results[c] for c in cases if c in results}     # the file's case order
     metrics: Dict[str, dict] = {c: case_metrics(r, results.get(exp.baseline))
                                 for c, r in results.items()}
-    from drake_imp.results.metrics import collision_note, rate_limit_excess
+    from drake_imp.results.metrics import collision_note, rate_limit_excess, reflex_note
     for r in results.values():
-        for line in (rate_limit_excess(r), collision_note(r)):
+        for line in (reflex_note(r), rate_limit_excess(r), collision_note(r)):
             if line is not None and not args.quiet:
                 print(f"note: {line}", file=sys.stderr)
     for case, (status, why) in diverged.items():
@@ -528,6 +528,7 @@ def cmd_station(args) -> int:
     _write_session(out, r, {"steps": int(len(r.t)), "held_steps": int((modes == 1).sum()),
                             "damped_steps": int((modes == 2).sum()),
                             "stalls": station.slips, "stalled_s": station.slipped,
+                            "reflex": station.reflex,
                             "bad_packets": station.bad.count, "scheduling": how})
     return code
 

@@ -40,6 +40,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from drake_imp.sim.systems.reflexes import brake_damping
+
 #: Drake's default LCM URL: UDP multicast with ttl=0 (packets never leave this host).
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 
@@ -293,13 +295,14 @@ class RobotStation:
         self._input.FixValue(self.context, np.zeros(self.n))
         self._measured = side.diagram.GetOutputPort("measured_state")
         self._applied = side.diagram.GetOutputPort("applied_torque")
+        # robot.driver.reflexes: the robot's own checks (sim/systems/reflexes.py).
+        self._reflex = side.diagram.GetOutputPort("reflex") if \
+            side.diagram.HasOutputPort("reflex") else None
+        self.reflex: Optional[dict] = None
         self.simulator.Initialize()
-        A = self.plant.CalcMassMatrix(self.plant_context)
-        # The communication reflex's joint damping [N m s/rad]: D = k diag(A(q0)), k = 40/s
-        # or less, so that max eig(A^-1 D) T <= 0.5 (explicit damping from sampled
-        # velocities is discretely stable below 2).
-        lam = float(np.max(np.linalg.eigvals(np.linalg.solve(A, np.diag(np.diag(A)))).real))
-        self.damping = min(40.0, 0.5 / (self.T * lam)) * np.diag(A)
+        # The communication reflex's joint damping [N m s/rad], D = k diag(A(q0)), as the
+        # brakes after a reflex (sim/systems/reflexes.py).
+        self.damping = brake_damping(self.plant.CalcMassMatrix(self.plant_context), self.T)
         self.commands: List[tuple] = []          # (utime, tau) received, oldest first
         self.last_command: Optional[np.ndarray] = None
         self.last_command_time = 0.0             # robot time of the last command's tick
@@ -367,6 +370,17 @@ class RobotStation:
         self.log.mode.append(mode)
         self.steps += 1
         self.simulator.AdvanceTo(self.steps * self.T)     # on the period grid, no drift
+        if self._reflex is not None and self.reflex is None:
+            state = self._reflex.Eval(self.context)
+            if state[0] > 0.5:
+                from drake_imp.control.controller import joint_name
+                from drake_imp.results.reflexes import reflex_report
+                self.reflex = reflex_report(np.asarray(state)[None, :], [
+                    joint_name(self.plant, i) for i in range(self.n)], self.T)
+                r = self.reflex
+                self.say(f"station: the robot stopped the motion: {r['name']} at t = "
+                         f"{r['t']:.3f} s, {r['joint']} at {r['value']:.4g} {r['unit']} "
+                         f"against {r['limit']:.4g}; no torque, brakes")
 
     def run(self, duration: float, lockstep: bool = False, timeout: float = 1.0) -> None:
         """Until robot time ``duration``. Lockstep: wait (up to ``timeout`` s of wall time)
@@ -428,7 +442,7 @@ class RobotStation:
                                "tau": np.array(log.tau),
                                "station_mode": np.array(log.mode, dtype=float)[:, None]},
                       meta={"n": self.n, "driver": self.driver.name,
-                            "bad_packets": self.bad.count})
+                            "bad_packets": self.bad.count, "reflex": self.reflex})
 
 
 # --------------------------------------------------------------------------- the control
@@ -685,12 +699,13 @@ def latency_metrics(result) -> Dict[str, float]:
 
 
 def lockstep_in_process(s, driver: str = "panda", duration: Optional[float] = None,
-                        url: str = "memq://", **control_options):
+                        url: str = "memq://", station_say=lambda *_: None,
+                        **control_options):
     """Station and control in one process over one LCM (``memq://``), in lockstep: each
     status is answered before the plant steps. Returns (control Result, station Result)."""
     from pydrake.lcm import DrakeLcm
     lcm = DrakeLcm(url)
-    station = RobotStation(s, driver, lcm, say=lambda *_: None)
+    station = RobotStation(s, driver, lcm, say=station_say)
     control = RobotControl(s, driver, lcm, **control_options)
     steps = int(round((s.duration if duration is None else duration) / station.T))
     for _ in range(steps):

@@ -162,6 +162,10 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
     if vel is not None and np.all(np.isfinite(vel)):
         out["max_joint_rate_ratio"] = float((np.abs(r["v"]) / np.asarray(vel)).max())
     out.update(limit_margins(r))
+    if "reflex" in r:                   # robot.driver.reflexes: which stopped the motion
+        from drake_imp.results.reflexes import reflex_report
+        out["reflex"] = reflex_report(r["reflex"], r.meta.get("joint_names") or [],
+                                      float(r.meta.get("period") or 0.001))
     limits = r.meta.get("torque_limits")
     if "tau_raw" in r and limits is not None:
         limits = np.asarray(limits, dtype=float)
@@ -184,6 +188,8 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
     for key, value in out.items():
         if key in ("collision_joints", "position_margin_joint"):           # names
             continue
+        if key == "reflex":             # name, joint: the numbers are the logged state's
+            value = None if value is None else [value["t"], value["value"], value["limit"]]
         if value is not None and not np.all(np.isfinite(value)):
             raise ValueError(f"metric {key} of case {r.case!r} is not finite")
     return out
@@ -341,6 +347,19 @@ def torque_rate_metrics(r: Result) -> Dict[str, object]:
         out["applied_torque_rate_Nm_per_s"] = float(
             (np.abs(np.diff(r["tau_applied"], axis=0)) / period).max())
     return out
+
+
+def reflex_note(r: Result) -> Optional[str]:
+    """One line when a reflex of the robot (robot.driver.reflexes) stopped the motion."""
+    if "reflex" not in r:
+        return None
+    from drake_imp.results.reflexes import reflex_report
+    rep = reflex_report(r["reflex"], r.meta.get("joint_names") or [], float(r.meta["period"]))
+    if rep is None:
+        return None
+    return (f"case {r.case!r}: the robot stopped the motion: {rep['name']} at t = "
+            f"{rep['t']:.3f} s (tick {rep['tick']}), {rep['joint']} at {rep['value']:.4g} "
+            f"{rep['unit']} against {rep['limit']:.4g}; then no torque, brakes")
 
 
 def rate_limit_excess(r: Result) -> Optional[str]:

@@ -51,6 +51,7 @@ from drake_imp.sim.systems.disturbance import (
 from drake_imp.sim.systems.driver import DriverSensors, DriverTorque
 from drake_imp.sim.systems.ft_sensor import EnvironmentForces, ForceTorqueSensor
 from drake_imp.sim.systems.joint_friction import JointFriction
+from drake_imp.sim.systems.reflexes import RobotReflexes, brake_damping, franka_table
 
 #: The fused controller's tick segment behind each of the component's output ports (the
 #: others have the port's name).
@@ -244,14 +245,16 @@ def build_plant_side(s: Scenario) -> PlantSide:
                             MatrixGain(actuation_pseudoinverse(loop.plant)))
     driver = loop.add_driver_torque()
     if driver is None:
-        loop.b.ExportInput(to_actuators.get_input_port(), "generalized_force")
         applied = loop.add("applied_torque", MatrixGain(np.eye(loop.n)))   # tau itself
-        loop.b.ConnectInput("generalized_force", applied.get_input_port())
+        loop.b.ExportInput(applied.get_input_port(), "generalized_force")
     else:
         loop.b.ExportInput(driver.GetInputPort("command"), "generalized_force")
-        loop.b.Connect(driver.GetOutputPort("applied"), to_actuators.get_input_port())
         applied = driver
-    loop.b.ExportOutput(applied.get_output_port(0), "applied_torque")
+    torque = loop.add_reflexes(applied.get_output_port(0))
+    loop.b.Connect(torque, to_actuators.get_input_port())
+    loop.b.ExportOutput(torque, "applied_torque")
+    if loop.reflexes is not None:
+        loop.b.ExportOutput(loop.reflexes.GetOutputPort("reflex"), "reflex")
     loop.b.ExportOutput(loop.measured_state_port(), "measured_state")
     loop.b.Connect(to_actuators.get_output_port(), loop.plant.get_actuation_input_port())
     loop.add_joint_disturbances()
@@ -275,6 +278,7 @@ class _LoopBuilder:
         self.signals: Dict[str, LoggedSignal] = {}
         self.friction = self.wrench = self.sensor = None
         self.sensors = self.torque_driver = None      # the driver's, when it has them
+        self.reflexes = None
         self.measured = False
 
     def add(self, name: str, system: System) -> System:
@@ -331,6 +335,30 @@ class _LoopBuilder:
             n, self.T, dr.command_delay, dr.torque_filter_hz, rate))
         return self.torque_driver
 
+    def add_reflexes(self, torque):
+        """The robot's reflexes (robot.driver.reflexes) on the torque it receives (``torque``,
+        velocity order): returns the port of what reaches the motors (the torque, or after a
+        reflex the brakes), or ``torque`` itself without reflexes."""
+        names = self.s.robot.driver.reflex_names()
+        self.reflexes = None
+        if not names:
+            return torque
+        lim = self._position_limits()
+        if lim is None:
+            raise ValueError("robot.driver.reflexes: needs a robot whose joints have one "
+                             "position each")
+        info = self.robot_info
+        table = franka_table(lim[0], lim[1], info.velocity_limits, info.effort_limits, names)
+        context = self.plant.CreateDefaultContext()
+        if self.s.robot.initial_positions is not None:
+            self.plant.SetPositions(context, np.asarray(self.s.robot.initial_positions, float))
+        A = self.plant.CalcMassMatrix(context)
+        self.reflexes = self.add("reflexes", RobotReflexes(
+            table, self.T, brake_damping(A, self.T), np.diag(A)))
+        self.b.Connect(torque, self.reflexes.GetInputPort("command"))
+        self.b.Connect(self.plant.get_state_output_port(), self.reflexes.GetInputPort("state"))
+        return self.reflexes.GetOutputPort("torque")
+
     def add_reference(self) -> None:
         port = self.wiring.reference_port(self.b)
         if port is None:
@@ -346,12 +374,20 @@ class _LoopBuilder:
         check_same_actuators(self.ctrl.model_plant, plant)
         actuation = self.ctrl.GetOutputPort("actuation")
         driver = self.add_driver_torque()
-        if driver is not None:          # velocity order through the driver, then u = B^+ tau
+        torque = None                   # velocity order, when the robot's path has a stage
+        if driver is not None:          # through the driver, then u = B^+ tau
             b.Connect(self.ctrl.GetOutputPort("generalized_force"),
                       driver.GetInputPort("command"))
+            torque = driver.GetOutputPort("applied")
+        if self.s.robot.driver.reflex_names():
+            torque = self.add_reflexes(torque if torque is not None else
+                                       self.ctrl.GetOutputPort("generalized_force"))
+        else:
+            self.reflexes = None
+        if torque is not None:
             to_actuators = self.add("to_actuator_order",
                                     MatrixGain(actuation_pseudoinverse(plant)))
-            b.Connect(driver.GetOutputPort("applied"), to_actuators.get_input_port())
+            b.Connect(torque, to_actuators.get_input_port())
             actuation = to_actuators.get_output_port()
         ts = self.s.plant_config.time_step
         if ts > 0 and abs(ts - T) <= 1e-12 * T:
@@ -491,6 +527,8 @@ class _LoopBuilder:
                 "tau_applied")
             log(self.torque_driver.GetOutputPort("rate_limited"), {"rate_limited": (0, n)},
                 "rate_limited")
+        if self.reflexes is not None:
+            log(self.reflexes.GetOutputPort("reflex"), {"reflex": (0, 6)}, "reflex")
         if self.sensors is not None:
             log(self.sensors.get_output_port(), {"q_measured": (0, n), "v_measured": (n, 2 * n)},
                 "measured_state")

@@ -12,7 +12,7 @@ import math
 import typing
 from dataclasses import field
 from pathlib import Path
-from typing import Annotated, Any, Dict, List, Literal, Optional
+from typing import Annotated, Any, Dict, List, Literal, Optional, Union
 
 import pydantic
 from pydantic import (
@@ -144,7 +144,11 @@ class DriverConfig:
     rate limit (``torque_rate_limit`` [N m/s], one value or per joint), then the transport
     delay (``command_delay`` periods). Sensors: encoders (``encoder_resolution`` [rad],
     ``position_noise`` [rad] added before quantization), the velocity estimate, and
-    ``measurement_delay`` periods. Noise is drawn from ``seed``."""
+    ``measurement_delay`` periods. Noise is drawn from ``seed``. ``reflexes``: the robot's
+    own checks on every cycle (sim/systems/reflexes.py): ``franka`` for all of a Franka
+    arm's (torque range and rate, joint velocity envelope, position limits), or a list of
+    their libfranka names; the first that fails stops the motion (no torque, brakes) and the
+    run reports it."""
     command_delay: Periods = 0
     measurement_delay: Periods = 0
     torque_filter_hz: Optional[Positive] = None
@@ -156,6 +160,16 @@ class DriverConfig:
     # this seed; robot.ft_sensor.noise_std is the same noise without a driver)
     force_torque_noise: NonNegatives = field(default_factory=lambda: [0.0])
     seed: StrictInt = 0
+    reflexes: Optional[Union[Literal["franka"], List[Literal[
+        "tau_J_range_violation", "controller_torque_discontinuity",
+        "joint_velocity_violation", "joint_position_limits_violation"]]]] = None
+
+    def reflex_names(self) -> tuple:
+        """The reflexes that run (empty: none)."""
+        from drake_imp.results.reflexes import REFLEXES
+        if self.reflexes is None:
+            return ()
+        return REFLEXES if self.reflexes == "franka" else tuple(self.reflexes)
 
     def torque_path(self) -> bool:
         return bool(self.command_delay or self.torque_filter_hz is not None

@@ -493,7 +493,8 @@ def _rows(study: Study, done: Dict[str, Dict[str, Any]]) -> List[Dict[str, Any]]
             if r is not None:
                 metrics.update(baseline_metrics(r, r))      # as `run` reports the baseline
         for k, v in metrics.items():
-            row[k] = "" if v is None else v
+            # A mapping (the robot's reflex: name, time, joint, ...) as one JSON cell.
+            row[k] = "" if v is None else (json.dumps(v) if isinstance(v, dict) else v)
         rows.append(row)
     return rows
 

@@ -102,6 +102,10 @@ def judge(row: Dict[str, Any], rate, limits) -> Candidate:
     why = []
     if status != "ok":
         why.append(status or "not run")
+    elif row.get("reflex") not in ("", None):        # robot.driver.reflexes stopped it
+        reflex = vec("reflex")
+        why.append(f"the robot stops it: {reflex['name']} at t = {reflex['t']:.3f} s on "
+                   f"{reflex['joint']}")
     else:
         for metric, bound, what in (("max_torque_rate", rate, "torque rate above the "
                                      "driver's limit"),

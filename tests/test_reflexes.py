@@ -1,0 +1,181 @@
+"""The robot's reflexes in a run (robot.driver.reflexes: franka): libfranka's velocity
+envelope by hand, three planted violations on the FR3 (a wrist spun past its speed limit, a
+torque step, a wrist driven into its position limit) named, timed and braked, the shipped FR3
+cases untouched, the run's line and metrics, the station's, and a tune that refuses a point
+the robot would stop."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from conftest import REPO
+
+from drake_imp.results.metrics import case_metrics
+from drake_imp.sim.scenario import load_experiment
+from drake_imp.sim.simulate import run_case
+from drake_imp.sim.systems.reflexes import first_reflex, franka_table, velocity_envelope
+from drake_imp.studies.tune import judge
+
+FR3 = REPO / "scenarios" / "fr3_circle.yaml"
+LOWER = [-2.9007, -1.8361, -2.9007, -3.077, -2.8763, 0.4398, -3.0508]   # models/fr3/fr3.urdf
+UPPER = [2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508]
+VELOCITY = [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26]
+EFFORT = [87.0] * 4 + [12.0] * 3
+
+
+def test_the_fr3_envelope_is_libfrankas_formula():
+    """upper_i(q) = max(0, min(v_max, max(0, -o + sqrt(2 a (q_max - q)))) - 1e-3), with
+    libfranka's FR3 offsets and decelerations, written out here for joints 4 and 7; a Panda
+    (other velocity limits) keeps its URDF's constant limits."""
+    table = franka_table(LOWER, UPPER, VELOCITY, EFFORT)
+    q = np.array([0.0, 0.0, 0.0, -0.15, 0.0, 1.5, 3.0])
+    lo, hi = velocity_envelope(table, q)
+    assert hi[3] == pytest.approx(max(0.0, -0.3 + math.sqrt(2 * 4.0 * (-0.1169 + 0.15))) - 1e-3)
+    assert hi[6] == pytest.approx(max(0.0, -0.35 + math.sqrt(2 * 17.0 * 0.0508)) - 1e-3)
+    assert lo[6] == pytest.approx(-5.26 + 1e-3)             # far from the lower limit
+    assert hi[0] == pytest.approx(2.62 - 1e-3)
+    at_limit = q.copy()
+    at_limit[6] = 3.0508
+    assert velocity_envelope(table, at_limit)[1][6] == 0.0
+    panda = franka_table(LOWER, UPPER, [2.175] * 4 + [2.61] * 3, EFFORT)
+    assert np.allclose(velocity_envelope(panda, q)[1], [2.175] * 4 + [2.61] * 3)
+
+
+def test_the_checks_run_in_libfrankas_order_and_name_the_joint():
+    table = franka_table(LOWER, UPPER, VELOCITY, EFFORT)
+    q = np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
+    v, tau = np.zeros(7), np.zeros(7)
+    assert first_reflex(table, q, v, tau, tau, 1e-3) is None
+    big = tau.copy()
+    big[5] = 12.5                                   # range first (also a 12,500 N m/s step)
+    r = first_reflex(table, q, v, big, tau, 1e-3)
+    assert (r.name, r.joint, r.limit) == ("tau_J_range_violation", 5, 12.0)
+    step = tau.copy()
+    step[1] = 1.01                                  # 1010 N m/s
+    r = first_reflex(table, q, v, step, tau, 1e-3)
+    assert (r.name, r.joint, r.limit) == ("controller_torque_discontinuity", 1, 1000.0)
+    assert first_reflex(table, q, v, step * (1000 / 1010), tau, 1e-3) is None   # the limiter's
+    fast = v.copy()
+    fast[4] = -5.26 + 1e-3 - 0.1 - 1e-6             # beyond the envelope by the 0.1 margin
+    r = first_reflex(table, q, fast, tau, tau, 1e-3)
+    assert (r.name, r.joint) == ("joint_velocity_violation", 4)
+    assert r.limit == pytest.approx(-5.26 + 1e-3)
+    out = q.copy()
+    out[3] = -0.1                                   # past joint 4's upper limit, at rest
+    r = first_reflex(table, out, v, tau, tau, 1e-3)
+    assert (r.name, r.joint) == ("joint_position_limits_violation", 3)
+
+
+def planted(change, case="impedance", duration=1.0, reflexes="franka"):
+    """fr3_circle's ``case`` alone, changed by ``change(data)``, with the robot's reflexes."""
+    d = planted_data(change, case, duration, reflexes)
+    return load_experiment(text=yaml.safe_dump(d)).cases[case]
+
+
+def planted_data(change, case, duration, reflexes):
+    d = yaml.safe_load(FR3.read_text())
+    d["duration"] = duration
+    d["robot"]["driver"]["reflexes"] = reflexes
+    change(d)
+    d["cases"] = {case: d["cases"][case]}
+    d["baseline"] = case
+    if d["controller"].get("nullspace", {}) is None:
+        d["cases"][case].get("controller", {}).pop("nullspace", None)
+    d["robot"]["urdf"] = str(REPO / d["robot"]["urdf"])
+    return d
+
+
+def spin(d):
+    """A 3-D task without a posture and 2 N m on joint 7: the wrist spins up."""
+    d["controller"]["task_axes"] = ["x", "y", "z"]
+    d["controller"]["nullspace"] = None
+    d["disturbance"] = {"type": "step", "value": [0, 0, 0, 0, 0, 0, 2.0], "start": 0.2}
+
+
+def torque_step(d):
+    """A 30 N m step on joint 2 that the joint DOB answers within ms, no driver limiter."""
+    d["robot"]["driver"] = {"reflexes": d["robot"]["driver"]["reflexes"]}
+    d["controller"]["driver_model"] = None
+    d["disturbance"] = {"type": "step", "value": [0, 30.0, 0, 0, 0, 0, 0], "start": 0.3}
+
+
+def wrist_into_limit(d):
+    """A posture that pulls joint 7 to 3.6 rad, past its 3.0508 limit (3-D task)."""
+    d["controller"]["task_axes"] = ["x", "y", "z"]
+    d["controller"]["nullspace"] = {"natural_frequency": 4.0, "damping_ratio": 1.0,
+                                    "posture": [0.0, 0.0, 0.0, -1.5708, 0.0, 1.5708, 3.6]}
+
+
+@pytest.mark.parametrize("change, case, duration, name, joint, window", [
+    (spin, "impedance", 1.2, "joint_velocity_violation", "joint7", (0.4, 0.8)),
+    (torque_step, "proposed", 0.8, "controller_torque_discontinuity", "joint2", (0.3, 0.31)),
+    (wrist_into_limit, "impedance", 1.8, "joint_velocity_violation", "joint7", (1.0, 1.5)),
+], ids=["wrist_spin", "torque_step", "wrist_into_limit"])
+def test_a_planted_violation_is_stopped_named_and_braked(change, case, duration, name, joint,
+                                                          window):
+    """The reflex the robot would raise, on the joint that raised it, in the expected window;
+    the value beyond the limit; after it the torque is the brakes' (the arm comes to rest
+    within 0.4 s) while without reflexes the same run carries on past it."""
+    s = planted(change, case, duration)
+    r = run_case(s, case)
+    rep = case_metrics(r)["reflex"]
+    assert rep is not None and (rep["name"], rep["joint"]) == (name, joint), rep
+    assert window[0] <= rep["t"] <= window[1], rep
+    assert abs(rep["value"]) > abs(rep["limit"])
+    k = rep["tick"]
+    after = r.t > rep["t"] + 0.4
+    if after.any():
+        assert np.abs(r["v"][after]).max() < 0.05
+    free = run_case(planted(change, case, duration, reflexes=None), case)
+    assert "reflex" not in free
+    if name == "joint_velocity_violation" and change is spin:
+        assert np.abs(free["v"][:, 6]).max() > 5.26            # it would have spun on
+    assert np.array_equal(free["q"][:k], r["q"][:k])           # the same run until then
+
+
+def test_the_shipped_fr3_cases_raise_no_reflex():
+    exp = load_experiment(FR3, duration=2.0)
+    for case, s in exp.cases.items():
+        s.robot.driver.reflexes = "franka"
+        rep = case_metrics(run_case(s, case))["reflex"]
+        assert rep is None, (case, rep)
+
+
+def test_run_says_it_in_one_line_and_metrics_json_has_it(tmp_path):
+    s = planted_data(spin, "impedance", 0.8, ["joint_velocity_violation"])
+    f = tmp_path / "spin.yaml"
+    f.write_text(yaml.safe_dump(s))
+    p = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "run", str(f), "--out",
+                        str(tmp_path / "out")], capture_output=True, text=True,
+                       cwd=REPO, timeout=300)
+    assert p.returncode == 0, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if "the robot stopped the motion" in ln]
+    assert len(lines) == 1 and "joint_velocity_violation" in lines[0] and "joint7" in lines[0]
+    rep = json.loads((tmp_path / "out" / "metrics.json").read_text())["impedance"]["reflex"]
+    assert rep["name"] == "joint_velocity_violation" and rep["joint"] == "joint7"
+
+
+def test_a_tune_point_the_robot_stops_is_infeasible():
+    row = {"point": 3, "status": "ok", "max_dev_m": 1e-4, "peak_torque_rate_Nm_per_s": 10.0,
+           "reflex": json.dumps({"name": "joint_velocity_violation", "t": 0.27,
+                                 "joint": "joint5"})}
+    c = judge(row, None, None)
+    assert not c.feasible and "joint_velocity_violation" in c.why and "joint5" in c.why
+    row["reflex"] = ""
+    assert judge(row, None, None).feasible
+
+
+def test_the_station_stops_the_motion_and_says_so():
+    """The station (the plant side of `drake-imp station`) with the torque step, answered by
+    the controller in lockstep: the reflex is said once and recorded as run records it."""
+    from drake_imp.apps.robot_io import lockstep_in_process
+    s = planted(torque_step, "proposed", 0.4)
+    said = []
+    control, station = lockstep_in_process(s, "panda", station_say=said.append)
+    rep = station.meta["reflex"]
+    assert (rep["name"], rep["joint"]) == ("controller_torque_discontinuity", "joint2"), said
+    assert rep["tick"] == case_metrics(run_case(s, "proposed"))["reflex"]["tick"]
+    assert sum("the robot stopped the motion" in m for m in said) == 1
