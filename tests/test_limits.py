@@ -1,45 +1,58 @@
-"""What a robot enforces, reported by every run: the margin to the joints' position limits
-(against the URDF's <limit> read independently) and the command's rate over the driver's."""
-import xml.etree.ElementTree as ET
-
+"""The joint-limit guard (controller.limits): its acceleration by hand, and on
+scenarios/fr3_joint_limit.yaml (a posture that pulls the FR3's wrist past its limit) the
+joint kept inside with the guard, in its limit (or stopped by the robot's reflex) without,
+and the hand as it was."""
 import numpy as np
 import pytest
 from conftest import REPO
 
+from drake_imp.control.control_math import limit_guard_acceleration
 from drake_imp.results.metrics import case_metrics
-from drake_imp.sim.robot import example_robot_data_root
 from drake_imp.sim.scenario import load_experiment
 from drake_imp.sim.simulate import run_case
 
-needs_erd = pytest.mark.skipif(example_robot_data_root() is None,
-                               reason="needs example-robot-data")
+UPPER_7 = 3.0508            # the FR3's joint 7, models/fr3/fr3.urdf
 
 
-@needs_erd
-def test_the_margin_to_the_position_limits_against_the_urdf():
-    s = load_experiment(REPO / "scenarios" / "panda_circle_franka.yaml",
-                        duration=0.3).cases["proposed_aware"]
-    r = run_case(s, "proposed_aware", implementation="fused")
-    m = case_metrics(r)
-    urdf = ET.parse(str(example_robot_data_root() / "robots" / "panda_description" / "urdf" /
-                        "panda_collision.urdf")).getroot()
-    limits = {j.get("name"): (float(j.find("limit").get("lower")),
-                              float(j.find("limit").get("upper")))
-              for j in urdf.findall("joint") if j.get("type") == "revolute"}
-    names = r.meta["joint_names"]
-    margins = {name: min((r["q"][:, i] - limits[name][0]).min(),
-                         (limits[name][1] - r["q"][:, i]).min())
-               for i, name in enumerate(names)}
-    closest = min(margins, key=margins.get)
-    assert m["position_margin_joint"] == closest
-    assert m["min_position_margin_rad"] == pytest.approx(margins[closest], abs=1e-12)
-    assert 0.0 < m["min_position_margin_rad"] < 1.0        # measured 0.673 rad
-    peak = np.abs(np.diff(r["tau"], axis=0)).max() / s.controller.period
-    assert m["peak_torque_rate_ratio"] == pytest.approx(peak / 1000.0, rel=1e-12)
-    assert m["peak_torque_rate_ratio"] <= 1.0 + 1e-9      # limit_command holds it
+def test_the_guard_is_a_spring_a_margin_inside_each_limit_damped_on_the_way_in():
+    lo, hi = np.array([-1.0, -1.0, -np.inf, -1.0]), np.array([1.0, 1.0, np.inf, 1.0])
+    vmax = np.array([2.0, 2.0, 2.0, np.inf])
+    kw = dict(lower=lo, upper=hi, velocity=vmax, margin=0.1, natural_frequency=10.0,
+              velocity_fraction=0.5, velocity_damping=30.0)
+    q = np.array([0.95, -0.97, 5.0, 0.0])
+    v = np.array([0.2, 0.3, 0.0, 0.0])
+    a = limit_guard_acceleration(q, v, **kw)
+    assert a[0] == pytest.approx(-100.0 * 0.05 - 20.0 * 0.2)     # moving in: damped
+    assert a[1] == pytest.approx(100.0 * 0.07)                   # moving out: spring only
+    assert a[2] == 0.0 and a[3] == 0.0                           # no limit / outside the zone
+    fast = limit_guard_acceleration(np.zeros(4), np.array([1.5, -1.2, 0.9, 9.0]), **kw)
+    assert fast[0] == pytest.approx(-30.0 * 0.5) and fast[1] == pytest.approx(30.0 * 0.2)
+    assert fast[2] == 0.0 and fast[3] == 0.0                     # below 0.5 v_max; no limit
 
 
-def test_a_continuous_joint_has_no_position_margin():
-    """The paper's arm has continuous joints (no <limit>): no margin is reported."""
-    s = load_experiment(REPO / "scenarios" / "paper_fig2_3.yaml", duration=0.05).cases["nominal"]
-    assert "min_position_margin_rad" not in case_metrics(run_case(s, "nominal"))
+@pytest.fixture(scope="module")
+def runs():
+    exp = load_experiment(REPO / "scenarios" / "fr3_joint_limit.yaml")
+    out = {}
+    for case, s in exp.cases.items():
+        out[case] = run_case(s, case)
+        s.robot.driver.reflexes = None
+        out[f"{case}_free"] = run_case(s, case)
+    return out
+
+
+def test_without_the_guard_the_wrist_reaches_its_limit_or_the_robot_stops_it(runs):
+    assert runs["unguarded_free"]["q"][:, 6].max() >= UPPER_7 - 1e-6      # the plant's stop
+    rep = case_metrics(runs["unguarded"])["reflex"]
+    assert rep is not None and (rep["name"], rep["joint"]) == ("joint_velocity_violation",
+                                                               "joint7")
+
+
+def test_with_the_guard_it_stays_inside_and_the_hand_does_not_notice(runs):
+    g, u = runs["guarded"], runs["unguarded_free"]
+    assert case_metrics(g)["reflex"] is None
+    assert g["q"][:, 6].max() < UPPER_7 - 0.1
+    away = u["q"][:, 6] < UPPER_7 - 0.15                # before the guard's zone
+    first = int(np.argmin(away))
+    assert first > 0 and np.array_equal(g["x"][:first], u["x"][:first])
+    assert np.abs(g["x"] - u["x"]).max() < 1e-3         # the hand, through the null space

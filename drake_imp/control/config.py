@@ -250,6 +250,21 @@ def nullspace_gains(ns: NullspaceConfig, A: np.ndarray):
 
 
 @schema
+class LimitsConfig:
+    """A guard that keeps the joints inside their URDF limits through the null space
+    (control_math.limit_guard_acceleration): within ``position_margin`` [rad] of a position
+    limit a joint is pushed back by a spring of natural frequency ``natural_frequency``
+    [rad/s] (critically damped on its way in), and above ``velocity_fraction`` of its
+    velocity limit damped at ``velocity_damping`` [1/s]. It acts through the task's null
+    space only (the hand's task is untouched), so it cannot keep a joint inside where the
+    task itself needs it outside."""
+    position_margin: Positive = 0.15
+    natural_frequency: Positive = 20.0
+    velocity_fraction: Annotated[Float, Field(gt=0.0, le=1.0)] = 0.8
+    velocity_damping: NonNegative = 50.0
+
+
+@schema
 class DobConfig:
     """Task-space disturbance observer d_hat = Q(s) (x'' - u), Q(s) = 1/(tau s + 1)^order.
 
@@ -414,6 +429,7 @@ class ControllerConfig:
     robot_compensates_gravity: StrictBool = False
     driver_model: Optional[DriverModelConfig] = None
     collision: Optional[CollisionConfig] = None
+    limits: Optional[LimitsConfig] = None
     implementation: Optional[Literal["fast", "reference", "fused"]] = None
 
 

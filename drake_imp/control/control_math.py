@@ -138,6 +138,34 @@ def operational_space_acceleration(terms: TaskSpaceTerms, u: np.ndarray, Jdot_v:
     return qdd
 
 
+def limit_guard_acceleration(q: np.ndarray, v: np.ndarray, lower: np.ndarray,
+                             upper: np.ndarray, velocity: np.ndarray, margin: float,
+                             natural_frequency: float, velocity_fraction: float,
+                             velocity_damping: float) -> np.ndarray:
+    """The joint-limit guard's joint acceleration a_l [rad/s^2] (controller.limits), per
+    joint i with w = ``natural_frequency``:
+
+        d_i = q_i - (upper_i - margin) > 0:  a_i = -w^2 d_i - 2 w max(v_i, 0)
+        d_i = (lower_i + margin) - q_i > 0:  a_i = +w^2 d_i - 2 w min(v_i, 0)
+        o_i = |v_i| - velocity_fraction velocity_i > 0:  a_i -= velocity_damping sign(v_i) o_i
+
+    zero elsewhere (and for infinite limits): a spring that starts a margin away from each
+    position limit, damped only on the way in, and a damper above a fraction of the speed
+    limit."""
+    a = np.zeros(len(q))
+    k, c = natural_frequency ** 2, 2.0 * natural_frequency
+    hi = q - (upper - margin)
+    lo = (lower + margin) - q
+    up = np.isfinite(upper) & (hi > 0.0)
+    down = np.isfinite(lower) & (lo > 0.0)
+    a[up] -= k * hi[up] + c * np.maximum(v[up], 0.0)
+    a[down] += k * lo[down] - c * np.minimum(v[down], 0.0)
+    over = np.abs(v) - velocity_fraction * velocity
+    fast = np.isfinite(velocity) & (over > 0.0)
+    a[fast] -= velocity_damping * np.sign(v[fast]) * over[fast]
+    return a
+
+
 def gain_matrices(K: np.ndarray, B: np.ndarray, frame: Optional[np.ndarray] = None):
     """(V diag(K) V^T, V diag(B) V^T) of per-axis gains along the columns of ``frame`` V
     (m x m orthonormal; None: the task axes, diag(K) and diag(B))."""

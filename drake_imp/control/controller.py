@@ -303,7 +303,8 @@ class RobustImpedanceController(Diagram):
         self.nullspace_gains = (kp, kd)
         joint_dob = None if ns is None else ns.dob_time_constant
         actuator = TaskSpaceActuator(n, m, posture=posture, stiffness=kp, damping=kd,
-                                     joint_dob=joint_dob is not None, fast=True)
+                                     joint_dob=joint_dob is not None, fast=True,
+                                     limits=self._limit_guard())
         xdot0 = None if c.dob is None else self._initial_task_velocity(task)
         K, B = self.impedance.K, self.impedance.B
         fused = self._add("fused_controller", FusedController(
@@ -658,6 +659,24 @@ class RobustImpedanceController(Diagram):
         if ismc is not None and c.external_force.ismc:
             b.Connect(known, ismc.GetInputPort("known_acceleration"))
 
+    def _limit_guard(self) -> Optional[dict]:
+        """limit_guard_acceleration's parameters from controller.limits and the model's URDF
+        limits (None without controller.limits)."""
+        lim = self.config.limits
+        if lim is None:
+            return None
+        plant = self.model_plant
+        if plant.num_positions() != plant.num_velocities():
+            raise ControllerConfigError("config.limits: needs a robot whose joints have one "
+                                        "position each")
+        return {"lower": np.asarray(plant.GetPositionLowerLimits(), dtype=float),
+                "upper": np.asarray(plant.GetPositionUpperLimits(), dtype=float),
+                "velocity": np.asarray(plant.GetVelocityUpperLimits(), dtype=float),
+                "margin": float(lim.position_margin),
+                "natural_frequency": float(lim.natural_frequency),
+                "velocity_fraction": float(lim.velocity_fraction),
+                "velocity_damping": float(lim.velocity_damping)}
+
     def _add_actuator(self, task, usum):
         """tau = J^T Lambda (u - J'q') + C q' + g + N^T tau_0, with the posture PD tau_0."""
         ns = self.config.nullspace
@@ -672,7 +691,7 @@ class RobustImpedanceController(Diagram):
         act = self._add("task_space_actuator", (make_task_space_actuator if self._fast else
                                                 TaskSpaceActuator)(
             self.n, self.m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob,
-            posture_scale=scale, joint_dob_gate=gate))
+            posture_scale=scale, joint_dob_gate=gate, limits=self._limit_guard()))
         if gate:
             head = len(REACTION_FIELDS)
             self._b.Connect(self._select(slice(head, head + self.n), "reaction_joint_gates"),

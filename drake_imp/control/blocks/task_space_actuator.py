@@ -2,7 +2,7 @@
 
 tau_0 = -Kp sat(q - q_post) - Kd q'  [N m]           (posture PD, docs/paper.md; sat: clip to +-pi)
 a_0 = A^-1 tau_0 - d_hat_q                            [rad/s^2]
-q''_cmd = Jbar (u - J'q') + (I - Jbar J) a_0
+q''_cmd = Jbar (u - J'q') + (I - Jbar J) (a_0 + a_l)   (a_l: the joint-limit guard, if any)
 tau = A q''_cmd + C(q,q') q' + g(q)
     = J^T Lambda (u - J'q') + C q' + g + N^T (tau_0 - A d_hat_q)
 
@@ -21,7 +21,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from drake_imp.control.blocks.task_state import TaskDynamics
-from drake_imp.control.control_math import operational_space_acceleration
+from drake_imp.control.control_math import (
+    limit_guard_acceleration,
+    operational_space_acceleration,
+)
 
 #: The posture error is saturated at this magnitude [rad] (see posture_error).
 POSTURE_ERROR_LIMIT = np.pi
@@ -53,9 +56,13 @@ class TaskSpaceActuator(LeafSystem):
 
     def __init__(self, n: int, m: int, *, posture: Optional[Sequence[float]],
                  stiffness=0.0, damping=0.0, joint_dob: bool = False, fast: bool = False,
-                 posture_scale: bool = False, joint_dob_gate: bool = False):
+                 posture_scale: bool = False, joint_dob_gate: bool = False,
+                 limits: Optional[dict] = None):
         super().__init__()
         self.n, self.m = n, m
+        # The joint-limit guard (controller.limits): the keyword arguments of
+        # limit_guard_acceleration but q and v; its a_l joins a_0 (through the null space).
+        self._limits = limits
         self._posture = None if posture is None else np.asarray(posture, dtype=float)
         # Per-joint gains (a scalar is used for every joint).
         self._kp = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
@@ -123,6 +130,9 @@ class TaskSpaceActuator(LeafSystem):
                 a0 = -dhat
             else:
                 a0 -= dhat
+        if self._limits is not None:
+            a_l = limit_guard_acceleration(d.q, d.v, **self._limits)
+            a0 = a_l if a0 is None else a0 + a_l
         return a0
 
     def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None):
@@ -159,7 +169,7 @@ class TaskSpaceActuator(LeafSystem):
 def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float]],
                              stiffness=0.0, damping=0.0, joint_dob: bool = False,
                              posture_scale: bool = False, joint_dob_gate: bool = False,
-                             name: str = "task_space_actuator"):
+                             limits: Optional[dict] = None, name: str = "task_space_actuator"):
     """The fast TaskSpaceActuator (one Python callback per tick) with a C++ Demultiplexer
     splitting its ``actuation`` into the ports of the plain one: inputs ``task_dynamics``,
     ``u_command`` (and ``joint_acceleration_disturbance_estimate``), outputs ``joint_torque``,
@@ -171,7 +181,7 @@ def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float
     leaf = b.AddSystem(TaskSpaceActuator(n, m, posture=posture, stiffness=stiffness,
                                          damping=damping, joint_dob=joint_dob, fast=True,
                                          posture_scale=posture_scale,
-                                         joint_dob_gate=joint_dob_gate))
+                                         joint_dob_gate=joint_dob_gate, limits=limits))
     leaf.set_name("actuator")
     split = b.AddSystem(Demultiplexer([n, n]))
     split.set_name("split")
