@@ -115,7 +115,7 @@ def test_disturbed_and_heavier_model_same_monitor(elbow):
 
 def test_release_follows_the_rule(elbow):
     """The first release comes exactly when max |e_i| / threshold_i has stayed below the
-    fraction (0.5) for the hold (0.2 s)."""
+    fraction (0.02: the residual back at its pre-contact baseline) for the hold (0.2 s)."""
     r = elbow["monitor_yield"][0]
     flag = r["collision"][:, 0] > 0.5
     ratio = r["residual_ratio"][:, 0]
@@ -123,8 +123,26 @@ def test_release_follows_the_rule(elbow):
     assert len(down) >= 1
     k = int(down[0])
     hold = int(round(0.2 / T))
-    assert np.all(ratio[k - hold + 1:k + 1] < 0.5)
-    assert ratio[k - hold] >= 0.5
+    assert np.all(ratio[k - hold + 1:k + 1] < 0.02)
+    assert ratio[k - hold] >= 0.02
+
+
+def test_the_yield_leaves_the_post_the_plain_impedances_force_until_the_contact_ends(elbow):
+    """After a detection in the quiet cases the post feels at most the plain impedance's mean
+    force + 20 %: on elbow_bump (link 6, the contact ends and the posture brings it back) and
+    on link4_post (link 4, the task keeps it on the post: the release waits), where the
+    earlier release (0.5 of the thresholds) let the joint DOB squeeze it again (> 20x). The
+    same thresholds raise nothing on link4_post's disturbance without the post."""
+    imp = elbow["impedance"][1]["mean_force_post_N"]
+    assert elbow["monitor_yield"][1]["mean_force_after_detection_post_N"] <= 1.2 * imp
+    exp = load_experiment(REPO / "scenarios" / "link4_post.yaml")
+    m = {c: case_metrics(run_case(exp.cases[c], c)) for c in (
+        "impedance", "monitor_yield", "monitor_yield_early_release", "disturbed_free")}
+    imp = m["impedance"]["mean_force_post_N"]
+    assert m["monitor_yield"]["detections"] == 1
+    assert m["monitor_yield"]["mean_force_after_detection_post_N"] <= 1.2 * imp
+    assert m["monitor_yield_early_release"]["mean_force_after_detection_post_N"] > 20 * imp
+    assert m["disturbed_free"]["detections"] == 0
 
 
 def test_compliant_freezes_the_robust_parts(elbow):

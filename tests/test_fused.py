@@ -52,6 +52,10 @@ def expectation(s) -> str:
 AMPLIFIED = {f"elbow_bump/{c}": 1e-4 for c in (
     "dob", "proposed", "proposed_joint_dob", "disturbed_joint_dob", "monitor_yield",
     "monitor_compliant", "monitor_stop", "disturbed_monitor")}
+#: link4_post's post, the same 1e6 N/m link contact: 1.1e-12 to 8.2e-12 m measured.
+AMPLIFIED.update({f"link4_post/{c}": 1e-4 for c in (
+    "proposed_joint_dob", "monitor_yield", "monitor_yield_early_release",
+    "disturbed_joint_dob", "disturbed_monitor")})
 #: Cases whose plant turns round-off into a different motion, as the unit-vector ISMC does:
 #: Coulomb friction (panda_friction_payload: the forms agree to 1e-14 m for 0.4 s, then a
 #: joint's friction switches at another tick, 3.6e-4 m), and the naive proposed controller

@@ -341,8 +341,11 @@ Fraction = Annotated[Float, Field(gt=0.0, le=1.0)]
 @schema
 class CollisionReleaseConfig:
     """Back to normal when max_i |e_i| / threshold_i stayed below ``fraction`` for ``hold``
-    seconds (default 0.5 for 0.2 s). A stop never releases."""
-    fraction: Fraction = 0.5
+    seconds (default 0.02 for 0.2 s: the residual back at its pre-contact baseline, i.e. the
+    contact gone; a yield makes a lasting contact light, 0.04-0.2 of the thresholds on
+    scenarios/link4_post.yaml, and a larger fraction released it while it lasted). A stop
+    never releases."""
+    fraction: Fraction = 0.02
     hold: NonNegative = 0.2
 
 
