@@ -36,6 +36,8 @@ BAD = [
     ("disturbance: {amplitude: [1, 2, 3]}", "disturbance.amplitude: needs 1 or 8"),
     ("controller: {task_axes: [x, q]}", "controller.task_axes"),
     ("reference: {amplitude: [1, 2, 3]}", "reference.amplitude: needs 1 or 2"),
+    ("controller: {task_axes: [x, y, rz]}\nreference: {type: minimum_jerk, start: [0, 0], "
+     "goal: [0.1, 0]}", "reference.type: minimum_jerk moves position axes only"),
     ("name: [", "not valid YAML"),
     ("disturbance: {type: wrench, stop: true}", "disturbance.stop: expected a number, got True"),
     ("disturbance: {type: wrench, stop: .nan}", "disturbance.stop: must be a number or .inf"),

@@ -455,6 +455,10 @@ def _check_reference(s: Scenario, bad) -> None:
         if linear and len(values) not in (1, len(linear)):
             bad(f"reference.{k}", f"needs 1 or {len(linear)} values (one per linear task axis "
                 f"{', '.join(linear)}), got {len(values)}")
+    if r.type == "minimum_jerk" and len(linear) != len(s.controller.task_axes):
+        bad("reference.type", "minimum_jerk moves position axes only; the task has rotation "
+            f"axes {[a for a in s.controller.task_axes if a not in linear]} (use lissajous or "
+            "setpoint with reference.orientation, or a task of x, y, z)")
     if r.type == "minimum_jerk" and not r.end_time > r.start_time:
         bad("reference.end_time", f"must be after start_time ({r.start_time}), got "
             f"{r.end_time}")
