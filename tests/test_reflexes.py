@@ -79,6 +79,7 @@ def planted_data(change, case, duration, reflexes):
     d = yaml.safe_load(FR3.read_text())
     d["duration"] = duration
     d["robot"]["driver"]["reflexes"] = reflexes
+    d["controller"]["limits"] = None            # unguarded (the guard: tests/test_limits.py)
     change(d)
     d["cases"] = {case: d["cases"][case]}
     d["baseline"] = case
