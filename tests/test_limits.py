@@ -30,6 +30,23 @@ def test_the_guard_is_a_spring_a_margin_inside_each_limit_damped_on_the_way_in()
     assert fast[2] == 0.0 and fast[3] == 0.0                     # below 0.5 v_max; no limit
 
 
+def test_the_guards_idle_test_changes_nothing():
+    """LimitGuard (the controller's form: None where every joint is outside its zones) is
+    limit_guard_acceleration on 2,000 random states, near and inside the zones."""
+    from drake_imp.control.control_math import LimitGuard
+    lo, hi, vmax = -np.full(7, 2.0), np.full(7, 2.0), np.full(7, 2.6)
+    guard = LimitGuard(lo, hi, vmax, 0.15, 20.0, 0.8, 50.0)
+    rng = np.random.default_rng(1)
+    active = 0
+    for _ in range(2000):
+        q, v = rng.uniform(-2.2, 2.2, 7), rng.uniform(-3.0, 3.0, 7)
+        a = guard.acceleration(q, v)
+        b = limit_guard_acceleration(q, v, lo, hi, vmax, 0.15, 20.0, 0.8, 50.0)
+        assert (a is None and not b.any()) or np.array_equal(a, b)
+        active += a is not None
+    assert 0 < active < 2000
+
+
 @pytest.fixture(scope="module")
 def runs():
     exp = load_experiment(REPO / "scenarios" / "fr3_joint_limit.yaml")

@@ -166,6 +166,35 @@ def limit_guard_acceleration(q: np.ndarray, v: np.ndarray, lower: np.ndarray,
     return a
 
 
+@dataclass(frozen=True)
+class LimitGuard:
+    """limit_guard_acceleration with its thresholds computed once, and a quick test for the
+    common case of every joint outside its zones (``acceleration`` then returns None)."""
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    margin: float
+    natural_frequency: float
+    velocity_fraction: float
+    velocity_damping: float
+
+    def __post_init__(self):
+        # (lower + margin, upper - margin, fraction v_max) per joint, as Python floats: the
+        # idle test on 2-7 joints is cheaper in scalar code than in numpy calls.
+        object.__setattr__(self, "_zones", list(zip(
+            (self.lower + self.margin).tolist(), (self.upper - self.margin).tolist(),
+            (self.velocity_fraction * self.velocity).tolist())))
+
+    def acceleration(self, q: np.ndarray, v: np.ndarray) -> Optional[np.ndarray]:
+        """a_l [rad/s^2], or None where it is zero on every joint."""
+        if all(lo <= qi <= hi and -fast <= vi <= fast for (lo, hi, fast), qi, vi in
+               zip(self._zones, q.tolist(), v.tolist())):
+            return None
+        return limit_guard_acceleration(q, v, self.lower, self.upper, self.velocity,
+                                        self.margin, self.natural_frequency,
+                                        self.velocity_fraction, self.velocity_damping)
+
+
 def gain_matrices(K: np.ndarray, B: np.ndarray, frame: Optional[np.ndarray] = None):
     """(V diag(K) V^T, V diag(B) V^T) of per-axis gains along the columns of ``frame`` V
     (m x m orthonormal; None: the task axes, diag(K) and diag(B))."""

@@ -21,10 +21,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from drake_imp.control.blocks.task_state import TaskDynamics
-from drake_imp.control.control_math import (
-    limit_guard_acceleration,
-    operational_space_acceleration,
-)
+from drake_imp.control.control_math import LimitGuard, operational_space_acceleration
 
 #: The posture error is saturated at this magnitude [rad] (see posture_error).
 POSTURE_ERROR_LIMIT = np.pi
@@ -62,7 +59,7 @@ class TaskSpaceActuator(LeafSystem):
         self.n, self.m = n, m
         # The joint-limit guard (controller.limits): the keyword arguments of
         # limit_guard_acceleration but q and v; its a_l joins a_0 (through the null space).
-        self._limits = limits
+        self._limits = None if limits is None else LimitGuard(**limits)
         self._posture = None if posture is None else np.asarray(posture, dtype=float)
         # Per-joint gains (a scalar is used for every joint).
         self._kp = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
@@ -131,8 +128,9 @@ class TaskSpaceActuator(LeafSystem):
             else:
                 a0 -= dhat
         if self._limits is not None:
-            a_l = limit_guard_acceleration(d.q, d.v, **self._limits)
-            a0 = a_l if a0 is None else a0 + a_l
+            a_l = self._limits.acceleration(d.q, d.v)
+            if a_l is not None:
+                a0 = a_l if a0 is None else a0 + a_l
         return a0
 
     def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None):
