@@ -158,7 +158,7 @@ def test_identify_finds_the_path_tau_J_d_shows(tmp_path):
     if m["ticks"] == 1001 and m["latency_p99_s"] < 1e-3:      # the loop met its cycle
         assert found["delay"] == 2 and found["command_delay"] == 1
         assert found["cutoff_hz"] == pytest.approx(100.0, rel=0.2)
-    else:       # late answers add to the lag tau_J_d shows (3 of 6 runs on this VM, 5 cycles)
+    else:       # late answers add to the lag tau_J_d shows (4 of 9 runs on this VM)
         print(f"the loop missed its cycle (p99 {m['latency_p99_s'] * 1e3:.2f} ms): lag "
               f"{found['delay']}")
         assert found["delay"] >= 2
