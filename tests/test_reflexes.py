@@ -180,3 +180,23 @@ def test_the_station_stops_the_motion_and_says_so():
     assert (rep["name"], rep["joint"]) == ("controller_torque_discontinuity", "joint2"), said
     assert rep["tick"] == case_metrics(run_case(s, "proposed"))["reflex"]["tick"]
     assert sum("the robot stopped the motion" in m for m in said) == 1
+
+
+def test_tune_of_the_fr3_refuses_what_a_franka_refuses(tmp_path):
+    """fr3_circle (the robot's reflexes on, so a Franka): a candidate whose DOB / ISMC do not
+    model the command path is infeasible, as `control --driver franka` refuses it (without
+    that rule the tuner chose one, DOB 1 ms and no driver model, that the robot loop then
+    refused to run)."""
+    import csv
+    out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "tune", str(FR3),
+                          "--case", "proposed", "--duration", "0.5", "--workers", "1",
+                          "--out", str(tmp_path / "t"), "--quiet", "--param",
+                          "controller.driver_model=[null, {mirror: true, limit_command: true}]"],
+                         capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert out.returncode == 0, out.stderr
+    rows = list(csv.DictReader((tmp_path / "t" / "candidates.csv").open()))
+    assert len(rows) == 2
+    null = next(r for r in rows if r["controller.driver_model"] == "null")
+    assert null["feasible"] == "0" and "a Franka refuses it" in null["why"]
+    chosen = next(r for r in rows if r["chosen"] == "1")
+    assert chosen["controller.driver_model"] != "null"

@@ -72,6 +72,10 @@ def default_search(s: Scenario) -> Dict[str, List[Any]]:
                   "measurement_delay": dr.measurement_delay,
                   "torque_rate_limit": None if dr.torque_rate_limit is None
                   else list(dr.torque_rate_limit)}
+        if c.driver_model is not None and c.driver_model.mirror:
+            # The case mirrors the driver (controller.driver_model.mirror): keep to that
+            # form, which a tuned case merged over it must not contradict.
+            mirror = {"mirror": True, "limit_command": False}
         options: List[Any] = [None, mirror]
         if dr.torque_rate_limit is not None:
             options.append({**mirror, "limit_command": True})
@@ -117,6 +121,20 @@ def judge(row: Dict[str, Any], rate, limits) -> Candidate:
             if over:
                 why.append(f"{what} on joint(s) {', '.join(map(str, over))}")
     return Candidate(int(row["point"]), {}, status, dev, peak, not why, "; ".join(why))
+
+
+def _judge_for_franka(s: Scenario, cand: Candidate) -> None:
+    """A Franka (a case with robot.driver.reflexes) refuses a robust controller that does not
+    model its command path (drake-imp control --driver franka, apps/franka_io.py: measured on
+    franky-sim, such a case leaves the joint speed limits within 0.5 s): such a candidate is
+    infeasible however well it simulates."""
+    if not s.robot.driver.reflex_names() or "controller.driver_model" not in cand.params:
+        return
+    robust = s.controller.dob is not None or s.controller.ismc is not None
+    if robust and cand.params["controller.driver_model"] is None and cand.feasible:
+        cand.feasible = False
+        cand.why = ("a Franka refuses it: its DOB / ISMC do not model the robot's command "
+                    "path (controller.driver_model)")
 
 
 def _resolved_raw(exp) -> Dict[str, Any]:
@@ -170,6 +188,7 @@ def tune(scenario: Path, case: str, out: Path, engine, grid: Optional[Dict[str, 
             continue
         cand = judge(row, rate, limits)
         cand.params = {k: study.points[cand.point][k] for k in grid}
+        _judge_for_franka(s, cand)
         candidates.append(cand)
     feasible = [c for c in candidates if c.feasible and c.max_dev_m is not None]
     chosen = min(feasible, key=lambda c: c.max_dev_m) if feasible else None
