@@ -374,13 +374,10 @@ class RobotStation:
             state = self._reflex.Eval(self.context)
             if state[0] > 0.5:
                 from drake_imp.control.controller import joint_name
-                from drake_imp.results.reflexes import reflex_report
+                from drake_imp.results.reflexes import reflex_line, reflex_report
                 self.reflex = reflex_report(np.asarray(state)[None, :], [
                     joint_name(self.plant, i) for i in range(self.n)], self.T)
-                r = self.reflex
-                self.say(f"station: the robot stopped the motion: {r['name']} at t = "
-                         f"{r['t']:.3f} s, {r['joint']} at {r['value']:.4g} {r['unit']} "
-                         f"against {r['limit']:.4g}; no torque, brakes")
+                self.say(f"station: {reflex_line(self.reflex)}")
 
     def run(self, duration: float, lockstep: bool = False, timeout: float = 1.0) -> None:
         """Until robot time ``duration``. Lockstep: wait (up to ``timeout`` s of wall time)

@@ -84,8 +84,6 @@ def values(item=Float):
 Vector, Positives, NonNegatives = values(), values(Positive), values(NonNegative)
 
 
-
-
 def _gains_kind(value) -> str:
     rows = value.tolist() if isinstance(value, np.ndarray) else value
     return "form=matrix" if isinstance(rows, list) and rows and isinstance(rows[0], list) \
@@ -463,8 +461,8 @@ class ImpedanceAxes:
 
     def matrices(self):
         """(K, B) as m x m matrices in task coordinates."""
-        V = np.eye(len(self.K)) if self.frame is None else self.frame
-        return (V * self.K) @ V.T, (V * self.B) @ V.T
+        from drake_imp.control.control_math import gain_matrices
+        return gain_matrices(self.K, self.B, self.frame)
 
 
 def _symmetric(key: str, M: np.ndarray, m: int) -> np.ndarray:
@@ -505,6 +503,28 @@ def _frame_matrix(frame, axes) -> Optional[np.ndarray]:
     return V
 
 
+def _common_frame(K: np.ndarray, B: Optional[np.ndarray]):
+    """(V, diag of V^T K V, diag of V^T B V or None): an orthonormal frame that diagonalises
+    the symmetric K and B (which must commute), from the eigenvectors of a generic
+    combination of the two, checked on each (raises GainsError)."""
+    mix = K if B is None else K + (0.7548776662 * np.abs(K).max() /
+                                   max(np.abs(B).max(), 1e-300)) * B
+    _, V = np.linalg.eigh(mix)
+    diagonals = []
+    for M in (K, B):
+        if M is None:
+            diagonals.append(None)
+            continue
+        Md = V.T @ M @ V
+        if np.abs(Md - np.diag(np.diag(Md))).max() > 1e-9 * max(float(np.abs(M).max()),
+                                                                1e-300):
+            raise GainsError("impedance.damping", "the damping matrix must share the "
+                             "stiffness's principal axes (K B = B K), or give "
+                             "impedance.damping_ratio")
+        diagonals.append(np.diag(Md).copy())
+    return V, diagonals[0], diagonals[1]
+
+
 def impedance_axes(imp: ImpedanceConfig, axes) -> ImpedanceAxes:
     """Resolve the impedance keys (ImpedanceConfig) for the task ``axes``: per-axis K and B
     and their frame (raises GainsError naming the key)."""
@@ -540,27 +560,10 @@ def impedance_axes(imp: ImpedanceConfig, axes) -> ImpedanceAxes:
             else:
                 raise GainsError("impedance.damping", "with a matrix stiffness give one "
                                  "value, a matrix, or impedance.damping_ratio")
-        # A frame that diagonalises both (K B = B K): the eigenvectors of a generic
-        # combination, checked on each.
-        mix = K if Bm is None else K + (0.7548776662 * np.abs(K).max() /
-                                        max(np.abs(Bm).max(), 1e-300)) * Bm
-        _, V = np.linalg.eigh(mix)
-        Kd = V.T @ K @ V
-        scale = max(float(np.abs(K).max()), 1e-300)
-        if np.abs(Kd - np.diag(np.diag(Kd))).max() > 1e-9 * scale:
-            raise GainsError("impedance.damping", "the damping matrix must share the "
-                             "stiffness's principal axes (K B = B K), or give "
-                             "impedance.damping_ratio")
-        K = np.diag(Kd).copy()
-        if Bm is not None:
-            Bd = V.T @ Bm @ V
-            if np.abs(Bd - np.diag(np.diag(Bd))).max() > 1e-9 * max(
-                    float(np.abs(Bm).max()), 1e-300):
-                raise GainsError("impedance.damping", "the damping matrix must share the "
-                                 "stiffness's principal axes (K B = B K), or give "
-                                 "impedance.damping_ratio")
-            B = np.diag(Bd).copy()
-        K[np.abs(K) <= 1e-12 * scale] = 0.0
+        V, K, Bd = _common_frame(K, Bm)
+        if Bd is not None:
+            B = Bd
+        K[np.abs(K) <= 1e-12 * max(float(np.abs(K).max()), 1e-300)] = 0.0
         if np.any(K < 0.0):
             raise GainsError("impedance.stiffness", f"must be positive semidefinite, its "
                              f"eigenvalues are {np.round(K, 6).tolist()}")

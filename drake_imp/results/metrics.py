@@ -353,13 +353,9 @@ def reflex_note(r: Result) -> Optional[str]:
     """One line when a reflex of the robot (robot.driver.reflexes) stopped the motion."""
     if "reflex" not in r:
         return None
-    from drake_imp.results.reflexes import reflex_report
+    from drake_imp.results.reflexes import reflex_line, reflex_report
     rep = reflex_report(r["reflex"], r.meta.get("joint_names") or [], float(r.meta["period"]))
-    if rep is None:
-        return None
-    return (f"case {r.case!r}: the robot stopped the motion: {rep['name']} at t = "
-            f"{rep['t']:.3f} s (tick {rep['tick']}), {rep['joint']} at {rep['value']:.4g} "
-            f"{rep['unit']} against {rep['limit']:.4g}; then no torque, brakes")
+    return None if rep is None else f"case {r.case!r}: {reflex_line(rep)}"
 
 
 def rate_limit_excess(r: Result) -> Optional[str]:

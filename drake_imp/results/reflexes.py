@@ -27,3 +27,10 @@ def reflex_report(log: np.ndarray, joint_names: Sequence[str], period: float
     return {"name": name, "t": float(t), "tick": int(round(t / period)),
             "joint": joint_names[j] if j < len(joint_names) else j, "value": float(value),
             "limit": float(limit), "unit": unit}
+
+
+def reflex_line(rep: dict) -> str:
+    """The one line a run or a station says about a reflex (``rep``: reflex_report's)."""
+    return (f"the robot stopped the motion: {rep['name']} at t = {rep['t']:.3f} s (tick "
+            f"{rep['tick']}), {rep['joint']} at {rep['value']:.4g} {rep['unit']} against "
+            f"{rep['limit']:.4g}; then no torque, brakes")

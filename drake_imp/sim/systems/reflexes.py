@@ -33,7 +33,7 @@ from typing import List, Optional, Sequence
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from drake_imp.results.reflexes import REFLEXES
+from drake_imp.results.reflexes import REFLEXES, UNITS
 
 #: libfranka's kMaxTorqueRate [N m/s].
 MAX_TORQUE_RATE = 1000.0
@@ -106,20 +106,20 @@ def first_reflex(table: ReflexTable, q: np.ndarray, v: np.ndarray, tau: np.ndarr
     the previous cycle's tau_J_d (None at the first cycle: no rate yet)."""
     checks: List[tuple] = []
     if "tau_J_range_violation" in table.enabled:
-        checks.append(("tau_J_range_violation", tau, -table.effort, table.effort, "N m"))
+        checks.append(("tau_J_range_violation", tau, -table.effort, table.effort))
     if tau_prev is not None and "controller_torque_discontinuity" in table.enabled:
         rate = (tau - tau_prev) / period
         # The limiter's own output (exactly the limit, give or take the rounding of
         # (tau_prev + rate T) - tau_prev) is not a violation.
         slack = table.torque_rate * (1.0 + 1e-9)
-        checks.append(("controller_torque_discontinuity", rate, -slack, slack, "N m/s"))
+        checks.append(("controller_torque_discontinuity", rate, -slack, slack))
     if "joint_velocity_violation" in table.enabled:
         lo, hi = velocity_envelope(table, q)
         checks.append(("joint_velocity_violation", v, lo - MEASURED_VELOCITY_MARGIN,
-                       hi + MEASURED_VELOCITY_MARGIN, "rad/s"))
+                       hi + MEASURED_VELOCITY_MARGIN))
     if "joint_position_limits_violation" in table.enabled:
-        checks.append(("joint_position_limits_violation", q, table.lower, table.upper, "rad"))
-    for name, value, lo, hi, unit in checks:
+        checks.append(("joint_position_limits_violation", q, table.lower, table.upper))
+    for name, value, lo, hi in checks:
         bad = (value < lo) | (value > hi)
         if bad.any():
             j = int(np.argmax(bad))
@@ -129,7 +129,7 @@ def first_reflex(table: ReflexTable, q: np.ndarray, v: np.ndarray, tau: np.ndarr
             elif name == "joint_velocity_violation":
                 limit = limit - MEASURED_VELOCITY_MARGIN if value[j] > hi[j] else \
                     limit + MEASURED_VELOCITY_MARGIN
-            return Reflex(name, j, float(value[j]), float(limit), unit)
+            return Reflex(name, j, float(value[j]), float(limit), UNITS[name])
     return None
 
 
