@@ -21,6 +21,7 @@ MEANINGFUL = {
     ("name", "word"),                               # any experiment name
     ("environment[].name", "word"),                 # any object name
     ("disturbance[].stop", "inf"),                  # a term that never stops
+    ("command_fault.stop", "inf"),                  # a fault that never stops
     ("robot.packages", "unknown_key"),              # any package name (its folder exists)
 }
 

@@ -275,6 +275,44 @@ def test_franka_sim_with_the_robots_reflexes(tmp_path):
     assert (tmp_path / "reach" / "control.npz").exists()
 
 
+PLANTED = REPO / "scenarios/fr3_reflexes.yaml"
+
+
+@needs_emulator
+@needs_franka_sim
+@pytest.mark.serial
+def test_franka_sim_names_the_reflex_run_predicts(tmp_path):
+    """fr3_reflexes' planted cases (a wrist spun into its envelope, a torque step, a posture
+    past a joint's limit) through libfranka on franka-sim with its reflexes, on the model it
+    serves (--served-model; the emulator on CPU 0, the loop on CPU 1): the robot stops the
+    motion with the reflex `drake-imp run` names for the case on that model, within 50 ms of
+    run's time. (franka-sim serves the FR3's newer joint limits, joint 7 at +-3.0196 rad
+    instead of models/fr3's 3.0508: on models/fr3 run's wrist reaches its envelope 69 ms
+    later, docs/driver.md.)"""
+    import json
+
+    import yaml
+
+    from drake_imp.results.metrics import case_metrics
+    from drake_imp.sim.scenario import load_experiment
+    from drake_imp.sim.simulate import run_case
+    stops = {}
+    for case in ("spin", "torque_step", "into_limit"):
+        with Emulator("franka-sim", cpu=0) as emu:
+            p = _control(emu.host, case, tmp_path / case, 2.0, PLANTED, "--cpu", "1",
+                         "--served-model")
+            out, err = p.communicate(timeout=300)
+        assert p.returncode == 1 and "Traceback" not in err, err
+        stops[case] = json.loads((tmp_path / case / "metrics.json").read_text())["stopped"]
+    d = yaml.safe_load(PLANTED.read_text())
+    d["robot"]["urdf"] = str(tmp_path / "spin" / "served.urdf")
+    exp = load_experiment(text=yaml.safe_dump(d))
+    for case, stop in stops.items():
+        rep = case_metrics(run_case(exp.cases[case], case))["reflex"]
+        assert rep is not None and stop["errors"] == [rep["name"]], (case, stop, rep)
+        assert abs(stop["t"] - rep["t"]) <= 0.05, (case, stop, rep)
+
+
 @needs_emulator
 @pytest.mark.serial
 def test_the_served_model_can_be_the_controllers(tmp_path):

@@ -200,3 +200,63 @@ def test_tune_of_the_fr3_refuses_what_a_franka_refuses(tmp_path):
     assert null["feasible"] == "0" and "a Franka refuses it" in null["why"]
     chosen = next(r for r in rows if r["chosen"] == "1")
     assert chosen["controller.driver_model"] != "null"
+
+
+PLANTED = REPO / "scenarios" / "fr3_reflexes.yaml"
+
+
+def test_a_command_fault_is_the_torque_the_robot_receives():
+    """fr3_reflexes' torque step: 10 N m more on joint 1 from t = 0.5 s, the step limit off.
+    libfranka's first-order low-pass (gain a = 2 pi f T / (2 pi f T + 1) at f = 100 Hz)
+    passes a x 10 N m in the cycle after the command delay, so the robot stops at tick
+    500 + 1 with a rate of 10 a / T (3,859 N m/s; the controller's own change adds < 1 %).
+    The station, answered in lockstep by the control (which adds the same fault to what it
+    sends), stops at the same tick."""
+    from drake_imp.apps.robot_io import lockstep_in_process
+    s = load_experiment(PLANTED, duration=0.6).cases["torque_step"]
+    r = run_case(s, "torque_step")
+    rep = case_metrics(r)["reflex"]
+    a = 2 * math.pi * 100.0 * 1e-3 / (2 * math.pi * 100.0 * 1e-3 + 1)
+    assert (rep["name"], rep["joint"], rep["tick"]) == (
+        "controller_torque_discontinuity", "joint1", 501), rep
+    assert rep["value"] == pytest.approx(10.0 * a / 1e-3, rel=0.01)
+    # Without the fault the same case holds (the rate never above 120 N m/s).
+    s.command_fault = None
+    assert case_metrics(run_case(s, "torque_step"))["reflex"] is None
+    s = load_experiment(PLANTED, duration=0.6).cases["torque_step"]
+    s.controller.robot_compensates_gravity = True
+    control, station = lockstep_in_process(s, "panda")
+    assert station.meta["reflex"]["tick"] == 501
+    k = int(np.searchsorted(control.t, 0.5 - 1e-9))
+    jump = control["tau"][k, 0] - control["tau"][k - 1, 0]
+    assert jump == pytest.approx(10.0, abs=0.1)        # the fault is in what was sent
+
+
+@pytest.mark.parametrize("value, key", [
+    ("{type: wrench, force: [1.0, 0.0, 0.0]}", "command_fault.type"),
+    ("{type: step, value: [1.0, 2.0]}", "command_fault.value"),
+    ("[{type: step, value: 1.0}, {type: step, value: {joint9: 1.0}}]",
+     "command_fault[1].value.joint9"),
+])
+def test_a_bad_command_fault_is_refused_naming_its_key(value, key):
+    from drake_imp.sim.scenario import ScenarioError
+    text = PLANTED.read_text().replace("models/fr3", str(REPO / "models/fr3"))
+    text = text.split("baseline:")[0] + f"command_fault: {value}\n"
+    with pytest.raises(ScenarioError, match=key.replace("[", r"\[").replace("]", r"\]")):
+        load_experiment(text=text)
+
+
+def test_each_planted_case_raises_the_reflex_it_plants():
+    """fr3_reflexes: the hold raises none; each planted case its own reflex, on its joint,
+    after the fault starts (what test_franka compares with franka-sim's)."""
+    exp = load_experiment(PLANTED, duration=1.5)
+    expected = {"hold": None, "spin": ("joint_velocity_violation", "joint7"),
+                "torque_step": ("controller_torque_discontinuity", "joint1"),
+                "into_limit": ("joint_velocity_violation", "joint7")}
+    assert set(exp.cases) == set(expected)
+    for case, s in exp.cases.items():
+        rep = case_metrics(run_case(s, case))["reflex"]
+        got = None if rep is None else (rep["name"], rep["joint"])
+        assert got == expected[case], (case, rep)
+        if rep is not None:
+            assert rep["t"] > 0.5

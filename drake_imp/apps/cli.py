@@ -639,7 +639,7 @@ def cmd_control_franka(args) -> int:
         code = EXIT_USAGE
     except fio.FrankaStopped as e:
         print(f"drake-imp: stopped: {e}", file=sys.stderr)
-        code, stop = EXIT_FAILED, {"message": str(e), "errors": e.errors}
+        code, stop = EXIT_FAILED, {"message": str(e), "errors": e.errors, "t": e.t}
     except RobotStopped as e:
         print(f"drake-imp: stopped: {e}", file=sys.stderr)
         code, stop = EXIT_FAILED, {"message": str(e), "errors": []}

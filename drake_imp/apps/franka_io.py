@@ -43,9 +43,11 @@ class FrankaStopped(RobotStopped):
     """The robot stopped the motion (a reflex, a libfranka error) or the connection broke;
     ``errors``: libfranka's error names, when it gave them."""
 
-    def __init__(self, message: str, errors: Optional[List[str]] = None):
+    def __init__(self, message: str, errors: Optional[List[str]] = None,
+                 t: Optional[float] = None):
         super().__init__(message)
         self.errors = list(errors or [])
+        self.t = t                          # robot time of the last cycle answered [s]
 
 
 def import_franky():
@@ -247,9 +249,9 @@ class FrankaControl(RobotControl):
             names = error_names(text)
             what = ("the robot stopped the motion: " + ", ".join(names)) if names else \
                 f"libfranka: {text[:300]}"
-            t = self.k * self.T
+            t = float(self.rows[-1][0]) if self.rows else 0.0     # robot time
             raise FrankaStopped(f"{what} at t = {t:.3f} s (libfranka: {text[:200]})",
-                                names) from None
+                                names, t) from None
         if self.failure is not None:
             raise self.failure
 

@@ -488,8 +488,12 @@ class RobotControl:
                  "collision_state", "collision_residual")
         if self.controller.HasInputPort("ft_wrench"):       # the driver's messages carry none
             b.ExportInput(self.controller.GetInputPort("ft_wrench"), "ft_wrench")
-        for name in names:
+        from drake_imp.sim.diagram import add_command_fault
+        for name in names[1:]:
             b.ExportOutput(self.controller.GetOutputPort(name), name)
+        # What is sent: the controller's torque, plus the scenario's planted command_fault.
+        b.ExportOutput(add_command_fault(b, self.controller.GetOutputPort(names[0]), s,
+                                         self.controller.n), names[0])
         b.ExportOutput(reference.get_output_port(), "reference")
         self.diagram = b.Build()
         self.simulator = Simulator(self.diagram)

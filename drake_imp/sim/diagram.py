@@ -157,6 +157,23 @@ def joint_disturbance(d, n: int, period: float, fast: bool = True) -> System:
     return DisturbanceSource(n, d.type, period=period, **terms)
 
 
+def add_command_fault(b: DiagramBuilder, command, s: Scenario, n: int, fast: bool = True):
+    """The scenario's ``command_fault`` terms added to ``command`` (an output port, n joint
+    torques [N m], velocity order): returns the port of the sum, or ``command`` itself
+    without a fault. The systems are named ``command_fault*``."""
+    terms = s.command_fault or []
+    if not terms:
+        return command
+    total = b.AddSystem(Adder(len(terms) + 1, n))
+    total.set_name("command_with_fault")
+    b.Connect(command, total.get_input_port(0))
+    for i, d in enumerate(terms):
+        src = b.AddSystem(joint_disturbance(d, n, s.controller.period, fast))
+        src.set_name("command_fault" if len(terms) == 1 else f"command_fault_{i}")
+        b.Connect(src.get_output_port(0), total.get_input_port(i + 1))
+    return total.get_output_port()
+
+
 class Wiring:
     """How an app changes the scenario's closed loop beyond adding systems (an add-on adds;
     a wiring replaces): apps/live.LiveWiring drives the run from a Meshcat panel. Every hook
@@ -373,15 +390,16 @@ class _LoopBuilder:
         b, plant, T = self.b, self.plant, self.T
         check_same_actuators(self.ctrl.model_plant, plant)
         actuation = self.ctrl.GetOutputPort("actuation")
+        command = add_command_fault(b, self.ctrl.GetOutputPort("generalized_force"), self.s,
+                                    self.n, self.fast)
         driver = self.add_driver_torque()
-        torque = None                   # velocity order, when the robot's path has a stage
+        # Velocity order, when the robot's path has a stage (a fault, the driver, reflexes).
+        torque = command if self.s.command_fault else None
         if driver is not None:          # through the driver, then u = B^+ tau
-            b.Connect(self.ctrl.GetOutputPort("generalized_force"),
-                      driver.GetInputPort("command"))
+            b.Connect(command, driver.GetInputPort("command"))
             torque = driver.GetOutputPort("applied")
         if self.s.robot.driver.reflex_names():
-            torque = self.add_reflexes(torque if torque is not None else
-                                       self.ctrl.GetOutputPort("generalized_force"))
+            torque = self.add_reflexes(torque if torque is not None else command)
         else:
             self.reflexes = None
         if torque is not None:

@@ -143,6 +143,7 @@ def _lookup(data: Any, steps: List[Any]) -> Any:
 #: Tagged mappings (key path -> (tag key, default tag)): a case that changes the tag
 #: replaces the mapping instead of merging into it (a step's keys are not a sinusoid's).
 TAGGED = {"reference": ("type", "lissajous"), "disturbance": ("type", "sinusoid"),
+          "command_fault": ("type", "sinusoid"),
           "robot.tool.contact": ("model", "point"), "robot.link_contact": ("model", "point")}
 
 
@@ -175,8 +176,8 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
     def err(key: str, msg: str, override: Any = None, case: str = ""):
         if case and _lookup(override, _steps(key)) is not _MISSING:
             key = f"cases.{case}.{key}"             # the case's own key
-        if single_term:         # ``disturbance: {...}`` is read as a list of one term
-            key = re.sub(r"^((?:cases\.[^.]+\.)?)disturbance\[0\]", r"\1disturbance", key)
+        for term in single_term:    # ``disturbance: {...}`` is read as a list of one term
+            key = re.sub(rf"^((?:cases\.[^.]+\.)?){term}\[0\]", rf"\1{term}", key)
         raise ScenarioError(f"{label}: {key}: {msg}" if key else f"{label}: {msg}")
 
     def validated(data: Dict[str, Any], override: Any, case: str, partial: bool = False):
@@ -187,7 +188,7 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
                 return None                 # a base that its cases complete
             err(*schema_error(e, data), override, case)
 
-    single_term = False
+    single_term: tuple = ()
     try:
         raw = yaml.load(Path(path).read_text() if text is None else text, Loader=_Loader)
     except FileNotFoundError:
@@ -203,9 +204,8 @@ def load_experiment(path: "str | Path | None" = None, *, text: Optional[str] = N
     cases_raw = raw.get("cases") or {"main": {}}
     if not isinstance(cases_raw, dict):
         err("cases", f"expected a mapping of case names to overrides, got {_describe(cases_raw)}")
-    single_term = isinstance(base.get("disturbance"), dict) or any(
-        isinstance(o, dict) and isinstance(o.get("disturbance"), dict) for o in
-        cases_raw.values())
+    single_term = tuple(term for term in TERMS if isinstance(base.get(term), dict) or any(
+        isinstance(o, dict) and isinstance(o.get(term), dict) for o in cases_raw.values()))
     validated(base, None, "", partial=True)
     folder = Path(path).parent if path else Path(base_dir or Path.cwd())
     cases: Dict[str, Scenario] = {}
@@ -485,11 +485,16 @@ def _check_environment(s: Scenario, info, bad) -> None:
 
 
 def _check_disturbances(s: Scenario, info, bad) -> None:
-    """Per-joint lists of each term, and a pulse's or wrench's interval."""
+    """Per-joint lists of each term, and a pulse's or wrench's interval; a command fault is
+    a joint torque (no wrench)."""
     n = info.num_velocities
     order = joint_order(info.robot.joint_names)
-    for i, d in enumerate(s.disturbance or []):
-        key = "disturbance" if len(s.disturbance) == 1 else f"disturbance[{i}]"
+    for name, i, d in _terms(s):
+        key = name if len(getattr(s, name)) == 1 else f"{name}[{i}]"
+        if name == "command_fault" and d.type == "wrench":
+            bad(f"{key}.type", "a command fault is a joint torque the controller sends "
+                "(step, pulse, sinusoid or noise), not a wrench on the hand")
+            continue
         for k in {"sinusoid": ("amplitude",), "step": ("value",), "pulse": ("value",),
                   "noise": ("std",), "wrench": ()}[d.type]:
             if len(getattr(d, k)) not in (1, n):
@@ -569,7 +574,18 @@ PER_JOINT_KEYS = {
     "disturbance[].amplitude": 0.0,
     "disturbance[].value": 0.0,
     "disturbance[].std": 0.0,
+    "command_fault[].amplitude": 0.0,
+    "command_fault[].value": 0.0,
+    "command_fault[].std": 0.0,
 }
+
+#: The scenario keys that hold lists of joint-torque terms.
+TERMS = ("disturbance", "command_fault")
+
+
+def _terms(s: Scenario):
+    """(key, index, term) of every disturbance and command-fault term."""
+    return [(name, i, d) for name in TERMS for i, d in enumerate(getattr(s, name) or [])]
 
 
 def joint_order(joint_names: List[str]) -> str:
@@ -582,9 +598,9 @@ def _resolve_joint_maps(s: Scenario, info, bad) -> None:
     """{joint: value} mappings (and ``torque_limits: urdf``) of the PER_JOINT_KEYS -> lists in
     velocity order (PER_JOINT_KEYS says what the joints a mapping leaves out get)."""
     joints, limits = info.robot.joint_names, info.robot.effort_limits
-    terms = range(len(s.disturbance or []))
-    for path in [p.replace("[]", f"[{i}]") for p in PER_JOINT_KEYS
-                 for i in (terms if "[]" in p else [0])]:
+    def terms(path: str):
+        return range(len(getattr(s, path.split("[")[0]) or [])) if "[]" in path else [0]
+    for path in [p.replace("[]", f"[{i}]") for p in PER_JOINT_KEYS for i in terms(p)]:
         *parent, key = _steps(path)
         holder = _lookup(s, parent)
         mapping = getattr(holder, key, None) if holder is not _MISSING else None

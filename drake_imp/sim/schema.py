@@ -421,6 +421,12 @@ class Scenario:
     environment: List[EnvironmentObject] = field(default_factory=list)
     disturbance: Annotated[Optional[List[DisturbanceConfig]], BeforeValidator(_one_term)] = None
     #                              terms that add up (a mapping in YAML is one term)
+    # A planted fault: joint-torque terms (step, pulse, sinusoid, noise) [N m] added to the
+    # torque the controller sends, ahead of the robot's command path. Unlike ``disturbance``
+    # (the plant's, which no real robot receives) it reaches every robot: the station's,
+    # and a Franka through libfranka, whose reflexes then answer it.
+    command_fault: Annotated[Optional[List[DisturbanceConfig]],
+                             BeforeValidator(_one_term)] = None
 
 
 # --------------------------------------------------------------------------- introspection

@@ -41,6 +41,7 @@ controller:
 reference: {type: minimum_jerk, start: [0.307, 0.0, 0.590], goal: [0.45, 0.0, 0.35],
             start_time: 0.1, end_time: 0.4}
 disturbance: {type: sinusoid, amplitude: [8.7, 8.7, 8.7, 8.7, 1.2, 1.2, 1.2], angular_frequency: 2.0}
+command_fault: {type: pulse, value: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5], start: 0.1, stop: 0.2}
 baseline: nominal
 cases:
   nominal: {disturbance: null}
