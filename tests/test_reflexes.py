@@ -186,20 +186,29 @@ def test_tune_of_the_fr3_refuses_what_a_franka_refuses(tmp_path):
     """fr3_circle (the robot's reflexes on, so a Franka): a candidate whose DOB / ISMC do not
     model the command path is infeasible, as `control --driver franka` refuses it (without
     that rule the tuner chose one, DOB 1 ms and no driver model, that the robot loop then
-    refused to run)."""
+    refused to run); so is one whose command the controller does not limit itself (the
+    tuner's next choice, which franka-sim stopped in 2 of 3 runs). The grid offers neither
+    driver model form that a Franka refuses."""
     import csv
+
+    from drake_imp.studies.tune import default_search
     out = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "tune", str(FR3),
                           "--case", "proposed", "--duration", "0.5", "--workers", "1",
                           "--out", str(tmp_path / "t"), "--quiet", "--param",
-                          "controller.driver_model=[null, {mirror: true, limit_command: true}]"],
+                          "controller.driver_model=[null, {mirror: true, limit_command: false},"
+                          " {mirror: true, limit_command: true}]"],
                          capture_output=True, text=True, cwd=REPO, timeout=600)
     assert out.returncode == 0, out.stderr
     rows = list(csv.DictReader((tmp_path / "t" / "candidates.csv").open()))
-    assert len(rows) == 2
+    assert len(rows) == 3
     null = next(r for r in rows if r["controller.driver_model"] == "null")
     assert null["feasible"] == "0" and "a Franka refuses it" in null["why"]
+    free = next(r for r in rows if "false" in r["controller.driver_model"])
+    assert free["feasible"] == "0" and "limit_command" in free["why"], free
     chosen = next(r for r in rows if r["chosen"] == "1")
-    assert chosen["controller.driver_model"] != "null"
+    assert "true" in chosen["controller.driver_model"], chosen
+    options = default_search(load_experiment(FR3).cases["proposed"])["controller.driver_model"]
+    assert options == [None, {"mirror": True, "limit_command": True}]
 
 
 PLANTED = REPO / "scenarios" / "fr3_reflexes.yaml"

@@ -79,6 +79,8 @@ def default_search(s: Scenario) -> Dict[str, List[Any]]:
         options: List[Any] = [None, mirror]
         if dr.torque_rate_limit is not None:
             options.append({**mirror, "limit_command": True})
+            if dr.reflex_names():       # a Franka: only a limited command (_judge_for_franka)
+                options.remove(mirror)
         grid["controller.driver_model"] = options
     return grid
 
@@ -126,15 +128,25 @@ def judge(row: Dict[str, Any], rate, limits) -> Candidate:
 def _judge_for_franka(s: Scenario, cand: Candidate) -> None:
     """A Franka (a case with robot.driver.reflexes) refuses a robust controller that does not
     model its command path (drake-imp control --driver franka, apps/franka_io.py: measured on
-    franky-sim, such a case leaves the joint speed limits within 0.5 s): such a candidate is
-    infeasible however well it simulates."""
+    franky-sim, such a case leaves the joint speed limits within 0.5 s), and needs a command
+    that the controller itself keeps within the robot's rate limit (limit_command): such a
+    candidate is infeasible however well it simulates."""
     if not s.robot.driver.reflex_names() or "controller.driver_model" not in cand.params:
         return
     robust = s.controller.dob is not None or s.controller.ismc is not None
-    if robust and cand.params["controller.driver_model"] is None and cand.feasible:
+    model = cand.params["controller.driver_model"]
+    if robust and model is None and cand.feasible:
         cand.feasible = False
         cand.why = ("a Franka refuses it: its DOB / ISMC do not model the robot's command "
                     "path (controller.driver_model)")
+    elif robust and isinstance(model, dict) and not model.get("limit_command") and \
+            s.robot.driver.torque_rate_limit is not None and cand.feasible:
+        # Measured on franka-sim (reflexes enforced): fr3_circle's tuned gains without
+        # limit_command simulated at 305 N m/s and sent 15,554 and 17,574 N m/s in 2 of 3
+        # runs of 10 s after a late state, then a reflex (docs/driver.md).
+        cand.feasible = False
+        cand.why = ("a Franka needs the command within its rate limit at every cycle, "
+                    "whatever reaches the controller: controller.driver_model.limit_command")
 
 
 def _resolved_raw(exp) -> Dict[str, Any]:
