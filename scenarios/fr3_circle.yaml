@@ -17,7 +17,7 @@ robot:
   gravity: [0.0, 0.0, -9.81]
   initial_positions: [0.0, 0.0, 0.0, -1.5708, 0.0, 1.5708, 0.785]
   # reflexes: the robot's own checks (docs/driver.md): a run says when the FR3 would stop.
-  driver: {command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, reflexes: franka}
+  driver: {command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, rate_limiter: franky, reflexes: franka}
   # franky-sim's FR3 (fr3.xml): damping 0.21 N m s/rad, frictionloss per joint [N m] (MuJoCo's
   # is a hard Coulomb constraint: a sharp tanh, v_s = 0.002 rad/s, stands for it).
   joint_friction: {viscous: [0.21], coulomb: [1.137, 1.137, 1.137, 1.137, 0.763, 0.44, 0.248], stribeck_velocity: 0.002}

@@ -12,7 +12,7 @@ robot:
   end_effector_frame: link8
   gravity: [0.0, 0.0, -9.81]
   initial_positions: [0.0, 0.0, 0.0, -1.5708, 0.0, 1.5708, 0.785]
-  driver: {command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, reflexes: franka}
+  driver: {command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, rate_limiter: franky, reflexes: franka}
   joint_friction: {viscous: [0.21], coulomb: [1.137, 1.137, 1.137, 1.137, 0.763, 0.44, 0.248], stribeck_velocity: 0.002}
   rotor_inertia: [0.195, 0.195, 0.195, 0.195, 0.074, 0.074, 0.074]
 controller:

@@ -86,8 +86,12 @@ def by_hand(s, steps: int):
         control.AdvanceTo((k + 1) * T)
         if y is None:                   # before the first command: zero torque
             y = r = np.zeros(n)
-        y = a_f * c + (1 - a_f) * y
-        r = r + np.clip(y - r, -L * T, L * T) if L is not None else y
+        if dr.rate_limiter == "franky" and L is not None:   # the step before the filter
+            y = a_f * np.clip(c, y - L * T, y + L * T) + (1 - a_f) * y
+            r = y
+        else:
+            y = a_f * c + (1 - a_f) * y
+            r = r + np.clip(y - r, -L * T, L * T) if L is not None else y
         applied_hist.append(r)
         acting = applied_hist[k - dr.command_delay] if k >= dr.command_delay else np.zeros(n)
         tau_in.FixValue(sctx, acting)
@@ -105,6 +109,8 @@ DETERMINISTIC = [
                      velocity={"differentiate": 100.0})),
     ("proposed_bl", dict(command_delay=1, torque_filter_hz=100.0, torque_rate_limit=[20000.0],
                          encoder_resolution=1.2e-5)),
+    ("dob", dict(command_delay=1, torque_filter_hz=100.0, torque_rate_limit=[5000.0],
+                 rate_limiter="franky")),
 ]
 
 
@@ -128,7 +134,36 @@ def test_run_equals_a_loop_stepped_by_hand_with_the_drivers_formulas(case, drive
     assert r["rate_limited"].sum() > 0
     limit = np.asarray(s.robot.driver.torque_rate_limit, float)
     steps_applied = np.abs(np.diff(np.vstack([np.zeros(n), r["tau_applied"]]), axis=0))
-    assert steps_applied.max() <= limit.max() * T * (1 + 1e-12)
+    # franky's step limit before the low-pass: what acts moves a L T a cycle at most.
+    gain = a_filter(s) if s.robot.driver.rate_limiter == "franky" else 1.0
+    assert steps_applied.max() <= gain * limit.max() * T * (1 + 1e-12)
+
+
+def a_filter(s) -> float:
+    g = 2 * np.pi * T * s.robot.driver.torque_filter_hz
+    return g / (g + 1)
+
+
+@pytest.mark.parametrize("limiter", ["libfranka", "franky"])
+def test_franky_limit_command_leaves_its_step_limit_idle(limiter):
+    """limit_command on franky's path: the command within L T of the filtered torque the
+    robot was last sent (so franky's step limit never acts: rate_limited is zero on the
+    plant) and of the previous command (its rate within L). On libfranka's form the same
+    limit on the command would leave franky's step limit acting: a low-pass lags its input,
+    so a command ramping at L is up to (1 - a) / a L T ahead of the filtered torque."""
+    from drake_imp.control.config import DriverModelConfig
+    drv = dict(command_delay=1, torque_filter_hz=100.0, torque_rate_limit=[2000.0])
+    s = paper_case("nominal", dict(drv, rate_limiter="franky"), 0.3)
+    s.controller.driver_model = DriverModelConfig(**drv, limit_command=True,
+                                                  rate_limiter=limiter)
+    r = run_case(s)
+    n = r["tau"].shape[1]
+    steps = np.abs(np.diff(np.vstack([np.zeros(n), r["tau"]]), axis=0))
+    assert steps.max() <= 2000.0 * T * (1 + 1e-12)
+    if limiter == "franky":
+        assert r["rate_limited"].sum() == 0
+    else:
+        assert r["rate_limited"].sum() > 0
 
 
 def test_noise_from_the_same_seed_is_bitwise_equal_and_another_seed_differs():

@@ -287,7 +287,7 @@ def test_franka_sim_names_the_reflex_run_predicts(tmp_path):
     serves (--served-model; the emulator on CPU 0, the loop on CPU 1): the robot stops the
     motion with the reflex `drake-imp run` names for the case on that model, within 50 ms of
     run's time. (franka-sim serves the FR3's newer joint limits, joint 7 at +-3.0196 rad
-    instead of models/fr3's 3.0508: on models/fr3 run's wrist reaches its envelope 69 ms
+    instead of models/fr3's 3.0508: on models/fr3 run's wrist reaches its envelope 71 ms
     later, docs/driver.md.)"""
     import json
 
@@ -325,3 +325,14 @@ def test_the_served_model_can_be_the_controllers(tmp_path):
     assert "disagrees" not in err
     assert (tmp_path / "served.urdf").read_text().startswith("<?xml")
     assert (tmp_path / "control.npz").exists()
+
+
+@needs_emulator
+def test_error_names_keep_libfrankas_spelling():
+    """franky lowercases its Errors fields (tau_j_range_violation); the stop names the
+    reflex as libfranka and `run` spell it."""
+    from drake_imp.apps.franka_io import error_names
+    text = ('libfranka: Move command aborted: motion aborted by reflex! '
+            '["tau_J_range_violation", "joint_velocity_violation"] control_command_success')
+    assert error_names(text) == ["tau_J_range_violation", "joint_velocity_violation"]
+    assert error_names("no reflex_named_so here") == []

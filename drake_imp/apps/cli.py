@@ -598,6 +598,10 @@ def cmd_control_franka(args) -> int:
     refused = fio.refuse_for_franka(s)
     if refused:
         raise CliError(f"{exp.path}: case {case!r}: {refused}")
+    if s.robot.driver.torque_rate_limit is not None and s.robot.driver.rate_limiter != "franky":
+        print("control: robot.driver.torque_rate_limit is modelled as libfranka's limitRate; "
+              "through franky it is SimpleTorqueMotion's step limit before the low-pass "
+              "(robot.driver.rate_limiter: franky models that)", file=sys.stderr)
     try:
         fio.import_franky()
         robot = fio.connect(args.host)

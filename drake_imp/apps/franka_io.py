@@ -59,7 +59,8 @@ def import_franky():
 
 
 def error_names(message: str) -> List[str]:
-    """libfranka's error names (franky.Errors' fields) mentioned in an exception's text."""
+    """libfranka's error names (franky.Errors' fields, which franky lowercases) mentioned in
+    an exception's text, spelt as libfranka spells them (``tau_J_range_violation``)."""
     try:
         known = {n for n in dir(import_franky().Errors) if not n.startswith("_")}
     except FrankaUnavailable:
@@ -67,8 +68,7 @@ def error_names(message: str) -> List[str]:
     words = re.findall(r"[A-Za-z]+(?:_[A-Za-z]+)+", message)
     found = []
     for w in words:
-        w = w.lower()
-        if w in known and w not in found:
+        if w.lower() in known and w not in found:
             found.append(w)
     return found
 

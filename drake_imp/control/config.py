@@ -292,7 +292,9 @@ class DriverModelConfig:
     driver on its own command), and the ISMC's anti-windup takes the rate limit as a clip.
     ``limit_command``: the controller rate-limits its own command to ``torque_rate_limit``,
     so that the robot's limiter never acts (a low-pass of a rate-limited signal stays within
-    the limit). ``measurement_delay``: periods by which the state the controller reads lags
+    the limit; with ``rate_limiter: franky`` the command is kept within L T of the filtered
+    torque the replica says the robot was last sent, which franky's step limit passes).
+    ``measurement_delay``: periods by which the state the controller reads lags
     the robot's; the DOBs then compare it with the torque that acted as long before (the
     replica delayed by ``command_delay + measurement_delay``, ``replica_delay``). ``mirror``
     (scenario files): take the values from ``robot.driver``."""
@@ -302,6 +304,7 @@ class DriverModelConfig:
     limit_command: StrictBool = False
     mirror: StrictBool = False
     measurement_delay: Periods = 0
+    rate_limiter: Literal["libfranka", "franky"] = "libfranka"    # robot.driver's key
 
     @property
     def replica_delay(self) -> int:

@@ -398,8 +398,9 @@ class RobustImpedanceController(Diagram):
         step = None if rate is None else rate * c.period
         own = step if dm.limit_command and rate is not None else None
         joint_dob = c.nullspace is not None and c.nullspace.dob_time_constant is not None
+        franky = dm.rate_limiter == "franky" and rate is not None
         return (own, (dm.replica_delay, lowpass_coefficient(c.period, dm.torque_filter_hz),
-                      step),
+                      step, franky),
                 c.dob is not None or joint_dob)
 
     def _fused_force(self):
@@ -735,16 +736,21 @@ class RobustImpedanceController(Diagram):
         if dm is None:
             return command, applied, tau
         rate = None if dm.torque_rate_limit is None else per_item(dm.torque_rate_limit, n)
+        franky = dm.rate_limiter == "franky" and rate is not None
         raw = command
-        if dm.limit_command and rate is not None:
+        if dm.limit_command and rate is not None and not franky:
             own = self._add("command_rate_limit", DriverTorque(n, self.config.period, 0, None,
                                                                rate))
             b.Connect(raw, own.GetInputPort("command"))
             command = own.GetOutputPort("applied")
-        replica = self._add("driver_model", DriverTorque(n, self.config.period,
-                                                         dm.replica_delay,
-                                                         dm.torque_filter_hz, rate))
+        # franky's step limit clips against the filtered torque: the replica clips the
+        # command itself (its output ``clipped`` is what is sent, which the robot passes).
+        replica = self._add("driver_model", DriverTorque(
+            n, self.config.period, dm.replica_delay, dm.torque_filter_hz, rate,
+            franky=franky, own_limit=franky and dm.limit_command))
         b.Connect(command, replica.GetInputPort("command"))
+        if franky and dm.limit_command:
+            command = replica.GetOutputPort("clipped")
         joint_dob = self.config.nullspace is not None and \
             self.config.nullspace.dob_time_constant is not None
         acting_port = tau

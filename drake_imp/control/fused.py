@@ -30,7 +30,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from drake_imp.control.blocks.dob import observer_system
-from drake_imp.control.blocks.driver_model import driver_step
+from drake_imp.control.blocks.driver_model import driver_step, own_step_limit
 from drake_imp.control.blocks.ismc import sliding_output
 from drake_imp.control.blocks.tank import storage, tank_step
 from drake_imp.control.blocks.task_state import TaskDynamics
@@ -189,7 +189,8 @@ class FusedController(LeafSystem):
             sizes.append(k)
             x0.append(start)
         if driver is not None:                    # [own limiter; replica] DriverTorque states
-            own, (delay, _, _), _ = driver
+            own, (delay, _, _, franky), _ = driver
+            # (franky's own limit keeps its last command in the first n of the slice)
             self._own = None if own is None else slice(sum(sizes), sum(sizes) + 2 * n)
             if own is not None:
                 sizes.append(2 * n)
@@ -399,12 +400,15 @@ class FusedController(LeafSystem):
         if self._reaction in ("compliant", "stop") and reaction[3] > 0.5:
             reseat = True
         if self._driver is not None:
-            own, (delay, a, step), _ = self._driver
+            own, (delay, a, step, franky), _ = self._driver
             raw = command
-            if own is not None:
+            if own is not None and franky:      # within L T of the replica's filtered torque
+                command = own_step_limit(raw, x[self._replica][:n], x[self._own][:n], own)
+                nxt[self._own] = np.concatenate((command, np.zeros(n)))
+            elif own is not None:
                 command, _, nxt[self._own] = driver_step(x[self._own], raw, n, 0, 1.0, own)
             applied, limited, nxt[self._replica] = driver_step(x[self._replica], command, n,
-                                                               delay, a, step)
+                                                               delay, a, step, franky)
             acting = (applied + tau) + -raw
             if self._rate_flags:
                 reseat = reseat or bool(limited.any())

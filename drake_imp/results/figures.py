@@ -160,15 +160,19 @@ def plot_dob(results: Dict[str, Result], out_dir: Path,
     return _save(fig, out_dir / "dob_estimate.png")
 
 
-def _at_least_a_mm(ax, results: Dict[str, Result], a: int, b: int) -> None:
+def _at_least_a_mm(ax, results: Dict[str, Result], a: int, b: int) -> bool:
     """Limits 1 mm wide at least around a path that does not move along an axis (a hand
-    held still: a single point would make matplotlib's limits singular)."""
+    held still: a single point would make matplotlib's limits singular); whether it set
+    any."""
+    fixed = False
     for col, setter in ((a, ax.set_xlim), (b, ax.set_ylim)):
         values = np.concatenate([r[k][:, col] for r in results.values() for k in ("x", "xd")])
         values = values[np.isfinite(values)]
         if len(values) and values.max() - values.min() < 1e-3:
             mid = 0.5 * (values.max() + values.min())
             setter(mid - 5e-4, mid + 5e-4)
+            fixed = True
+    return fixed
 
 
 def plot_path(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
@@ -188,8 +192,8 @@ def plot_path(results: Dict[str, Result], out_dir: Path) -> Optional[Path]:
             ax.plot(r["x"][:, a], r["x"][:, b], label=case, **case_style(case, i))
         ax.set_xlabel(f"{axes[a]} [m]")
         ax.set_ylabel(f"{axes[b]} [m]")
-        _at_least_a_mm(ax, results, a, b)
-        ax.set_aspect("equal", adjustable="datalim")
+        if not _at_least_a_mm(ax, results, a, b):       # a line: no aspect to keep
+            ax.set_aspect("equal", adjustable="datalim")
         ax.set_title("End-effector path" + (f" ({axes[a]}-{axes[b]})" if len(pairs) > 1 else ""))
         ax.grid(alpha=0.3)
     axs[0, 0].legend(loc="best", fontsize=8)

@@ -349,7 +349,8 @@ class _LoopBuilder:
             return None
         rate = None if dr.torque_rate_limit is None else broadcast(dr.torque_rate_limit, n)
         self.torque_driver = self.add("driver_torque", DriverTorque(
-            n, self.T, dr.command_delay, dr.torque_filter_hz, rate))
+            n, self.T, dr.command_delay, dr.torque_filter_hz, rate,
+            franky=dr.rate_limiter == "franky"))
         return self.torque_driver
 
     def add_reflexes(self, torque):

@@ -402,10 +402,11 @@ def _check_controller(s: Scenario, info, bad) -> None:
     dm = c.driver_model
     if dm is not None and dm.mirror:
         if dm.command_delay or dm.measurement_delay or dm.torque_filter_hz is not None or \
-                dm.torque_rate_limit is not None:
+                dm.torque_rate_limit is not None or dm.rate_limiter != "libfranka":
             bad("controller.driver_model.mirror", "takes the robot's driver values "
                 "(robot.driver); give mirror or the values, not both")
         dm.command_delay, dm.torque_filter_hz = dr.command_delay, dr.torque_filter_hz
+        dm.rate_limiter = dr.rate_limiter
         dm.measurement_delay = dr.measurement_delay
         dm.torque_rate_limit = None if dr.torque_rate_limit is None else \
             list(dr.torque_rate_limit)

@@ -141,8 +141,9 @@ class VelocityEstimateConfig:
 class DriverConfig:
     """The robot's driver between the controller and the plant (sim/systems/driver.py):
     every key off by default. Torques: libfranka's low-pass (``torque_filter_hz``), then its
-    rate limit (``torque_rate_limit`` [N m/s], one value or per joint), then the transport
-    delay (``command_delay`` periods). Sensors: encoders (``encoder_resolution`` [rad],
+    rate limit (``torque_rate_limit`` [N m/s], one value or per joint; or franky's step limit
+    before the low-pass, ``rate_limiter: franky``), then the transport delay
+    (``command_delay`` periods). Sensors: encoders (``encoder_resolution`` [rad],
     ``position_noise`` [rad] added before quantization), the velocity estimate, and
     ``measurement_delay`` periods. Noise is drawn from ``seed``. ``reflexes``: the robot's
     own checks on every cycle (sim/systems/reflexes.py): ``franka`` for all of a Franka
@@ -153,6 +154,10 @@ class DriverConfig:
     measurement_delay: Periods = 0
     torque_filter_hz: Optional[Positive] = None
     torque_rate_limit: Optional[per_joint(Positive)] = None
+    # Where the rate limit acts: "libfranka" (its limitRate, on the filtered torque) or
+    # "franky" (SimpleTorqueMotion's max_delta_tau: the command clipped against the last
+    # filtered torque before the low-pass), control/blocks/driver_model.py.
+    rate_limiter: Literal["libfranka", "franky"] = "libfranka"
     encoder_resolution: Optional[Positive] = None
     position_noise: NonNegatives = field(default_factory=lambda: [0.0])
     velocity: VelocityEstimateConfig = field(default_factory=VelocityEstimateConfig)

@@ -4,6 +4,11 @@ c_k the command computed from the state measured at t_k:
     filter      y_k = a c_k + (1 - a) y_{k-1},   a = T / (T + 1 / (2 pi f_c))   (lowpassFilter)
     rate limit  r_k = r_{k-1} + clip(y_k - r_{k-1}, -L T, +L T)                  (limitRate)
     delay       the torque that acts over [t_k, t_{k+1}) is r_{k-d}
+or, with the ``franky`` form (``rate_limiter: franky``: franky's SimpleTorqueMotion, whose
+``max_delta_tau`` = L T clips the command against the torque the robot was last sent, the
+filtered one, before libfranka's low-pass; measured on franky-sim, docs/franka.md):
+    step limit  c'_k = clip(c_k, y_{k-1} - L T, y_{k-1} + L T)
+    filter      y_k = a c'_k + (1 - a) y_{k-1},  r_k = y_k   (tau_J_d moves <= a L T a cycle)
 Before the first command the driver applied zero torque: y_{-1} = r_{-1} = 0, so what acts
 ramps up from zero within the rate limit, and is zero while k < d.
 """
@@ -24,10 +29,32 @@ def lowpass_coefficient(period: float, cutoff_hz: Optional[float]) -> float:
     return period / (period + 1.0 / (2.0 * math.pi * cutoff_hz))
 
 
+def step_clip(command: np.ndarray, y_prev: np.ndarray, max_step: np.ndarray) -> np.ndarray:
+    """franky's step limit: the command within max_step (L T) of the last filtered torque."""
+    return np.minimum(np.maximum(command, y_prev - max_step), y_prev + max_step)
+
+
+def own_step_limit(command: np.ndarray, y_prev: np.ndarray, u_prev: np.ndarray,
+                   max_step: np.ndarray) -> np.ndarray:
+    """The controller's own limit on franky's path (limit_command): the command within
+    max_step of the last filtered torque (franky's step limit then passes it) and of the
+    previous command (its rate within L). Never empty: |u_prev - y_prev| <= (1 - a) L T."""
+    lo = np.maximum(y_prev - max_step, u_prev - max_step)
+    hi = np.minimum(y_prev + max_step, u_prev + max_step)
+    return np.minimum(np.maximum(command, lo), np.maximum(lo, hi))
+
+
 def filter_and_limit(command: np.ndarray, y_prev: np.ndarray, r_prev: np.ndarray, a: float,
-                     max_step: Optional[np.ndarray]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     max_step: Optional[np.ndarray], franky: bool = False
+                     ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(y_k, r_k, limited) of one tick: the filtered command, the rate-limited one, and where
-    the rate limit acted (1.0) [N m]. ``max_step`` = L T per joint, None = no limit."""
+    the rate limit acted (1.0) [N m]. ``max_step`` = L T per joint, None = no limit;
+    ``franky``: franky's step limit before the filter (module docstring), r_k = y_k."""
+    if franky and max_step is not None:
+        clipped = step_clip(command, y_prev, max_step)
+        limited = (np.abs(command - y_prev) > max_step * (1.0 + 1e-9)).astype(float)
+        y = clipped if a == 1.0 else a * clipped + (1.0 - a) * y_prev
+        return y, y, limited
     y = command if a == 1.0 else a * command + (1.0 - a) * y_prev
     if max_step is None:
         return y, y, np.zeros_like(y)
@@ -39,10 +66,10 @@ def filter_and_limit(command: np.ndarray, y_prev: np.ndarray, r_prev: np.ndarray
 
 
 def driver_step(x: np.ndarray, command: np.ndarray, n: int, delay: int, a: float,
-                max_step: Optional[np.ndarray]):
+                max_step: Optional[np.ndarray], franky: bool = False):
     """One tick of the torque path on DriverTorque's state x = [y; r; r_(k-1) ... r_(k-d)]:
     (the torque that acts now, where the rate limit acted, the next state)."""
-    y, r, limited = filter_and_limit(command, x[:n], x[n:2 * n], a, max_step)
+    y, r, limited = filter_and_limit(command, x[:n], x[n:2 * n], a, max_step, franky)
     new = np.empty_like(x)
     new[:n], new[n:2 * n] = y, r
     if delay:                                            # shift: newest first
@@ -55,16 +82,23 @@ class DriverTorque(LeafSystem):
     """Input ``command`` (n) [N m, velocity order]; outputs ``applied`` (n), the torque that
     acts, and ``rate_limited`` (n), 1 where the rate limit changed this tick's command.
     Discrete state [y; r; r_{k-1} ... r_{k-d}] (zero before the first command), updated
-    every ``period``."""
+    every ``period``. ``franky``: franky's step limit (module docstring); ``own_limit``
+    (with it, in the controller: limit_command) adds the output ``clipped``, the command
+    within L T of the last filtered torque and of the previous clipped command
+    (own_step_limit; a state of its own), which the robot's step limit then passes as it
+    is; ``rate_limited`` is then zero (the robot's limiter idle)."""
 
     def __init__(self, n: int, period: float, delay: int = 0,
                  cutoff_hz: Optional[float] = None,
-                 rate_limit: Optional[Sequence[float]] = None):
+                 rate_limit: Optional[Sequence[float]] = None, franky: bool = False,
+                 own_limit: bool = False):
         super().__init__()
         self.n, self.T, self.d = n, float(period), int(delay)
         self.a = lowpass_coefficient(self.T, cutoff_hz)
         self.max_step = None if rate_limit is None else \
             np.broadcast_to(np.asarray(rate_limit, dtype=float), (n,)) * self.T
+        self.franky = bool(franky) and self.max_step is not None
+        self.own_limit = bool(own_limit) and self.franky
         self._cmd = self.DeclareVectorInputPort("command", n)
         self._state = self.DeclareDiscreteState((2 + self.d) * n)
         self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
@@ -75,17 +109,35 @@ class DriverTorque(LeafSystem):
         self.DeclareVectorOutputPort("rate_limited", n, self._calc_limited,
                                      prerequisites_of_calc={self._cmd.ticket(),
                                                             self.xd_ticket()})
+        if self.own_limit:
+            self._sent = self.DeclareDiscreteState(n)          # the last clipped command
+            self.DeclareVectorOutputPort("clipped", n, self._calc_clipped,
+                                         prerequisites_of_calc={self._cmd.ticket(),
+                                                                self.xd_ticket()})
 
     def _step(self, context: Context):
         x = context.get_discrete_state(self._state).get_value()
         n = self.n
         c = self._cmd.Eval(context)
-        return (*filter_and_limit(c, x[:n], x[n:2 * n], self.a, self.max_step), x)
+        return (*filter_and_limit(c, x[:n], x[n:2 * n], self.a, self.max_step, self.franky),
+                x)
 
     def _update(self, context: Context, out: DiscreteValues) -> None:
         x = context.get_discrete_state(self._state).get_value()
-        out.set_value(self._state, driver_step(x, self._cmd.Eval(context), self.n, self.d,
-                                               self.a, self.max_step)[2])
+        c = self._cmd.Eval(context)
+        if self.own_limit:
+            c = self._clipped(context, x, c)
+            out.set_value(self._sent, c)
+        out.set_value(self._state, driver_step(x, c, self.n, self.d, self.a, self.max_step,
+                                               self.franky)[2])
+
+    def _clipped(self, context: Context, x: np.ndarray, c: np.ndarray) -> np.ndarray:
+        return own_step_limit(c, x[:self.n], context.get_discrete_state(self._sent).get_value(),
+                              self.max_step)
+
+    def _calc_clipped(self, context: Context, output: BasicVector) -> None:
+        x = context.get_discrete_state(self._state).get_value()
+        output.SetFromVector(self._clipped(context, x, self._cmd.Eval(context)))
 
     def _calc_applied(self, context: Context, output: BasicVector) -> None:
         if self.d == 0:
@@ -95,4 +147,7 @@ class DriverTorque(LeafSystem):
             output.SetFromVector(x[(1 + self.d) * self.n:])            # r_{k-d}
 
     def _calc_limited(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._step(context)[2])
+        if self.own_limit:
+            output.SetFromVector(np.zeros(self.n))
+        else:
+            output.SetFromVector(self._step(context)[2])
