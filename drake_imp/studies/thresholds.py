@@ -51,11 +51,12 @@ def detect_only(s: Scenario) -> Scenario:
 def propose_thresholds(cases: Dict[str, Scenario], margin: float = 2.0, floor: float = 1.0,
                        run: Optional[Callable] = None) -> ThresholdProposal:
     """Run every case detect-only and propose thresholds (module docstring). ``run``:
-    run_case's signature (default run_case)."""
+    run_case's signature (default run_study_case: the fused controller where it covers the
+    case, as the other studies run)."""
     if not margin >= 1.0 or not floor > 0.0 or not np.isfinite(margin + floor):
         raise ValueError(f"margin must be >= 1 and floor > 0 (finite), got {margin}, {floor}")
     if run is None:
-        from drake_imp.sim.simulate import run_case as run
+        from drake_imp.sim.simulate import run_study_case as run
     peak = None
     notes, joints = [], []
     for name, s in cases.items():
@@ -85,12 +86,12 @@ def count_detections(path: str, case: str, thresholds: Optional[List[float]] = N
     A plain function of file names, so that a process pool can run it."""
     from drake_imp.results.metrics import collision_metrics
     from drake_imp.sim.scenario import load_experiment
-    from drake_imp.sim.simulate import run_case
+    from drake_imp.sim.simulate import run_study_case
     s = copy.deepcopy(load_experiment(path, duration=duration).cases[case])
     if thresholds is not None:
         s.controller.collision = CollisionConfig(thresholds=list(thresholds),
                                                  ft_wrench=has_force_sensor(s))
-    r = run_case(s, case)
+    r = run_study_case(s, case)
     c = collision_metrics(r)
     return {"detections": c["detections"], "first_detection_s": c["collision_time_s"],
             "max_ratio": float(r["residual_ratio"].max())}
