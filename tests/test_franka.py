@@ -235,6 +235,14 @@ def test_rotor_inertia_is_added_to_the_mass_matrix_of_plant_and_model():
     np.testing.assert_allclose(plant.CalcMassMatrix(pc), expected, rtol=1e-12, atol=1e-12)
     controller = drake_imp.make_controller(s)
     np.testing.assert_allclose(controller._A0, expected, rtol=1e-12, atol=1e-12)
+    # The load-time checks' shared model (the null-space stability check reads A(q0) there):
+    # it had no rotor inertia, its cache key left it out.
+    from drake_imp.sim.robot import shared_model_plant
+    from drake_imp.sim.schema import robot_description
+    model = shared_model_plant(robot_description(s.robot))
+    mc = model.CreateDefaultContext()
+    model.SetPositions(mc, q0)
+    np.testing.assert_allclose(model.CalcMassMatrix(mc), expected, rtol=1e-12, atol=1e-12)
 
 
 @needs_emulator

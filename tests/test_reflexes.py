@@ -269,3 +269,48 @@ def test_each_planted_case_raises_the_reflex_it_plants():
         assert got == expected[case], (case, rep)
         if rep is not None:
             assert rep["t"] > 0.5
+
+
+def _into_limit(text: str, duration: float = 1.3):
+    s = load_experiment(text=text, duration=duration).cases["into_limit"]
+    return case_metrics(run_case(s, "into_limit"))["reflex"]
+
+
+def test_robot_joint_limits_are_the_limits_of_a_urdf_that_has_them(tmp_path):
+    """robot.joint_limits: joint 7 at +-3.0196 rad (franka-sim serves the FR3's newer
+    limits) gives the reflex a URDF with those limits written in gives: the same tick and
+    value; the URDF's own 3.0508 a later one. The model's limits, which the load check reads,
+    are the override's."""
+    from drake_imp.sim.robot import shared_model_plant
+    from drake_imp.sim.schema import robot_description
+    urdf = (REPO / "models/fr3/fr3.urdf").read_text()
+    old = 'lower="-3.0508" upper="3.0508"'
+    assert urdf.count(old) == 1
+    edited = tmp_path / "fr3.urdf"
+    edited.write_text(urdf.replace(old, 'lower="-3.0196" upper="3.0196"'))
+    base = PLANTED.read_text().replace("models/fr3/fr3.urdf", str(REPO / "models/fr3/fr3.urdf"))
+    by_urdf = _into_limit(base.replace(str(REPO / "models/fr3/fr3.urdf"), str(edited)))
+    override = base.replace("  rotor_inertia:", "  joint_limits: {joint7: {lower: -3.0196, "
+                            "upper: 3.0196}}\n  rotor_inertia:")
+    by_key = _into_limit(override)
+    assert by_key["tick"] == by_urdf["tick"] and by_key["value"] == pytest.approx(
+        by_urdf["value"], abs=1e-12), (by_key, by_urdf)
+    assert _into_limit(base)["tick"] > by_key["tick"] + 20          # 3.0508: later
+    s = load_experiment(text=override).cases["hold"]
+    model = shared_model_plant(robot_description(s.robot))
+    assert model.GetPositionUpperLimits()[6] == 3.0196
+
+
+@pytest.mark.parametrize("limits, key, message", [
+    ("{joint9: {upper: 1.0}}", "robot.joint_limits.joint9", "no moving joint named"),
+    ("{joint7: {lower: 1.0, upper: 0.5}}", "robot.joint_limits.joint7", "must be below"),
+    ("{joint7: {upper: 0.5}}", "robot.initial_positions", "outside its position limits"),
+    ("{joint7: {velocity: -1.0}}", "robot.joint_limits.joint7.velocity", ""),
+])
+def test_bad_joint_limits_are_one_line_naming_the_key(limits, key, message):
+    from drake_imp.sim.scenario import ScenarioError
+    text = PLANTED.read_text().replace("models/fr3", str(REPO / "models/fr3")).replace(
+        "  rotor_inertia:", f"  joint_limits: {limits}\n  rotor_inertia:")
+    with pytest.raises(ScenarioError, match=key) as e:
+        load_experiment(text=text)
+    assert message in str(e.value) and "\n" not in str(e.value)

@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
@@ -62,11 +62,43 @@ class RobotDescription:
     locked_joints: Dict[str, float] = field(default_factory=dict)   # joint -> rad or m
     # Reflected motor inertia per moving joint (one value: every joint) [kg m^2 or kg].
     rotor_inertia: Tuple[float, ...] = ()
+    # The robot's own limits where they differ from the URDF's: (joint, lower, upper,
+    # velocity, effort), None where the URDF's stands [rad or m, per s, N m or N].
+    joint_limits: Tuple[Tuple[str, Optional[float], Optional[float], Optional[float],
+                              Optional[float]], ...] = ()
     # Simulated plant only (parse_robot(..., simulated=True)); the model never has them:
     payload: Optional[Tuple[str, float, Tuple[float, float, float]]] = None  # body, kg, com
     effort_limits: bool = False             # the plant clamps actuation at the URDF limits
     strict: bool = False                    # Drake's strict parser only: no lenient fixes
     link_collision: bool = False            # the links' collision geometry is needed
+
+
+def _override_limits(plant, joints: Dict[str, Any], overrides,
+                     limits: Dict[str, tuple]) -> None:
+    """robot.joint_limits: the position and velocity limits set on the joints (the plant's
+    and the model's: the reflexes, the guard and the load checks read them there), velocity
+    and effort in ``limits`` (joint -> (effort, velocity), what RobotInfo reports) and the
+    effort on the joint's actuator, if the URDF gave it one."""
+    for name, lower, upper, velocity, effort in overrides:
+        joint = joints.get(name)
+        if joint is None or joint.num_positions() != 1:
+            raise RobotModelError(f"joint_limits.{name}", f"no moving joint named {name!r} "
+                                  f"(joints: {', '.join(joints)})")
+        lo = joint.position_lower_limits()[0] if lower is None else float(lower)
+        hi = joint.position_upper_limits()[0] if upper is None else float(upper)
+        if not lo < hi:
+            raise RobotModelError(f"joint_limits.{name}", f"lower {lo:g} must be below "
+                                  f"upper {hi:g}")
+        joint.set_position_limits([lo], [hi])
+        old_effort, old_velocity = limits.get(name, (math.inf, math.inf))
+        limits[name] = (old_effort if effort is None else float(effort),
+                        old_velocity if velocity is None else float(velocity))
+        if velocity is not None:
+            joint.set_velocity_limits([-float(velocity)], [float(velocity)])
+        if effort is not None:
+            for a in plant.GetJointActuatorIndices():
+                if plant.get_joint_actuator(a).joint().index() == joint.index():
+                    plant.get_mutable_joint_actuator(a).set_effort_limit(float(effort))
 
 
 def _set_rotor_inertia(plant, moving_joints, values: List[float]) -> None:
@@ -268,6 +300,7 @@ def parse_robot(plant: MultibodyPlant, robot: RobotDescription,
         plant.RemoveJoint(joint)
         plant.WeldFrames(F, M, X_FM)
     joints = [j for j in names.values()]
+    _override_limits(plant, names, robot.joint_limits, limits)
     # A floating root (no joint to the world) is welded at base_pose.
     children = {plant.get_joint(i).child_body().index() for i in plant.GetJointIndices(instance)}
     roots = [plant.get_body(b) for b in plant.GetBodyIndices(instance) if b not in children]
@@ -350,16 +383,20 @@ class ModelInfo:
 
 
 def _key(robot: RobotDescription) -> tuple:
+    """Everything of ``robot`` that the model (not the simulated plant) depends on."""
     path = resolve_url(robot.urdf, robot.packages)
     return (robot.urdf, str(path.resolve()), path.stat().st_mtime,
             tuple(sorted(robot.packages.items())), tuple(robot.base_position),
             tuple(robot.base_rpy), tuple(sorted(robot.locked_joints.items())),
-            tuple(robot.gravity), robot.strict, robot.link_collision)
+            tuple(robot.gravity), robot.strict, robot.link_collision,
+            tuple(robot.rotor_inertia), tuple(robot.joint_limits))
 
 
 def _from_key(key: tuple) -> RobotDescription:
-    urdf, _, _, packages, position, rpy, locked, gravity, strict, link_collision = key
+    (urdf, _, _, packages, position, rpy, locked, gravity, strict, link_collision, rotor,
+     joint_limits) = key
     return RobotDescription(urdf, gravity, dict(packages), position, rpy, dict(locked),
+                            rotor_inertia=rotor, joint_limits=joint_limits,
                             strict=strict, link_collision=link_collision)
 
 

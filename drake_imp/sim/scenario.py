@@ -648,7 +648,7 @@ def _check_q0_in_limits(model, q0: np.ndarray, bad) -> None:
             if not lo[p] - 1e-9 <= q0[p] <= hi[p] + 1e-9:
                 bad("robot.initial_positions", f"joint {joint.name()!r} at {q0[p]:.6g} is "
                     f"outside its position limits [{lo[p]:.6g}, {hi[p]:.6g}] (the URDF's "
-                    f"<limit>)")
+                    f"<limit>, or robot.joint_limits)")
 
 
 def _check_robot_at_q0(s: Scenario, info, bad) -> None:

@@ -64,6 +64,16 @@ class PoseConfig:
     rpy: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])        # rad
 
 
+@schema
+class JointLimitsConfig:
+    """A joint's limits where the robot's differ from its URDF's (each key: the URDF's when
+    left out): position [rad or m], velocity [rad/s or m/s], effort [N m or N]."""
+    lower: Optional[Float] = None
+    upper: Optional[Float] = None
+    velocity: Optional[Positive] = None
+    effort: Optional[Positive] = None
+
+
 @variant
 class PayloadConfig:
     """A point mass welded to ``body`` in the simulated plant only (unmodelled payload)."""
@@ -219,6 +229,9 @@ class RobotConfig:
     packages: Dict[str, StrictStr] = field(default_factory=dict)   # package name -> folder
     base_pose: PoseConfig = field(default_factory=PoseConfig)   # where a floating root is welded
     locked_joints: Dict[str, Float] = field(default_factory=dict)  # joint -> fixed position
+    # joint -> its limits where the robot's differ from the URDF's (plant and model): the
+    # robot's reflexes, the joint-limit guard and the load checks use them
+    joint_limits: Dict[StrictStr, JointLimitsConfig] = field(default_factory=dict)
     effort_limits: Optional[Literal["urdf"]] = None   # "urdf": the plant clamps at them too
     payload: Optional[PayloadConfig] = None        # plant only: unknown to the controller
     joint_friction: Optional[FrictionConfig] = None    # plant only
@@ -530,6 +543,8 @@ def robot_description(robot: RobotConfig):
                             base_rpy=tuple(robot.base_pose.rpy),
                             locked_joints=dict(robot.locked_joints),
                             rotor_inertia=tuple(robot.rotor_inertia or ()),
+                            joint_limits=tuple((name, j.lower, j.upper, j.velocity, j.effort)
+                                               for name, j in robot.joint_limits.items()),
                             strict=robot.urdf_strict,
                             link_collision=robot.collision == "links")
 

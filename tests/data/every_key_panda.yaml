@@ -8,6 +8,7 @@ robot:
   gravity: [0.0, 0.0, -9.81]
   base_pose: {position: [0.0, 0.0, 0.0], rpy: [0.0, 0.0, 0.0]}
   locked_joints: {panda_finger_joint1: 0.0, panda_finger_joint2: 0.0}
+  joint_limits: {panda_joint7: {lower: -2.8, upper: 2.8, velocity: 2.5, effort: 11.0}}
   initial_positions: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
   effort_limits: urdf
   tool: {frame: panda_hand, radius: 0.05,
