@@ -127,6 +127,7 @@ def test_release_follows_the_rule(elbow):
     assert ratio[k - hold] >= 0.02
 
 
+@pytest.mark.slow
 def test_the_yield_leaves_the_post_the_plain_impedances_force_until_the_contact_ends(elbow):
     """After a detection in the quiet cases the post feels at most the plain impedance's mean
     force + 20 %: on elbow_bump (link 6, the contact ends and the posture brings it back) and

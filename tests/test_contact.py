@@ -112,6 +112,7 @@ def push_runs():
     return exp, {c: run_case(s, c) for c, s in exp.cases.items()}
 
 
+@pytest.mark.slow
 def test_measured_push_compliance():
     exp, runs = push_runs()
     Fv = np.array([10.0, 5.0])

@@ -333,6 +333,7 @@ def test_panda_circle_franka_naive_exceeds_the_limit_and_the_aware_controller_ho
            metrics.items()})
 
 
+@pytest.mark.slow
 def test_a_scenario_with_a_driver_runs_live_and_in_a_sweep(tmp_path):
     from drake_imp.apps.live import LiveSession
     s = paper_case("proposed_bl", dict(command_delay=1, torque_filter_hz=100.0,

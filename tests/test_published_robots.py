@@ -49,6 +49,7 @@ def test_so101_holds_a_2cm_step_with_its_actuators_declared_in_reverse():
 
 
 @needs_erd
+@pytest.mark.slow
 def test_talos_left_hand_holds_a_2cm_step_with_29_joints_in_the_null_space():
     exp = load_experiment(REPO / "scenarios/talos_left_hand.yaml")
     runs = {c: run_case(s, c) for c, s in exp.cases.items()}
@@ -175,6 +176,7 @@ def test_pinned_joints_are_reported():
 
 
 @needs_erd
+@pytest.mark.slow
 def test_kinova_runs_with_the_lenient_pass_and_says_what_it_mended(tmp_path):
     f = tmp_path / "kinova.yaml"
     f.write_text(f"robot: {{urdf: '{ERD}/kinova_description/robots/kinova.urdf', "

@@ -236,6 +236,7 @@ def test_paper_style_posture_gains_are_refused_on_the_panda_with_a_suggestion():
     assert "natural_frequency" in msg
 
 
+@pytest.mark.slow
 def test_six_joint_arm_with_a_six_d_task_runs_the_proposed_controller():
     """UR5 (STL collision meshes, dropped): 6 joints, 6-D task, empty null space."""
     exp = load_experiment(REPO / "scenarios/ur5_6d.yaml", duration=2.0)

@@ -137,6 +137,7 @@ def test_a_planted_violation_is_stopped_named_and_braked(change, case, duration,
     assert np.array_equal(free["q"][:k], r["q"][:k])           # the same run until then
 
 
+@pytest.mark.slow
 def test_the_shipped_fr3_cases_raise_no_reflex():
     exp = load_experiment(FR3, duration=2.0)
     for case, s in exp.cases.items():
@@ -182,6 +183,7 @@ def test_the_station_stops_the_motion_and_says_so():
     assert sum("the robot stopped the motion" in m for m in said) == 1
 
 
+@pytest.mark.slow
 def test_tune_of_the_fr3_refuses_what_a_franka_refuses(tmp_path):
     """fr3_circle (the robot's reflexes on, so a Franka): a candidate whose DOB / ISMC do not
     model the command path is infeasible, as `control --driver franka` refuses it (without
@@ -214,6 +216,7 @@ def test_tune_of_the_fr3_refuses_what_a_franka_refuses(tmp_path):
 PLANTED = REPO / "scenarios" / "fr3_reflexes.yaml"
 
 
+@pytest.mark.slow
 def test_a_command_fault_is_the_torque_the_robot_receives():
     """fr3_reflexes' torque step: 10 N m more on joint 1 from t = 0.5 s, the step limit off.
     libfranka's first-order low-pass (gain a = 2 pi f T / (2 pi f T + 1) at f = 100 Hz)
@@ -255,6 +258,7 @@ def test_a_bad_command_fault_is_refused_naming_its_key(value, key):
         load_experiment(text=text)
 
 
+@pytest.mark.slow
 def test_each_planted_case_raises_the_reflex_it_plants():
     """fr3_reflexes: the hold raises none; each planted case its own reflex, on its joint,
     after the fault starts (what test_franka compares with franka-sim's)."""
@@ -276,6 +280,7 @@ def _into_limit(text: str, duration: float = 1.3):
     return case_metrics(run_case(s, "into_limit"))["reflex"]
 
 
+@pytest.mark.slow
 def test_robot_joint_limits_are_the_limits_of_a_urdf_that_has_them(tmp_path):
     """robot.joint_limits: joint 7 at +-3.0196 rad (franka-sim serves the FR3's newer
     limits) gives the reflex a URDF with those limits written in gives: the same tick and
