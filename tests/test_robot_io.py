@@ -209,6 +209,65 @@ def test_every_skipped_status_is_a_missed_period():
     assert r["missed"][:, 0].tolist() == [0, 0, 1, 0, 2]
 
 
+def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None):
+    """Station and control in lockstep (memq://), the control answering no status over each
+    (start [s], periods) in ``stalls``; the station holds the last torque meanwhile, as
+    franky-sim does (hold 1 s). Returns the control's Result."""
+    lcm = DrakeLcm("memq://")
+    station = RobotStation(s, "panda", lcm, hold=1.0, say=lambda *_: None)
+    control = RobotControl(s, "panda", lcm, warn=lambda *_: None,
+                           implementation=implementation)
+    if reseat_gap is not None:
+        control.RESEAT_GAP = reseat_gap
+    skip = {int(round(t0 / station.T)): n for t0, n in stalls}
+    left = 0
+    for k in range(int(round(s.duration / station.T))):
+        station.publish_status()
+        lcm.HandleSubscriptions(0)
+        received, (utime, q, v) = control.statuses.pop()
+        control.statuses.clear()
+        left = skip.get(k, left)
+        if left > 0:
+            left -= 1
+        else:
+            control.handle(received, utime, q, v)
+        lcm.HandleSubscriptions(0)
+        station.step()
+    return control.result()
+
+
+#: A lost franky-sim run's stalls (docs/robot.md): 25, 16, 10, 6 and 3 ms in 0.15 s.
+STALLS = [(1.0, 25), (1.043, 16), (1.08, 10), (1.1, 6), (1.13, 3)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("implementation", ["fused", "fast"])
+def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
+    """fr3_circle's proposed case through the robot loop, with the stalls of a franky-sim run
+    that was lost: without re-seating, the ISMC's integral carries the stale ticks (8 mm off,
+    and still oscillating); re-seated after each gap of 3 periods or more (s2 = 0 at the
+    first status after it, to round-off), the hand stays within 0.5 mm and is back at the
+    undisturbed run's 0.03 mm within 0.5 s. Single missed statuses re-seat nothing."""
+    s = scenario(REPO / "scenarios/fr3_circle.yaml", "proposed", 2.0)
+
+    def error(r, after):
+        e = np.linalg.norm(r["x"][:, :3] - r["xd"][:, :3], axis=1)
+        return float(e[r.t >= after].max())
+    clean = _loop_with_stalls(s, [], implementation)
+    kept = _loop_with_stalls(s, STALLS, implementation)
+    lost = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6)
+    assert clean.meta["ismc_reseats"] == 0 and kept.meta["ismc_reseats"] == len(STALLS)
+    assert error(lost, 1.0) > 3e-3, error(lost, 1.0)
+    assert error(kept, 1.0) < 0.5e-3, error(kept, 1.0)
+    assert error(kept, 1.7) < 1.5 * error(clean, 1.0)
+    for t0, n in STALLS:             # the first answered status after each stall
+        k = int(np.argmin(np.abs(kept.t - (t0 + n * 1e-3))))
+        assert abs(kept.t[k] - (t0 + n * 1e-3)) < 1e-9
+        assert np.abs(kept["s"][k]).max() < 1e-9, kept["s"][k]
+    single = _loop_with_stalls(s, [(1.0, 1), (1.2, 2)], implementation)
+    assert single.meta["ismc_reseats"] == 1           # the gap of 3 periods only
+
+
 @needs_erd
 @pytest.mark.slow
 @pytest.mark.serial

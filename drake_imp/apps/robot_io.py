@@ -447,6 +447,13 @@ class RobotControl:
     """The scenario's controller against a robot behind a driver's messages."""
 
     MISSED_LIMIT = 3
+    #: A gap of this many periods or more between two answered statuses re-seats the ISMC
+    #: (s = 0 at the new state): over a gap the controller integrates a stale state while
+    #: the robot holds its last torque. Measured in the station's loop (fr3_circle, proposed,
+    #: robot holding its last torque): 106 single misses in 5 s leave it at 0.033 mm without
+    #: re-seating (0.064 mm re-seated every time); stalls of 25, 16, 10, 6 and 3 ms (a lost
+    #: franky-sim run's) lose it, 8.1 mm, and re-seated it holds 0.23 mm (docs/robot.md).
+    RESEAT_GAP = 3
 
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
@@ -525,6 +532,9 @@ class RobotControl:
                                               ("collision", 1), ("latency", 1),
                                               ("missed", 1))}
         self.rows: List[np.ndarray] = []
+        #: The ticks after a gap (statuses missed) at which the ISMC was re-seated (s = 0).
+        self.reseats = 0
+        self._last_t = 0.0
         self.k = 0
         self.t0: Optional[int] = None
         self._fixed_state = None
@@ -572,7 +582,8 @@ class RobotControl:
             j = int(np.argmax(fast))
             self.stop(utime, f"joint {j} at {v[j]:.3g} rad/s exceeds its URDF velocity limit "
                       f"{self.velocity_limits[j]:g} at t = {t:.3f} s: zero torque sent")
-        if self.k > 0 and t > self.context.get_time():
+        gap = self.k > 0 and t > self.context.get_time() + 0.5 * self.T
+        if gap:
             self.simulator.AdvanceTo(t)                     # catch up after a missed status
         if self._fixed_state is None:
             self._fixed_state = self._state_in.FixValue(self.context, state)
@@ -580,6 +591,10 @@ class RobotControl:
             self._fixed_state.GetMutableData().get_mutable_value().SetFromVector(state)
         if self.k == 0:
             self.simulator.Initialize()                     # the ISMC seats s(0) = 0
+        elif gap and t >= self._last_t + (self.RESEAT_GAP - 0.5) * self.T and \
+                self.controller.reseat_sliding_surface(self.context):
+            self.reseats += 1               # and again after a gap: s = 0 at this state
+        self._last_t = t
         tau = self._out["generalized_force"].Eval(self.context)
         if not np.isfinite(tau).all():
             self.stop(utime, f"non-finite torque at t = {t:.3f} s: zero torque sent")
@@ -688,7 +703,8 @@ class RobotControl:
                       meta={"n": self.n, "m": self.m, "driver": self.driver.name,
                             "task_axes": list(self.s.controller.task_axes),
                             "bad_packets": self.bad.count, "collisions": self.collisions,
-                            "implementation": self.implementation})
+                            "implementation": self.implementation,
+                            "ismc_reseats": self.reseats})
 
 
 def latency_metrics(result) -> Dict[str, float]:
@@ -696,7 +712,7 @@ def latency_metrics(result) -> Dict[str, float]:
     return {"latency_p50_s": float(np.percentile(lat, 50)),
             "latency_p99_s": float(np.percentile(lat, 99)), "latency_max_s": float(lat.max()),
             "missed_periods": int(result["missed"].sum()) if len(result.t) else 0,
-            "ticks": int(len(result.t))}
+            "ticks": int(len(result.t)), "ismc_reseats": int(result.meta.get("ismc_reseats", 0))}
 
 
 def lockstep_in_process(s, driver: str = "panda", duration: Optional[float] = None,

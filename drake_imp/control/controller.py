@@ -174,6 +174,15 @@ class ControllerConfigError(ValueError):
     """A ControllerConfig option is invalid; the message names the option."""
 
 
+def _leaves(diagram: Diagram):
+    """The leaf systems of ``diagram``, sub-diagrams opened."""
+    for system in diagram.GetSystems():
+        if isinstance(system, Diagram):
+            yield from _leaves(system)
+        else:
+            yield system
+
+
 class RobustImpedanceController(Diagram):
     """Task-space impedance control made robust by a task-space DOB and an integral sliding
     mode ("Robust Impedance Control of High-DOF Robot Based on ISMC and DOB"; docs/paper.md),
@@ -474,6 +483,30 @@ class RobustImpedanceController(Diagram):
                                         else f"{key}: {msg}")
         if initial_positions is not None:       # the caller says where it starts
             check_model_at_q0(model_plant, ctx0, c, self.end_effector_frame, bad, self._A0)
+
+    def reseat_sliding_surface(self, root_context) -> bool:
+        """After a gap in the measurements (a robot loop that missed statuses): s2 = 0 again
+        at the state now, as at t = 0, so that the ISMC's integral does not carry what the
+        gap did (over it the controller integrated the stale state, while the robot held
+        its last torque). ``root_context``: the context of the diagram this controller is
+        in. Returns whether there was an ISMC to re-seat."""
+        if self.config.ismc is None:
+            return False
+        s2 = np.array(self.GetOutputPort("sliding_variable").Eval(
+            self.GetMyContextFromRoot(root_context)))
+        fused = self.blocks.get("fused_controller")
+        if fused is not None:
+            memory = None
+            if fused._zmode:
+                hold = self.blocks["memory"]
+                memory = hold.GetMyMutableContextFromRoot(root_context) \
+                    .get_mutable_discrete_state(0).get_mutable_value()
+            fused.reseat(fused.GetMyMutableContextFromRoot(root_context), memory, s2)
+            return True
+        for system in _leaves(self):
+            if hasattr(system, "reseat"):
+                system.reseat(system.GetMyMutableContextFromRoot(root_context), s2)
+        return True
 
     def _add(self, name: str, system: System) -> System:
         system.set_name(name)

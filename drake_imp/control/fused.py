@@ -281,6 +281,18 @@ class FusedController(LeafSystem):
                 x[w_sl] = -self.T * w
             discrete_state.set_value(self._start, start)
 
+    def reseat(self, context: Context, memory: Optional[np.ndarray], s2: np.ndarray) -> None:
+        """s2 = 0 at this context's inputs (RobustImpedanceController.reseat_sliding_surface):
+        the SlidingModeLaw's seat, or IntegralSlidingMode's z in ``memory`` (the hold's
+        state, changed in place), less ``s2`` in the velocity rows."""
+        m, s2 = self.m, np.asarray(s2, dtype=float)
+        if not self._zmode:
+            seat = context.get_mutable_discrete_state(self._seat).get_mutable_value()
+            seat[m:2 * m] -= s2
+        else:
+            z = self._zsl[0]
+            memory[z.start + m:z.start + 2 * m] -= s2
+
     def _switched(self, value: np.ndarray, context: Context, k: int = 2) -> np.ndarray:
         """SwitchGate: ``value`` while switch ``k`` (default force awareness) is on, else 0."""
         return value * (1.0 if self._sw.Eval(context)[k] > 0.5 else 0.0)

@@ -121,6 +121,11 @@ class IntegralSlidingMode(LeafSystem):
     def _calc_u(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._control(context, self._s.Eval(context)))
 
+    def reseat(self, context: Context, s2: np.ndarray) -> None:
+        """s2 = 0 at this context's inputs: z's velocity rows less ``s2``."""
+        z = context.get_mutable_discrete_state(0).get_mutable_value()
+        z[self.m:2 * self.m] -= np.asarray(s2, dtype=float)
+
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
         discrete_state.set_value(0, -self._e.Eval(context))
         if self._w is not None:          # W(0) = 0: the initial tick's w is not integrated
@@ -190,6 +195,12 @@ class SlidingModeLaw(LeafSystem):
         if self._w is not None:
             seat = np.concatenate([seat, -self.T * self._w.Eval(context)])
         discrete_state.set_value(0, seat)
+
+    def reseat(self, context: Context, s2: np.ndarray) -> None:
+        """s2 = 0 at this context's inputs: the seat's velocity rows less ``s2`` (s2 is
+        e' + z_int,2 + c_2 - ...: its coefficient on c_2 is 1)."""
+        seat = context.get_mutable_discrete_state(0).get_mutable_value()
+        seat[self.m:2 * self.m] -= np.asarray(s2, dtype=float)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(sliding_output(
