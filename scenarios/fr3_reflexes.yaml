@@ -3,8 +3,10 @@
 # fr3_circle), and a case plants a fault (command_fault: a torque added to what the controller
 # sends, which reaches a real robot too) or a posture past a joint's limit. `drake-imp run`
 # says which reflex stops it and when (the robot's reflexes, robot.driver.reflexes: franka);
-# `drake-imp control --driver franka` of the same case through libfranka on franka-sim (with
-# its reflexes enforced) names the same one.
+# `drake-imp control --driver franka --no-limit-guard` of the same case through libfranka on
+# franka-sim (with its reflexes enforced) names the same one (without --no-limit-guard a
+# Franka gets the joint-limit guard, controller.limits, which keeps the wrists off their
+# limits: no reflex).
 name: fr3_reflexes
 duration: 2.0
 robot:

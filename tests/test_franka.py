@@ -19,6 +19,7 @@ from drake_imp.apps.franka_io import (  # noqa: E402
 )
 
 FR3 = REPO / "scenarios/fr3_circle.yaml"
+PLANTED = REPO / "scenarios/fr3_reflexes.yaml"
 needs_franka_sim = pytest.mark.skipif(not FSIM_PYTHON.exists(),
                                       reason="franka-sim's venv is missing (make franka-sim)")
 needs_emulator = pytest.mark.skipif(
@@ -212,6 +213,24 @@ def test_a_case_without_the_command_path_is_refused_before_it_reaches_the_robot(
     assert "cannot reach" not in p.stderr
 
 
+def test_a_franka_gets_the_joint_limit_guard_unless_told_otherwise(tmp_path):
+    """A scenario without controller.limits driven on a Franka: the guard is on, said in one
+    line (before any connection: no robot at the host is needed); --no-limit-guard leaves it
+    off; over LCM the flag is refused, naming it."""
+    path = tmp_path / "planted.yaml"
+    path.write_text(PLANTED.read_text().replace("urdf: models/fr3/fr3.urdf",
+                                                f"urdf: {REPO}/models/fr3/fr3.urdf"))
+    base = ["control", path, "--driver", "franka", "--host", "127.3.2.1", "--case", "hold"]
+    on = subprocess.run(cli(*base), capture_output=True, text=True, timeout=120)
+    off = subprocess.run(cli(*base, "--no-limit-guard"), capture_output=True, text=True,
+                         timeout=120)
+    assert "joint-limit guard is on" in on.stderr and "cannot reach" in on.stderr
+    assert "joint-limit guard" not in off.stderr and "cannot reach" in off.stderr
+    lcm = subprocess.run(cli("control", path, "--case", "hold", "--lcm", "memq://",
+                             "--no-limit-guard"), capture_output=True, text=True, timeout=120)
+    assert lcm.returncode == 2 and "--no-limit-guard: only with --driver franka" in lcm.stderr
+
+
 def test_rotor_inertia_is_added_to_the_mass_matrix_of_plant_and_model():
     """robot.rotor_inertia adds its values to A(q)'s diagonal, in the simulated plant and the
     controller's model alike (against a plain Drake plant of the same URDF)."""
@@ -283,9 +302,6 @@ def test_franka_sim_with_the_robots_reflexes(tmp_path):
     assert (tmp_path / "reach" / "control.npz").exists()
 
 
-PLANTED = REPO / "scenarios/fr3_reflexes.yaml"
-
-
 @needs_emulator
 @needs_franka_sim
 @pytest.mark.serial
@@ -294,7 +310,8 @@ def test_franka_sim_names_the_reflex_run_predicts(tmp_path):
     past a joint's limit) through libfranka on franka-sim with its reflexes, on the model it
     serves (--served-model; the emulator on CPU 0, the loop on CPU 1): the robot stops the
     motion with the reflex `drake-imp run` names for the case on that model, within 50 ms of
-    run's time. (franka-sim serves the FR3's newer joint limits, joint 7 at +-3.0196 rad
+    run's time (the guard a Franka gets by default left off: it keeps the wrists from
+    their limits). (franka-sim serves the FR3's newer joint limits, joint 7 at +-3.0196 rad
     instead of models/fr3's 3.0508: on models/fr3 run's wrist reaches its envelope 71 ms
     later, docs/driver.md.)"""
     import json
@@ -308,7 +325,7 @@ def test_franka_sim_names_the_reflex_run_predicts(tmp_path):
     for case in ("spin", "torque_step", "into_limit"):
         with Emulator("franka-sim", cpu=0) as emu:
             p = _control(emu.host, case, tmp_path / case, 2.0, PLANTED, "--cpu", "1",
-                         "--served-model")
+                         "--served-model", "--no-limit-guard")
             out, err = p.communicate(timeout=300)
         assert p.returncode == 1 and "Traceback" not in err, err
         stops[case] = json.loads((tmp_path / case / "metrics.json").read_text())["stopped"]

@@ -539,6 +539,11 @@ def cmd_control(args) -> int:
     from pydrake.lcm import DrakeLcm
 
     from drake_imp.apps.robot_io import ProtocolError, RobotControl, RobotStopped, latency_metrics
+    franka_only = [flag for flag, on in (("--served-model", args.served_model),
+                                         ("--identify", args.identify),
+                                         ("--no-limit-guard", args.no_limit_guard)) if on]
+    if franka_only:
+        raise CliError(f"{', '.join(franka_only)}: only with --driver franka")
     exp, case, s, url = _robot_case(args)
     if args.stop_on_collision and s.controller.collision is None:
         raise CliError(f"--stop-on-collision: case {case!r} has no collision monitor (give "
@@ -598,6 +603,12 @@ def cmd_control_franka(args) -> int:
     refused = fio.refuse_for_franka(s)
     if refused:
         raise CliError(f"{exp.path}: case {case!r}: {refused}")
+    if s.controller.limits is None and not args.no_limit_guard:
+        from drake_imp.control.config import LimitsConfig
+        s.controller.limits = LimitsConfig()
+        print("control: the joint-limit guard is on (controller.limits, a Franka's default: "
+              "the robot stops a motion at its limits; --no-limit-guard leaves it off)",
+              file=sys.stderr)
     if s.robot.driver.torque_rate_limit is not None and s.robot.driver.rate_limiter != "franky":
         print("control: robot.driver.torque_rate_limit is modelled as libfranka's limitRate; "
               "through franky it is SimpleTorqueMotion's step limit before the low-pass "
@@ -914,6 +925,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "case, the fastest: one Python callback per tick)")
             rb.add_argument("--host", help="--driver franka: the robot's (or an FCI "
                             "emulator's) address")
+            rb.add_argument("--no-limit-guard", action="store_true", help="--driver franka: "
+                            "leave controller.limits off when the scenario does not set it "
+                            "(on a Franka the joint-limit guard is on by default)")
             rb.add_argument("--served-model", action="store_true", help="--driver franka: "
                             "the controller's model is the URDF the robot serves (written as "
                             "served.urdf in --out) instead of the scenario's")
