@@ -245,9 +245,9 @@ STALLS = [(1.0, 25), (1.043, 16), (1.08, 10), (1.1, 6), (1.13, 3)]
 def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
     """fr3_circle's proposed case through the robot loop, with the stalls of a franky-sim run
     that was lost: without re-seating, the ISMC's integral carries the stale ticks (8 mm off,
-    and still oscillating); re-seated after each gap of 3 periods or more (s2 = 0 at the
-    first status after it, to round-off), the hand stays within 0.5 mm and is back at the
-    undisturbed run's 0.03 mm within 0.5 s. Single missed statuses re-seat nothing."""
+    and still oscillating); re-seated after each gap of 10 periods or more (the first three:
+    s2 = 0 at the first status after each, to round-off), the hand stays within 0.5 mm and
+    is back at the undisturbed run's 0.03 mm within 0.5 s. Shorter gaps re-seat nothing."""
     s = scenario(REPO / "scenarios/fr3_circle.yaml", "proposed", 2.0)
 
     def error(r, after):
@@ -256,16 +256,17 @@ def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
     clean = _loop_with_stalls(s, [], implementation)
     kept = _loop_with_stalls(s, STALLS, implementation)
     lost = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6)
-    assert clean.meta["ismc_reseats"] == 0 and kept.meta["ismc_reseats"] == len(STALLS)
+    long_ones = [(t0, n) for t0, n in STALLS if n + 1 >= 10]
+    assert clean.meta["ismc_reseats"] == 0 and kept.meta["ismc_reseats"] == len(long_ones) == 3
     assert error(lost, 1.0) > 3e-3, error(lost, 1.0)
     assert error(kept, 1.0) < 0.5e-3, error(kept, 1.0)
     assert error(kept, 1.7) < 1.5 * error(clean, 1.0)
-    for t0, n in STALLS:             # the first answered status after each stall
+    for t0, n in long_ones:          # the first answered status after each long stall
         k = int(np.argmin(np.abs(kept.t - (t0 + n * 1e-3))))
         assert abs(kept.t[k] - (t0 + n * 1e-3)) < 1e-9
         assert np.abs(kept["s"][k]).max() < 1e-9, kept["s"][k]
-    single = _loop_with_stalls(s, [(1.0, 1), (1.2, 2)], implementation)
-    assert single.meta["ismc_reseats"] == 1           # the gap of 3 periods only
+    short = _loop_with_stalls(s, [(1.0, 1), (1.2, 8), (1.4, 9)], implementation)
+    assert short.meta["ismc_reseats"] == 1            # the gap of 10 periods only
 
 
 @needs_erd

@@ -449,11 +449,13 @@ class RobotControl:
     MISSED_LIMIT = 3
     #: A gap of this many periods or more between two answered statuses re-seats the ISMC
     #: (s = 0 at the new state): over a gap the controller integrates a stale state while
-    #: the robot holds its last torque. Measured in the station's loop (fr3_circle, proposed,
-    #: robot holding its last torque): 106 single misses in 5 s leave it at 0.033 mm without
-    #: re-seating (0.064 mm re-seated every time); stalls of 25, 16, 10, 6 and 3 ms (a lost
-    #: franky-sim run's) lose it, 8.1 mm, and re-seated it holds 0.23 mm (docs/robot.md).
-    RESEAT_GAP = 3
+    #: the robot holds its last torque. 10 periods: the station's hold before it damps.
+    #: Measured in the station's loop (fr3_circle, proposed, the robot holding its last
+    #: torque): stalls of 25, 16, 10, 6 and 3 ms (a lost franky-sim run's) lose it, 8.1 mm,
+    #: and re-seated after the first three it holds 0.29 mm; shorter gaps are left as they
+    #: were (a re-seat at every gap of 3 or more moved a real-time run's start 1.4 mm from
+    #: run's; at each single miss, 106 of them in 5 s, 0.064 mm instead of 0.033).
+    RESEAT_GAP = 10
 
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
