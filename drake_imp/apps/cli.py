@@ -827,7 +827,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", "--jobs", dest="workers", type=int, default=1,
                    help="run the cases in parallel on a local Dask cluster of this many "
                    "worker processes (default 1: serial, in-process)")
-    r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument("--quiet", action="store_true", help="no progress output and no notes "
+                   "(the table and errors stay; a reflex or a collision is in metrics.json)")
     r.add_argument("--implementation", choices=IMPLEMENTATION_CHOICES,
                    help="the controller's form: fast (the block diagram, C++ primitives "
                    "where they can be), reference (all-Python blocks) or fused (one "
