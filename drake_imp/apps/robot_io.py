@@ -536,7 +536,6 @@ class RobotControl:
         self.rows: List[np.ndarray] = []
         #: The ticks after a gap (statuses missed) at which the ISMC was re-seated (s = 0).
         self.reseats = 0
-        self._last_t = 0.0
         self.k = 0
         self.t0: Optional[int] = None
         self._fixed_state = None
@@ -584,8 +583,10 @@ class RobotControl:
             j = int(np.argmax(fast))
             self.stop(utime, f"joint {j} at {v[j]:.3g} rad/s exceeds its URDF velocity limit "
                       f"{self.velocity_limits[j]:g} at t = {t:.3f} s: zero torque sent")
-        gap = self.k > 0 and t > self.context.get_time() + 0.5 * self.T
-        if gap:
+        # Periods since the last answered status (after it the controller stands one period
+        # on, at its next tick): more than 1 after a missed status.
+        periods = round((t - self.context.get_time()) / self.T) + 1 if self.k > 0 else 1
+        if periods > 1:
             self.simulator.AdvanceTo(t)                     # catch up after a missed status
         if self._fixed_state is None:
             self._fixed_state = self._state_in.FixValue(self.context, state)
@@ -593,10 +594,8 @@ class RobotControl:
             self._fixed_state.GetMutableData().get_mutable_value().SetFromVector(state)
         if self.k == 0:
             self.simulator.Initialize()                     # the ISMC seats s(0) = 0
-        elif gap and t >= self._last_t + (self.RESEAT_GAP - 0.5) * self.T and \
-                self.controller.reseat_sliding_surface(self.context):
+        elif periods >= self.RESEAT_GAP and self.controller.reseat_sliding_surface(self.context):
             self.reseats += 1               # and again after a gap: s = 0 at this state
-        self._last_t = t
         tau = self._out["generalized_force"].Eval(self.context)
         if not np.isfinite(tau).all():
             self.stop(utime, f"non-finite torque at t = {t:.3f} s: zero torque sent")

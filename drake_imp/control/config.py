@@ -307,6 +307,11 @@ class DriverModelConfig:
     rate_limiter: Literal["libfranka", "franky"] = "libfranka"    # robot.driver's key
 
     @property
+    def franky_step_limit(self) -> bool:
+        """Whether the rate limit is franky's step limit, before the low-pass."""
+        return self.rate_limiter == "franky" and self.torque_rate_limit is not None
+
+    @property
     def replica_delay(self) -> int:
         """Periods from a command to the motion the controller sees it cause [periods]."""
         return int(self.command_delay) + int(self.measurement_delay)

@@ -407,7 +407,7 @@ class RobustImpedanceController(Diagram):
         step = None if rate is None else rate * c.period
         own = step if dm.limit_command and rate is not None else None
         joint_dob = c.nullspace is not None and c.nullspace.dob_time_constant is not None
-        franky = dm.rate_limiter == "franky" and rate is not None
+        franky = dm.franky_step_limit
         return (own, (dm.replica_delay, lowpass_coefficient(c.period, dm.torque_filter_hz),
                       step, franky),
                 c.dob is not None or joint_dob)
@@ -769,7 +769,7 @@ class RobustImpedanceController(Diagram):
         if dm is None:
             return command, applied, tau
         rate = None if dm.torque_rate_limit is None else per_item(dm.torque_rate_limit, n)
-        franky = dm.rate_limiter == "franky" and rate is not None
+        franky = dm.franky_step_limit
         raw = command
         if dm.limit_command and rate is not None and not franky:
             own = self._add("command_rate_limit", DriverTorque(n, self.config.period, 0, None,
