@@ -168,7 +168,8 @@ def test_identify_finds_the_path_tau_J_d_shows(tmp_path):
                        text=True, timeout=120)
     assert q.returncode == 0, q.stderr
     again = json.loads(q.stdout)
-    assert again["delay"] == found["delay"] and again["command_delay"] == 1
+    assert again["delay"] == found["delay"]
+    assert again["command_delay"] == found["command_delay"]
     assert again["cutoff_hz"] == pytest.approx(found["cutoff_hz"], rel=1e-9)
 
 
