@@ -255,11 +255,18 @@ class LimitsConfig:
     [rad/s] (critically damped on its way in), and above ``velocity_fraction`` of its
     velocity limit damped at ``velocity_damping`` [1/s]. It acts through the task's null
     space only (the hand's task is untouched), so it cannot keep a joint inside where the
-    task itself needs it outside."""
+    task itself needs it outside.
+
+    ``task_error``: the task-error clip c [m on a position axis, rad on a rotation axis;
+    one value or one per task axis] (control_math.clip_reference): the impedance law and
+    the ISMC see e = x - x_d clipped to |e_i| <= c_i, so a reference that jumps pulls the
+    hand with at most K c instead of K e, the error dynamics e'' + B e' + K sat_c(e) = 0.
+    None (default): no clip."""
     position_margin: Positive = 0.15
     natural_frequency: Positive = 20.0
     velocity_fraction: Annotated[Float, Field(gt=0.0, le=1.0)] = 0.8
     velocity_damping: NonNegative = 50.0
+    task_error: Optional[Positives] = None
 
 
 @schema
@@ -622,6 +629,11 @@ def check_controller_config(c: ControllerConfig, n: int,
     if c.collision is not None:
         lengths["collision.thresholds"] = (c.collision.thresholds, (1, n), "joint")
         lengths["collision.stop_damping"] = (c.collision.stop_damping, (1, n), "joint")
+    if c.limits is not None:
+        lengths["limits.task_error"] = (c.limits.task_error, (1, m), "task axis")
+        if c.limits.task_error is not None and c.impedance.tank is not None:
+            bad("limits.task_error", "cannot be combined with impedance.tank (the tank's "
+                "storage is the unclipped spring's 1/2 e^T K e)")
     if c.driver_model is not None:
         lengths["driver_model.torque_rate_limit"] = (c.driver_model.torque_rate_limit, (1, n),
                                                      "joint")

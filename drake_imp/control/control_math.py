@@ -223,6 +223,20 @@ def impedance_command(x: np.ndarray, xdot: np.ndarray, xd: np.ndarray, xd_dot: n
     return xd_ddot - V @ (B * (V.T @ (xdot - xd_dot)) + K * (V.T @ (x - xd)))
 
 
+def clip_reference(x: np.ndarray, reference: np.ndarray, clip: np.ndarray) -> np.ndarray:
+    """The reference [x_d; x_d'; x_d''] (3m) with x_d moved to within ``clip`` c (m, per
+    task axis [m or rad]) of the task position x: x_d* = x - sat_c(x - x_d), so that
+    e* = x - x_d* = sat_c(e) (controller.limits.task_error). x_d' and x_d'' are kept: the
+    clip bounds the spring's pull K c, not the damping."""
+    m = len(x)
+    out = np.array(reference, dtype=float)
+    e = x - out[:m]
+    c = np.broadcast_to(np.asarray(clip, dtype=float), (m,))
+    over = np.abs(e) > c            # only there (elsewhere x_d itself, to the bit)
+    out[:m][over] = x[over] - np.copysign(c[over], e[over])
+    return out
+
+
 def ismc_control_floats(s2: list, d_max: float, boundary_layer: float = 0.0) -> list:
     """ismc_control on plain Python floats (a list in, a list out): for the 2-6 task axes,
     cheaper per tick than numpy calls, and the one place the law is written."""

@@ -45,6 +45,7 @@ from drake_imp.control.blocks.driver_model import DriverTorque, lowpass_coeffici
 from drake_imp.control.blocks.external_force import ExternalForceAcceleration
 from drake_imp.control.blocks.impedance import GainGuard, ImpedanceLaw
 from drake_imp.control.blocks.ismc import IntegralSlidingMode, make_integral_sliding_mode
+from drake_imp.control.blocks.reference_clip import ReferenceClip
 from drake_imp.control.blocks.switches import SwitchGate
 from drake_imp.control.blocks.tank import EnergyTank
 from drake_imp.control.blocks.task_space_actuator import TaskSpaceActuator, make_task_space_actuator
@@ -247,6 +248,7 @@ class RobustImpedanceController(Diagram):
         self._terms = []            # what u_sum adds: u_nom, u_ismc, -d_hat, u_force
         self._ismc_flags = []       # what re-seats (or freezes) the ISMC: clipping, reactions
         task = self._add_task_model(orientation_base)
+        self._add_reference_clip(task)
         monitor = self._add_collision_monitor(task)
         tank = self._add_gains(task)
         stack, u_nominal = self._add_impedance_law(task)
@@ -325,6 +327,8 @@ class RobustImpedanceController(Diagram):
             torque_limits=None if c.torque_limits is None else per_item(c.torque_limits, n),
             anti_windup_ismc=c.anti_windup.ismc, anti_windup_dob=c.anti_windup.dob,
             force=self._fused_force(), driver=self._fused_driver(), monitor=monitor,
+            task_error=None if c.limits is None or c.limits.task_error is None else
+            per_item(c.limits.task_error, m),
             posture=posture is not None,
             stop_damping=self._stop_damping() if self._reaction_is("stop") else None,
             live=self._live, gains_input=c.impedance.variable and not self._live,
@@ -568,6 +572,29 @@ class RobustImpedanceController(Diagram):
         self._gains = tank.GetOutputPort("impedance_gains")
         return tank
 
+    def _add_reference_clip(self, task) -> None:
+        """controller.limits.task_error: the reference the impedance law, the ISMC and the
+        softening see, x_d* = x - sat_c(x - x_d) (the task model reads the raw one)."""
+        lim = self.config.limits
+        self._clip, self._reference_exported = None, False
+        if lim is None or lim.task_error is None:
+            return
+        clip = self._add("reference_clip", ReferenceClip(per_item(lim.task_error, self.m)))
+        self._b.Connect(task.GetOutputPort("task_state"), clip.GetInputPort("task_state"))
+        self._b.ExportInput(clip.GetInputPort("reference"), "reference")
+        self._clip = clip.GetOutputPort("reference")
+
+    def _connect_reference(self, port) -> None:
+        """``port`` reads the reference: the clipped one with a task-error clip, else the
+        diagram's ``reference`` input (exported at the first port)."""
+        if self._clip is not None:
+            self._b.Connect(self._clip, port)
+        elif self._reference_exported:
+            self._b.ConnectInput("reference", port)
+        else:
+            self._b.ExportInput(port, "reference")
+            self._reference_exported = True
+
     def _add_impedance_law(self, task):
         """u_nom = x_d'' - B e' - K e. Fast: a MatrixGain on one shared Multiplexer
         [task_state; reference] (C++, no Python per tick), which the tracking error reuses.
@@ -579,7 +606,7 @@ class RobustImpedanceController(Diagram):
         if self._fast and not variable:
             stack = self._add("task_and_reference", Multiplexer([2 * m, 3 * m]))
             b.Connect(task.GetOutputPort("task_state"), stack.get_input_port(0))
-            b.ExportInput(stack.get_input_port(1), "reference")
+            self._connect_reference(stack.get_input_port(1))
             imp = self._add("impedance_law", MatrixGain(impedance_gain_matrix(K, B, frame)))
             b.Connect(stack.get_output_port(), imp.get_input_port())
             u_nominal = imp.get_output_port()
@@ -587,12 +614,12 @@ class RobustImpedanceController(Diagram):
             imp = self._add("impedance_law", ImpedanceLaw(K, B, gains_input=variable,
                                                           frame=frame))
             b.Connect(task.GetOutputPort("task_state"), imp.GetInputPort("task_state"))
-            b.ExportInput(imp.GetInputPort("reference"), "reference")
+            self._connect_reference(imp.GetInputPort("reference"))
             u_nominal = imp.GetOutputPort("u_nominal")
         if variable:
             b.Connect(self._gains, imp.GetInputPort("impedance_gains"))
         if self._tank_error is not None:
-            b.ConnectInput("reference", self._tank_error.GetInputPort("reference"))
+            self._connect_reference(self._tank_error.GetInputPort("reference"))
         if task.orientation is not None:
             b.ConnectInput("reference", task.GetInputPort("reference"))
         self._terms.append(u_nominal)
@@ -612,7 +639,7 @@ class RobustImpedanceController(Diagram):
         else:
             err = self._add("tracking_error", make_tracking_error(m))
             b.Connect(task.GetOutputPort("task_state"), err.GetInputPort("task_state"))
-            b.ConnectInput("reference", err.GetInputPort("reference"))
+            self._connect_reference(err.GetInputPort("reference"))
             error_state = err.GetOutputPort("error_state")
         K, B = self.impedance.K, self.impedance.B
         limited = c.torque_limits is not None or (
@@ -879,7 +906,7 @@ class RobustImpedanceController(Diagram):
         soft = self._add("impedance_softening", ImpedanceSoftening(
             self.impedance.K, len(REACTION_FIELDS) + 2 * self.n, frame=self.impedance.frame))
         self._b.Connect(task.GetOutputPort("task_state"), soft.GetInputPort("task_state"))
-        self._b.ConnectInput("reference", soft.GetInputPort("reference"))
+        self._connect_reference(soft.GetInputPort("reference"))
         self._b.Connect(self._reaction, soft.GetInputPort("reaction"))
         self._terms.append(soft.GetOutputPort("u_softening"))
 

@@ -36,6 +36,7 @@ from drake_imp.control.blocks.tank import storage, tank_step
 from drake_imp.control.blocks.task_state import TaskDynamics
 from drake_imp.control.blocks.tracking_error import tracking_error_matrix
 from drake_imp.control.control_math import (
+    clip_reference,
     error_state_matrix,
     impedance_command,
     impedance_gain_matrix,
@@ -87,9 +88,12 @@ class FusedController(LeafSystem):
                  torque_limits=None, anti_windup_ismc: str = "none",
                  anti_windup_dob: bool = True, force=None, driver=None, monitor=None,
                  posture: bool = False, stop_damping=None, live: bool = False,
-                 gains_input: bool = False, tank=None, frame=None):
+                 gains_input: bool = False, tank=None, frame=None, task_error=None):
         super().__init__()
         self._task, self._act = task, actuator
+        # The task-error clip c (ReferenceClip): x_d* = x - sat_c(x - x_d) for all but the
+        # task model.
+        self._clip = None if task_error is None else np.asarray(task_error, dtype=float)
         # K, B per axis of ``frame`` V (None: the task axes; see ImpedanceLaw).
         self._frame = None if frame is None else np.asarray(frame, dtype=float)
         self._robot_gravity = bool(robot_gravity)      # command = tau + tau_g (= tau - g)
@@ -316,6 +320,9 @@ class FusedController(LeafSystem):
             x = start[1:] if context.get_time() == start[0] else self._mem.Eval(context)
         ref = self._r.Eval(context)
         d = self._task.evaluate(self._x.Eval(context), ref, self._d)
+        ref_in = ref                            # logged as it came (the run's x_d)
+        if self._clip is not None:
+            ref = clip_reference(d.task_state[:m], ref, self._clip)
         stack = np.concatenate((d.task_state, ref))
         tank_out = None
         if self._variable:                      # ImpedanceLaw with the gains of the tick
@@ -473,7 +480,7 @@ class FusedController(LeafSystem):
             extra = (xm[k:k + 4], xm[2 * n:3 * n], xm[:n], xm[5 * n:6 * n], reaction)
         zm, zn = self._zm, self._zn            # an absent part's diagnostics (read only)
         output.SetFromVector(np.concatenate((
-            tau, command, d.task_state, ref, u_nom, u, zm if d_hat is None else d_hat,
+            tau, command, d.task_state, ref_in, u_nom, u, zm if d_hat is None else d_hat,
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
             zn if dhat_q is None else dhat_q, tau_raw, flags)
             + ((kb,) if self._variable and not self._live else ())

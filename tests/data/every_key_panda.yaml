@@ -39,6 +39,8 @@ controller:
   torque_limits: urdf
   anti_windup: {dob: true, ismc: freeze}
   external_force: {dob: true, ismc: true}
+  limits: {position_margin: 0.1, natural_frequency: 20.0, velocity_fraction: 0.8,
+           velocity_damping: 50.0, task_error: [0.05, 0.05, 0.05]}
 reference: {type: minimum_jerk, start: [0.307, 0.0, 0.590], goal: [0.45, 0.0, 0.35],
             start_time: 0.1, end_time: 0.4}
 disturbance: {type: sinusoid, amplitude: [8.7, 8.7, 8.7, 8.7, 1.2, 1.2, 1.2], angular_frequency: 2.0}
