@@ -255,18 +255,26 @@ class LimitsConfig:
     [rad/s] (critically damped on its way in), and above ``velocity_fraction`` of its
     velocity limit damped at ``velocity_damping`` [1/s]. It acts through the task's null
     space only (the hand's task is untouched), so it cannot keep a joint inside where the
-    task itself needs it outside.
+    task itself needs it outside (but see ``hold``).
 
     ``task_error``: the task-error clip c [m on a position axis, rad on a rotation axis;
     one value or one per task axis] (control_math.clip_reference): the impedance law and
     the ISMC see e = x - x_d clipped to |e_i| <= c_i, so a reference that jumps pulls the
     hand with at most K c instead of K e, the error dynamics e'' + B e' + K sat_c(e) = 0.
-    None (default): no clip."""
+    None (default): no clip.
+
+    ``hold`` (default True): where the null space cannot keep a joint out (within half the
+    margin of its limit and still driven into it), the joint is held at the guard's
+    acceleration and the other joints keep the hand's acceleration where they can; where they
+    cannot, the task yields there, said once (control_math.hold_joints). The task DOB then
+    compares the motion with the acceleration applied, and the ISMC is re-seated on every tick
+    that holds (``anti_windup.ismc``)."""
     position_margin: Positive = 0.15
     natural_frequency: Positive = 20.0
     velocity_fraction: Annotated[Float, Field(gt=0.0, le=1.0)] = 0.8
     velocity_damping: NonNegative = 50.0
     task_error: Optional[Positives] = None
+    hold: StrictBool = True
 
 
 @schema

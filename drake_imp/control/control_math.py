@@ -166,6 +166,31 @@ def limit_guard_acceleration(q: np.ndarray, v: np.ndarray, lower: np.ndarray,
     return a
 
 
+def hold_joints(J: np.ndarray, M: np.ndarray, qdd: np.ndarray, target: np.ndarray,
+                held: np.ndarray):
+    """The joints ``held`` (a boolean mask) given the guard's acceleration ``target`` instead
+    of ``qdd`` [rad/s^2], the free joints F corrected by the least A_FF-weighted change that
+    keeps the task acceleration J q'' (one pass of saturation in the null space):
+
+        delta_S = target_S - qdd_S,  b = -J_S delta_S,
+        delta_F = W J_F^T (J_F W J_F^T)^+ b,  W = A_FF^-1;
+
+    returns (q''_new, residual = J (q''_new - qdd), m). The residual is 0 where the free
+    joints can move the hand as the held ones did (J_F of full row rank); where they cannot,
+    the task yields along it."""
+    out = np.array(qdd, dtype=float)
+    free = ~held
+    delta_s = target[held] - qdd[held]
+    out[held] = target[held]
+    b = -J[:, held].dot(delta_s)
+    if free.any():
+        Jf = J[:, free]
+        W = np.linalg.inv(M[np.ix_(free, free)])
+        WJt = W.dot(Jf.T)
+        out[free] += WJt.dot(np.linalg.pinv(Jf.dot(WJt), rcond=1e-9, hermitian=True).dot(b))
+    return out, J.dot(out - qdd)
+
+
 @dataclass(frozen=True)
 class LimitGuard:
     """limit_guard_acceleration with its thresholds computed once, and a quick test for the
@@ -184,6 +209,21 @@ class LimitGuard:
         object.__setattr__(self, "_zones", list(zip(
             (self.lower + self.margin).tolist(), (self.upper - self.margin).tolist(),
             (self.velocity_fraction * self.velocity).tolist())))
+
+    def held(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray):
+        """(mask, a_l) of the joints to hold, or None: those within half the margin of a
+        position limit whose ``qdd`` (the command, through the null space) drives them into
+        it harder than the guard's a_l(q, v) allows."""
+        half = 0.5 * self.margin
+        deep_hi = np.isfinite(self.upper) & (q > self.upper - half)
+        deep_lo = np.isfinite(self.lower) & (q < self.lower + half)
+        if not (deep_hi.any() or deep_lo.any()):
+            return None
+        a = limit_guard_acceleration(q, v, self.lower, self.upper, self.velocity,
+                                     self.margin, self.natural_frequency,
+                                     self.velocity_fraction, self.velocity_damping)
+        mask = (deep_hi & (qdd > a)) | (deep_lo & (qdd < a))
+        return (mask, a) if mask.any() else None
 
     def acceleration(self, q: np.ndarray, v: np.ndarray) -> Optional[np.ndarray]:
         """a_l [rad/s^2], or None where it is zero on every joint."""

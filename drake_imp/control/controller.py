@@ -267,9 +267,14 @@ class RobustImpedanceController(Diagram):
                                                           applied)
         tau = command
         if dob is not None:
-            self._b.Connect(usum.get_output_port() if applied is None else
-                            applied.GetOutputPort("task_acceleration_applied"),
-                            dob.GetInputPort("u_applied"))
+            if applied is not None:
+                self._b.Connect(applied.GetOutputPort("task_acceleration_applied"),
+                                dob.GetInputPort("u_applied"))
+            elif act.HasOutputPort("task_acceleration_applied"):     # the guard's hold
+                self._b.Connect(act.GetOutputPort("task_acceleration_applied"),
+                                dob.GetInputPort("u_applied"))
+            else:
+                self._b.Connect(usum.get_output_port(), dob.GetInputPort("u_applied"))
         jdob = self._add_joint_dob(act, applied)
         self._connect_ismc_flags(ismc)
         if monitor is not None:
@@ -315,7 +320,7 @@ class RobustImpedanceController(Diagram):
         joint_dob = None if ns is None else ns.dob_time_constant
         actuator = TaskSpaceActuator(n, m, posture=posture, stiffness=kp, damping=kd,
                                      joint_dob=joint_dob is not None, fast=True,
-                                     limits=self._limit_guard())
+                                     limits=self._limit_guard(), **self._names())
         xdot0 = None if c.dob is None else self._initial_task_velocity(task)
         K, B = self.impedance.K, self.impedance.B
         fused = self._add("fused_controller", FusedController(
@@ -643,7 +648,8 @@ class RobustImpedanceController(Diagram):
             error_state = err.GetOutputPort("error_state")
         K, B = self.impedance.K, self.impedance.B
         limited = c.torque_limits is not None or (
-            c.driver_model is not None and c.driver_model.torque_rate_limit is not None)
+            c.driver_model is not None and c.driver_model.torque_rate_limit is not None) or (
+            c.limits is not None and c.limits.hold)
         anti_windup = c.anti_windup.ismc if limited else "none"
         if self._reaction_is("compliant", "stop"):     # re-seated while reacting
             anti_windup = "reset" if anti_windup == "none" else anti_windup
@@ -736,7 +742,12 @@ class RobustImpedanceController(Diagram):
                 "margin": float(lim.position_margin),
                 "natural_frequency": float(lim.natural_frequency),
                 "velocity_fraction": float(lim.velocity_fraction),
-                "velocity_damping": float(lim.velocity_damping)}
+                "velocity_damping": float(lim.velocity_damping), "hold": bool(lim.hold)}
+
+    def _names(self) -> dict:
+        """The joints (velocity order) and task axes by name, for the actuator's notes."""
+        return {"joint_names": [joint_name(self.model_plant, i) for i in range(self.n)],
+                "axis_names": list(self.config.task_axes)}
 
     def _add_actuator(self, task, usum):
         """tau = J^T Lambda (u - J'q') + C q' + g + N^T tau_0, with the posture PD tau_0."""
@@ -752,7 +763,12 @@ class RobustImpedanceController(Diagram):
         act = self._add("task_space_actuator", (make_task_space_actuator if self._fast else
                                                 TaskSpaceActuator)(
             self.n, self.m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob,
-            posture_scale=scale, joint_dob_gate=gate, limits=self._limit_guard()))
+            posture_scale=scale, joint_dob_gate=gate, limits=self._limit_guard(),
+            **self._names()))
+        if act.HasOutputPort("held") and self.config.ismc is not None and (
+                self.config.anti_windup.ismc != "none" or self._reaction_is("compliant",
+                                                                            "stop")):
+            self._ismc_flags.append(act.GetOutputPort("held"))     # re-seated while holding
         if gate:
             head = len(REACTION_FIELDS)
             self._b.Connect(self._select(slice(head, head + self.n), "reaction_joint_gates"),

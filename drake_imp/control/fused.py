@@ -106,7 +106,10 @@ class FusedController(LeafSystem):
         # torque is replica(command) + tau - command, as _add_driver_model wires it.
         self._driver = driver
         rate = driver is not None and driver[1][2] is not None
-        self._aw_ismc = anti_windup_ismc if (self._limits is not None or rate) else "none"
+        # The joint-limit guard's hold (actuator.holds): the DOB fed the task acceleration
+        # applied, the ISMC re-seated on a tick that holds, as the blocks do.
+        self._aw_ismc = anti_windup_ismc if (self._limits is not None or rate
+                                             or actuator.holds) else "none"
         self._applied = (self._limits is not None and anti_windup_dob) or (
             driver is not None and driver[2])
         self._rate_flags = rate and self._limits is None
@@ -404,12 +407,12 @@ class FusedController(LeafSystem):
         if self._jdob is not None:
             Aj, Bj, Cj, sl_j = self._jdob
             dhat_q = Cj.dot(np.concatenate((x[sl_j], d.state)))
-        tau_raw, qdd = self._act.torque(
+        tau_raw, qdd, u_applied, held = self._act.torque(
             d, u, dhat_q, reaction[4 + n:] if self._posture_scale else None,
-            reaction[4:4 + n] if self._jgate else None)
+            reaction[4:4 + n] if self._jgate else None, time=context.get_time())
         if self._reaction == "stop" and reaction[2] >= 0.5:       # StopOverride
             tau_raw = -d.tau_g - self._stop_D * d.v
-        tau, flags, u_dob = tau_raw, self._zn, u
+        tau, flags, u_dob = tau_raw, self._zn, u_applied
         if self._limits is not None:
             tau = np.clip(tau_raw, -self._limits, self._limits)
             flags = (np.abs(tau_raw) > self._limits).astype(float)
@@ -418,6 +421,7 @@ class FusedController(LeafSystem):
         reseat = self._limits is not None and bool(flags.any())
         if self._reaction in ("compliant", "stop") and reaction[3] > 0.5:
             reseat = True
+        reseat = reseat or held
         if self._driver is not None:
             own, (delay, a, step, franky), _ = self._driver
             raw = command

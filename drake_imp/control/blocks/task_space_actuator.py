@@ -3,6 +3,8 @@
 tau_0 = -Kp sat(q - q_post) - Kd q'  [N m]           (posture PD, docs/paper.md; sat: clip to +-pi)
 a_0 = A^-1 tau_0 - d_hat_q                            [rad/s^2]
 q''_cmd = Jbar (u - J'q') + (I - Jbar J) (a_0 + a_l)   (a_l: the joint-limit guard, if any)
+          then, with the guard's ``hold``, the joints deep in a margin and driven into it
+          given a_l and the rest corrected to keep J q''_cmd (control_math.hold_joints)
 tau = A q''_cmd + C(q,q') q' + g(q)
     = J^T Lambda (u - J'q') + C q' + g + N^T (tau_0 - A d_hat_q)
 
@@ -21,7 +23,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from drake_imp.control.blocks.task_state import TaskDynamics
-from drake_imp.control.control_math import LimitGuard, operational_space_acceleration
+from drake_imp.control.control_math import (
+    LimitGuard,
+    hold_joints,
+    operational_space_acceleration,
+)
 
 #: The posture error is saturated at this magnitude [rad] (see posture_error).
 POSTURE_ERROR_LIMIT = np.pi
@@ -49,17 +55,32 @@ class TaskSpaceActuator(LeafSystem):
     ``fast``: one output ``actuation`` = [tau; q''_cmd] (2n) from one callback, with A^-1
     shared from the task model and q''_cmd = Jbar (u - J'q' - J a_0) + a_0 (the same
     expression regrouped); make_task_space_actuator splits it into the two ports above in C++.
+
+    ``limits`` with ``hold`` (controller.limits.hold): a joint within half the margin of a
+    limit that the command drives into it is held, q''_i = a_l,i, and the other joints keep
+    the hand's acceleration where they can (hold_joints); where they cannot the task yields,
+    said once on stderr (``joint_names``, ``axis_names``: how). Outputs then also
+    ``task_acceleration_applied`` (m: u plus the yield's residual, u itself when nothing is
+    held [m/s^2], for the task DOB) and ``held`` (1: 1 on a tick that holds a joint, for the
+    ISMC's re-seat); the fast ``actuation`` is [tau; q''_cmd; that; held] (2n + m + 1).
     """
 
     def __init__(self, n: int, m: int, *, posture: Optional[Sequence[float]],
                  stiffness=0.0, damping=0.0, joint_dob: bool = False, fast: bool = False,
                  posture_scale: bool = False, joint_dob_gate: bool = False,
-                 limits: Optional[dict] = None):
+                 limits: Optional[dict] = None, joint_names: Optional[Sequence[str]] = None,
+                 axis_names: Optional[Sequence[str]] = None):
         super().__init__()
         self.n, self.m = n, m
         # The joint-limit guard (controller.limits): the keyword arguments of
-        # limit_guard_acceleration but q and v; its a_l joins a_0 (through the null space).
-        self._limits = None if limits is None else LimitGuard(**limits)
+        # limit_guard_acceleration but q and v, and ``hold``; its a_l joins a_0 (through the
+        # null space).
+        limits = dict(limits or {})
+        self.holds = bool(limits.pop("hold", False))
+        self._limits = LimitGuard(**limits) if limits else None
+        self._names = (list(joint_names or [str(i) for i in range(n)]),
+                       list(axis_names or [str(j) for j in range(m)]))
+        self._said = False
         self._posture = None if posture is None else np.asarray(posture, dtype=float)
         # Per-joint gains (a scalar is used for every joint).
         self._kp = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
@@ -87,9 +108,15 @@ class TaskSpaceActuator(LeafSystem):
             self._lo = -self._hi
             self._G = -np.hstack([np.diag(self._kp), np.diag(self._kd)])
         if fast:
-            self.DeclareVectorOutputPort("actuation", 2 * n, self._calc_actuation,
+            size = 2 * n + (m + 1 if self.holds else 0)
+            self.DeclareVectorOutputPort("actuation", size, self._calc_actuation,
                                          prerequisites_of_calc=deps)
             return
+        if self.holds:
+            self.DeclareVectorOutputPort("task_acceleration_applied", m, self._calc_applied,
+                                         prerequisites_of_calc=deps)
+            self.DeclareVectorOutputPort("held", 1, self._calc_held,
+                                         prerequisites_of_calc=deps)
         # q''_cmd is an output port (cached by Drake); the torque port reads it.
         self.DeclareVectorOutputPort("joint_torque", n, self._calc_tau,
                                      prerequisites_of_calc=deps)
@@ -133,9 +160,36 @@ class TaskSpaceActuator(LeafSystem):
                 a0 = a_l if a0 is None else a0 + a_l
         return a0
 
-    def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None):
-        """(tau [N m], q''_cmd [rad/s^2]) of the fast form: q''_cmd = Jbar (u - J'q' - J a_0)
-        + a_0, tau = A q''_cmd + C q' + g."""
+    def hold(self, d: TaskDynamics, u: np.ndarray, qdd: np.ndarray, time: float = -1.0):
+        """(q''_cmd, the task acceleration it applies, held) after the guard's hold: q''_cmd
+        as given, u and False when no joint is held (or without ``hold``)."""
+        h = self._limits.held(d.q, d.v, qdd) if self.holds else None
+        if h is None:
+            return qdd, u, False
+        mask, a_l = h
+        qdd, residual = hold_joints(d.J, d.M, qdd, a_l, mask)
+        if not self._said:
+            self._say(mask, residual, time)
+        return qdd, u + residual, True
+
+    def _say(self, mask: np.ndarray, residual: np.ndarray, time: float) -> None:
+        import sys
+        self._said = True
+        joints, axes = self._names
+        held = ", ".join(joints[i] for i in np.flatnonzero(mask))
+        big = float(np.abs(residual).max())       # the axes that carry most of it
+        yields = [] if big < 1e-9 else [axes[j] for j in
+                                        np.flatnonzero(np.abs(residual) >= 0.25 * big)]
+        what = (f"the task yields on {', '.join(yields)} (the other joints cannot move the "
+                f"hand as it does)" if yields else "the other joints keep the task")
+        print(f"drake-imp: note: the joint-limit guard holds {held} at t = {time:.3f} s, "
+              f"half its margin from the limit; {what} (said once)", file=sys.stderr)
+
+    def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None,
+               time: float = -1.0):
+        """(tau [N m], q''_cmd [rad/s^2], the task acceleration applied, held) of the fast
+        form: q''_cmd = Jbar (u - J'q' - J a_0) + a_0 (then the guard's hold),
+        tau = A q''_cmd + C q' + g."""
         r = u - d.Jdot_v
         a0 = self.null_acceleration(d, dhat, scale, gate, fast=True)
         if a0 is None:
@@ -144,20 +198,34 @@ class TaskSpaceActuator(LeafSystem):
             r -= d.J.dot(a0)
             qdd = d.Jbar.dot(r)
             qdd += a0
+        qdd, applied, held = self.hold(d, u, qdd, time) if self.holds else (qdd, u, False)
         tau = d.M.dot(qdd)
         tau += d.bias
-        return tau, qdd
+        return tau, qdd, applied, held
 
     def _calc_actuation(self, context: Context, output: BasicVector) -> None:
-        tau, qdd = self.torque(self._dyn.Eval(context), self._u.Eval(context),
-                               *self._inputs(context))
-        output.SetFromVector(np.concatenate((tau, qdd)))
+        tau, qdd, applied, held = self.torque(self._dyn.Eval(context), self._u.Eval(context),
+                                              *self._inputs(context),
+                                              time=context.get_time())
+        output.SetFromVector(np.concatenate((tau, qdd, applied, [float(held)])) if self.holds
+                             else np.concatenate((tau, qdd)))
+
+    def _reference_terms(self, context: Context):
+        """(q''_cmd, applied, held) of the reference math."""
+        d: TaskDynamics = self._dyn.Eval(context)
+        u = self._u.Eval(context)
+        qdd = operational_space_acceleration(d.terms, u, d.Jdot_v,
+                                             self.null_acceleration(d, *self._inputs(context)))
+        return self.hold(d, u, qdd, context.get_time())
 
     def _calc_qdd(self, context: Context, output: BasicVector) -> None:
-        d: TaskDynamics = self._dyn.Eval(context)
-        output.SetFromVector(operational_space_acceleration(
-            d.terms, self._u.Eval(context), d.Jdot_v,
-            self.null_acceleration(d, *self._inputs(context))))
+        output.SetFromVector(self._reference_terms(context)[0])
+
+    def _calc_applied(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._reference_terms(context)[1])
+
+    def _calc_held(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector([float(self._reference_terms(context)[2])])
 
     def _calc_tau(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
@@ -167,7 +235,9 @@ class TaskSpaceActuator(LeafSystem):
 def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float]],
                              stiffness=0.0, damping=0.0, joint_dob: bool = False,
                              posture_scale: bool = False, joint_dob_gate: bool = False,
-                             limits: Optional[dict] = None, name: str = "task_space_actuator"):
+                             limits: Optional[dict] = None, name: str = "task_space_actuator",
+                             joint_names: Optional[Sequence[str]] = None,
+                             axis_names: Optional[Sequence[str]] = None):
     """The fast TaskSpaceActuator (one Python callback per tick) with a C++ Demultiplexer
     splitting its ``actuation`` into the ports of the plain one: inputs ``task_dynamics``,
     ``u_command`` (and ``joint_acceleration_disturbance_estimate``), outputs ``joint_torque``,
@@ -179,9 +249,10 @@ def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float
     leaf = b.AddSystem(TaskSpaceActuator(n, m, posture=posture, stiffness=stiffness,
                                          damping=damping, joint_dob=joint_dob, fast=True,
                                          posture_scale=posture_scale,
-                                         joint_dob_gate=joint_dob_gate, limits=limits))
+                                         joint_dob_gate=joint_dob_gate, limits=limits,
+                                         joint_names=joint_names, axis_names=axis_names))
     leaf.set_name("actuator")
-    split = b.AddSystem(Demultiplexer([n, n]))
+    split = b.AddSystem(Demultiplexer([n, n, m, 1] if leaf.holds else [n, n]))
     split.set_name("split")
     b.Connect(leaf.get_output_port(), split.get_input_port())
     for i in range(leaf.num_input_ports()):
@@ -189,6 +260,9 @@ def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float
         b.ExportInput(port, port.get_name())
     b.ExportOutput(split.get_output_port(0), "joint_torque")
     b.ExportOutput(split.get_output_port(1), "joint_acceleration_command")
+    if leaf.holds:
+        b.ExportOutput(split.get_output_port(2), "task_acceleration_applied")
+        b.ExportOutput(split.get_output_port(3), "held")
     diagram = b.Build()
     diagram.set_name(name)
     return diagram
