@@ -9,6 +9,7 @@ import pytest
 from conftest import REPO
 
 from drake_imp.control.control_math import LimitGuard, hold_joints
+from drake_imp.results.metrics import case_metrics, limit_hold_note
 from drake_imp.sim.scenario import load_experiment
 from drake_imp.sim.simulate import run_case
 
@@ -101,17 +102,41 @@ def test_guarded_the_joint_stays_inside_and_the_proposed_case_comes_back(runs):
     np.testing.assert_allclose(p["x"][:first], runs["proposed"]["x"][:first], atol=1e-9)
 
 
-def test_the_task_yields_on_the_axis_the_held_joint_moves_said_once(capsys):
-    s = load_experiment(REPO / "scenarios" / "ur5_pan_limit.yaml",
-                        duration=1.0).cases["nominal_guarded"]
-    run_case(s, "nominal_guarded")
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if "joint-limit guard holds" in line]
-    assert len(lines) == 1 and "shoulder_pan_joint" in lines[0]
-    assert "the task yields on y " in lines[0]
+def test_the_run_reports_the_hold_and_the_axis_the_task_yields_on(runs):
+    rep = case_metrics(runs["nominal_guarded"])["limit_hold"]
+    assert rep["joints"] == ["shoulder_pan_joint"] and rep["yielded"] == ["y"]
+    assert rep["t"] == pytest.approx(0.113, abs=0.01) and rep["ticks"] > 10
+    assert case_metrics(runs["fused"])["limit_hold"]["yielded"] == ["y"]
+    assert "limit_hold" not in case_metrics(runs["nominal"])         # unguarded: no such log
+    line = limit_hold_note(runs["nominal_guarded"])
+    assert "held shoulder_pan_joint from t = 0.11" in line and "yielded on y " in line
 
 
 def test_the_fused_form_holds_as_the_blocks_do(runs):
     f, b = runs["fused"], runs["proposed_guarded"]
     np.testing.assert_allclose(f["q"], b["q"], rtol=0, atol=1e-8)
     np.testing.assert_allclose(f["d_hat"], b["d_hat"], rtol=0, atol=1e-6)
+
+
+def test_on_a_redundant_arm_the_other_joints_keep_the_task():
+    """scenarios/fr3_joint_limit.yaml (the FR3's posture pulls joint 7 past its limit; a 3-D
+    task on 7 joints) with a margin of 2.5 cm: the null space alone lets joint 7 to 3.0434
+    rad, the hold keeps it at 3.0391, and the hand as it is without any guard."""
+    from drake_imp.control.config import LimitsConfig
+    exp = load_experiment(REPO / "scenarios" / "fr3_joint_limit.yaml")
+    out = {}
+    for name, limits in (("free", None), ("nullspace", LimitsConfig(position_margin=0.025,
+                                                                    hold=False)),
+                         ("hold", LimitsConfig(position_margin=0.025))):
+        s = copy.deepcopy(exp.cases["guarded"])
+        s.robot.driver.reflexes = None
+        s.controller.limits = limits
+        out[name] = run_case(s, "guarded")
+    upper = 3.0508
+    assert out["hold"]["q"][:, 6].max() < out["nullspace"]["q"][:, 6].max() - 0.002
+    assert out["hold"]["q"][:, 6].max() < upper - 0.01
+    rep = case_metrics(out["hold"])["limit_hold"]
+    assert rep["joints"] == ["joint7"] and rep["yielded"] == [] and rep["ticks"] > 100
+    assert rep["max_yield_mps2"] < 1e-9
+    assert np.abs(out["hold"]["x"] - out["free"]["x"]).max() < 0.1e-3     # measured 0.023 mm
+    assert "the other joints kept the task" in limit_hold_note(out["hold"])

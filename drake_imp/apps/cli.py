@@ -247,9 +247,15 @@ def cmd_run(args) -> int:
     results = {c: results[c] for c in cases if c in results}     # the file's case order
     metrics: Dict[str, dict] = {c: case_metrics(r, results.get(exp.baseline))
                                 for c, r in results.items()}
-    from drake_imp.results.metrics import collision_note, rate_limit_excess, reflex_note
+    from drake_imp.results.metrics import (
+        collision_note,
+        limit_hold_note,
+        rate_limit_excess,
+        reflex_note,
+    )
     for r in results.values():
-        for line in (reflex_note(r), rate_limit_excess(r), collision_note(r)):
+        for line in (reflex_note(r), limit_hold_note(r), rate_limit_excess(r),
+                     collision_note(r)):
             if line is not None and not args.quiet:
                 print(f"note: {line}", file=sys.stderr)
     for case, (status, why) in diverged.items():

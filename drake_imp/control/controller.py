@@ -222,7 +222,10 @@ class RobustImpedanceController(Diagram):
     held over the last period).
     Output ports: see OUTPUT_PORTS (``actuation`` first). Every n-vector (generalized_force,
     saturation, joint_disturbance_estimate, estimated_state) is in the model's velocity
-    order; only ``actuation`` is in actuator order.
+    order; only ``actuation`` is in actuator order. Optional outputs: ``impedance_gains_used``
+    (a variable impedance's [K; B]), ``tank`` (its energy tank) and, with the joint-limit
+    guard's hold, ``limit_hold`` (n + m: 1 on each joint held at the tick, then the task
+    acceleration the task yields [m/s^2], TaskSpaceActuator).
 
     Digital control: every block samples at ``config.period``; ``actuation`` is a direct
     function of the state sampled at the tick (no extra delay). Hold it for one period: a
@@ -283,6 +286,8 @@ class RobustImpedanceController(Diagram):
                      monitor)
         if self._gains is not None:
             self._b.ExportOutput(self._gains, "impedance_gains_used")
+        if act.HasOutputPort("limit_hold"):
+            self._b.ExportOutput(act.GetOutputPort("limit_hold"), "limit_hold")
         if tank is not None:
             self._b.ExportOutput(tank.GetOutputPort("tank"), "tank")
         self._b.BuildInto(self)
@@ -320,7 +325,7 @@ class RobustImpedanceController(Diagram):
         joint_dob = None if ns is None else ns.dob_time_constant
         actuator = TaskSpaceActuator(n, m, posture=posture, stiffness=kp, damping=kd,
                                      joint_dob=joint_dob is not None, fast=True,
-                                     limits=self._limit_guard(), **self._names())
+                                     limits=self._limit_guard())
         xdot0 = None if c.dob is None else self._initial_task_velocity(task)
         K, B = self.impedance.K, self.impedance.B
         fused = self._add("fused_controller", FusedController(
@@ -376,7 +381,7 @@ class RobustImpedanceController(Diagram):
             b.ExportOutput(port[name], name)
         b.ExportOutput(port["tau_raw"], "generalized_force_raw")
         b.ExportOutput(port["saturation"], "saturation")
-        for name in ("impedance_gains_used", "tank"):      # a variable impedance's
+        for name in ("impedance_gains_used", "tank", "limit_hold"):   # optional parts
             if name in port:
                 b.ExportOutput(port[name], name)
         none = {"collision_state": np.zeros(len(STATE_FIELDS)),
@@ -744,11 +749,6 @@ class RobustImpedanceController(Diagram):
                 "velocity_fraction": float(lim.velocity_fraction),
                 "velocity_damping": float(lim.velocity_damping), "hold": bool(lim.hold)}
 
-    def _names(self) -> dict:
-        """The joints (velocity order) and task axes by name, for the actuator's notes."""
-        return {"joint_names": [joint_name(self.model_plant, i) for i in range(self.n)],
-                "axis_names": list(self.config.task_axes)}
-
     def _add_actuator(self, task, usum):
         """tau = J^T Lambda (u - J'q') + C q' + g + N^T tau_0, with the posture PD tau_0."""
         ns = self.config.nullspace
@@ -763,12 +763,15 @@ class RobustImpedanceController(Diagram):
         act = self._add("task_space_actuator", (make_task_space_actuator if self._fast else
                                                 TaskSpaceActuator)(
             self.n, self.m, posture=posture, stiffness=kp, damping=kd, joint_dob=joint_dob,
-            posture_scale=scale, joint_dob_gate=gate, limits=self._limit_guard(),
-            **self._names()))
-        if act.HasOutputPort("held") and self.config.ismc is not None and (
+            posture_scale=scale, joint_dob_gate=gate, limits=self._limit_guard()))
+        if act.HasOutputPort("limit_hold") and self.config.ismc is not None and (
                 self.config.anti_windup.ismc != "none" or self._reaction_is("compliant",
                                                                             "stop")):
-            self._ismc_flags.append(act.GetOutputPort("held"))     # re-seated while holding
+            held = np.zeros((1, self.n + self.m))       # re-seated while holding: any held
+            held[0, :self.n] = 1.0
+            count = self._add("joints_held", MatrixGain(held))
+            self._b.Connect(act.GetOutputPort("limit_hold"), count.get_input_port())
+            self._ismc_flags.append(count.get_output_port())
         if gate:
             head = len(REACTION_FIELDS)
             self._b.Connect(self._select(slice(head, head + self.n), "reaction_joint_gates"),

@@ -247,6 +247,8 @@ class FusedController(LeafSystem):
             self.layout["impedance_gains_used"] = 2 * m
         if self._tank is not None:
             self.layout["tank"] = 3
+        if actuator.holds:
+            self.layout["limit_hold"] = n + m
         if monitor is not None:
             self.layout.update({"collision_state": 4, "collision_residual": n,
                                 "external_torque_estimate": n, "collision_joints": n,
@@ -407,9 +409,10 @@ class FusedController(LeafSystem):
         if self._jdob is not None:
             Aj, Bj, Cj, sl_j = self._jdob
             dhat_q = Cj.dot(np.concatenate((x[sl_j], d.state)))
-        tau_raw, qdd, u_applied, held = self._act.torque(
+        tau_raw, qdd, u_applied, hold = self._act.torque(
             d, u, dhat_q, reaction[4 + n:] if self._posture_scale else None,
-            reaction[4:4 + n] if self._jgate else None, time=context.get_time())
+            reaction[4:4 + n] if self._jgate else None)
+        held = hold is not None and bool(hold[:n].any())
         if self._reaction == "stop" and reaction[2] >= 0.5:       # StopOverride
             tau_raw = -d.tau_g - self._stop_D * d.v
         tau, flags, u_dob = tau_raw, self._zn, u_applied
@@ -488,5 +491,6 @@ class FusedController(LeafSystem):
             zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
             zn if dhat_q is None else dhat_q, tau_raw, flags)
             + ((kb,) if self._variable and not self._live else ())
-            + ((np.array(tank_out[:3]),) if tank_out is not None else ()) + extra + (nxt,)))
+            + ((np.array(tank_out[:3]),) if tank_out is not None else ())
+            + ((hold,) if hold is not None else ()) + extra + (nxt,)))
 

@@ -166,6 +166,8 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
         from drake_imp.results.reflexes import reflex_report
         out["reflex"] = reflex_report(r["reflex"], r.meta.get("joint_names") or [],
                                       float(r.meta.get("period") or 0.001))
+    if "held" in r:                     # controller.limits.hold
+        out["limit_hold"] = limit_hold_report(r)
     limits = r.meta.get("torque_limits")
     if "tau_raw" in r and limits is not None:
         limits = np.asarray(limits, dtype=float)
@@ -186,7 +188,7 @@ def case_metrics(r: Result, baseline: Optional[Result] = None) -> Dict[str, Opti
     if baseline is not None:
         out.update(baseline_metrics(r, baseline))
     for key, value in out.items():
-        if key in ("collision_joints", "position_margin_joint"):           # names
+        if key in ("collision_joints", "position_margin_joint", "limit_hold"):  # names
             continue
         if key == "reflex":             # name, joint: the numbers are the logged state's
             value = None if value is None else [value["t"], value["value"], value["limit"]]
@@ -347,6 +349,41 @@ def torque_rate_metrics(r: Result) -> Dict[str, object]:
         out["applied_torque_rate_Nm_per_s"] = float(
             (np.abs(np.diff(r["tau_applied"], axis=0)) / period).max())
     return out
+
+
+def limit_hold_report(r: Result) -> Optional[Dict[str, object]]:
+    """What the joint-limit guard's hold did (None: it never held): when it first held
+    (``t``), which joints (``joints``, by name), on how many ticks, the task axes it made
+    yield (``yielded``: those carrying a quarter or more of the largest yield; empty where
+    the other joints kept the task) and the largest yield (``max_yield_mps2``, |J (q''_held -
+    q''_cmd)| on one axis [m/s^2])."""
+    held = r["held"] > 0.5
+    ticks = np.any(held, axis=1)
+    if not ticks.any():
+        return None
+    names = r.meta.get("joint_names") or [str(i) for i in range(held.shape[1])]
+    axes = r.meta.get("task_axes") or [str(j) for j in range(r["yielded"].shape[1])]
+    peak = np.abs(r["yielded"]).max(axis=0)
+    big = float(peak.max())
+    return {"t": float(r.t[int(np.argmax(ticks))]),
+            "joints": [names[i] for i in np.flatnonzero(held.any(axis=0))],
+            "ticks": int(ticks.sum()),
+            "yielded": [] if big < 1e-9 else [axes[j] for j in np.flatnonzero(
+                peak >= 0.25 * big)],
+            "max_yield_mps2": big}
+
+
+def limit_hold_note(r: Result) -> Optional[str]:
+    """One line when the joint-limit guard held a joint (controller.limits.hold)."""
+    rep = limit_hold_report(r) if "held" in r else None
+    if rep is None:
+        return None
+    what = (f"the task yielded on {', '.join(rep['yielded'])} (the other joints cannot "
+            f"move the hand as the held one does; at most {rep['max_yield_mps2']:.3g} m/s^2)"
+            if rep["yielded"] else "the other joints kept the task")
+    return (f"case {r.case!r}: the joint-limit guard held {', '.join(rep['joints'])} from "
+            f"t = {rep['t']:.3f} s on {rep['ticks']} tick(s), half its margin from the "
+            f"limit; {what}")
 
 
 def reflex_note(r: Result) -> Optional[str]:

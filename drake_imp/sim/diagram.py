@@ -588,6 +588,8 @@ class _LoopBuilder:
         if ctrl.has.get("tank"):
             ctrl_log("tank", {"tank_level": (0, 1), "tank_added": (1, 2), "storage": (2, 3)},
                      "tank")
+        if ctrl.HasOutputPort("limit_hold"):        # the joint-limit guard's hold
+            ctrl_log("limit_hold", {"held": (0, n), "yielded": (n, n + m)}, "limit_hold")
         if ctrl.has["ismc"]:
             ctrl_log("sliding_variable", {"s": (0, m)}, "s")
             ctrl_log("u_ismc", {"u_ismc": (0, m)}, "u_ismc")

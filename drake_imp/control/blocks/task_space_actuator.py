@@ -58,18 +58,17 @@ class TaskSpaceActuator(LeafSystem):
 
     ``limits`` with ``hold`` (controller.limits.hold): a joint within half the margin of a
     limit that the command drives into it is held, q''_i = a_l,i, and the other joints keep
-    the hand's acceleration where they can (hold_joints); where they cannot the task yields,
-    said once on stderr (``joint_names``, ``axis_names``: how). Outputs then also
-    ``task_acceleration_applied`` (m: u plus the yield's residual, u itself when nothing is
-    held [m/s^2], for the task DOB) and ``held`` (1: 1 on a tick that holds a joint, for the
-    ISMC's re-seat); the fast ``actuation`` is [tau; q''_cmd; that; held] (2n + m + 1).
+    the hand's acceleration where they can (hold_joints); where they cannot the task yields.
+    Outputs then also ``task_acceleration_applied`` (m: u plus the yield's residual, u itself
+    when nothing is held [m/s^2], for the task DOB) and ``limit_hold`` (n + m: 1 on each
+    joint held at this tick, then the yield's residual J (q''_held - q''_cmd) [m/s^2]); the
+    fast ``actuation`` is [tau; q''_cmd; those] (3n + 2m).
     """
 
     def __init__(self, n: int, m: int, *, posture: Optional[Sequence[float]],
                  stiffness=0.0, damping=0.0, joint_dob: bool = False, fast: bool = False,
                  posture_scale: bool = False, joint_dob_gate: bool = False,
-                 limits: Optional[dict] = None, joint_names: Optional[Sequence[str]] = None,
-                 axis_names: Optional[Sequence[str]] = None):
+                 limits: Optional[dict] = None):
         super().__init__()
         self.n, self.m = n, m
         # The joint-limit guard (controller.limits): the keyword arguments of
@@ -78,9 +77,7 @@ class TaskSpaceActuator(LeafSystem):
         limits = dict(limits or {})
         self.holds = bool(limits.pop("hold", False))
         self._limits = LimitGuard(**limits) if limits else None
-        self._names = (list(joint_names or [str(i) for i in range(n)]),
-                       list(axis_names or [str(j) for j in range(m)]))
-        self._said = False
+        self._no_hold = np.zeros(n + m)
         self._posture = None if posture is None else np.asarray(posture, dtype=float)
         # Per-joint gains (a scalar is used for every joint).
         self._kp = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
@@ -108,14 +105,14 @@ class TaskSpaceActuator(LeafSystem):
             self._lo = -self._hi
             self._G = -np.hstack([np.diag(self._kp), np.diag(self._kd)])
         if fast:
-            size = 2 * n + (m + 1 if self.holds else 0)
+            size = 2 * n + (n + 2 * m if self.holds else 0)
             self.DeclareVectorOutputPort("actuation", size, self._calc_actuation,
                                          prerequisites_of_calc=deps)
             return
         if self.holds:
             self.DeclareVectorOutputPort("task_acceleration_applied", m, self._calc_applied,
                                          prerequisites_of_calc=deps)
-            self.DeclareVectorOutputPort("held", 1, self._calc_held,
+            self.DeclareVectorOutputPort("limit_hold", n + m, self._calc_hold,
                                          prerequisites_of_calc=deps)
         # q''_cmd is an output port (cached by Drake); the torque port reads it.
         self.DeclareVectorOutputPort("joint_torque", n, self._calc_tau,
@@ -160,35 +157,19 @@ class TaskSpaceActuator(LeafSystem):
                 a0 = a_l if a0 is None else a0 + a_l
         return a0
 
-    def hold(self, d: TaskDynamics, u: np.ndarray, qdd: np.ndarray, time: float = -1.0):
-        """(q''_cmd, the task acceleration it applies, held) after the guard's hold: q''_cmd
-        as given, u and False when no joint is held (or without ``hold``)."""
+    def hold(self, d: TaskDynamics, u: np.ndarray, qdd: np.ndarray):
+        """(q''_cmd, the task acceleration it applies, [held mask; residual] (n + m)) after the
+        guard's hold: q''_cmd and u as given, and zeros, when no joint is held."""
         h = self._limits.held(d.q, d.v, qdd) if self.holds else None
         if h is None:
-            return qdd, u, False
+            return qdd, u, self._no_hold
         mask, a_l = h
         qdd, residual = hold_joints(d.J, d.M, qdd, a_l, mask)
-        if not self._said:
-            self._say(mask, residual, time)
-        return qdd, u + residual, True
+        return qdd, u + residual, np.concatenate((mask.astype(float), residual))
 
-    def _say(self, mask: np.ndarray, residual: np.ndarray, time: float) -> None:
-        import sys
-        self._said = True
-        joints, axes = self._names
-        held = ", ".join(joints[i] for i in np.flatnonzero(mask))
-        big = float(np.abs(residual).max())       # the axes that carry most of it
-        yields = [] if big < 1e-9 else [axes[j] for j in
-                                        np.flatnonzero(np.abs(residual) >= 0.25 * big)]
-        what = (f"the task yields on {', '.join(yields)} (the other joints cannot move the "
-                f"hand as it does)" if yields else "the other joints keep the task")
-        print(f"drake-imp: note: the joint-limit guard holds {held} at t = {time:.3f} s, "
-              f"half its margin from the limit; {what} (said once)", file=sys.stderr)
-
-    def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None,
-               time: float = -1.0):
-        """(tau [N m], q''_cmd [rad/s^2], the task acceleration applied, held) of the fast
-        form: q''_cmd = Jbar (u - J'q' - J a_0) + a_0 (then the guard's hold),
+    def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None):
+        """(tau [N m], q''_cmd [rad/s^2], the task acceleration applied, [held; residual]) of
+        the fast form: q''_cmd = Jbar (u - J'q' - J a_0) + a_0 (then the guard's hold),
         tau = A q''_cmd + C q' + g."""
         r = u - d.Jdot_v
         a0 = self.null_acceleration(d, dhat, scale, gate, fast=True)
@@ -198,16 +179,15 @@ class TaskSpaceActuator(LeafSystem):
             r -= d.J.dot(a0)
             qdd = d.Jbar.dot(r)
             qdd += a0
-        qdd, applied, held = self.hold(d, u, qdd, time) if self.holds else (qdd, u, False)
+        qdd, applied, held = self.hold(d, u, qdd) if self.holds else (qdd, u, None)
         tau = d.M.dot(qdd)
         tau += d.bias
         return tau, qdd, applied, held
 
     def _calc_actuation(self, context: Context, output: BasicVector) -> None:
         tau, qdd, applied, held = self.torque(self._dyn.Eval(context), self._u.Eval(context),
-                                              *self._inputs(context),
-                                              time=context.get_time())
-        output.SetFromVector(np.concatenate((tau, qdd, applied, [float(held)])) if self.holds
+                                              *self._inputs(context))
+        output.SetFromVector(np.concatenate((tau, qdd, applied, held)) if self.holds
                              else np.concatenate((tau, qdd)))
 
     def _reference_terms(self, context: Context):
@@ -216,7 +196,7 @@ class TaskSpaceActuator(LeafSystem):
         u = self._u.Eval(context)
         qdd = operational_space_acceleration(d.terms, u, d.Jdot_v,
                                              self.null_acceleration(d, *self._inputs(context)))
-        return self.hold(d, u, qdd, context.get_time())
+        return self.hold(d, u, qdd)
 
     def _calc_qdd(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._reference_terms(context)[0])
@@ -224,8 +204,8 @@ class TaskSpaceActuator(LeafSystem):
     def _calc_applied(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._reference_terms(context)[1])
 
-    def _calc_held(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector([float(self._reference_terms(context)[2])])
+    def _calc_hold(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._reference_terms(context)[2])
 
     def _calc_tau(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
@@ -235,9 +215,7 @@ class TaskSpaceActuator(LeafSystem):
 def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float]],
                              stiffness=0.0, damping=0.0, joint_dob: bool = False,
                              posture_scale: bool = False, joint_dob_gate: bool = False,
-                             limits: Optional[dict] = None, name: str = "task_space_actuator",
-                             joint_names: Optional[Sequence[str]] = None,
-                             axis_names: Optional[Sequence[str]] = None):
+                             limits: Optional[dict] = None, name: str = "task_space_actuator"):
     """The fast TaskSpaceActuator (one Python callback per tick) with a C++ Demultiplexer
     splitting its ``actuation`` into the ports of the plain one: inputs ``task_dynamics``,
     ``u_command`` (and ``joint_acceleration_disturbance_estimate``), outputs ``joint_torque``,
@@ -249,10 +227,9 @@ def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float
     leaf = b.AddSystem(TaskSpaceActuator(n, m, posture=posture, stiffness=stiffness,
                                          damping=damping, joint_dob=joint_dob, fast=True,
                                          posture_scale=posture_scale,
-                                         joint_dob_gate=joint_dob_gate, limits=limits,
-                                         joint_names=joint_names, axis_names=axis_names))
+                                         joint_dob_gate=joint_dob_gate, limits=limits))
     leaf.set_name("actuator")
-    split = b.AddSystem(Demultiplexer([n, n, m, 1] if leaf.holds else [n, n]))
+    split = b.AddSystem(Demultiplexer([n, n, m, n + m] if leaf.holds else [n, n]))
     split.set_name("split")
     b.Connect(leaf.get_output_port(), split.get_input_port())
     for i in range(leaf.num_input_ports()):
@@ -262,7 +239,7 @@ def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float
     b.ExportOutput(split.get_output_port(1), "joint_acceleration_command")
     if leaf.holds:
         b.ExportOutput(split.get_output_port(2), "task_acceleration_applied")
-        b.ExportOutput(split.get_output_port(3), "held")
+        b.ExportOutput(split.get_output_port(3), "limit_hold")
     diagram = b.Build()
     diagram.set_name(name)
     return diagram
