@@ -3,6 +3,7 @@ impedance (CartesianImpedanceTrackingMotion) on the same trajectory; each run on
 emulator, the table printed in markdown.
 
     python benchmarks/franka_emulators.py [--duration 10] [--repeats 1] [--only franky-sim]
+        [--scenario tuned.yaml --cases proposed_tuned --no-franky]   (e.g. what tune wrote)
 
 - franky-sim: tools/run_franky_sim.py (this venv);
 - franka-sim with the robot's reflexes: tools/run_franka_sim.py --reflexes in
@@ -31,8 +32,8 @@ from franka_emulators import FSIM_PYTHON, Emulator  # noqa: E402
 FR3 = REPO / "scenarios/fr3_circle.yaml"
 
 
-def ours(host: str, case: str, duration: float, out: Path) -> dict:
-    p = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "control", str(FR3),
+def ours(host: str, case: str, duration: float, out: Path, scenario: Path = FR3) -> dict:
+    p = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "control", str(scenario),
                         "--driver", "franka", "--host", host, "--case", case, "--duration",
                         str(duration), "--out", str(out), "--quiet", "--cpu", "1"],
                        capture_output=True, text=True)
@@ -95,6 +96,8 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--only", choices=("franky-sim", "franka-sim"))
     ap.add_argument("--cases", default="impedance,dob,proposed")
+    ap.add_argument("--scenario", type=Path, default=FR3,
+                    help="the scenario file of --cases (default scenarios/fr3_circle.yaml)")
     ap.add_argument("--no-franky", action="store_true", help="skip franky's own controller")
     args = ap.parse_args()
     emulators = [args.only] if args.only else ["franky-sim", "franka-sim"]
@@ -108,7 +111,8 @@ def main() -> int:
             for case in args.cases.split(","):
                 for k in range(args.repeats):
                     with Emulator(which, cpu=0) as emu:
-                        r = ours(emu.host, case, args.duration, tmp / f"{which}_{case}_{k}")
+                        r = ours(emu.host, case, args.duration, tmp / f"{which}_{case}_{k}",
+                                 args.scenario)
                     rows.append((which, f"drake-imp {case}", r))
                     print(which, case, k, r, file=sys.stderr, flush=True)
             for K in () if args.no_franky else (500.0, 2000.0, 4000.0):
