@@ -9,7 +9,7 @@ import pytest
 from conftest import REPO
 
 from drake_imp.control.control_math import LimitGuard, hold_joints
-from drake_imp.results.metrics import case_metrics, limit_hold_note
+from drake_imp.results.metrics import case_metrics, limit_hold_note, limit_hold_report
 from drake_imp.sim.scenario import load_experiment
 from drake_imp.sim.simulate import run_case
 
@@ -140,3 +140,16 @@ def test_on_a_redundant_arm_the_other_joints_keep_the_task():
     assert rep["max_yield_mps2"] < 1e-9
     assert np.abs(out["hold"]["x"] - out["free"]["x"]).max() < 0.1e-3     # measured 0.023 mm
     assert "the other joints kept the task" in limit_hold_note(out["hold"])
+
+
+def test_the_robot_loop_logs_the_hold_too():
+    """The same guarded case in the robot loop (lockstep with the station over memq://):
+    its log has the hold, and limit_hold names the joint and the axis as run does."""
+    from drake_imp.apps.robot_io import lockstep_in_process
+    s = load_experiment(REPO / "scenarios" / "ur5_pan_limit.yaml",
+                        duration=0.6).cases["nominal_guarded"]
+    r, _ = lockstep_in_process(s, "panda")
+    rep = limit_hold_report(r)
+    assert rep["joints"] == ["shoulder_pan_joint"] and rep["yielded"] == ["y"]
+    assert rep["t"] == pytest.approx(0.113, abs=0.01)
+    assert r["q"][:, 0].max() < UPPER - 0.005

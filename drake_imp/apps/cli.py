@@ -80,6 +80,18 @@ def _select_cases(exp: Experiment, cases: Optional[Sequence[str]]) -> List[str]:
     return selected
 
 
+def _hold_metrics(r, quiet: bool) -> dict:
+    """A robot session's ``limit_hold`` (the joint-limit guard's hold; empty without its log),
+    and its note unless ``quiet``."""
+    if "held" not in r:
+        return {}
+    from drake_imp.results.metrics import limit_hold_note, limit_hold_report
+    line = limit_hold_note(r)
+    if line is not None and not quiet:
+        print(f"note: {line}", file=sys.stderr)
+    return {"limit_hold": limit_hold_report(r)}
+
+
 def table_columns(metrics: Dict[str, Dict[str, float]]) -> List[Tuple[str, str, float]]:
     """The run table's columns (metric key, title, scale) for these cases' metrics."""
     cols = [("rms_error_m", "rms err [mm]", 1e3), ("max_error_m", "max err [mm]", 1e3),
@@ -582,7 +594,8 @@ def cmd_control(args) -> int:
     r = control.result()
     out = Path(args.out) if args.out else Path("results") / f"{exp.name}_control"
     _write_session(out, r, {**latency_metrics(r), "bad_packets": control.bad.count,
-                            "scheduling": how, "collisions": control.collisions})
+                            "scheduling": how, "collisions": control.collisions,
+                            **_hold_metrics(r, args.quiet)})
     if len(r.t) > 1:        # the usual figures of what the robot did (no ground truth)
         from drake_imp.results.figures import make_figures
         from drake_imp.results.result import Result
@@ -668,7 +681,8 @@ def cmd_control_franka(args) -> int:
         code = 130
     r = control.result()
     metrics = {**latency_metrics(r), **fio.session_metrics(r, control.T),
-               "stopped": stop, "scheduling": how, "collisions": control.collisions}
+               "stopped": stop, "scheduling": how, "collisions": control.collisions,
+               **_hold_metrics(r, args.quiet)}
     _write_session(out, r, metrics)
     if not args.quiet and len(r.t):
         print(f"control: {len(r.t)} cycles, max error after 1 s "

@@ -495,6 +495,8 @@ class RobotControl:
         b.ExportInput(self.controller.GetInputPort("estimated_state"), "estimated_state")
         names = ("generalized_force", "task_state", "disturbance_estimate", "sliding_variable",
                  "collision_state", "collision_residual")
+        if self.controller.HasOutputPort("limit_hold"):     # the joint-limit guard's hold
+            names += ("limit_hold",)
         if self.controller.HasInputPort("ft_wrench"):       # the driver's messages carry none
             b.ExportInput(self.controller.GetInputPort("ft_wrench"), "ft_wrench")
         from drake_imp.sim.diagram import add_command_fault
@@ -518,6 +520,8 @@ class RobotControl:
         self._detections = 0
         self._out = {name: self.diagram.GetOutputPort(name) for name in names + ("reference",)}
         self.n, self.m = self.controller.n, self.controller.m
+        from drake_imp.control.controller import joint_name
+        self.joint_names = [joint_name(self.controller.model_plant, i) for i in range(self.n)]
         from drake_imp.sim.robot import load_model_info
         from drake_imp.sim.schema import robot_description
         self.velocity_limits = load_model_info(robot_description(s.robot)
@@ -533,6 +537,8 @@ class RobotControl:
                                               ("x", m), ("xd", m), ("d_hat", m), ("s", m),
                                               ("collision", 1), ("latency", 1),
                                               ("missed", 1))}
+        if "limit_hold" in self._out:       # the hold's joints and yield (metrics: limit_hold)
+            self.log_layout.update({"held": n, "yielded": m})
         self.rows: List[np.ndarray] = []
         #: The ticks after a gap (statuses missed) at which the ISMC was re-seated (s = 0).
         self.reseats = 0
@@ -608,7 +614,8 @@ class RobotControl:
         self.rows.append(np.concatenate((
             (t,), q, v, tau, out["task_state"].Eval(ctx)[:m], out["reference"].Eval(ctx)[:m],
             out["disturbance_estimate"].Eval(ctx), out["sliding_variable"].Eval(ctx),
-            collision[:1], (latency, float(missed)))))
+            collision[:1], (latency, float(missed)))
+            + ((out["limit_hold"].Eval(ctx),) if "limit_hold" in out else ())))
         self.k += 1
         # The DOB / ISMC update of this tick (it needs this status only), done now, in the
         # idle time before the next status, instead of on its critical path.
@@ -705,7 +712,7 @@ class RobotControl:
                             "task_axes": list(self.s.controller.task_axes),
                             "bad_packets": self.bad.count, "collisions": self.collisions,
                             "implementation": self.implementation,
-                            "ismc_reseats": self.reseats})
+                            "ismc_reseats": self.reseats, "joint_names": self.joint_names})
 
 
 def latency_metrics(result) -> Dict[str, float]:
