@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from bad_packets import bad_packets, publish_bad_packets_during
 from conftest import REPO
 from pydrake.lcm import DrakeLcm
 
@@ -407,22 +408,6 @@ def test_the_packed_command_is_the_generated_encoders_bytes(driver):
 
 
 # --------------------------------------------------------------------------- bad packets
-def bad_packets(channel: str, n: int = 8) -> list:
-    """Each kind of bad packet the issue names, for a status or a command channel: random
-    bytes, a valid message cut in half, another type's message; and a message whose byte
-    layout claims more joints than it carries (arrays that disagree with num_joints)."""
-    rng = np.random.default_rng(3)
-    status = encode_status("panda", 7, np.zeros(n), np.zeros(n), np.zeros(n))
-    command = encode_command("panda", 7, np.zeros(n))
-    mine, other = (status, command) if channel == "PANDA_STATUS" else (command, status)
-    # num_joints (status) or num_joint_position (command) is the int32 after the 8-byte
-    # fingerprint and the int64 utime: claim 50 joints.
-    claim = bytearray(mine)
-    at = 8 + 8
-    claim[at:at + 4] = (50).to_bytes(4, "big")
-    return [rng.bytes(64), mine[:len(mine) // 2], other, bytes(claim), b"", rng.bytes(3)]
-
-
 def test_bad_packets_are_dropped_counted_and_said_once_per_kind():
     """In one process (memq://): between valid statuses, every kind of bad packet on both
     channels; the control's commands and the station's steps are those of a clean run."""
@@ -462,25 +447,6 @@ def test_bad_packets_are_dropped_counted_and_said_once_per_kind():
     assert all("\n" not in m for m in dirty[4])
 
 
-def _publish_bad_packets_during(lcm_url: str, processes, per_channel: int = 20) -> dict:
-    """Wait for the loop to run (a command on PANDA_COMMAND), then publish ``per_channel``
-    bad packets 10 ms apart on each channel, cycling through the kinds. Returns the number
-    sent per channel."""
-    lcm = DrakeLcm(lcm_url)
-    seen = []
-    lcm.Subscribe("PANDA_COMMAND", seen.append)
-    deadline = time.time() + 120
-    while not seen and time.time() < deadline and all(p.poll() is None for p in processes):
-        lcm.HandleSubscriptions(50)
-    assert seen, "the loop never ran"
-    kinds = {c: bad_packets(c) for c in ("PANDA_STATUS", "PANDA_COMMAND")}
-    for i in range(per_channel):
-        for channel, packets in kinds.items():
-            lcm.Publish(channel, packets[i % len(packets)])
-        time.sleep(0.010)
-    return {c: per_channel for c in kinds}
-
-
 @pytest.mark.parametrize("lockstep", [True, pytest.param(False, marks=pytest.mark.serial)],
                          ids=["lockstep", "real_time"])
 def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep):
@@ -509,7 +475,7 @@ def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep
                                    "--duration", duration, "--out", tmp_path / "control",
                                    "--quiet"), cwd=REPO, stderr=subprocess.PIPE, text=True)
     try:
-        sent = _publish_bad_packets_during(lcm, [station, control])
+        sent = publish_bad_packets_during(lcm, [station, control])
         _, control_err = control.communicate(timeout=180)
         _, station_err = station.communicate(timeout=60)
     finally:
