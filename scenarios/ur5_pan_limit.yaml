@@ -2,10 +2,11 @@
 # no null space) draws its 8 cm circle, but shoulder_pan_joint may only reach 0.04 rad (say a
 # cable or a fixture; the circle needs 0.068). Unguarded, the joint runs into its stop: the
 # plain impedance loses 16.6 mm there, and the DOB and the ISMC, which take the stop for a
-# disturbance, wind up (the DOB's estimate to 843 m/s^2) and are still 11 mm off at 4 s.
-# Guarded (controller.limits, its hold on): the joint is held where half the margin begins,
-# the task yields on the axes that joint moves (said once), and the robust parts, told what
-# the held command applies, are back on the circle (0.016 mm at 4 s). See docs/driver.md.
+# disturbance, wind up (the DOB's estimate to 838 m/s^2, 1837 N m) and are 9.6 mm off at 4 s.
+# Guarded (controller.limits, its hold on): inside its margin the joint is held, the task
+# yields on the axis that joint moves (y, said once), the torque stays smooth, and the robust
+# parts, told what the held command applies, are back on the circle (0.018 mm at 4 s).
+# No disturbance here: see docs/driver.md for ur5_6d's.
 name: ur5_pan_limit
 duration: 4.0
 robot:
@@ -30,5 +31,5 @@ baseline: nominal
 cases:
   nominal:          {controller: {dob: null, ismc: null}}
   proposed:         {}
-  nominal_guarded:  {controller: {dob: null, ismc: null, limits: {position_margin: 0.04}}}
-  proposed_guarded: {controller: {limits: {position_margin: 0.04}}}
+  nominal_guarded:  {controller: {dob: null, ismc: null, limits: {position_margin: 0.03}}}
+  proposed_guarded: {controller: {limits: {position_margin: 0.03}}}

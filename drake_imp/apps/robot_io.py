@@ -538,7 +538,7 @@ class RobotControl:
                                               ("collision", 1), ("latency", 1),
                                               ("missed", 1))}
         if "limit_hold" in self._out:       # the hold's joints and yield (metrics: limit_hold)
-            self.log_layout.update({"held": n, "yielded": m})
+            self.log_layout.update({"held": n, "yielded": m, "yields": 1})
         self.rows: List[np.ndarray] = []
         #: The ticks after a gap (statuses missed) at which the ISMC was re-seated (s = 0).
         self.reseats = 0

@@ -263,12 +263,13 @@ class LimitsConfig:
     hand with at most K c instead of K e, the error dynamics e'' + B e' + K sat_c(e) = 0.
     None (default): no clip.
 
-    ``hold`` (default True): where the null space cannot keep a joint out (within half the
-    margin of its limit and still driven into it), the joint is held at the guard's
-    acceleration and the other joints keep the hand's acceleration where they can; where they
-    cannot, the task yields there, said once (control_math.hold_joints). The task DOB then
-    compares the motion with the acceleration applied, and the ISMC is re-seated on every tick
-    that holds (``anti_windup.ismc``)."""
+    ``hold`` (default True): where the null space cannot keep a joint out (inside its margin
+    and still driven into the limit), the joint's acceleration is moved toward the guard's,
+    by a weight from 0 where the margin begins to 1 at half of it, and the other joints keep
+    the hand's acceleration where they can; where they cannot, the task yields there, said
+    once by the run (control_math.hold_joints, LimitGuard.held). The task DOB then compares
+    the motion with the acceleration applied, and the ISMC is re-seated on every tick on
+    which the task yields (``anti_windup.ismc``)."""
     position_margin: Positive = 0.15
     natural_frequency: Positive = 20.0
     velocity_fraction: Annotated[Float, Field(gt=0.0, le=1.0)] = 0.8

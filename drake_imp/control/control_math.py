@@ -167,12 +167,13 @@ def limit_guard_acceleration(q: np.ndarray, v: np.ndarray, lower: np.ndarray,
 
 
 def hold_joints(J: np.ndarray, M: np.ndarray, qdd: np.ndarray, target: np.ndarray,
-                held: np.ndarray):
-    """The joints ``held`` (a boolean mask) given the guard's acceleration ``target`` instead
-    of ``qdd`` [rad/s^2], the free joints F corrected by the least A_FF-weighted change that
-    keeps the task acceleration J q'' (one pass of saturation in the null space):
+                held: np.ndarray, weight: Optional[np.ndarray] = None):
+    """The joints ``held`` (a boolean mask) moved from ``qdd`` toward the guard's acceleration
+    ``target`` [rad/s^2] by ``weight`` (per joint in [0, 1]; None: 1, all the way), the free
+    joints F corrected by the least A_FF-weighted change that keeps the task acceleration
+    J q'' (one pass of saturation in the null space):
 
-        delta_S = target_S - qdd_S,  b = -J_S delta_S,
+        delta_S = w_S (target_S - qdd_S),  b = -J_S delta_S,
         delta_F = W J_F^T (J_F W J_F^T)^+ b,  W = A_FF^-1;
 
     returns (q''_new, residual = J (q''_new - qdd), m). The residual is 0 where the free
@@ -181,7 +182,9 @@ def hold_joints(J: np.ndarray, M: np.ndarray, qdd: np.ndarray, target: np.ndarra
     out = np.array(qdd, dtype=float)
     free = ~held
     delta_s = target[held] - qdd[held]
-    out[held] = target[held]
+    if weight is not None:
+        delta_s = weight[held] * delta_s
+    out[held] += delta_s
     b = -J[:, held].dot(delta_s)
     if free.any():
         Jf = J[:, free]
@@ -211,19 +214,25 @@ class LimitGuard:
             (self.velocity_fraction * self.velocity).tolist())))
 
     def held(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray):
-        """(mask, a_l) of the joints to hold, or None: those within half the margin of a
-        position limit whose ``qdd`` (the command, through the null space) drives them into
-        it harder than the guard's a_l(q, v) allows."""
-        half = 0.5 * self.margin
-        deep_hi = np.isfinite(self.upper) & (q > self.upper - half)
-        deep_lo = np.isfinite(self.lower) & (q < self.lower + half)
+        """(mask, a_l, weight) of the joints to hold, or None: those inside their margin
+        whose ``qdd`` (the command, through the null space) drives them into the limit
+        harder than the guard's a_l(q, v) allows, each with the weight min(1, 2 d / margin)
+        (d how far into the margin: 0 where the margin begins, so that the command stays
+        continuous, 1 from half the margin on)."""
+        hi = q - (self.upper - self.margin)
+        lo = (self.lower + self.margin) - q
+        deep_hi = np.isfinite(self.upper) & (hi > 0.0)
+        deep_lo = np.isfinite(self.lower) & (lo > 0.0)
         if not (deep_hi.any() or deep_lo.any()):
             return None
         a = limit_guard_acceleration(q, v, self.lower, self.upper, self.velocity,
                                      self.margin, self.natural_frequency,
                                      self.velocity_fraction, self.velocity_damping)
         mask = (deep_hi & (qdd > a)) | (deep_lo & (qdd < a))
-        return (mask, a) if mask.any() else None
+        if not mask.any():
+            return None
+        depth = np.where(deep_hi, hi, np.where(deep_lo, lo, 0.0))
+        return mask, a, np.minimum(1.0, depth / (0.5 * self.margin))
 
     def acceleration(self, q: np.ndarray, v: np.ndarray) -> Optional[np.ndarray]:
         """a_l [rad/s^2], or None where it is zero on every joint."""

@@ -224,8 +224,8 @@ class RobustImpedanceController(Diagram):
     saturation, joint_disturbance_estimate, estimated_state) is in the model's velocity
     order; only ``actuation`` is in actuator order. Optional outputs: ``impedance_gains_used``
     (a variable impedance's [K; B]), ``tank`` (its energy tank) and, with the joint-limit
-    guard's hold, ``limit_hold`` (n + m: 1 on each joint held at the tick, then the task
-    acceleration the task yields [m/s^2], TaskSpaceActuator).
+    guard's hold, ``limit_hold`` (n + m + 1: each joint's hold weight at the tick, the task
+    acceleration the task yields [m/s^2], 1 when it yields; TaskSpaceActuator).
 
     Digital control: every block samples at ``config.period``; ``actuation`` is a direct
     function of the state sampled at the tick (no extra delay). Hold it for one period: a
@@ -767,9 +767,9 @@ class RobustImpedanceController(Diagram):
         if act.HasOutputPort("limit_hold") and self.config.ismc is not None and (
                 self.config.anti_windup.ismc != "none" or self._reaction_is("compliant",
                                                                             "stop")):
-            held = np.zeros((1, self.n + self.m))       # re-seated while holding: any held
-            held[0, :self.n] = 1.0
-            count = self._add("joints_held", MatrixGain(held))
+            held = np.zeros((1, self.n + self.m + 1))   # re-seated while the task yields
+            held[0, -1] = 1.0
+            count = self._add("task_yields", MatrixGain(held))
             self._b.Connect(act.GetOutputPort("limit_hold"), count.get_input_port())
             self._ismc_flags.append(count.get_output_port())
         if gate:

@@ -248,7 +248,7 @@ class FusedController(LeafSystem):
         if self._tank is not None:
             self.layout["tank"] = 3
         if actuator.holds:
-            self.layout["limit_hold"] = n + m
+            self.layout["limit_hold"] = n + m + 1
         if monitor is not None:
             self.layout.update({"collision_state": 4, "collision_residual": n,
                                 "external_torque_estimate": n, "collision_joints": n,
@@ -412,7 +412,7 @@ class FusedController(LeafSystem):
         tau_raw, qdd, u_applied, hold = self._act.torque(
             d, u, dhat_q, reaction[4 + n:] if self._posture_scale else None,
             reaction[4:4 + n] if self._jgate else None)
-        held = hold is not None and bool(hold[:n].any())
+        held = hold is not None and hold[-1] > 0.5      # the task yields: re-seat the ISMC
         if self._reaction == "stop" and reaction[2] >= 0.5:       # StopOverride
             tau_raw = -d.tau_g - self._stop_D * d.v
         tau, flags, u_dob = tau_raw, self._zn, u_applied

@@ -357,7 +357,7 @@ def limit_hold_report(r: Result) -> Optional[Dict[str, object]]:
     yield (``yielded``: those carrying a quarter or more of the largest yield; empty where
     the other joints kept the task) and the largest yield (``max_yield_mps2``, |J (q''_held -
     q''_cmd)| on one axis [m/s^2])."""
-    held = r["held"] > 0.5
+    held = r["held"] > 0.0             # the hold's weight
     ticks = np.any(held, axis=1)
     if not ticks.any():
         return None
@@ -381,9 +381,8 @@ def limit_hold_note(r: Result) -> Optional[str]:
     what = (f"the task yielded on {', '.join(rep['yielded'])} (the other joints cannot "
             f"move the hand as the held one does; at most {rep['max_yield_mps2']:.3g} m/s^2)"
             if rep["yielded"] else "the other joints kept the task")
-    return (f"case {r.case!r}: the joint-limit guard held {', '.join(rep['joints'])} from "
-            f"t = {rep['t']:.3f} s on {rep['ticks']} tick(s), half its margin from the "
-            f"limit; {what}")
+    return (f"case {r.case!r}: the joint-limit guard held {', '.join(rep['joints'])} "
+            f"inside its margin from t = {rep['t']:.3f} s, on {rep['ticks']} tick(s); {what}")
 
 
 def reflex_note(r: Result) -> Optional[str]:

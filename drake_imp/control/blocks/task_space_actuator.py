@@ -56,13 +56,15 @@ class TaskSpaceActuator(LeafSystem):
     shared from the task model and q''_cmd = Jbar (u - J'q' - J a_0) + a_0 (the same
     expression regrouped); make_task_space_actuator splits it into the two ports above in C++.
 
-    ``limits`` with ``hold`` (controller.limits.hold): a joint within half the margin of a
-    limit that the command drives into it is held, q''_i = a_l,i, and the other joints keep
-    the hand's acceleration where they can (hold_joints); where they cannot the task yields.
-    Outputs then also ``task_acceleration_applied`` (m: u plus the yield's residual, u itself
-    when nothing is held [m/s^2], for the task DOB) and ``limit_hold`` (n + m: 1 on each
-    joint held at this tick, then the yield's residual J (q''_held - q''_cmd) [m/s^2]); the
-    fast ``actuation`` is [tau; q''_cmd; those] (3n + 2m).
+    ``limits`` with ``hold`` (controller.limits.hold): a joint inside its margin that the
+    command drives into the limit is held, q''_i moved toward a_l,i by a weight that grows
+    from 0 where the margin begins to 1 at half of it (LimitGuard.held), and the other joints
+    keep the hand's acceleration where they can (hold_joints); where they cannot the task
+    yields. Outputs then also ``task_acceleration_applied`` (m: u plus the yield's residual,
+    u itself when nothing is held [m/s^2], for the task DOB) and ``limit_hold`` (n + m + 1:
+    each joint's hold weight at this tick, the yield's residual J (q''_held - q''_cmd)
+    [m/s^2], and 1 when the task yields, for the ISMC's re-seat); the fast ``actuation`` is
+    [tau; q''_cmd; those] (3n + 2m + 1).
     """
 
     def __init__(self, n: int, m: int, *, posture: Optional[Sequence[float]],
@@ -77,7 +79,7 @@ class TaskSpaceActuator(LeafSystem):
         limits = dict(limits or {})
         self.holds = bool(limits.pop("hold", False))
         self._limits = LimitGuard(**limits) if limits else None
-        self._no_hold = np.zeros(n + m)
+        self._no_hold = np.zeros(n + m + 1)
         self._posture = None if posture is None else np.asarray(posture, dtype=float)
         # Per-joint gains (a scalar is used for every joint).
         self._kp = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
@@ -105,14 +107,14 @@ class TaskSpaceActuator(LeafSystem):
             self._lo = -self._hi
             self._G = -np.hstack([np.diag(self._kp), np.diag(self._kd)])
         if fast:
-            size = 2 * n + (n + 2 * m if self.holds else 0)
+            size = 2 * n + (n + 2 * m + 1 if self.holds else 0)
             self.DeclareVectorOutputPort("actuation", size, self._calc_actuation,
                                          prerequisites_of_calc=deps)
             return
         if self.holds:
             self.DeclareVectorOutputPort("task_acceleration_applied", m, self._calc_applied,
                                          prerequisites_of_calc=deps)
-            self.DeclareVectorOutputPort("limit_hold", n + m, self._calc_hold,
+            self.DeclareVectorOutputPort("limit_hold", n + m + 1, self._calc_hold,
                                          prerequisites_of_calc=deps)
         # q''_cmd is an output port (cached by Drake); the torque port reads it.
         self.DeclareVectorOutputPort("joint_torque", n, self._calc_tau,
@@ -157,15 +159,21 @@ class TaskSpaceActuator(LeafSystem):
                 a0 = a_l if a0 is None else a0 + a_l
         return a0
 
+    #: A yield below this [m/s^2] on every axis is none (rounding where the free joints keep
+    #: the task): the ISMC is re-seated only on a tick that yields more.
+    YIELD_TOLERANCE = 1e-9
+
     def hold(self, d: TaskDynamics, u: np.ndarray, qdd: np.ndarray):
-        """(q''_cmd, the task acceleration it applies, [held mask; residual] (n + m)) after the
-        guard's hold: q''_cmd and u as given, and zeros, when no joint is held."""
+        """(q''_cmd, the task acceleration it applies, [weights (n); residual (m); yields])
+        after the guard's hold: q''_cmd and u as given, and zeros, when no joint is held."""
         h = self._limits.held(d.q, d.v, qdd) if self.holds else None
         if h is None:
             return qdd, u, self._no_hold
-        mask, a_l = h
-        qdd, residual = hold_joints(d.J, d.M, qdd, a_l, mask)
-        return qdd, u + residual, np.concatenate((mask.astype(float), residual))
+        mask, a_l, weight = h
+        qdd, residual = hold_joints(d.J, d.M, qdd, a_l, mask, weight)
+        yields = float(np.abs(residual).max() > self.YIELD_TOLERANCE)
+        return qdd, u + residual, np.concatenate((np.where(mask, weight, 0.0), residual,
+                                                  [yields]))
 
     def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None):
         """(tau [N m], q''_cmd [rad/s^2], the task acceleration applied, [held; residual]) of
@@ -229,7 +237,7 @@ def make_task_space_actuator(n: int, m: int, *, posture: Optional[Sequence[float
                                          posture_scale=posture_scale,
                                          joint_dob_gate=joint_dob_gate, limits=limits))
     leaf.set_name("actuator")
-    split = b.AddSystem(Demultiplexer([n, n, m, n + m] if leaf.holds else [n, n]))
+    split = b.AddSystem(Demultiplexer([n, n, m, n + m + 1] if leaf.holds else [n, n]))
     split.set_name("split")
     b.Connect(leaf.get_output_port(), split.get_input_port())
     for i in range(leaf.num_input_ports()):
