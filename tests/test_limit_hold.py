@@ -93,6 +93,7 @@ def _error(r):
     return np.abs(r["x"] - r["xd"])
 
 
+@pytest.mark.slow          # scenario runs of 3-4 s: make test runs them, test-fast not
 def test_unguarded_the_joint_runs_into_its_stop_and_the_robust_parts_wind_up(runs):
     for case in ("nominal", "proposed"):
         assert runs[case]["q"][:, 0].max() > UPPER - 1e-3
@@ -100,6 +101,7 @@ def test_unguarded_the_joint_runs_into_its_stop_and_the_robust_parts_wind_up(run
     assert _error(runs["proposed"])[-1, :3].max() > 1e-3        # still 9.6 mm off at 4 s
 
 
+@pytest.mark.slow          # scenario runs of 3-4 s: make test runs them, test-fast not
 def test_guarded_the_joint_stays_inside_and_the_proposed_case_comes_back(runs):
     for case in ("nominal_guarded", "proposed_guarded"):
         assert runs[case]["q"][:, 0].max() < UPPER - 0.01       # measured 0.022 twice
@@ -117,6 +119,7 @@ def test_guarded_the_joint_stays_inside_and_the_proposed_case_comes_back(runs):
     np.testing.assert_allclose(p["x"][:first], runs["proposed"]["x"][:first], atol=1e-9)
 
 
+@pytest.mark.slow          # scenario runs of 3-4 s: make test runs them, test-fast not
 def test_the_run_reports_the_hold_and_the_axis_the_task_yields_on(runs):
     rep = case_metrics(runs["nominal_guarded"])["limit_hold"]
     assert rep["joints"] == ["shoulder_pan_joint"] and rep["yielded"] == ["y"]
@@ -130,12 +133,14 @@ def test_the_run_reports_the_hold_and_the_axis_the_task_yields_on(runs):
     assert "yielded on y " in line
 
 
+@pytest.mark.slow          # scenario runs of 3-4 s: make test runs them, test-fast not
 def test_the_fused_form_holds_as_the_blocks_do(runs):
     f, b = runs["fused"], runs["proposed_guarded"]
     np.testing.assert_allclose(f["q"], b["q"], rtol=0, atol=1e-8)
     np.testing.assert_allclose(f["d_hat"], b["d_hat"], rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow          # scenario runs of 3-4 s: make test runs them, test-fast not
 def test_on_a_redundant_arm_the_other_joints_keep_the_task():
     """scenarios/fr3_joint_limit.yaml (the FR3's posture pulls joint 7 past its limit; a 3-D
     task on 7 joints) with a margin of 0.025 rad: the null space alone lets joint 7 to 3.0434
