@@ -44,6 +44,11 @@ def test_the_guards_idle_test_changes_nothing():
         b = limit_guard_acceleration(q, v, lo, hi, vmax, 0.15, 20.0, 0.8, 50.0)
         assert (a is None and not b.any()) or np.array_equal(a, b)
         active += a is not None
+        # The hold's test (controller.limits.hold), the same idle shortcut: its mask by hand.
+        qdd = rng.uniform(-50.0, 50.0, 7)
+        h = guard.held(q, v, qdd)
+        mask = ((q > hi - 0.15) & (qdd > b)) | ((q < lo + 0.15) & (qdd < b))
+        assert (h is None and not mask.any()) or np.array_equal(h[0], mask)
     assert 0 < active < 2000
 
 

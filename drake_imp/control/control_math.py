@@ -219,6 +219,8 @@ class LimitGuard:
         harder than the guard's a_l(q, v) allows, each with the weight min(1, 2 d / margin)
         (d how far into the margin: 0 where the margin begins, so that the command stays
         continuous, 1 from half the margin on)."""
+        if all(lo <= qi <= hi for (lo, hi, _), qi in zip(self._zones, q.tolist())):
+            return None                 # every joint outside its margin (the common case)
         hi = q - (self.upper - self.margin)
         lo = (self.lower + self.margin) - q
         deep_hi = np.isfinite(self.upper) & (hi > 0.0)
