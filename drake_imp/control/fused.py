@@ -107,7 +107,7 @@ class FusedController(LeafSystem):
         self._driver = driver
         rate = driver is not None and driver[1][2] is not None
         # The joint-limit guard's hold (actuator.holds): the DOB fed the task acceleration
-        # applied, the ISMC re-seated on a tick that holds, as the blocks do.
+        # applied, the ISMC re-seated on a tick where the task yields, as the blocks do.
         self._aw_ismc = anti_windup_ismc if (self._limits is not None or rate
                                              or actuator.holds) else "none"
         self._applied = (self._limits is not None and anti_windup_dob) or (
@@ -412,7 +412,7 @@ class FusedController(LeafSystem):
         tau_raw, qdd, u_applied, hold = self._act.torque(
             d, u, dhat_q, reaction[4 + n:] if self._posture_scale else None,
             reaction[4:4 + n] if self._jgate else None)
-        held = hold is not None and hold[-1] > 0.5      # the task yields: re-seat the ISMC
+        yields = hold is not None and hold[-1] > 0.5    # the task yields: re-seat the ISMC
         if self._reaction == "stop" and reaction[2] >= 0.5:       # StopOverride
             tau_raw = -d.tau_g - self._stop_D * d.v
         tau, flags, u_dob = tau_raw, self._zn, u_applied
@@ -424,7 +424,7 @@ class FusedController(LeafSystem):
         reseat = self._limits is not None and bool(flags.any())
         if self._reaction in ("compliant", "stop") and reaction[3] > 0.5:
             reseat = True
-        reseat = reseat or held
+        reseat = reseat or yields
         if self._driver is not None:
             own, (delay, a, step, franky), _ = self._driver
             raw = command
