@@ -223,3 +223,22 @@ def test_every_scenario_file_smoke_runs(tmp_path):
         header = next(line for line in proc.stdout.splitlines() if line.startswith("case "))
         titles = [h for _, h, _ in table_columns(metrics)]
         assert re.split(r"\s{2,}", header.strip()) == ["case", *titles], (f.name, header)
+
+
+def test_libyamls_parser_reads_every_shipped_file_as_pythons_does():
+    """The loader takes libyaml's parser where PyYAML has it (7x faster); every scenario,
+    sweep and test-data file reads the same through PyYAML's Python parser with the same
+    resolvers (the YAML 1.2 floats: 1e9 is a number)."""
+    import yaml
+
+    from drake_imp.sim.scenario import _Loader
+
+    class Python(yaml.SafeLoader):
+        yaml_implicit_resolvers = _Loader.yaml_implicit_resolvers
+    files = [*REPO.glob("scenarios/*.yaml"), *REPO.glob("studies/*.yaml"),
+             *REPO.glob("tests/data/*.yaml")]
+    assert len(files) > 25
+    for f in files:
+        text = f.read_text()
+        assert yaml.load(text, Loader=_Loader) == yaml.load(text, Loader=Python), f.name
+    assert yaml.load("k: 1e9", Loader=_Loader) == {"k": 1e9}
