@@ -155,18 +155,27 @@ def true_task_disturbance(loop: ClosedLoop, signals: Dict[str, np.ndarray]) -> n
     if not np.any(tau_d) and (wrench is None or not np.any(wrench)):
         return out
     spatial = loop.controller.task_model_orientation is not None
-    for k in range(len(q)):
-        plant.SetPositions(ctx, q[k])
-        if spatial:
-            J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee,
-                                                  np.zeros(3), world, world)[axes, :]
-        else:
-            J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kV, ee,
-                                                        np.zeros(3), world, world)[axes, :]
-        tau = tau_d[k]
-        if wrench is not None and np.any(wrench[k]):
-            Jw = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee, np.zeros(3),
-                                                   world, world)
-            tau = tau + Jw.T @ wrench[k]
-        out[k] = J @ np.linalg.solve(plant.CalcMassMatrix(ctx), tau)
+    # The model per sample, the solves batched (one LAPACK call per block of samples).
+    block = 2048
+    M = np.empty((block, loop.n, loop.n))
+    J = np.empty((block, loop.m, loop.n))
+    for k0 in range(0, len(q), block):
+        k1 = min(k0 + block, len(q))
+        tau = np.array(tau_d[k0:k1], dtype=float)
+        for i, k in enumerate(range(k0, k1)):
+            plant.SetPositions(ctx, q[k])
+            if spatial:
+                J[i] = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee,
+                                                         np.zeros(3), world, world)[axes, :]
+            else:
+                J[i] = plant.CalcJacobianTranslationalVelocity(
+                    ctx, JacobianWrtVariable.kV, ee, np.zeros(3), world, world)[axes, :]
+            if wrench is not None and np.any(wrench[k]):
+                Jw = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, ee,
+                                                       np.zeros(3), world, world)
+                tau[i] += Jw.T @ wrench[k]
+            M[i] = plant.CalcMassMatrix(ctx)
+        b = k1 - k0
+        out[k0:k1] = np.einsum("kmn,kn->km", J[:b],
+                               np.linalg.solve(M[:b], tau[:, :, None])[:, :, 0])
     return out
