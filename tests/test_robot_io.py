@@ -210,16 +210,19 @@ def test_every_skipped_status_is_a_missed_period():
     assert r["missed"][:, 0].tolist() == [0, 0, 1, 0, 2]
 
 
-def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None):
+def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None, hold_driver=True,
+                      after_each=None):
     """Station and control in lockstep (memq://), the control answering no status over each
     (start [s], periods) in ``stalls``; the station holds the last torque meanwhile, as
-    franky-sim does (hold 1 s). Returns the control's Result."""
+    franky-sim does (hold 1 s). ``after_each(station, control)``: called after every station
+    step that followed an answered status. Returns the control's Result."""
     lcm = DrakeLcm("memq://")
     station = RobotStation(s, "panda", lcm, hold=1.0, say=lambda *_: None)
     control = RobotControl(s, "panda", lcm, warn=lambda *_: None,
                            implementation=implementation)
     if reseat_gap is not None:
         control.RESEAT_GAP = reseat_gap
+    control.HOLD_DRIVER_OVER_GAPS = hold_driver
     skip = {int(round(t0 / station.T)): n for t0, n in stalls}
     left = 0
     for k in range(int(round(s.duration / station.T))):
@@ -228,12 +231,15 @@ def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None):
         received, (utime, q, v) = control.statuses.pop()
         control.statuses.clear()
         left = skip.get(k, left)
-        if left > 0:
-            left -= 1
-        else:
+        answered = left == 0
+        if answered:
             control.handle(received, utime, q, v)
+        else:
+            left -= 1
         lcm.HandleSubscriptions(0)
         station.step()
+        if answered and after_each is not None:
+            after_each(station, control)
     return control.result()
 
 
@@ -245,10 +251,13 @@ STALLS = [(1.0, 25), (1.043, 16), (1.08, 10), (1.1, 6), (1.13, 3)]
 @pytest.mark.parametrize("implementation", ["fused", "fast"])
 def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
     """fr3_circle's proposed case through the robot loop, with the stalls of a franky-sim run
-    that was lost: without re-seating, the ISMC's integral carries the stale ticks (8 mm off,
-    and still oscillating); re-seated after each gap of 10 periods or more (the first three:
-    s2 = 0 at the first status after each, to round-off), the hand stays within 0.5 mm and
-    is back at the undisturbed run's 0.03 mm within 0.5 s. Shorter gaps re-seat nothing."""
+    that was lost. Without re-seating, and with the driver replica stepped on the commands
+    computed over the gaps and never sent, the case is lost (9.6 mm off, still oscillating).
+    Re-seated after each gap of 10 periods or more (the first three: s2 = 0 at the first
+    status after each, to round-off) and the replica stepped on the held command, the hand
+    stays within 0.15 mm (measured 0.076) and is back at the undisturbed run's 0.03 mm
+    within 0.5 s; the replica's hold alone keeps it within 0.5 mm (0.22; the re-seat alone,
+    0.29). Shorter gaps re-seat nothing."""
     s = scenario(REPO / "scenarios/fr3_circle.yaml", "proposed", 2.0)
 
     def error(r, after):
@@ -256,11 +265,13 @@ def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
         return float(e[r.t >= after].max())
     clean = _loop_with_stalls(s, [], implementation)
     kept = _loop_with_stalls(s, STALLS, implementation)
-    lost = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6)
+    lost = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6, hold_driver=False)
+    held_only = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6)
     long_ones = [(t0, n) for t0, n in STALLS if n + 1 >= 10]
     assert clean.meta["ismc_reseats"] == 0 and kept.meta["ismc_reseats"] == len(long_ones) == 3
     assert error(lost, 1.0) > 3e-3, error(lost, 1.0)
-    assert error(kept, 1.0) < 0.5e-3, error(kept, 1.0)
+    assert error(kept, 1.0) < 0.15e-3, error(kept, 1.0)
+    assert error(kept, 1.0) < error(held_only, 1.0) < 0.5e-3, error(held_only, 1.0)
     assert error(kept, 1.7) < 1.5 * error(clean, 1.0)
     for t0, n in long_ones:          # the first answered status after each long stall
         k = int(np.argmin(np.abs(kept.t - (t0 + n * 1e-3))))
@@ -268,6 +279,43 @@ def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
         assert np.abs(kept["s"][k]).max() < 1e-9, kept["s"][k]
     short = _loop_with_stalls(s, [(1.0, 1), (1.2, 8), (1.4, 9)], implementation)
     assert short.meta["ismc_reseats"] == 1            # the gap of 10 periods only
+
+
+def _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=True):
+    """_loop_with_stalls, and after every answered tick the largest |controller's driver
+    replica state - station's driver state| [N m], relative to the largest torque state."""
+    worst = [0.0, 1e-12]
+
+    def compare(station, control):
+        robot = station.simulator.get_system().GetSubsystemByName("driver_torque")
+        replica = control.controller.driver_model_snapshot(control.context)
+        mine = replica["driver_model"][0] if isinstance(replica, dict) else replica[1]
+        theirs = robot.GetMyContextFromRoot(station.context).get_discrete_state(0).get_value()
+        worst[0] = max(worst[0], float(np.abs(mine - theirs).max()))
+        worst[1] = max(worst[1], float(np.abs(theirs).max()))
+    _loop_with_stalls(s, stalls, implementation, hold_driver=hold_driver, after_each=compare)
+    return worst[0] / worst[1]
+
+
+@pytest.mark.parametrize("case, implementation", [
+    ("fr3_circle/proposed", "fused"), ("fr3_circle/proposed", "fast"),
+    pytest.param("panda_circle_franka/proposed_aware", "fast", marks=needs_erd),
+    pytest.param("panda_circle_franka/proposed_aware", "fused", marks=needs_erd)])
+def test_after_a_gap_the_driver_replica_is_the_robots_driver_again(case, implementation):
+    """Over a gap the robot's driver filters and rate-limits the last command it got, held
+    (the station holds it); the controller's replica of the driver then steps the same, not
+    the commands the controller computed over the gap and never sent. Checked against the
+    station's own driver state after every answered tick, through stalls of 12, 4 and 1
+    periods: equal to round-off. With the commands computed over the gap instead, the
+    replica is off by a fifth or more of the largest torque state (measured 38 % and 21 %)."""
+    name, case = case.split("/")
+    s = scenario(REPO / f"scenarios/{name}.yaml", case, 0.35)
+    assert s.controller.driver_model is not None and s.robot.driver.torque_filter_hz
+    stalls = [(0.1, 12), (0.2, 4), (0.3, 1)]
+    off = _replica_against_the_robots_driver(s, stalls, implementation)
+    assert off < 1e-9, off
+    off = _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=False)
+    assert off > 0.01, off
 
 
 @needs_erd

@@ -452,10 +452,15 @@ class RobotControl:
     #: the robot holds its last torque. 10 periods: the station's hold before it damps.
     #: Measured in the station's loop (fr3_circle, proposed, the robot holding its last
     #: torque): stalls of 25, 16, 10, 6 and 3 ms (a lost franky-sim run's) lose it, 8.1 mm,
-    #: and re-seated after the first three it holds 0.29 mm; shorter gaps are left as they
+    #: and re-seated after the first three it holds 0.29 mm (0.076 mm with the driver replica
+    #: held over the gap, hold_driver_model); shorter gaps are left as they
     #: were (a re-seat at every gap of 3 or more moved a real-time run's start 1.4 mm from
     #: run's; at each single miss, 106 of them in 5 s, 0.064 mm instead of 0.033).
     RESEAT_GAP = 10
+    #: Over a gap the robot's driver filters the last command it got, held: the controller's
+    #: driver replica is stepped so too (hold_driver_model), not on the commands it computed
+    #: over the gap and never sent. (False only to measure what it does.)
+    HOLD_DRIVER_OVER_GAPS = True
 
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
@@ -530,6 +535,7 @@ class RobotControl:
         self.error: Optional[str] = None
         self.bad = PacketCounter("control", warn)
         self._last_command: Optional[bytes] = None      # re-sent on a repeated status
+        self._last_tau: Optional[np.ndarray] = None     # what the robot holds over a gap
         n, m = self.n, self.m
         #: The log: one row per tick, [t, q, v, tau, x, x_d, d_hat, s, collision, latency,
         #: missed] (one concatenation a tick; split by result()).
@@ -558,6 +564,7 @@ class RobotControl:
             self.error = str(e)
 
     def send(self, utime: int, tau) -> None:
+        self._last_tau = tau
         self._last_command = encode_command(self.driver.name, utime, tau)
         self.lcm.Publish(self.command_channel, self._last_command)
 
@@ -592,8 +599,12 @@ class RobotControl:
         # Periods since the last answered status (after it the controller stands one period
         # on, at its next tick): more than 1 after a missed status.
         periods = round((t - self.context.get_time()) / self.T) + 1 if self.k > 0 else 1
-        if periods > 1:
-            self.simulator.AdvanceTo(t)                     # catch up after a missed status
+        if periods > 1:                                     # catch up after a missed status:
+            before = self.controller.driver_model_snapshot(self.context)
+            self.simulator.AdvanceTo(t)
+            if before is not None and self.HOLD_DRIVER_OVER_GAPS:   # the robot's driver
+                self.controller.hold_driver_model(self.context, before, self._last_tau,
+                                                  periods - 1)     # held the last command
         if self._fixed_state is None:
             self._fixed_state = self._state_in.FixValue(self.context, state)
         else:           # in place (GetMutableData notifies the dependents): no new value

@@ -522,6 +522,38 @@ class RobustImpedanceController(Diagram):
                 system.reseat(system.GetMyMutableContextFromRoot(root_context), s2)
         return True
 
+    def _driver_memory(self, root_context):
+        hold = self.blocks["memory"]
+        return hold.GetMyMutableContextFromRoot(root_context).get_mutable_discrete_state(
+            0).get_mutable_value()
+
+    def driver_model_snapshot(self, root_context):
+        """The driver model's state now (the replica's and the own rate limiter's), for
+        ``hold_driver_model``; None without ``driver_model``."""
+        if self.config.driver_model is None:
+            return None
+        fused = self.blocks.get("fused_controller")
+        if fused is not None:
+            return fused.driver_snapshot(self._driver_memory(root_context))
+        return {name: block.snapshot(block.GetMyContextFromRoot(root_context))
+                for name, block in self.blocks.items() if isinstance(block, DriverTorque)}
+
+    def hold_driver_model(self, root_context, before, command, ticks: int) -> None:
+        """After a gap (a robot loop that missed statuses, so sent no command): the driver
+        model as the robot's driver went through it, ``ticks`` periods from ``before``
+        (driver_model_snapshot at the gap's start) with the last command sent, ``command``,
+        held, instead of the commands the controller computed over the gap and never sent.
+        So the replica's filtered, rate-limited torque is the robot's again."""
+        fused = self.blocks.get("fused_controller")
+        if fused is not None:
+            fused.hold_driver(self._driver_memory(root_context), before,
+                              np.asarray(command, dtype=float), ticks)
+            return
+        for name, snapshot in before.items():
+            block = self.blocks[name]
+            block.hold(block.GetMyMutableContextFromRoot(root_context), snapshot,
+                       np.asarray(command, dtype=float), ticks)
+
     def _add(self, name: str, system: System) -> System:
         system.set_name(name)
         self.blocks[name] = self._b.AddSystem(system)

@@ -302,6 +302,27 @@ class FusedController(LeafSystem):
             z = self._zsl[0]
             memory[z.start + m:z.start + 2 * m] -= s2
 
+    def driver_snapshot(self, memory: np.ndarray):
+        """Copies of the driver model's states in the held state ``memory`` ([own limiter;
+        replica], the own one None without it): what ``hold_driver`` starts from."""
+        own = None if self._own is None else memory[self._own].copy()
+        return own, memory[self._replica].copy()
+
+    def hold_driver(self, memory: np.ndarray, before, command: np.ndarray, ticks: int) -> None:
+        """DriverTorque.hold on the held state ``memory`` (in place): ``ticks`` periods from
+        ``before`` with ``command`` held at the driver's input (franky's own limit keeps its
+        last command)."""
+        own_max, (delay, a, step, franky), _ = self._driver
+        own, x = before
+        n = self.n
+        for _ in range(ticks):
+            x = driver_step(x, command, n, delay, a, step, franky)[2]
+            if own is not None and not franky:
+                own = driver_step(own, command, n, 0, 1.0, own_max)[2]
+        memory[self._replica] = x
+        if own is not None:
+            memory[self._own] = own
+
     def _switched(self, value: np.ndarray, context: Context, k: int = 2) -> np.ndarray:
         """SwitchGate: ``value`` while switch ``k`` (default force awareness) is on, else 0."""
         return value * (1.0 if self._sw.Eval(context)[k] > 0.5 else 0.0)

@@ -115,6 +115,25 @@ class DriverTorque(LeafSystem):
                                          prerequisites_of_calc={self._cmd.ticket(),
                                                                 self.xd_ticket()})
 
+    def snapshot(self, context: Context) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """Copies of the state and (own_limit) of the last clipped command: what ``hold``
+        starts from."""
+        x = context.get_discrete_state(self._state).get_value().copy()
+        sent = context.get_discrete_state(self._sent).get_value().copy() \
+            if self.own_limit else None
+        return x, sent
+
+    def hold(self, context: Context, before, command: np.ndarray, ticks: int) -> None:
+        """Write into ``context`` the state after ``ticks`` periods from ``before`` (a
+        snapshot) with ``command`` held at the input: what the robot's driver did over a
+        gap in which it got no new command. The last clipped command stays ``before``'s."""
+        x, sent = before
+        for _ in range(ticks):
+            x = driver_step(x, command, self.n, self.d, self.a, self.max_step, self.franky)[2]
+        context.get_mutable_discrete_state(self._state).SetFromVector(x)
+        if sent is not None:
+            context.get_mutable_discrete_state(self._sent).SetFromVector(sent)
+
     def _step(self, context: Context):
         x = context.get_discrete_state(self._state).get_value()
         n = self.n
