@@ -211,15 +211,15 @@ def test_every_skipped_status_is_a_missed_period():
 
 
 def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None, hold_driver=True,
-                      after_each=None):
+                      after_each=None, control_class=RobotControl):
     """Station and control in lockstep (memq://), the control answering no status over each
     (start [s], periods) in ``stalls``; the station holds the last torque meanwhile, as
     franky-sim does (hold 1 s). ``after_each(station, control)``: called after every station
     step that followed an answered status. Returns the control's Result."""
     lcm = DrakeLcm("memq://")
     station = RobotStation(s, "panda", lcm, hold=1.0, say=lambda *_: None)
-    control = RobotControl(s, "panda", lcm, warn=lambda *_: None,
-                           implementation=implementation)
+    control = control_class(s, "panda", lcm, warn=lambda *_: None,
+                            implementation=implementation)
     if reseat_gap is not None:
         control.RESEAT_GAP = reseat_gap
     control.HOLD_DRIVER_OVER_GAPS = hold_driver
@@ -281,7 +281,15 @@ def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
     assert short.meta["ismc_reseats"] == 1            # the gap of 10 periods only
 
 
-def _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=True):
+class _OwnSend(RobotControl):
+    """A transport with its own send, as FrankaControl's (no RobotControl.send)."""
+
+    def send(self, utime, tau):
+        self.lcm.Publish(self.command_channel, encode_command("panda", utime, tau))
+
+
+def _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=True,
+                                       control_class=RobotControl):
     """_loop_with_stalls, and after every answered tick the largest |controller's driver
     replica state - station's driver state| [N m], relative to the largest torque state."""
     worst = [0.0, 1e-12]
@@ -293,7 +301,8 @@ def _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=Tr
         theirs = robot.GetMyContextFromRoot(station.context).get_discrete_state(0).get_value()
         worst[0] = max(worst[0], float(np.abs(mine - theirs).max()))
         worst[1] = max(worst[1], float(np.abs(theirs).max()))
-    _loop_with_stalls(s, stalls, implementation, hold_driver=hold_driver, after_each=compare)
+    _loop_with_stalls(s, stalls, implementation, hold_driver=hold_driver, after_each=compare,
+                      control_class=control_class)
     return worst[0] / worst[1]
 
 
@@ -316,6 +325,10 @@ def test_after_a_gap_the_driver_replica_is_the_robots_driver_again(case, impleme
     assert off < 1e-9, off
     off = _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=False)
     assert off > 0.01, off
+    # A transport with a send of its own (libfranka's) holds the same command.
+    off = _replica_against_the_robots_driver(s, stalls, implementation,
+                                             control_class=_OwnSend)
+    assert off < 1e-9, off
 
 
 @needs_erd

@@ -535,7 +535,8 @@ class RobotControl:
         self.error: Optional[str] = None
         self.bad = PacketCounter("control", warn)
         self._last_command: Optional[bytes] = None      # re-sent on a repeated status
-        self._last_tau: Optional[np.ndarray] = None     # what the robot holds over a gap
+        self._last_tau: Optional[np.ndarray] = None     # the command the robot holds over
+        #                                                 a gap (the one the replica took)
         n, m = self.n, self.m
         #: The log: one row per tick, [t, q, v, tau, x, x_d, d_hat, s, collision, latency,
         #: missed] (one concatenation a tick; split by result()).
@@ -564,7 +565,6 @@ class RobotControl:
             self.error = str(e)
 
     def send(self, utime: int, tau) -> None:
-        self._last_tau = tau
         self._last_command = encode_command(self.driver.name, utime, tau)
         self.lcm.Publish(self.command_channel, self._last_command)
 
@@ -602,7 +602,8 @@ class RobotControl:
         if periods > 1:                                     # catch up after a missed status:
             before = self.controller.driver_model_snapshot(self.context)
             self.simulator.AdvanceTo(t)
-            if before is not None and self.HOLD_DRIVER_OVER_GAPS:   # the robot's driver
+            if before is not None and self.HOLD_DRIVER_OVER_GAPS and \
+                    self._last_tau is not None:                     # the robot's driver
                 self.controller.hold_driver_model(self.context, before, self._last_tau,
                                                   periods - 1)     # held the last command
         if self._fixed_state is None:
@@ -620,6 +621,7 @@ class RobotControl:
         if collision[1] > self._detections:
             self._on_collision(utime, t, collision)
         self.send(utime, tau)
+        self._last_tau = np.array(tau)      # here, not in send: a transport overrides send
         latency = time.perf_counter() - received
         m, out, ctx = self.m, self._out, self.context
         self.rows.append(np.concatenate((

@@ -544,15 +544,18 @@ class RobustImpedanceController(Diagram):
         (driver_model_snapshot at the gap's start) with the last command sent, ``command``,
         held, instead of the commands the controller computed over the gap and never sent.
         So the replica's filtered, rate-limited torque is the robot's again."""
+        command = np.asarray(command, dtype=float)
+        if command.shape != (self.n,) or not np.isfinite(command).all():
+            raise ValueError(f"hold_driver_model: the held command must be {self.n} finite "
+                             f"torques, got {command!r}")
         fused = self.blocks.get("fused_controller")
         if fused is not None:
-            fused.hold_driver(self._driver_memory(root_context), before,
-                              np.asarray(command, dtype=float), ticks)
+            fused.hold_driver(self._driver_memory(root_context), before, command, ticks)
             return
         for name, snapshot in before.items():
             block = self.blocks[name]
-            block.hold(block.GetMyMutableContextFromRoot(root_context), snapshot,
-                       np.asarray(command, dtype=float), ticks)
+            block.hold(block.GetMyMutableContextFromRoot(root_context), snapshot, command,
+                       ticks)
 
     def _add(self, name: str, system: System) -> System:
         system.set_name(name)
