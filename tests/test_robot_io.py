@@ -210,19 +210,19 @@ def test_every_skipped_status_is_a_missed_period():
     assert r["missed"][:, 0].tolist() == [0, 0, 1, 0, 2]
 
 
-def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None, hold_driver=True,
-                      after_each=None, control_class=RobotControl):
+def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None, gap_driver="command",
+                      after_each=None, control_class=RobotControl, station_gap="command"):
     """Station and control in lockstep (memq://), the control answering no status over each
     (start [s], periods) in ``stalls``; the station holds the last torque meanwhile, as
     franky-sim does (hold 1 s). ``after_each(station, control)``: called after every station
     step that followed an answered status. Returns the control's Result."""
     lcm = DrakeLcm("memq://")
-    station = RobotStation(s, "panda", lcm, hold=1.0, say=lambda *_: None)
+    station = RobotStation(s, "panda", lcm, hold=1.0, say=lambda *_: None, gap=station_gap)
     control = control_class(s, "panda", lcm, warn=lambda *_: None,
                             implementation=implementation)
     if reseat_gap is not None:
         control.RESEAT_GAP = reseat_gap
-    control.HOLD_DRIVER_OVER_GAPS = hold_driver
+    control.GAP_DRIVER = gap_driver
     skip = {int(round(t0 / station.T)): n for t0, n in stalls}
     left = 0
     for k in range(int(round(s.duration / station.T))):
@@ -265,7 +265,8 @@ def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
         return float(e[r.t >= after].max())
     clean = _loop_with_stalls(s, [], implementation)
     kept = _loop_with_stalls(s, STALLS, implementation)
-    lost = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6, hold_driver=False)
+    lost = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6,
+                             gap_driver="computed")
     held_only = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6)
     long_ones = [(t0, n) for t0, n in STALLS if n + 1 >= 10]
     assert clean.meta["ismc_reseats"] == 0 and kept.meta["ismc_reseats"] == len(long_ones) == 3
@@ -288,8 +289,8 @@ class _OwnSend(RobotControl):
         self.lcm.Publish(self.command_channel, encode_command("panda", utime, tau))
 
 
-def _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=True,
-                                       control_class=RobotControl):
+def _replica_against_the_robots_driver(s, stalls, implementation, gap_driver="command",
+                                       control_class=RobotControl, station_gap="command"):
     """_loop_with_stalls, and after every answered tick the largest |controller's driver
     replica state - station's driver state| [N m], relative to the largest torque state."""
     worst = [0.0, 1e-12]
@@ -301,8 +302,8 @@ def _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=Tr
         theirs = robot.GetMyContextFromRoot(station.context).get_discrete_state(0).get_value()
         worst[0] = max(worst[0], float(np.abs(mine - theirs).max()))
         worst[1] = max(worst[1], float(np.abs(theirs).max()))
-    _loop_with_stalls(s, stalls, implementation, hold_driver=hold_driver, after_each=compare,
-                      control_class=control_class)
+    _loop_with_stalls(s, stalls, implementation, gap_driver=gap_driver, after_each=compare,
+                      control_class=control_class, station_gap=station_gap)
     return worst[0] / worst[1]
 
 
@@ -316,19 +317,28 @@ def test_after_a_gap_the_driver_replica_is_the_robots_driver_again(case, impleme
     the commands the controller computed over the gap and never sent. Checked against the
     station's own driver state after every answered tick, through stalls of 12, 4 and 1
     periods: equal to round-off. With the commands computed over the gap instead, the
-    replica is off by a fifth or more of the largest torque state (measured 38 % and 21 %)."""
+    replica is off by a fifth or more of the largest torque state (measured 38 % and 21 %).
+    The same for a driver that holds its filtered torque over a gap (libfranka's)."""
     name, case = case.split("/")
     s = scenario(REPO / f"scenarios/{name}.yaml", case, 0.35)
     assert s.controller.driver_model is not None and s.robot.driver.torque_filter_hz
     stalls = [(0.1, 12), (0.2, 4), (0.3, 1)]
     off = _replica_against_the_robots_driver(s, stalls, implementation)
     assert off < 1e-9, off
-    off = _replica_against_the_robots_driver(s, stalls, implementation, hold_driver=False)
+    off = _replica_against_the_robots_driver(s, stalls, implementation, gap_driver="computed")
     assert off > 0.01, off
     # A transport with a send of its own (libfranka's) holds the same command.
     off = _replica_against_the_robots_driver(s, stalls, implementation,
                                              control_class=_OwnSend)
     assert off < 1e-9, off
+    # A driver that filters on the client (libfranka: once per callback, against the
+    # robot's last commanded torque) holds the filtered torque over a gap; so does the
+    # replica of FrankaControl (GAP_DRIVER "torque"), and the other hold is off.
+    off = _replica_against_the_robots_driver(s, stalls, implementation, gap_driver="torque",
+                                             station_gap="torque")
+    assert off < 1e-9, off
+    off = _replica_against_the_robots_driver(s, stalls, implementation, station_gap="torque")
+    assert off > 5e-4, off                              # measured 1.5 % and 0.2 %
 
 
 @needs_erd

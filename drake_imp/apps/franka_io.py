@@ -156,6 +156,11 @@ class FrankaControl(RobotControl):
     """The scenario's controller on a Franka through libfranka (module docstring). Build it
     with the robot's first state as q0 (``for_robot``)."""
 
+    #: libfranka's low-pass and rate limit (and franky's step limit) run on the client, once
+    #: per callback, against the robot's last commanded torque tau_J_d: over a gap of late
+    #: callbacks nothing steps and the robot holds the filtered torque it last got.
+    GAP_DRIVER = "torque"
+
     def __init__(self, s, robot, path: Optional[CommandPath] = None, warn=_say_stderr,
                  excitation: float = 0.0, **options):
         """``excitation`` [N m] > 0: a small dither added to every command (each joint's sign

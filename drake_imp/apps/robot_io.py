@@ -271,7 +271,15 @@ class RobotStation:
 
     def __init__(self, s, driver: str, lcm, hold: float = 0.010,
                  status_channel: Optional[str] = None,
-                 command_channel: Optional[str] = None, say=print, warn=_say_stderr):
+                 command_channel: Optional[str] = None, say=print, warn=_say_stderr,
+                 gap: str = "command"):
+        """``gap``: what the robot's driver (robot.driver's filter, rate limit, delay) does
+        while it holds: "command", it keeps filtering the last command it got (a driver on
+        the robot); "torque", it holds the filtered torque (libfranka filters on the client,
+        once per callback, so over a gap its filter does not step)."""
+        if gap not in ("command", "torque"):
+            raise ValueError(f"gap must be 'command' or 'torque', not {gap!r}")
+        self.gap = gap
         from pydrake.systems.analysis import Simulator
 
         from drake_imp.sim.diagram import build_plant_side
@@ -293,6 +301,8 @@ class RobotStation:
             self.plant.SetVelocities(self.plant_context, np.asarray(s.robot.initial_velocities))
         self._input = side.diagram.get_input_port(0)
         self._input.FixValue(self.context, np.zeros(self.n))
+        self._driver = side.diagram.GetSubsystemByName("driver_torque") if \
+            side.diagram.HasSubsystemNamed("driver_torque") else None
         self._measured = side.diagram.GetOutputPort("measured_state")
         self._applied = side.diagram.GetOutputPort("applied_torque")
         # robot.driver.reflexes: the robot's own checks (sim/systems/reflexes.py).
@@ -355,6 +365,9 @@ class RobotStation:
         elif self.last_command is not None and \
                 self.time - self.last_command_time <= self.hold + 1e-12:
             tau, mode = self.last_command, self.HOLD
+            if self.gap == "torque" and self._driver is not None:      # the filtered torque
+                tau = self._driver.GetMyContextFromRoot(self.context).get_discrete_state(
+                    0).get_value()[:self.n].copy()
         else:
             tau, mode = -self.damping * v, self.DAMP
         if mode != self.mode and mode == self.DAMP and self.last_command is not None:
@@ -457,10 +470,13 @@ class RobotControl:
     #: were (a re-seat at every gap of 3 or more moved a real-time run's start 1.4 mm from
     #: run's; at each single miss, 106 of them in 5 s, 0.064 mm instead of 0.033).
     RESEAT_GAP = 10
-    #: Over a gap the robot's driver filters the last command it got, held: the controller's
-    #: driver replica is stepped so too (hold_driver_model), not on the commands it computed
-    #: over the gap and never sent. (False only to measure what it does.)
-    HOLD_DRIVER_OVER_GAPS = True
+    #: What the robot's driver did over a gap, which the controller's driver replica is
+    #: stepped on (hold_driver_model) instead of the commands computed over the gap and
+    #: never sent: "command", it filtered the last command it got, held (a driver on the
+    #: robot: the station's); "torque", it held the filtered torque (libfranka filters on
+    #: the client, once per callback: FrankaControl); "computed", the commands never sent
+    #: (the old behaviour, only to measure what the hold does).
+    GAP_DRIVER = "command"
 
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
@@ -602,10 +618,11 @@ class RobotControl:
         if periods > 1:                                     # catch up after a missed status:
             before = self.controller.driver_model_snapshot(self.context)
             self.simulator.AdvanceTo(t)
-            if before is not None and self.HOLD_DRIVER_OVER_GAPS and \
-                    self._last_tau is not None:                     # the robot's driver
-                self.controller.hold_driver_model(self.context, before, self._last_tau,
-                                                  periods - 1)     # held the last command
+            if before is not None and self.GAP_DRIVER != "computed" and \
+                    self._last_tau is not None:                     # what the driver did
+                self.controller.hold_driver_model(
+                    self.context, before,
+                    self._last_tau if self.GAP_DRIVER == "command" else None, periods - 1)
         if self._fixed_state is None:
             self._fixed_state = self._state_in.FixValue(self.context, state)
         else:           # in place (GetMutableData notifies the dependents): no new value

@@ -541,13 +541,17 @@ class RobustImpedanceController(Diagram):
     def hold_driver_model(self, root_context, before, command, ticks: int) -> None:
         """After a gap (a robot loop that missed statuses, so sent no command): the driver
         model as the robot's driver went through it, ``ticks`` periods from ``before``
-        (driver_model_snapshot at the gap's start) with the last command sent, ``command``,
-        held, instead of the commands the controller computed over the gap and never sent.
-        So the replica's filtered, rate-limited torque is the robot's again."""
-        command = np.asarray(command, dtype=float)
-        if command.shape != (self.n,) or not np.isfinite(command).all():
-            raise ValueError(f"hold_driver_model: the held command must be {self.n} finite "
-                             f"torques, got {command!r}")
+        (driver_model_snapshot at the gap's start), instead of on the commands the
+        controller computed over the gap and never sent. ``command``: the last command
+        sent, held at the driver's input (a driver that filters on the robot, as the
+        station's); None: the filtered torque held (libfranka filters on the client, once
+        per callback, against the robot's last commanded torque: over a gap its filter
+        does not step). So the replica's filtered, rate-limited torque is the robot's."""
+        if command is not None:
+            command = np.asarray(command, dtype=float)
+            if command.shape != (self.n,) or not np.isfinite(command).all():
+                raise ValueError(f"hold_driver_model: the held command must be {self.n} "
+                                 f"finite torques, got {command!r}")
         fused = self.blocks.get("fused_controller")
         if fused is not None:
             fused.hold_driver(self._driver_memory(root_context), before, command, ticks)

@@ -308,17 +308,21 @@ class FusedController(LeafSystem):
         own = None if self._own is None else memory[self._own].copy()
         return own, memory[self._replica].copy()
 
-    def hold_driver(self, memory: np.ndarray, before, command: np.ndarray, ticks: int) -> None:
+    def hold_driver(self, memory: np.ndarray, before, command: Optional[np.ndarray],
+                    ticks: int) -> None:
         """DriverTorque.hold on the held state ``memory`` (in place): ``ticks`` periods from
-        ``before`` with ``command`` held at the driver's input (franky's own limit keeps its
-        last command)."""
+        ``before`` with ``command`` held at the driver's input (None: the filtered torque
+        held, the own limit's last command too; franky's own limit keeps its last
+        command)."""
         own_max, (delay, a, step, franky), _ = self._driver
         own, x = before
         n = self.n
+        held = x[:n].copy() if command is None else command
+        own_held = None if own is None else (own[:n].copy() if command is None else command)
         for _ in range(ticks):
-            x = driver_step(x, command, n, delay, a, step, franky)[2]
+            x = driver_step(x, held, n, delay, a, step, franky)[2]
             if own is not None and not franky:
-                own = driver_step(own, command, n, 0, 1.0, own_max)[2]
+                own = driver_step(own, own_held, n, 0, 1.0, own_max)[2]
         memory[self._replica] = x
         if own is not None:
             memory[self._own] = own

@@ -123,11 +123,16 @@ class DriverTorque(LeafSystem):
             if self.own_limit else None
         return x, sent
 
-    def hold(self, context: Context, before, command: np.ndarray, ticks: int) -> None:
+    def hold(self, context: Context, before, command: Optional[np.ndarray],
+             ticks: int) -> None:
         """Write into ``context`` the state after ``ticks`` periods from ``before`` (a
         snapshot) with ``command`` held at the input: what the robot's driver did over a
-        gap in which it got no new command. The last clipped command stays ``before``'s."""
+        gap in which it got no new command. ``command`` None: the filtered torque held (a
+        driver that filters on the client, as libfranka, steps only on a new command: the
+        filter stands, the delay line fills with it). The last clipped command stays."""
         x, sent = before
+        if command is None:
+            command = x[:self.n].copy()
         for _ in range(ticks):
             x = driver_step(x, command, self.n, self.d, self.a, self.max_step, self.franky)[2]
         context.get_mutable_discrete_state(self._state).SetFromVector(x)
