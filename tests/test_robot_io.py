@@ -297,8 +297,7 @@ def _replica_against_the_robots_driver(s, stalls, implementation, gap_driver="co
 
     def compare(station, control):
         robot = station.simulator.get_system().GetSubsystemByName("driver_torque")
-        replica = control.controller.driver_model_snapshot(control.context)
-        mine = replica["driver_model"][0] if isinstance(replica, dict) else replica[1]
+        mine = control.controller.driver_replica_state(control.context)
         theirs = robot.GetMyContextFromRoot(station.context).get_discrete_state(0).get_value()
         worst[0] = max(worst[0], float(np.abs(mine - theirs).max()))
         worst[1] = max(worst[1], float(np.abs(theirs).max()))

@@ -538,6 +538,14 @@ class RobustImpedanceController(Diagram):
         return {name: block.snapshot(block.GetMyContextFromRoot(root_context))
                 for name, block in self.blocks.items() if isinstance(block, DriverTorque)}
 
+    def driver_replica_state(self, root_context) -> Optional[np.ndarray]:
+        """The driver replica's state [y; r; r_(k-1) ... r_(k-d)] [N m] (DriverTorque's, in
+        either form), None without ``driver_model``."""
+        before = self.driver_model_snapshot(root_context)
+        if before is None:
+            return None
+        return before["driver_model"][0] if isinstance(before, dict) else before[1]
+
     def hold_driver_model(self, root_context, before, command, ticks: int) -> None:
         """After a gap (a robot loop that missed statuses, so sent no command): the driver
         model as the robot's driver went through it, ``ticks`` periods from ``before``
