@@ -332,11 +332,12 @@ def test_franka_sim_names_the_reflex_run_predicts(tmp_path):
         m = json.loads((tmp_path / case / "metrics.json").read_text())
         stops[case] = m["stopped"]
         assert stops[case]["errors"], stops[case]        # a reflex, named, in one line
-        # The loop met its cycle: p99 below 1 ms and every cycle answered (a late loop
-        # changes the motion: into_limit stopped 128 ms early with p99 1.4 ms, 5 cycles
-        # skipped, in a CI run here).
+        # The loop met its cycle: p99 below 1 ms, every cycle answered, and the robot got
+        # its commands (a late loop changes the motion: into_limit stopped 128 ms early
+        # with p99 1.4 ms, 5 cycles skipped, in a CI run here; and 107 ms early with every
+        # cycle answered but the robot's success rate down to 0.95, in another).
         on_time[case] = m["latency_p99_s"] < 1e-3 and \
-            m["ticks"] >= round(stops[case]["t"] / 1e-3) + 1
+            m["ticks"] >= round(stops[case]["t"] / 1e-3) + 1 and m["min_success_rate"] >= 0.99
     d = yaml.safe_load(PLANTED.read_text())
     d["robot"]["urdf"] = str(tmp_path / "spin" / "served.urdf")
     exp = load_experiment(text=yaml.safe_dump(d))
