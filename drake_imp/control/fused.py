@@ -30,7 +30,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from drake_imp.control.blocks.dob import observer_system
-from drake_imp.control.blocks.driver_model import driver_step, own_step_limit
+from drake_imp.control.blocks.driver_model import driver_step, hold_steps, own_step_limit
 from drake_imp.control.blocks.ismc import sliding_output
 from drake_imp.control.blocks.tank import storage, tank_step
 from drake_imp.control.blocks.task_state import TaskDynamics
@@ -316,16 +316,10 @@ class FusedController(LeafSystem):
         command)."""
         own_max, (delay, a, step, franky), _ = self._driver
         own, x = before
-        n = self.n
-        held = x[:n].copy() if command is None else command
-        own_held = None if own is None else (own[:n].copy() if command is None else command)
-        for _ in range(ticks):
-            x = driver_step(x, held, n, delay, a, step, franky)[2]
-            if own is not None and not franky:
-                own = driver_step(own, own_held, n, 0, 1.0, own_max)[2]
-        memory[self._replica] = x
+        memory[self._replica] = hold_steps(x, command, ticks, self.n, delay, a, step, franky)
         if own is not None:
-            memory[self._own] = own
+            memory[self._own] = own if franky else hold_steps(own, command, ticks, self.n, 0,
+                                                               1.0, own_max)
 
     def _switched(self, value: np.ndarray, context: Context, k: int = 2) -> np.ndarray:
         """SwitchGate: ``value`` while switch ``k`` (default force awareness) is on, else 0."""

@@ -78,6 +78,18 @@ def driver_step(x: np.ndarray, command: np.ndarray, n: int, delay: int, a: float
     return (r if delay == 0 else x[(1 + delay) * n:]), limited, new
 
 
+def hold_steps(x: np.ndarray, command: Optional[np.ndarray], ticks: int, n: int, delay: int,
+               a: float, max_step: Optional[np.ndarray], franky: bool = False) -> np.ndarray:
+    """DriverTorque's state after ``ticks`` periods from ``x`` with ``command`` held at its
+    input (a gap in which the driver got no new command); None: its filtered torque x[:n]
+    held (a driver that filters on the client, as libfranka, steps only on a new command:
+    the filter stands, the delay line fills with it)."""
+    held = x[:n].copy() if command is None else command
+    for _ in range(ticks):
+        x = driver_step(x, held, n, delay, a, max_step, franky)[2]
+    return x
+
+
 class DriverTorque(LeafSystem):
     """Input ``command`` (n) [N m, velocity order]; outputs ``applied`` (n), the torque that
     acts, and ``rate_limited`` (n), 1 where the rate limit changed this tick's command.
@@ -125,16 +137,11 @@ class DriverTorque(LeafSystem):
 
     def hold(self, context: Context, before, command: Optional[np.ndarray],
              ticks: int) -> None:
-        """Write into ``context`` the state after ``ticks`` periods from ``before`` (a
-        snapshot) with ``command`` held at the input: what the robot's driver did over a
-        gap in which it got no new command. ``command`` None: the filtered torque held (a
-        driver that filters on the client, as libfranka, steps only on a new command: the
-        filter stands, the delay line fills with it). The last clipped command stays."""
+        """Write into ``context`` hold_steps from ``before`` (a snapshot): what the robot's
+        driver did over a gap in which it got no new command. The last clipped command
+        stays."""
         x, sent = before
-        if command is None:
-            command = x[:self.n].copy()
-        for _ in range(ticks):
-            x = driver_step(x, command, self.n, self.d, self.a, self.max_step, self.franky)[2]
+        x = hold_steps(x, command, ticks, self.n, self.d, self.a, self.max_step, self.franky)
         context.get_mutable_discrete_state(self._state).SetFromVector(x)
         if sent is not None:
             context.get_mutable_discrete_state(self._sent).SetFromVector(sent)
