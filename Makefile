@@ -5,7 +5,8 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast notebook lint check-install bench sysdeps franka-sim clean
+.PHONY: demo test test-fast notebook lint check-install bench sysdeps franka-sim clean \
+        reference docs
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -47,6 +48,15 @@ test-fast: $(STAMP)
 notebook: $(STAMP)
 	@test -x $(BIN)/jupyter-notebook || { echo "Jupyter is not installed in .venv (it is not a dependency): .venv/bin/pip install notebook, then make notebook"; exit 2; }
 	$(BIN)/jupyter-notebook notebooks/tutorial.ipynb
+
+# The generated reference: the package's JSON Schemas (drake_imp/schemas/) and the key and
+# command-line references (docs/reference/), from the pydantic models and the CLI's parser.
+reference: $(STAMP)
+	$(BIN)/python tools/generate_reference.py
+
+# The docs site into site/ (mkdocs, strict: a broken link or a missing page fails).
+docs: $(STAMP)
+	$(BIN)/python -m mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check drake_imp tests examples benchmarks tools

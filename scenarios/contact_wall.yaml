@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Impedance control in contact: the paper's 8-link arm with a 5 cm tool sphere pushes on a
 # stiff frictionless wall whose face is at x = 0.10 m (first contact at x = 0.05 m). The hand
 # is commanded 5 cm past first contact: from (0, 0) to (0.10, 0), minimum jerk, 0.5-1.5 s,

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # The arm's own links hit a post while the hand tracks (robot.collision: links). The paper's
 # 8-link arm, with a collision cylinder per link, moves its hand 0.6 m along x (minimum jerk,
 # 0.2-1.2 s); link 6 swings outward into a post that no sensor of the robot's sees (contact

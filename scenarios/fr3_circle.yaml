@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # A Franka Research 3 drawing a 5 cm circle at 1.5 rad/s, starting at the hand, behind the
 # robot's own command path: libfranka's 100 Hz low-pass (cutoff_frequency), franky's per-cycle
 # torque step limit (max_delta_tau = 1 N m a cycle: 1000 N m/s) and one cycle of command delay;

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # A joint driven into its position limit, and the guard that keeps it inside (docs/driver.md,
 # "Joint limits"). The FR3 holds a 5 cm circle with its hand (a 3-D task: the wrist's turn is
 # free, in the null space) while its null-space posture, taught with joint 7 at 3.6 rad, pulls

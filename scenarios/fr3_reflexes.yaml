@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Planted violations, each one a reflex an FR3 answers (docs/driver.md, "The robot's
 # reflexes"): the plain impedance holds the hand still behind the robot's command path (as in
 # fr3_circle), and a case plants a fault (command_fault: a torque added to what the controller

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # A second scene of the collision monitor (docs/collision.md): the paper's 8-link arm moves
 # its hand 0.6 m along -x (minimum jerk, 0.2-1.2 s) and link 4 swings up into a post 0.15 m
 # from its axis at rest (link 4 runs from (-0.924, -2.230) to (0, -2.613); the post stands

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Model error instead of a disturbance: the controller's model believes every link is 30% heavier
 # and that a 1 kg payload sits at the end effector; the true arm is the paper's Table 1 robot.
 # The paper's premise: a numerical model of a high-DOF robot always has errors.

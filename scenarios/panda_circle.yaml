@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Franka Panda of example-robot-data (panda_collision.urdf, unmodified): a 12 cm circle at
 # 0.4 Hz in the vertical y-z plane, starting at the hand's ready pose, with the hand's
 # orientation held (6-D task on 7 joints: a 1-D null space). Joint disturbance: 10 % of each

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # panda_circle behind a Franka driver as libfranka runs it (1 kHz torque control): each torque
 # command through its first-order low-pass at 100 Hz (lowpassFilter, the default cutoff), its
 # rate limit of 1000 N m/s per joint (limitRate, kMaxTorqueRate), and one period of command

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # The Panda's elbow meets a box while the hand moves, under joint disturbances: a collision
 # that no sensor of the robot's measures (robot.collision: links, the URDF's link meshes in
 # point contact). The hand moves 0.25 m along +y (minimum jerk, 0.3-1.3 s); joint 1 turns,

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Unmodelled friction and payload on the Panda's circle: viscous (2 N m s/rad) and Coulomb
 # (1 N m, smooth at 0.01 rad/s) friction at every joint, and a 1 kg payload 10 cm below the
 # hand, all in the simulated plant only. The nominal is the same controller on the ideal arm.

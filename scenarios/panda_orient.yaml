@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Franka Panda (example-robot-data, unmodified): hold the hand position and rotate the hand
 # +-20 deg about its own z axis (world -z at the ready pose, where the hand points down) at
 # 1 rad/s. 6-D task; joint disturbance 10 % of each effort limit, sin 2t.

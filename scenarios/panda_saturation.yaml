@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Actuator limits and windup: the Panda's circle (scenarios/panda_circle.yaml) with the
 # controller clipping at the URDF effort limits (87 N m joints 1-4, 12 N m joints 5-7), and a
 # joint-torque pulse of -70 N m (joint 4) and -11 N m (joint 6) for 2.0-2.5 s that demands

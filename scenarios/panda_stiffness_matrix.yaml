@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # A full 6 x 6 stiffness matrix on the Panda (docs/variable_impedance.md, "Matrices and
 # frames"): stiff (1,600 1/s^2) along a tool axis tilted 30 degrees up from x in the x-z
 # plane, soft (100) across it and about every axis; B = 2 sqrt(K) (damping_ratio 1, the

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # The Panda presses its fingertip point (panda_hand_tcp, a 2 cm tool sphere) 1 cm into a table
 # with friction (mu 0.3) while sliding +-5 cm along it at 1 rad/s, hand orientation held
 # (6-D task). Joint disturbance: 10 % of each effort limit, sin 2t. The force-aware proposed

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # The Panda presses and slides on a compliant table, in Drake's hydroelastic contact: the
 # table is a compliant hydroelastic box (modulus 0.5 MPa, 5 cm thick), the fingertip a rigid
 # hydroelastic sphere (2 cm, meshed at 5 mm). The hand presses 1 cm below first contact while

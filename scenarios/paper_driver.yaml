@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # The paper's experiment (Figs. 2-3: 500 sin t N m at all eight joints) behind a robot driver:
 # one period of command delay and libfranka's 100 Hz torque low-pass, no rate limit (the
 # arm's 500 N m disturbance needs far more than a Panda's 1000 N m/s). Every case shares the

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # The paper's Figs. 2-3: Lissajous tracking under 500 sin(t) N m at all eight joints, cases (a)-(e).
 name: paper_fig2_3
 duration: 40.0                       # s

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # The paper's Fig. 4: fixed goal (2.5, 2.5) from the octagon start (a 3.5 m step), under
 # 150 sin(t) N m at all joints. The DOB lets the ISMC gain be only d_max = 25 m/s^2.
 name: paper_fig4

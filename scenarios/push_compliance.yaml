@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Compliance to a measured push: a person pushes the paper arm's hand (a 10 N, 5 N step at
 # t = 0.5 s, measured by the F/T sensor) while it holds (0, 0), under 30 sin t N m of joint
 # disturbance. The force-aware proposed controller complies like the impedance it is meant to

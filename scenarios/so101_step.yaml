@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # SO-101 arm of example-robot-data (so101.urdf, unmodified; needs `pip install
 # example-robot-data`). Its actuators are declared gripper first, the reverse of the tree's
 # joint order: the controller's `actuation` output puts each torque on its own joint.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # A stiffness that pumps energy (docs/variable_impedance.md): the paper's arm holds its hand
 # 1.1 cm from a setpoint with a lightly damped impedance (K0 = 100 1/s^2, omega_0 = 10 rad/s,
 # B = 0.4 1/s: zeta = 0.02) whose stiffness oscillates at twice the natural frequency,

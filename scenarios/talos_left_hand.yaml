@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # TALOS humanoid of example-robot-data (talos_reduced.urdf, unmodified: its floating base is
 # welded at base_pose, its mimic tags on fixed gripper joints are dropped with a notice).
 # 32 joints; the task is the left hand's position (3 axes), so torso, legs, head, the right

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # UR5 of example-robot-data (ur5_robot.urdf, unmodified: STL collision meshes, which Drake's
 # point contact cannot use, are dropped with a notice). A 6-D task on 6 joints: the null space
 # is empty. An 8 cm circle of the tool in the horizontal plane, tool orientation held.

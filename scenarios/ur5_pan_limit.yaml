@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # A task that needs a joint past its limit. The UR5 of ur5_6d.yaml (a 6-D task on 6 joints:
 # no null space) draws its 8 cm circle, but shoulder_pan_joint may only reach 0.04 rad (say a
 # cable or a fixture; the circle needs 0.068). Unguarded, the joint runs into its stop: the

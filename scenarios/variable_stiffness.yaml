@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/scenario.schema.json
 # Variable impedance on the Panda carrying (docs/variable_impedance.md): soft to approach
 # (K = 100 1/s^2), stiff to carry (K = 900) from 2 s, soft again from 5 s, blended over 0.1 s
 # (a first-order smoothing, as franka_ros' filter or franky's gains_time_constant), critically

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/study.schema.json
 # Accuracy against chatter on the paper's experiment: d_max x DOB time constant x boundary
 # layer, for the proposed controller (and the nominal baseline it is measured against).
 name: dmax_vs_dob_tau

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/study.schema.json
 # How much driver the robust parts stand, on the paper's arm: max deviation from the
 # same-driver nominal and the command's torque rate against the command delay (0-5 periods)
 # and the torque filter's cutoff, for the DOB, the perfect-robot proposed setting and the

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/study.schema.json
 # driver_margin on the Panda circle behind libfranka's rate limit (1000 N m/s): max deviation
 # from the same-driver nominal and the command's torque rate against the command delay and
 # the torque filter's cutoff, for impedance, DOB, the product's proposed setting and the

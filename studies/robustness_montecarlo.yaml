@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../drake_imp/schemas/study.schema.json
 # How the result spreads over model errors and disturbances: random model mass scale and
 # phantom payload (the controller's model is wrong), disturbance amplitude and frequency;
 # the distribution of the max deviation from the nominal, impedance against proposed.

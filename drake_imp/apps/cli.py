@@ -1000,7 +1000,22 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--save-signals", action="store_true", help="keep each run's npz")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
+    sc = sub.add_parser("schema", help="print the JSON Schema of scenario files (or study "
+                        "files), for editors and validators")
+    sc.add_argument("--study", action="store_true", help="the study file's schema")
+    sc.set_defaults(func=cmd_schema)
     return p
+
+
+def cmd_schema(args) -> int:
+    """Print the JSON Schema of a scenario (or study) file, as the package ships it."""
+    from drake_imp.sim.schema_doc import dumps, scenario_json_schema
+    if args.study:
+        from drake_imp.studies.schema import study_json_schema
+        sys.stdout.write(dumps(study_json_schema()))
+    else:
+        sys.stdout.write(dumps(scenario_json_schema()))
+    return 0
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

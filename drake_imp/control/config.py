@@ -14,7 +14,11 @@ a plain float is accepted too. Units are SI: task accelerations (u, d_hat, d_max
 gains per unit task error, torques in N m.
 """
 
+import ast
+import functools
+import inspect
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Annotated, Callable, Dict, List, Literal, Optional, Union
 
 import numpy as np
@@ -40,9 +44,41 @@ SCHEMA = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=Tru
                     arbitrary_types_allowed=True)
 
 
+@functools.lru_cache(maxsize=None)
+def _module_docs(filename: str) -> Dict[str, Dict[str, str]]:
+    """{class name: {field: its attribute docstring}} of a module's top-level classes (one
+    parse of the file, cached)."""
+    tree = ast.parse(Path(filename).read_text())
+    out: Dict[str, Dict[str, str]] = {}
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef):
+            docs = out.setdefault(node.name, {})
+            for a, b in zip(node.body, node.body[1:]):
+                if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+                        and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
+                        and isinstance(b.value.value, str)):
+                    docs[a.target.id] = " ".join(b.value.value.split())
+    return out
+
+
+def described(cls):
+    """Give each field of ``cls`` its attribute docstring (the string literal under it) as
+    its pydantic description: the JSON Schema and the key reference read them."""
+    try:
+        docs = _module_docs(inspect.getsourcefile(cls)).get(cls.__name__, {})
+    except (OSError, TypeError, SyntaxError):       # no source (a frozen build): no docs
+        docs = {}
+    hints = cls.__dict__.get("__annotations__", {})
+    for name, doc in docs.items():
+        if name in hints:
+            hints[name] = Annotated[hints[name], Field(description=doc)]
+    return cls
+
+
 def schema(cls):
-    """The decorator of every config class (a pydantic dataclass with SCHEMA)."""
-    return _pydantic_dataclass(cls, config=SCHEMA)
+    """The decorator of every config class (a pydantic dataclass with SCHEMA); each field's
+    attribute docstring is its description."""
+    return _pydantic_dataclass(described(cls), config=SCHEMA)
 
 
 def _one_or_list(value):
@@ -68,7 +104,32 @@ def tagged(key: Optional[str], variants: Dict[str, object], default: Optional[st
         return f"{key or 'kind'}={kind}"
     members = tuple(Annotated[tp, Tag(f"{key or 'kind'}={name}")] for name, tp in
                     variants.items())
-    return Annotated[Union[members], Discriminator(tag)]
+    return Annotated[Union[members], Discriminator(tag), _TaggedJson(key, tuple(variants),
+                                                                     default)]
+
+
+class _TaggedJson:
+    """The JSON Schema of a tagged union as the loader reads it: ``key``'s value picks the
+    variant (``default`` when the key is absent), so an editor checks the variant's keys
+    only. Its ``x-tagged`` lists the variants for the key reference. (With key None the
+    variants are a mapping, a string and a list: JSON types that cannot be confused.)"""
+
+    def __init__(self, key: Optional[str], names: tuple, default: Optional[str]):
+        self.key, self.names, self.default = key, names, default
+
+    def __get_pydantic_json_schema__(self, core, handler):
+        js = handler(core)
+        if self.key is None:
+            return js
+        members = js.get("oneOf") or js.get("anyOf")
+        rules = [{"if": {"required": [self.key], "properties": {self.key: {"const": name}}},
+                  "then": member} for name, member in zip(self.names, members)]
+        if self.default is not None:
+            rules.append({"if": {"not": {"required": [self.key]}},
+                          "then": members[self.names.index(self.default)]})
+        return {"type": "object", "properties": {self.key: {"enum": list(self.names)}},
+                "allOf": rules, "x-tagged": {"key": self.key, "default": self.default,
+                                             "variants": dict(zip(self.names, members))}}
 
 
 Float = Annotated[float, Strict()]                  # a number: int or float, not bool or str
@@ -78,7 +139,8 @@ NonNegative = Annotated[Float, Field(ge=0.0)]
 
 def values(item=Float):
     """A list of ``item`` that also takes one plain value (one for every axis or joint)."""
-    return Annotated[List[item], BeforeValidator(_one_or_list)]
+    return Annotated[List[item], BeforeValidator(_one_or_list,
+                                                 json_schema_input_type=Union[item, List[item]])]
 
 
 Vector, Positives, NonNegatives = values(), values(Positive), values(NonNegative)
@@ -93,7 +155,9 @@ def _gains_kind(value) -> str:
 #: Task-space gains: one value per axis (or one for all), or a full m x m matrix.
 Gains = Annotated[Union[Annotated[List[NonNegative], Tag("form=values")],
                         Annotated[List[List[Float]], Tag("form=matrix")]],
-                  Discriminator(_gains_kind), BeforeValidator(_one_or_list)]
+                  Discriminator(_gains_kind), BeforeValidator(
+                      _one_or_list, json_schema_input_type=Union[
+                          NonNegative, List[NonNegative], List[List[Float]]])]
 Vec3 = Annotated[List[Float], Field(min_length=3, max_length=3)]     # x, y, z (or r, p, y)
 
 
@@ -110,43 +174,45 @@ def per_joint(item=Float, word: Optional[str] = None):
 @schema
 class ModelConfig:
     """The controller's model of the robot, as a perturbation of the model plant's default
-    parameters (applied in the controller's own context; the plant itself is not changed).
-
-    mass_scale: every body's mass and rotational inertia is multiplied by this (1 value, or one
-        per body in body-index order, world excluded). Default 1.0 (exact model).
-    payload_mass: a point mass [kg] the model believes sits at the end-effector frame.
-        Default 0.
-    com_offset: {link: [dx, dy, dz]} [m]: the model puts that link's centre of mass off by
-        this (body frame), keeping its central inertia. Default none.
-    (In YAML, ``mass_scale`` may also be ``{link: scale}``.)
-    """
-    mass_scale: per_joint(Positive) = field(default_factory=lambda: [1.0])   # or {link: s}
+    parameters (applied in the controller's own context; the plant itself is not changed)."""
+    mass_scale: per_joint(Positive) = field(default_factory=lambda: [1.0])
+    """Every body's mass and rotational inertia is multiplied by this: one value, or one per
+    body in body-index order (world excluded), or in YAML {link: scale}. 1.0: the exact
+    model."""
     payload_mass: NonNegative = 0.0
+    """[kg] A point mass the model believes sits at the end-effector frame."""
     com_offset: Dict[str, Vec3] = field(default_factory=dict)
+    """[m] {link: [dx, dy, dz]}: the model puts that link's centre of mass off by this (body
+    frame), keeping its central inertia."""
 
 
 @schema
 class GainSchedule:
-    """A stiffness that changes with time, per task axis [1/s^2] (a scenario's source feeds
-    the component's ``impedance_gains`` input with it every tick):
-
-    - points: ``times`` [s] (increasing) and ``stiffness``, one row per time (one value or
-      one per task axis), held from each time to the next (``interpolation: hold``) or
-      linear between them (``linear``); before the first time the first row;
-    - or a sinusoid: ``mean`` + ``amplitude`` sin(``angular_frequency`` t + ``phase``).
-
-    ``time_constant`` [s]: a first-order smoothing of K (None: none), as franka_ros' filter
-    or franky's gains_time_constant. ``damping_ratio`` zeta: B = 2 zeta sqrt(K) at every
-    tick (exact for the decoupled law's unit mass); None: the impedance's ``damping``."""
+    """A stiffness that changes with time, per task axis (a scenario's source feeds the
+    component's ``impedance_gains`` input with it every tick): points (``times`` and
+    ``stiffness``) or a sinusoid (``mean`` + ``amplitude`` sin(``angular_frequency`` t +
+    ``phase``))."""
     times: Optional[List[Float]] = None
+    """[s] Increasing times of the points (with ``stiffness``)."""
     stiffness: Optional[List[NonNegatives]] = None
+    """[1/s^2] One row per time (one value or one per task axis); before the first time the
+    first row."""
     interpolation: Literal["hold", "linear"] = "hold"
+    """Between the points: hold (each row until the next time) or linear."""
     mean: Optional[NonNegatives] = None
+    """[1/s^2] Mean stiffness of the sinusoid, per task axis."""
     amplitude: Optional[NonNegatives] = None
-    angular_frequency: NonNegative = 0.0           # rad/s
-    phase: Float = 0.0                             # rad
+    """[1/s^2] Amplitude of the sinusoid, per task axis (mean - amplitude >= 0)."""
+    angular_frequency: NonNegative = 0.0
+    """[rad/s] Angular frequency of the sinusoid."""
+    phase: Float = 0.0
+    """[rad] Phase of the sinusoid."""
     time_constant: Optional[NonNegative] = None
+    """[s] A first-order smoothing of K (as franka_ros' filter or franky's
+    gains_time_constant); null: none."""
     damping_ratio: Optional[NonNegative] = None
+    """zeta: B = 2 zeta sqrt(K) at every tick (exact for the decoupled law's unit mass);
+    null: the impedance's ``damping``."""
 
 
 @schema
@@ -156,57 +222,59 @@ class TankConfig:
     change of K adds, 1/2 e^T (K_k - K_k-1) e, is drawn from the tank (a softer K gives its
     energy back); the damping's dissipation T e'^T B e' refills it, up to ``max``. A change
     the tank cannot pay for without going below ``min`` is scaled down to what it can.
-    ``refill``: the fraction of the dissipation that goes into the tank (1: all of it, the
-    paper's tank: the storage stays bounded; below 1 the rest is lost, so a schedule that
-    keeps pumping cannot hold the error up and it decays). Energies per unit mass of the
-    decoupled law [J/kg = m^2/s^2]."""
+    Energies per unit mass of the decoupled law [J/kg = m^2/s^2]."""
     initial: NonNegative = 0.5
+    """[m^2/s^2] The tank's energy at the start (min <= initial <= max)."""
     max: NonNegative = 1.0
+    """[m^2/s^2] Its capacity."""
     min: NonNegative = 0.0
+    """[m^2/s^2] The floor below which it pays for nothing."""
     refill: Annotated[Float, Field(ge=0.0, le=1.0)] = 1.0
+    """The fraction of the dissipation that goes into the tank (1: all of it, the paper's
+    tank: the storage stays bounded; below 1 the rest is lost, so a schedule that keeps
+    pumping cannot hold the error up and it decays)."""
 
 
 @schema
 class FrameRpy:
-    """A frame of the impedance by its roll-pitch-yaw [rad] in the world (Drake's
-    RollPitchYaw: R = Rz(yaw) Ry(pitch) Rx(roll)); it turns the position axes x, y, z and the
-    rotation axes rx, ry, rz alike."""
+    """A frame of the impedance by its roll-pitch-yaw in the world; it turns the position
+    axes x, y, z and the rotation axes rx, ry, rz alike."""
     rpy: Vec3
+    """[rad] Roll, pitch, yaw (Drake's RollPitchYaw: R = Rz(yaw) Ry(pitch) Rx(roll))."""
 
 
 @schema
 class ImpedanceConfig:
     """Desired error dynamics e'' + B e' + K e = 0 (paper Eq. 5), per task axis or with full
-    matrices.
+    matrices. In a frame V the law is u_nom = x_d'' - V B V^T e' - V K V^T e, and so are the
+    ISMC's nominal and the tank (docs/variable_impedance.md).
 
-    stiffness: K [1/s^2], default 400 (omega_n = 20 rad/s): one value per task axis (or one
-    for all), or a symmetric positive semidefinite m x m matrix in task coordinates (CRISP's
-    and the Cartesian-Impedance-Controller's 6 x 6). damping: B [1/s], default 40 (critically
-    damped with K = 400), the same forms; a matrix must share the stiffness's principal axes
-    (K B = B K). damping_ratio: zeta, B = 2 zeta sqrt(K) on every axis of the impedance's
-    frame (instead of ``damping``). frame: the axes along which per-axis gains act, an m x m
-    orthonormal matrix whose columns are the axes in task coordinates, or {rpy: [r, p, y]}
-    (task axes among x, y, z, rx, ry, rz); None: the task axes. A matrix stiffness is its
-    own frame (its eigenvectors). In a frame V the law is u_nom = x_d'' - V B V^T e' -
-    V K V^T e, and so are the ISMC's nominal and the tank (docs/variable_impedance.md).
-    inertia: target inertia M_d [kg or kg m^2] per task
-    axis; None (default) keeps the natural Lambda(q) (the paper). With it, u gains
-    (M_d^-1 - Lambda^-1) F_ext (the measured external wrench), so that
-    M_d e'' + M_d B e' + M_d K e = F_ext.
-
-    Variable impedance (docs/variable_impedance.md): ``gains_input`` true gives the component
-    an input ``impedance_gains`` (2m: [K; B]) that sets the gains every tick (a policy, a
-    trajectory source); ``schedule`` (scenario files) is such a source and implies it;
-    stiffness and damping are then the gains before the first tick. ``tank``: an energy tank
-    between the gains asked for and the ones the law uses."""
+    Variable impedance: ``gains_input`` true gives the component an input
+    ``impedance_gains`` (2m: [K; B]) that sets the gains every tick (a policy, a trajectory
+    source); ``schedule`` (scenario files) is such a source and implies it; stiffness and
+    damping are then the gains before the first tick."""
     stiffness: Gains = field(default_factory=lambda: [400.0])
+    """[1/s^2] K: one value per task axis (or one for all; 400: omega_n = 20 rad/s), or a
+    symmetric positive semidefinite m x m matrix in task coordinates (its own frame)."""
     damping: Gains = field(default_factory=lambda: [40.0])
+    """[1/s] B, in the same forms (40: critically damped with K = 400); a matrix must share
+    the stiffness's principal axes (K B = B K)."""
     damping_ratio: Optional[NonNegative] = None
+    """zeta: B = 2 zeta sqrt(K) on every axis of the impedance's frame (instead of
+    ``damping``)."""
     frame: Optional[tagged(None, {"map": FrameRpy, "list": List[List[Float]]})] = None
+    """The axes along which per-axis gains act: an m x m orthonormal matrix whose columns are
+    the axes in task coordinates, or {rpy: [r, p, y]}; null: the task axes."""
     inertia: Optional[Positives] = None
+    """[kg or kg m^2] Target inertia M_d per task axis, so that M_d e'' + M_d B e' + M_d K e =
+    F_ext (u gains (M_d^-1 - Lambda^-1) F_ext from the measured wrench); null: the natural
+    Lambda(q) (the paper)."""
     gains_input: StrictBool = False
+    """true: an input port ``impedance_gains`` [K; B] sets the gains every tick."""
     schedule: Optional[GainSchedule] = None
+    """A stiffness schedule in time (implies ``gains_input``)."""
     tank: Optional[TankConfig] = None
+    """An energy tank between the gains asked for and the ones the law uses."""
 
     @property
     def variable(self) -> bool:
@@ -217,24 +285,21 @@ class ImpedanceConfig:
 @schema
 class NullspaceConfig:
     """Posture PD projected by N^T: tau0 = -Kp sat(q - q_post) - Kd q' [N m] (docs/paper.md).
-
-    stiffness: Kp [N m/rad], one value or one per joint, default 100.
-    damping: Kd [N m s/rad], one value or one per joint, default 20.
-    natural_frequency: w [rad/s]; when set, Kp_i = w^2 A_ii(q0) and Kd_i = 2 zeta w A_ii(q0)
-        from the controller's model at the initial posture (stiffness/damping are ignored).
-    damping_ratio: zeta, default 1 (used with natural_frequency).
-        Discrete-time stability needs max eig(A(q0)^-1 Kd) T < 2 (checked when a scenario is
-        loaded; real arms have light wrists, so prefer natural_frequency there).
-    posture: q_post [rad], default None = the controller's initial positions.
-    dob_time_constant: tau [s] of a joint-space DOB acting only through the null space;
-        None (default) = off.
-    """
+    Discrete-time stability needs max eig(A(q0)^-1 Kd) T < 2 (checked when a scenario is
+    loaded; real arms have light wrists, so prefer natural_frequency there)."""
     stiffness: per_joint(NonNegative) = field(default_factory=lambda: [100.0])
+    """[N m/rad] Kp, one value or one per joint."""
     damping: per_joint(NonNegative) = field(default_factory=lambda: [20.0])
+    """[N m s/rad] Kd, one value or one per joint."""
     natural_frequency: Optional[NonNegative] = None
+    """[rad/s] w: when set, Kp_i = w^2 A_ii(q0) and Kd_i = 2 zeta w A_ii(q0) from the
+    controller's model at the initial posture (stiffness and damping are then ignored)."""
     damping_ratio: NonNegative = 1.0
+    """zeta, with natural_frequency."""
     posture: Optional[per_joint()] = None
+    """[rad] q_post; null: the controller's initial positions."""
     dob_time_constant: Optional[Positive] = None
+    """[s] tau of a joint-space DOB acting only through the null space; null: off."""
 
 
 def nullspace_gains(ns: NullspaceConfig, A: np.ndarray):
@@ -250,51 +315,47 @@ def nullspace_gains(ns: NullspaceConfig, A: np.ndarray):
 @schema
 class LimitsConfig:
     """A guard that keeps the joints inside their URDF limits through the null space
-    (control_math.limit_guard_acceleration): within ``position_margin`` [rad] of a position
-    limit a joint is pushed back by a spring of natural frequency ``natural_frequency``
-    [rad/s] (critically damped on its way in), and above ``velocity_fraction`` of its
-    velocity limit damped at ``velocity_damping`` [1/s]. It acts through the task's null
-    space only (the hand's task is untouched), so it cannot keep a joint inside where the
-    task itself needs it outside (but see ``hold``).
-
-    ``task_error``: the task-error clip c [m on a position axis, rad on a rotation axis;
-    one value or one per task axis] (control_math.clip_reference): the impedance law and
-    the ISMC see e = x - x_d clipped to |e_i| <= c_i, so a reference that jumps pulls the
-    hand with at most K c instead of K e, the error dynamics e'' + B e' + K sat_c(e) = 0.
-    None (default): no clip.
-
-    ``hold`` (default True): where the null space cannot keep a joint out (inside its margin
-    and still driven into the limit), the joint's acceleration is moved toward the guard's,
-    by a weight from 0 where the margin begins to 1 at half of it, and the other joints keep
-    the hand's acceleration where they can; where they cannot, the task yields there, said
-    once by the run (control_math.hold_joints, LimitGuard.held). The task DOB then compares
-    the motion with the acceleration applied, and the ISMC is re-seated on every tick on
-    which the task yields (``anti_windup.ismc``)."""
+    (control_math.limit_guard_acceleration). It acts through the task's null space only (the
+    hand's task is untouched), so it cannot keep a joint inside where the task itself needs
+    it outside (but see ``hold``)."""
     position_margin: Positive = 0.15
+    """[rad] Within this of a position limit a joint is pushed back by a spring."""
     natural_frequency: Positive = 20.0
+    """[rad/s] That spring's natural frequency (critically damped on its way in)."""
     velocity_fraction: Annotated[Float, Field(gt=0.0, le=1.0)] = 0.8
+    """Above this fraction of its velocity limit a joint is damped."""
     velocity_damping: NonNegative = 50.0
+    """[1/s] The damping rate there."""
     task_error: Optional[Positives] = None
+    """[m or rad] The task-error clip c, one value or one per task axis
+    (control_math.clip_reference): the law and the ISMC see e clipped to |e_i| <= c_i, so a
+    reference that jumps pulls the hand with at most K c, e'' + B e' + K sat_c(e) = 0; null:
+    no clip."""
     hold: StrictBool = True
+    """Where the null space cannot keep a joint out (inside its margin and still driven into
+    the limit), move its acceleration toward the guard's (a weight from 0 where the margin
+    begins to 1 at half of it) and let the other joints keep the hand's acceleration where
+    they can; where they cannot, the task yields there, said once by the run."""
 
 
 @schema
 class DobConfig:
-    """Task-space disturbance observer d_hat = Q(s) (x'' - u), Q(s) = 1/(tau s + 1)^order.
-
-    time_constant: tau [s], default 0.005. order: relative degree r >= 2, default 2."""
+    """Task-space disturbance observer d_hat = Q(s) (x'' - u), Q(s) = 1/(tau s + 1)^order
+    (paper Eqs. 10-13)."""
     time_constant: Positive = 0.005
-    order: Annotated[int, Strict(), Field(ge=2)] = 2     # s^2 Q(s) proper
+    """[s] tau of the Q filter."""
+    order: Annotated[int, Strict(), Field(ge=2)] = 2
+    """Relative degree r >= 2 of Q (so that s^2 Q(s) is proper)."""
 
 
 @schema
 class IsmcConfig:
-    """Integral sliding mode u_ismc = -d_max s2 / max(|s2|, phi) (paper Eq. 21).
-
-    d_max: gain [m/s^2], default 92. boundary_layer: phi [m/s], default 0 = the paper's pure
-    unit-vector control; keep phi >= ~3 d_max T under model error."""
+    """Integral sliding mode u_ismc = -d_max s2 / max(|s2|, phi) (paper Eq. 21)."""
     d_max: NonNegative = 92.0
+    """[m/s^2] The switching gain."""
     boundary_layer: NonNegative = 0.0
+    """[m/s] phi; 0: the paper's pure unit-vector control. Keep phi >= ~3 d_max T under
+    model error."""
 
 
 Periods = Annotated[StrictInt, Field(ge=0)]     # whole controller periods
@@ -305,22 +366,25 @@ class DriverModelConfig:
     """What the controller knows of the robot's driver (its torque path, in the driver's
     order: low-pass, rate limit, delay; see blocks/driver_model.py). The DOBs compare the
     measured motion with what the torque that *acts* commands (the controller replays the
-    driver on its own command), and the ISMC's anti-windup takes the rate limit as a clip.
-    ``limit_command``: the controller rate-limits its own command to ``torque_rate_limit``,
-    so that the robot's limiter never acts (a low-pass of a rate-limited signal stays within
-    the limit; with ``rate_limiter: franky`` the command is kept within L T of the filtered
-    torque the replica says the robot was last sent, which franky's step limit passes).
-    ``measurement_delay``: periods by which the state the controller reads lags
-    the robot's; the DOBs then compare it with the torque that acted as long before (the
-    replica delayed by ``command_delay + measurement_delay``, ``replica_delay``). ``mirror``
-    (scenario files): take the values from ``robot.driver``."""
+    driver on its own command), and the ISMC's anti-windup takes the rate limit as a clip."""
     command_delay: Periods = 0
+    """[periods] The command's transport delay."""
     torque_filter_hz: Optional[Positive] = None
-    torque_rate_limit: Optional[Positives] = None     # N m/s, one value or per joint
+    """[Hz] Cutoff of the driver's first-order low-pass; null: none."""
+    torque_rate_limit: Optional[Positives] = None
+    """[N m/s] The driver's rate limit, one value or one per joint; null: none."""
     limit_command: StrictBool = False
+    """Rate-limit the controller's own command to ``torque_rate_limit``, so that the robot's
+    limiter never acts (a low-pass of a rate-limited signal stays within the limit; with
+    ``rate_limiter: franky`` the command is kept within L T of the filtered torque the
+    replica says the robot was last sent, which franky's step limit passes)."""
     mirror: StrictBool = False
+    """Scenario files: take the values from ``robot.driver``."""
     measurement_delay: Periods = 0
-    rate_limiter: Literal["libfranka", "franky"] = "libfranka"    # robot.driver's key
+    """[periods] How much the state the controller reads lags the robot's; the DOBs then
+    compare it with the torque that acted as long before."""
+    rate_limiter: Literal["libfranka", "franky"] = "libfranka"
+    """The form of the rate limit (as ``robot.driver.rate_limiter``)."""
 
     @property
     def franky_step_limit(self) -> bool:
@@ -335,26 +399,24 @@ class DriverModelConfig:
 
 @schema
 class AntiWindupConfig:
-    """What the robust parts do when the torque is clipped (only with torque_limits).
-
-    dob: feed the DOBs the acceleration the *clipped* torque produces,
-        J A^-1 (tau - C q' - g) + J' q', instead of the command u (default True).
-    ismc: "reset" (default) re-seats the sliding surface (s = 0) on every clipped sample;
-        "freeze" holds the integral; "none" lets it wind up."""
+    """What the robust parts do when the torque is clipped (only with torque_limits)."""
     dob: StrictBool = True
+    """Feed the DOBs the acceleration the *clipped* torque produces, J A^-1 (tau - C q' - g)
+    + J' q', instead of the command u."""
     ismc: Literal["none", "freeze", "reset"] = "reset"
+    """reset: re-seat the sliding surface (s = 0) on every clipped sample; freeze: hold the
+    integral; none: let it wind up."""
 
 
 @schema
 class ExternalForceConfig:
-    """Force-aware robust control with a measured external wrench (input external_wrench).
-
-    dob: the task DOB subtracts Lambda^-1 F_ext from its residual, so it does not cancel the
-        measured force (default False = the paper: it does).
-    ismc: the sliding surface is that of e'' + B e' + K e = Lambda^-1 F_ext (or M_d^-1 F_ext
-        with a target inertia), so the ISMC does not fight it either (default False)."""
+    """Force-aware robust control with a measured external wrench (input external_wrench)."""
     dob: StrictBool = False
+    """The task DOB subtracts Lambda^-1 F_ext from its residual, so it does not cancel the
+    measured force (false: the paper, it does)."""
     ismc: StrictBool = False
+    """The sliding surface is that of e'' + B e' + K e = Lambda^-1 F_ext (or M_d^-1 F_ext
+    with a target inertia), so the ISMC does not fight it either."""
 
 
 Fraction = Annotated[Float, Field(gt=0.0, le=1.0)]
@@ -363,12 +425,13 @@ Fraction = Annotated[Float, Field(gt=0.0, le=1.0)]
 @schema
 class CollisionReleaseConfig:
     """Back to normal when max_i |e_i| / threshold_i stayed below ``fraction`` for ``hold``
-    seconds (default 0.02 for 0.2 s: the residual back at its pre-contact baseline, i.e. the
-    contact gone; a yield makes a lasting contact light, 0.04-0.2 of the thresholds on
-    scenarios/link4_post.yaml, and a larger fraction released it while it lasted). A stop
-    never releases."""
+    seconds (the residual back at its pre-contact baseline, i.e. the contact gone; a yield
+    makes a lasting contact light, 0.04-0.2 of the thresholds on scenarios/link4_post.yaml,
+    and a larger fraction released it while it lasted). A stop never releases."""
     fraction: Fraction = 0.02
+    """The fraction of the thresholds the residual must stay below."""
     hold: NonNegative = 0.2
+    """[s] For how long."""
 
 
 @schema
@@ -376,86 +439,82 @@ class CollisionConfig:
     """The collision monitor (blocks/collision.py): a generalized-momentum observer estimates
     the external joint torque r nobody measured (minus J^T F of the F/T sensor); a collision
     is the fast part e = r - b (b: a low-pass baseline of r that absorbs slow disturbances and
-    model error) exceeding ``thresholds`` on any joint.
-
-    thresholds: per joint, N m (one value, one per joint, or in YAML {joint: value}).
-    observer_gain: K_o [1/s] of the momentum observer (r lags tau_ext by 1/K_o), default 500.
-    baseline_time_constant: tau_b [s] of the baseline, default 0.02: slower changes are taken
-        for disturbances, faster ones judged (a disturbance at w rad/s leaves ~w tau_b of its
-        amplitude in e).
-    reaction: yield_nullspace (default: the joint DOB fades out and the posture stiffness is
-        scaled by ``posture_stiffness_scale``, default 0.5; the task DOB and ISMC keep the hand
-        on its task), compliant (every observer and the ISMC fade out, the ISMC re-seated; plain
-        impedance with the stiffness scaled by ``stiffness_scale``), stop (gravity
-        compensation and damping ``stop_damping`` only, latched) or none (detect and report).
-    reaction_time_constant: [s] over which the gated parts fade out (and back in at release),
-        default 0.01.
-    stop_damping: per joint [N m s/rad]; default the null-space damping Kd (stable at the
-        period), or 10 A_ii(q0) without a null space.
-    release: CollisionReleaseConfig, or None: a detection latches to the end.
-    ft_wrench: subtract J^T F of a 6-D F/T wrench (input ``ft_wrench``); the scenario loader
-        sets it when the scenario has a sensor.
-    """
+    model error) exceeding ``thresholds`` on any joint."""
     thresholds: per_joint(Positive)
+    """[N m] Per joint (one value, one per joint, or in YAML {joint: value})."""
     observer_gain: Positive = 500.0
+    """[1/s] K_o of the momentum observer (r lags tau_ext by 1/K_o)."""
     baseline_time_constant: Positive = 0.02
+    """[s] tau_b of the baseline: slower changes are taken for disturbances, faster ones
+    judged (a disturbance at w rad/s leaves ~w tau_b of its amplitude in e)."""
     reaction: Literal["yield_nullspace", "compliant", "stop", "none"] = "yield_nullspace"
+    """yield_nullspace: the joint DOB fades out and the posture stiffness is scaled (the task
+    DOB and ISMC keep the hand on its task); compliant: every observer and the ISMC fade out
+    (plain impedance, the stiffness scaled); stop: gravity compensation and damping only,
+    latched; none: detect and report."""
     reaction_time_constant: Positive = 0.01
+    """[s] Over which the gated parts fade out (and back in at release)."""
     posture_stiffness_scale: Annotated[Float, Field(ge=0.0, le=1.0)] = 0.5
+    """The posture stiffness's scale under yield_nullspace."""
     stiffness_scale: Annotated[Float, Field(ge=0.0, le=1.0)] = 0.3
+    """The task stiffness's scale under compliant."""
     stop_damping: Optional[per_joint(NonNegative)] = None
+    """[N m s/rad] Per joint, under stop; null: the null-space damping Kd (stable at the
+    period), or 10 A_ii(q0) without a null space."""
     release: Optional[CollisionReleaseConfig] = field(default_factory=CollisionReleaseConfig)
+    """When a detection ends; null: it latches to the end."""
     ft_wrench: Optional[StrictBool] = None
+    """Subtract J^T F of a 6-D F/T wrench (input ``ft_wrench``); null: the scenario loader
+    sets it when the scenario has a sensor."""
 
 
 @schema
 class ControllerConfig:
-    """The robust impedance controller (RobustImpedanceController).
-
-    period: sample period T [s] of the digital controller, default 0.001 (1 kHz).
-    task_axes: which end-effector axes are controlled, a subset of x, y, z (position, m) and
-        rx, ry, rz (rotation about the world axes, rad; the error is log(R R_d^T)) in any
-        order; default [x, y].
-    torque_limits: per-joint |tau| limits [N m] (one value or one per joint); the controller
-        clips its command to them. None (default) = ideal actuators. YAML: ``urdf`` = the
-        URDF's <limit effort>.
-    anti_windup: AntiWindupConfig (used only with torque_limits).
-    external_force: ExternalForceConfig (force awareness of the DOB and the ISMC).
-    joint_damping_compensation: compensate the model's URDF joint damping D q' where that is
-        discretely stable (D_i T / A_ii(q0) < 0.5); the other joints are left to the DOB and
-        listed in ``RobustImpedanceController.uncompensated_damping``. Default True.
-    driver_model: DriverModelConfig, the robot driver's torque path as the controller knows
-        it (None, default: the torque acts as commanded).
-    robot_compensates_gravity: the robot adds its own gravity compensation to the command
-        (libfranka, the KUKA FRI in torque mode), so the controller sends tau - g(q) with
-        g(q) from its model (default False: the command is the whole torque).
-    collision: CollisionConfig, the collision monitor and its reaction (None, default: off).
-    implementation: the controller's form for this scenario: ``fast`` (the paper's blocks
-        on Drake's C++ primitives), ``reference`` (all-Python blocks) or ``fused`` (one
-        LeafSystem, the same math). None (default): each tool's own default, the blocks for
-        ``run``, ``graph`` and ``inspect``, the fused form for ``control``, ``sweep``,
-        ``dmax-study`` and ``tune`` wherever it covers the case. A command line's
-        ``--implementation`` overrides it.
-    model, impedance, nullspace: see their classes; nullspace None = no posture control.
-    dob: None (default) = no task-space DOB. ismc: None (default) = no sliding mode.
-    """
+    """The robust impedance controller (RobustImpedanceController): the impedance law, the
+    task DOB, the ISMC, the null space, and what it knows of the robot's limits and driver."""
     period: Positive = 0.001
+    """[s] Sample period T of the digital controller (1 kHz)."""
     task_axes: Annotated[List[Literal[AXES]], Field(min_length=1)] = field(
         default_factory=lambda: ["x", "y"])
+    """The controlled end-effector axes, a subset of x, y, z (position, m) and rx, ry, rz
+    (rotation about the world axes, rad; the error is log(R R_d^T)), in any order."""
     model: ModelConfig = field(default_factory=ModelConfig)
+    """The controller's model of the robot (its errors)."""
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
+    """The task impedance (the desired error dynamics)."""
     nullspace: Optional[NullspaceConfig] = field(default_factory=NullspaceConfig)
+    """Posture control in the null space; null: none."""
     dob: Optional[DobConfig] = None
+    """The task-space DOB; null: none."""
     ismc: Optional[IsmcConfig] = None
+    """The integral sliding mode; null: none."""
     joint_damping_compensation: StrictBool = True
+    """Compensate the model's URDF joint damping D q' where that is discretely stable (D_i T
+    / A_ii(q0) < 0.5); the other joints are left to the DOB and listed in
+    ``RobustImpedanceController.uncompensated_damping``."""
     torque_limits: Optional[per_joint(Positive, word="urdf")] = None
+    """[N m] Per-joint |tau| limits (one value or one per joint; urdf: the URDF's <limit
+    effort>); the controller clips its command to them. null: ideal actuators."""
     anti_windup: AntiWindupConfig = field(default_factory=AntiWindupConfig)
+    """The robust parts under clipping (only with torque_limits)."""
     external_force: ExternalForceConfig = field(default_factory=ExternalForceConfig)
+    """Force awareness of the DOB and the ISMC."""
     robot_compensates_gravity: StrictBool = False
+    """The robot adds its own gravity compensation to the command (libfranka, the KUKA FRI
+    in torque mode), so the controller sends tau - g(q) with g(q) from its model."""
     driver_model: Optional[DriverModelConfig] = None
+    """The robot driver's torque path as the controller knows it; null: the torque acts as
+    commanded."""
     collision: Optional[CollisionConfig] = None
+    """The collision monitor and its reaction; null: off."""
     limits: Optional[LimitsConfig] = None
+    """The joint-limit guard, its hold and the task-error clip; null: off."""
     implementation: Optional[Literal["fast", "reference", "fused"]] = None
+    """The controller's form: fast (the paper's blocks on Drake's C++ primitives), reference
+    (all-Python blocks) or fused (one LeafSystem, the same math). null: each tool's own
+    default, the blocks for run, graph and inspect, the fused form for control, sweep,
+    dmax-study and tune wherever it covers the case. A command line's --implementation
+    overrides it."""
 
 
 def per_item(values: Vector, size: int) -> np.ndarray:

@@ -40,6 +40,7 @@ from drake_imp.control.config import (  # noqa: F401 - IsmcConfig, CollisionConf
     Positive,
     Vec3,
     Vector,
+    described,
     per_joint,
     schema,
     tagged,
@@ -49,7 +50,7 @@ from drake_imp.sim.models import MODELS_DIR, generated_model
 
 def variant(cls):
     """A tagged variant's class (keyword-only: its required keys follow common defaults)."""
-    return _pydantic_dataclass(cls, config=SCHEMA, kw_only=True)
+    return _pydantic_dataclass(described(cls), config=SCHEMA, kw_only=True)
 
 
 def _refuse(key: str, msg: str):
@@ -60,67 +61,88 @@ def _refuse(key: str, msg: str):
 # --------------------------------------------------------------------------- schema
 @schema
 class PoseConfig:
-    position: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m
-    rpy: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])        # rad
+    """A pose in the world: position and roll-pitch-yaw (Drake's RollPitchYaw)."""
+    position: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """[m] Position in the world."""
+    rpy: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """[rad] Roll, pitch, yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
 
 
 @schema
 class JointLimitsConfig:
     """A joint's limits where the robot's differ from its URDF's (each key: the URDF's when
-    left out): position [rad or m], velocity [rad/s or m/s], effort [N m or N]."""
+    left out)."""
     lower: Optional[Float] = None
+    """[rad or m] Lower position limit."""
     upper: Optional[Float] = None
+    """[rad or m] Upper position limit."""
     velocity: Optional[Positive] = None
+    """[rad/s or m/s] Velocity limit."""
     effort: Optional[Positive] = None
+    """[N m or N] Effort limit."""
 
 
 @variant
 class PayloadConfig:
     """A point mass welded to ``body`` in the simulated plant only (unmodelled payload)."""
     body: StrictStr
-    mass: Positive                      # kg
-    com: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # m, in the body frame
+    """The link the payload is welded to."""
+    mass: Positive
+    """[kg] The payload's mass."""
+    com: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """[m] Its position in the body frame."""
 
 
 @schema
 class FrictionConfig:
     """Joint friction of the simulated plant only: tau_f = -(b q' + c tanh(q' / v_s))."""
-    viscous: per_joint(NonNegative) = field(default_factory=lambda: [0.0])  # b [N m s/rad]
-    coulomb: per_joint(NonNegative) = field(default_factory=lambda: [0.0])  # c [N m]
-    stribeck_velocity: Positive = 0.01                                      # v_s [rad/s]
+    viscous: per_joint(NonNegative) = field(default_factory=lambda: [0.0])
+    """[N m s/rad] Viscous coefficient b, one value or one per joint (or {joint: b})."""
+    coulomb: per_joint(NonNegative) = field(default_factory=lambda: [0.0])
+    """[N m] Coulomb friction c, one value or one per joint (or {joint: c})."""
+    stribeck_velocity: Positive = 0.01
+    """[rad/s] v_s: the speed over which the Coulomb term rises (tanh)."""
 
 
 @variant
 class PointContact:
     """A contact material (environment objects, the tool, the links), on Drake's own property
-    functions. ``model: point``: Drake point contact, ``stiffness`` [N/m] (two geometries'
-    stiffnesses combine in series). For every model: ``dissipation``: Hunt-Crossley [s/m]
-    (default 2; TAMSI, similar, lagged and continuous plants), ``relaxation_time`` [s] (SAP's
-    dissipation; Drake's default when unset), ``friction``: Coulomb coefficient (static =
-    dynamic). ``stiffness`` also serves a hydroelastic geometry in a pair that falls back to
-    point contact (``contact_model: hydroelastic_with_fallback``)."""
+    functions. ``model: point``: Drake point contact (two geometries' stiffnesses combine in
+    series)."""
     model: Literal["point"] = "point"
+    """The contact model: point, hydroelastic or rigid_hydroelastic."""
     stiffness: Positive = 1.0e5
-    dissipation: Optional[NonNegative] = None      # None = 2.0 s/m
-    relaxation_time: Optional[NonNegative] = None  # None = Drake's default
+    """[N/m] Point-contact stiffness (also for a hydroelastic geometry in a pair that falls
+    back to point contact, ``contact_model: hydroelastic_with_fallback``)."""
+    dissipation: Optional[NonNegative] = None
+    """[s/m] Hunt-Crossley dissipation (TAMSI, similar, lagged and continuous plants); null:
+    2.0."""
+    relaxation_time: Optional[NonNegative] = None
+    """[s] SAP's dissipation; null: Drake's default."""
     friction: NonNegative = 0.0
+    """Coulomb friction coefficient (static = dynamic)."""
 
 
 @variant
 class HydroelasticContact(PointContact):
-    """Compliant hydroelastic: ``hydroelastic_modulus`` [Pa], and a ``resolution_hint`` [m]
-    for spheres and cylinders or a ``slab_thickness`` [m] for a halfspace."""
+    """Compliant hydroelastic contact."""
     model: Literal["hydroelastic"] = "hydroelastic"
+    """The contact model: hydroelastic (compliant)."""
     hydroelastic_modulus: Positive
+    """[Pa] Hydroelastic modulus."""
     resolution_hint: Optional[Positive] = None
+    """[m] Mesh resolution of a sphere or cylinder."""
     slab_thickness: Optional[Positive] = None
+    """[m] Slab thickness of a halfspace."""
 
 
 @variant
 class RigidHydroelasticContact(PointContact):
-    """Rigid hydroelastic (``resolution_hint`` [m] for spheres and cylinders)."""
+    """Rigid hydroelastic contact."""
     model: Literal["rigid_hydroelastic"] = "rigid_hydroelastic"
+    """The contact model: rigid_hydroelastic."""
     resolution_hint: Optional[Positive] = None
+    """[m] Mesh resolution of a sphere or cylinder."""
 
 
 ContactConfig = tagged("model", {"point": PointContact, "hydroelastic": HydroelasticContact,
@@ -130,9 +152,12 @@ ContactConfig = tagged("model", {"point": PointContact, "hydroelastic": Hydroela
 @schema
 class ForceSensorConfig:
     """The F/T sensor at the tool: held over each period; optional noise and low-pass."""
-    noise_std: NonNegatives = field(default_factory=lambda: [0.0])  # N (N m), per task axis
+    noise_std: NonNegatives = field(default_factory=lambda: [0.0])
+    """[N or N m] Gaussian noise per task axis (one value for all)."""
     seed: StrictInt = 0
-    time_constant: NonNegative = 0.0    # s; first-order low-pass, 0 = none
+    """Seed of the noise."""
+    time_constant: NonNegative = 0.0
+    """[s] First-order low-pass of the reading; 0: none."""
 
 
 Periods = Annotated[StrictInt, Field(ge=0)]     # whole controller periods
@@ -140,44 +165,50 @@ Periods = Annotated[StrictInt, Field(ge=0)]     # whole controller periods
 
 @schema
 class VelocityEstimateConfig:
-    """What the driver reports as v: the true v plus ``noise`` [rad/s], or with
-    ``differentiate`` [Hz] the backward difference of the measured q through a first-order
-    low-pass at that cutoff."""
+    """What the driver reports as v: the true v plus ``noise``, or with ``differentiate``
+    the backward difference of the measured q through a first-order low-pass."""
     noise: NonNegatives = field(default_factory=lambda: [0.0])
+    """[rad/s] Gaussian noise on v, one value or one per joint."""
     differentiate: Optional[Positive] = None
+    """[Hz] Cutoff of the low-pass on the differentiated q; null: v is measured."""
 
 
 @schema
 class DriverConfig:
     """The robot's driver between the controller and the plant (sim/systems/driver.py):
-    every key off by default. Torques: libfranka's low-pass (``torque_filter_hz``), then its
-    rate limit (``torque_rate_limit`` [N m/s], one value or per joint; or franky's step limit
-    before the low-pass, ``rate_limiter: franky``), then the transport delay
-    (``command_delay`` periods). Sensors: encoders (``encoder_resolution`` [rad],
-    ``position_noise`` [rad] added before quantization), the velocity estimate, and
-    ``measurement_delay`` periods. Noise is drawn from ``seed``. ``reflexes``: the robot's
-    own checks on every cycle (sim/systems/reflexes.py): ``franka`` for all of a Franka
-    arm's (torque range and rate, joint velocity envelope, position limits), or a list of
-    their libfranka names; the first that fails stops the motion (no torque, brakes) and the
-    run reports it."""
+    every key off by default. Torques: libfranka's low-pass, then its rate limit (or franky's
+    step limit before the low-pass), then the transport delay. Sensors: encoders, the
+    velocity estimate, a measurement delay. ``reflexes``: the robot's own checks on every
+    cycle; the first that fails stops the motion (no torque, brakes) and the run reports
+    it."""
     command_delay: Periods = 0
+    """[periods] Transport delay of the torque command, in controller periods."""
     measurement_delay: Periods = 0
+    """[periods] Delay of the measured state, in controller periods."""
     torque_filter_hz: Optional[Positive] = None
+    """[Hz] Cutoff of libfranka's first-order low-pass of the command; null: none."""
     torque_rate_limit: Optional[per_joint(Positive)] = None
-    # Where the rate limit acts: "libfranka" (its limitRate, on the filtered torque) or
-    # "franky" (SimpleTorqueMotion's max_delta_tau: the command clipped against the last
-    # filtered torque before the low-pass), control/blocks/driver_model.py.
+    """[N m/s] Rate limit of the torque, one value or one per joint; null: none."""
     rate_limiter: Literal["libfranka", "franky"] = "libfranka"
+    """Where the rate limit acts: libfranka (its limitRate, on the filtered torque) or franky
+    (SimpleTorqueMotion's max_delta_tau: the command clipped against the last filtered torque
+    before the low-pass)."""
     encoder_resolution: Optional[Positive] = None
+    """[rad] Quantization of the measured positions; null: exact."""
     position_noise: NonNegatives = field(default_factory=lambda: [0.0])
+    """[rad] Gaussian noise on q before quantization, one value or one per joint."""
     velocity: VelocityEstimateConfig = field(default_factory=VelocityEstimateConfig)
-    # N (N m) per task axis, Gaussian, on the F/T reading (the sensor's own noise, drawn from
-    # this seed; robot.ft_sensor.noise_std is the same noise without a driver)
+    """The velocity the driver reports."""
     force_torque_noise: NonNegatives = field(default_factory=lambda: [0.0])
+    """[N or N m] Gaussian noise on the F/T reading, per task axis (drawn from ``seed``;
+    robot.ft_sensor.noise_std is the same noise without a driver)."""
     seed: StrictInt = 0
+    """Seed of the driver's noise."""
     reflexes: Optional[Union[Literal["franka"], List[Literal[
         "tau_J_range_violation", "controller_torque_discontinuity",
         "joint_velocity_violation", "joint_position_limits_violation"]]]] = None
+    """The robot's reflexes: franka (all of a Franka arm's: torque range and rate, joint
+    velocity envelope, position limits) or a list of their libfranka names; null: none."""
 
     def reflex_names(self) -> tuple:
         """The reflexes that run (empty: none)."""
@@ -200,12 +231,18 @@ class DriverConfig:
 class ToolConfig:
     """A collision sphere at the end-effector point. Flat keys: the point-contact shorthand;
     ``contact`` (a contact material) replaces them when given (e.g. a hydroelastic tool)."""
-    frame: Optional[StrictStr] = None   # default: the end-effector frame
-    radius: Positive = 0.05             # m
-    stiffness: Positive = 1.0e9         # N/m (much stiffer than the environment: series springs)
-    dissipation: Optional[NonNegative] = None     # s/m, None = 2.0
+    frame: Optional[StrictStr] = None
+    """The frame the sphere is centred on; null: the end-effector frame."""
+    radius: Positive = 0.05
+    """[m] Radius of the sphere."""
+    stiffness: Positive = 1.0e9
+    """[N/m] Point-contact stiffness (much stiffer than the environment: series springs)."""
+    dissipation: Optional[NonNegative] = None
+    """[s/m] Hunt-Crossley dissipation; null: 2.0."""
     friction: NonNegative = 0.0
+    """Coulomb friction coefficient."""
     contact: Optional[ContactConfig] = None
+    """A contact material instead of the flat keys."""
 
     @model_validator(mode="before")
     @classmethod
@@ -220,67 +257,100 @@ class ToolConfig:
 
 @schema
 class RobotConfig:
-    urdf: StrictStr = "models/planar_8link.urdf"   # path (relative to the scenario file, or
-    #                                                the repo) or package:// URI
+    """The simulated robot: its URDF and what the plant has that the controller's model may
+    not (payload, friction, driver)."""
+    urdf: StrictStr = "models/planar_8link.urdf"
+    """Path (relative to the scenario file, or the repo) or package:// URI of the URDF."""
     end_effector_frame: StrictStr = "ee"
-    gravity: Vec3 = field(default_factory=lambda: [0.0, -9.81, 0.0])   # m/s^2
-    initial_positions: Optional[per_joint()] = None   # rad; default: the octagon (n links)
-    initial_velocities: Optional[per_joint()] = None  # rad/s; default zeros
-    packages: Dict[str, StrictStr] = field(default_factory=dict)   # package name -> folder
-    base_pose: PoseConfig = field(default_factory=PoseConfig)   # where a floating root is welded
-    locked_joints: Dict[str, Float] = field(default_factory=dict)  # joint -> fixed position
-    # joint -> its limits where the robot's differ from the URDF's (plant and model): the
-    # robot's reflexes, the joint-limit guard and the load checks use them
+    """The frame whose position (and orientation) is the task."""
+    gravity: Vec3 = field(default_factory=lambda: [0.0, -9.81, 0.0])
+    """[m/s^2] Gravity in the world."""
+    initial_positions: Optional[per_joint()] = None
+    """[rad] q(0), one per joint (or {joint: q}); null: the octagon of the planar arm."""
+    initial_velocities: Optional[per_joint()] = None
+    """[rad/s] v(0); null: zeros."""
+    packages: Dict[str, StrictStr] = field(default_factory=dict)
+    """Extra package:// roots: package name -> folder (Drake's PackageMap)."""
+    base_pose: PoseConfig = field(default_factory=PoseConfig)
+    """Where a floating root is welded to the world."""
+    locked_joints: Dict[str, Float] = field(default_factory=dict)
+    """[rad or m] Joints held fixed: joint -> position (a gripper's fingers)."""
     joint_limits: Dict[StrictStr, JointLimitsConfig] = field(default_factory=dict)
-    effort_limits: Optional[Literal["urdf"]] = None   # "urdf": the plant clamps at them too
-    payload: Optional[PayloadConfig] = None        # plant only: unknown to the controller
-    joint_friction: Optional[FrictionConfig] = None    # plant only
+    """Joint -> its limits where the robot's differ from the URDF's (plant and model): the
+    robot's reflexes, the joint-limit guard and the load checks use them."""
+    effort_limits: Optional[Literal["urdf"]] = None
+    """urdf: the plant clamps the torque at the URDF's effort limits too (a real drive);
+    null: ideal actuators."""
+    payload: Optional[PayloadConfig] = None
+    """A payload in the plant only: unknown to the controller."""
+    joint_friction: Optional[FrictionConfig] = None
+    """Joint friction in the plant only."""
     tool: Optional[ToolConfig] = None
+    """A contact sphere at the hand; null: no tool geometry."""
     ft_sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
-    # What of the robot collides with the environment: "tool" (only the tool sphere) or
-    # "links" (the URDF's collision geometry too, with ``link_contact``; the links never
-    # collide with each other). Contact on links before the F/T sensor is not measured.
+    """The F/T sensor at the tool."""
     collision: Literal["tool", "links"] = "tool"
+    """What of the robot collides with the environment: tool (only the tool sphere) or links
+    (the URDF's collision geometry too, with ``link_contact``; the links never collide with
+    each other). Contact on links before the F/T sensor is not measured."""
     link_contact: ContactConfig = field(default_factory=PointContact)
-    # true: Drake's strict parser only (the lenient pass that mends authoring slips is off)
+    """The links' contact material (with ``collision: links``)."""
     urdf_strict: StrictBool = False
-    driver: DriverConfig = field(default_factory=DriverConfig)   # delays, filter, sensors
-    # The motors' reflected inertia (armature) [kg m^2 or kg] per joint, in the plant and the
-    # controller's model alike (Drake's rotor inertia with gear ratio 1); a URDF may leave it
-    # out (the FR3's served model does: its wrist is then 600 times lighter than the arm's).
+    """true: Drake's strict parser only (the lenient pass that mends authoring slips is
+    off)."""
+    driver: DriverConfig = field(default_factory=DriverConfig)
+    """The robot's driver: delays, filter, rate limit, sensors, reflexes."""
     rotor_inertia: Optional[per_joint(NonNegative)] = None
+    """[kg m^2 or kg] The motors' reflected inertia (armature) per joint, in the plant and the
+    controller's model alike (Drake's rotor inertia with gear ratio 1); a URDF may leave it
+    out (the FR3's served model does: its wrist is then 600 times lighter than the arm's)."""
 
 
 @variant
 class _Object:
     """A static object welded to the world (visual + contact geometry)."""
     name: StrictStr = "object"
-    pose: PoseConfig = field(default_factory=PoseConfig)   # halfspace: its +z is the normal
+    """The object's name (its body and geometry)."""
+    pose: PoseConfig = field(default_factory=PoseConfig)
+    """Its pose in the world (a halfspace: its +z is the normal)."""
     contact: ContactConfig = field(default_factory=PointContact)
+    """Its contact material."""
 
 
 @variant
 class Box(_Object):
+    """A box."""
     shape: Literal["box"] = "box"
-    size: Annotated[List[Positive], Field(min_length=3, max_length=3)]        # m
+    """The shape: box, sphere, cylinder or halfspace."""
+    size: Annotated[List[Positive], Field(min_length=3, max_length=3)]
+    """[m] Side lengths along its x, y, z."""
 
 
 @variant
 class Sphere(_Object):
+    """A sphere."""
     shape: Literal["sphere"] = "sphere"
-    radius: Positive                                                         # m
+    """The shape: sphere."""
+    radius: Positive
+    """[m] Radius."""
 
 
 @variant
 class Cylinder(_Object):
+    """A cylinder along its z."""
     shape: Literal["cylinder"] = "cylinder"
-    radius: Positive                                                         # m
-    length: Positive                                                         # m
+    """The shape: cylinder."""
+    radius: Positive
+    """[m] Radius."""
+    length: Positive
+    """[m] Length along its z."""
 
 
 @variant
 class Halfspace(_Object):
+    """A halfspace below its pose's xy plane."""
     shape: Literal["halfspace"] = "halfspace"
+    """The shape: halfspace."""
 
 
 EnvironmentObject = tagged("shape", {"box": Box, "sphere": Sphere, "cylinder": Cylinder,
@@ -290,46 +360,67 @@ EnvironmentObject = tagged("shape", {"box": Box, "sphere": Sphere, "cylinder": C
 @schema
 class OrientationReferenceConfig:
     """R_d(t) = Rot(axis, amplitude sin(angular_frequency t)) R(rpy) for rotation task axes."""
-    rpy: Optional[Vec3] = None           # rad; default: the hand orientation at q0
-    axis: Vec3 = field(default_factory=lambda: [0.0, 0.0, 1.0])   # world axes
-    amplitude: Float = 0.0               # rad (0: hold)
-    angular_frequency: Float = 1.0       # rad/s
+    rpy: Optional[Vec3] = None
+    """[rad] The mean orientation R(rpy); null: the hand's orientation at q0."""
+    axis: Vec3 = field(default_factory=lambda: [0.0, 0.0, 1.0])
+    """Axis of the oscillation, in world axes."""
+    amplitude: Float = 0.0
+    """[rad] Amplitude of the oscillation (0: hold)."""
+    angular_frequency: Float = 1.0
+    """[rad/s] Its angular frequency."""
 
 
 @variant
 class _Reference:
     """Position reference (lists: one value per *linear* task axis, or one for all) and,
-    for rotation task axes, ``orientation``. ``anchor`` (on a robot, drake-imp control):
-    shift the position reference so that it starts where the hand is at the first status."""
+    for rotation task axes, ``orientation``."""
     anchor: StrictBool = False
+    """On a robot (drake-imp control): shift the position reference so that it starts where
+    the hand is at the first status."""
     orientation: OrientationReferenceConfig = field(default_factory=OrientationReferenceConfig)
+    """The orientation reference (rotation task axes)."""
 
 
 @variant
 class Lissajous(_Reference):
+    """x_d = center + amplitude sin(angular_frequency t + phase), per axis (paper Eq. 23)."""
     type: Literal["lissajous"] = "lissajous"
-    amplitude: Vector = field(default_factory=lambda: [2.5, 2.5])         # m
-    angular_frequency: Vector = field(default_factory=lambda: [0.2, 0.37])  # rad/s
-    phase: Vector = field(default_factory=lambda: [0.0])                  # rad
-    center: Vector = field(default_factory=lambda: [0.0])                 # m
-    # T [s] > 0: the curve starts at rest and is on it (T / 2 behind) from T on (a time warp
-    # with a smooth speed-up: a hand at rest is not asked to jump to the curve's speed).
+    """The reference: lissajous, setpoint or minimum_jerk."""
+    amplitude: Vector = field(default_factory=lambda: [2.5, 2.5])
+    """[m] Amplitude per linear task axis."""
+    angular_frequency: Vector = field(default_factory=lambda: [0.2, 0.37])
+    """[rad/s] Angular frequency per axis."""
+    phase: Vector = field(default_factory=lambda: [0.0])
+    """[rad] Phase per axis."""
+    center: Vector = field(default_factory=lambda: [0.0])
+    """[m] Centre per axis."""
     start_from_rest: NonNegative = 0.0
+    """[s] T > 0: the curve starts at rest and is on it (T / 2 behind) from T on (a time warp
+    with a smooth speed-up: a hand at rest is not asked to jump to the curve's speed)."""
 
 
 @variant
 class Setpoint(_Reference):
+    """A fixed goal."""
     type: Literal["setpoint"] = "setpoint"
-    position: Vector                                                      # m
+    """The reference: setpoint."""
+    position: Vector
+    """[m] The goal per linear task axis."""
 
 
 @variant
 class MinimumJerk(_Reference):
+    """A minimum-jerk move from ``start`` to ``goal`` between the two times."""
     type: Literal["minimum_jerk"] = "minimum_jerk"
-    start: Vector                                                         # m
-    goal: Vector                                                          # m
-    start_time: Float = 0.0                                                    # s
-    end_time: Float = 1.0                                                      # s
+    """The reference: minimum_jerk."""
+    start: Vector
+    """[m] Where the move starts."""
+    goal: Vector
+    """[m] Where it ends."""
+    start_time: Float = 0.0
+    """[s] When it starts."""
+    end_time: Float = 1.0
+    """[s] When it ends."""
 
 
 ReferenceConfig = tagged("type", {"lissajous": Lissajous, "setpoint": Setpoint,
@@ -341,49 +432,100 @@ Stop = Annotated[float, pydantic.Strict(), Field(allow_inf_nan=True), AfterValid
 
 @variant
 class Sinusoid:
-    """Joint torques at every joint (scalar or one per joint) [N m]."""
+    """Joint torques amplitude sin(angular_frequency t + phase) at every joint (paper: 500
+    sin t N m)."""
     type: Literal["sinusoid"] = "sinusoid"
+    """The term: sinusoid, step, pulse, noise or wrench."""
     amplitude: per_joint()
-    angular_frequency: Float = 1.0       # rad/s
-    phase: Float = 0.0                   # rad
+    """[N m] One value or one per joint (or {joint: value})."""
+    angular_frequency: Float = 1.0
+    """[rad/s] Angular frequency."""
+    phase: Float = 0.0
+    """[rad] Phase."""
 
 
 @variant
 class Step:
+    """Joint torques that switch on at ``start``."""
     type: Literal["step"] = "step"
-    value: per_joint()                   # N m
-    start: Float = 0.0                   # s
+    """The term: step."""
+    value: per_joint()
+    """[N m] One value or one per joint (or {joint: value})."""
+    start: Float = 0.0
+    """[s] When it switches on."""
 
 
 @variant
 class Pulse:
+    """Joint torques from ``start`` to ``stop``."""
     type: Literal["pulse"] = "pulse"
-    value: per_joint()                   # N m
-    start: Float                         # s
-    stop: Stop                           # s
+    """The term: pulse."""
+    value: per_joint()
+    """[N m] One value or one per joint (or {joint: value})."""
+    start: Float
+    """[s] When it switches on."""
+    stop: Stop
+    """[s] When it switches off (.inf: never)."""
 
 
 @variant
 class Noise:
+    """Gaussian joint torques, held over each controller period."""
     type: Literal["noise"] = "noise"
-    std: per_joint(NonNegative)          # N m; held over each controller period
-    seed: StrictInt = 0                  # reproducible
+    """The term: noise."""
+    std: per_joint(NonNegative)
+    """[N m] Standard deviation, one value or one per joint."""
+    seed: StrictInt = 0
+    """Seed of the draws (reproducible)."""
 
 
 @variant
 class Wrench:
-    """A wrench at the end-effector point, in world axes; ``measured``: behind the F/T
-    sensor (a push on the handle)."""
+    """A wrench at the end-effector point, in world axes."""
     type: Literal["wrench"] = "wrench"
-    force: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])    # N
-    moment: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])   # N m
-    start: Float = 0.0                   # s
-    stop: Stop = math.inf                # s
+    """The term: wrench."""
+    force: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """[N] Force."""
+    moment: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """[N m] Moment."""
+    start: Float = 0.0
+    """[s] When it starts."""
+    stop: Stop = math.inf
+    """[s] When it stops (.inf: never)."""
     measured: StrictBool = False
+    """true: behind the F/T sensor (a push on the handle), so the sensor measures it."""
 
 
 DisturbanceConfig = tagged("type", {"sinusoid": Sinusoid, "step": Step, "pulse": Pulse,
                                     "noise": Noise, "wrench": Wrench}, "sinusoid")
+
+#: The Drake config fields in a scenario: what each does (Drake's own names).
+DRAKE_FIELDS = {
+    "time_step": "[s] The plant's discrete time step; 0: a continuous plant "
+                 "(MultibodyPlantConfig).",
+    "use_sampled_output_ports": "Drake's sampled output ports (false here: the controller "
+                                "reads the state the torque acts on, with no extra step).",
+    "penetration_allowance": "[m] Point contact's penetration allowance "
+                             "(set_penetration_allowance).",
+    "stiction_tolerance": "[m/s] Regularized friction's stiction tolerance "
+                          "(set_stiction_tolerance).",
+    "contact_model": "point, hydroelastic, hydroelastic_with_fallback (Drake's ContactModel).",
+    "discrete_contact_approximation": "tamsi, sap, similar or lagged (Drake's "
+                                      "DiscreteContactApproximation); empty: Drake's default.",
+    "sap_near_rigid_threshold": "SAP's near-rigid regime threshold (dimensionless, 0-1).",
+    "contact_surface_representation": "triangle or polygon (hydroelastic contact surfaces).",
+    "adjacent_bodies_collision_filters": "Filter collisions between bodies joined by a "
+                                         "joint.",
+    "integration_scheme": "The Simulator's integrator (SimulatorConfig; with a discrete plant "
+                          "it steps only the controller's continuous parts).",
+    "max_step_size": "[s] The integrator's largest step.",
+    "accuracy": "The integrator's target accuracy (error-controlled schemes).",
+    "use_error_control": "Error control of the integrator's step.",
+    "start_time": "[s] The simulation's start time.",
+    "target_realtime_rate": "Pace the simulation at this multiple of real time; 0: as fast "
+                            "as it goes.",
+    "publish_every_time_step": "Publish at every step (Drake's, deprecated).",
+}
 
 
 def drake_config(default, positive=(), non_negative=(), choices=None):
@@ -398,7 +540,8 @@ def drake_config(default, positive=(), non_negative=(), choices=None):
             tp = Annotated[tp, Field(gt=0.0) if f.name in positive else Field(ge=0.0)]
         if f.name in (choices or {}):
             tp = Literal[tuple(choices[f.name])]
-        fields[f.name] = (tp, getattr(default, f.name))
+        fields[f.name] = (tp, Field(getattr(default, f.name),
+                                    description=DRAKE_FIELDS.get(f.name)))
     mirror = pydantic.create_model(cls.__name__, __config__=SCHEMA, **fields)
 
     def fields_of(value):
@@ -420,31 +563,46 @@ def _one_term(value):
     return [value] if isinstance(value, dict) else value
 
 
+Terms = Annotated[Optional[List[DisturbanceConfig]], BeforeValidator(
+    _one_term, json_schema_input_type=Optional[Union[DisturbanceConfig,
+                                                     List[DisturbanceConfig]]])]
+
+
 @schema
 class Scenario:
+    """One scenario: the robot, the controller, the reference, the environment and the
+    disturbance; a run's duration."""
     name: StrictStr = "scenario"
-    duration: Positive = 10.0       # s
+    """The experiment's name (its results folder)."""
+    duration: Positive = 10.0
+    """[s] Simulated time."""
     robot: RobotConfig = field(default_factory=RobotConfig)
+    """The simulated robot."""
     plant_config: drake_config(
         _default_plant_config(), non_negative=("time_step", "penetration_allowance",
                                                "stiction_tolerance", "sap_near_rigid_threshold")
-    ) = field(default_factory=_default_plant_config)   # time_step 0: continuous
+    ) = field(default_factory=_default_plant_config)
+    """Drake's MultibodyPlantConfig (time_step 0: a continuous plant)."""
     simulator_config: drake_config(
         _default_simulator_config(), positive=("max_step_size", "accuracy"),
         non_negative=("target_realtime_rate",),
         choices={"integration_scheme": GetIntegrationSchemes()},
     ) = field(default_factory=_default_simulator_config)
+    """Drake's SimulatorConfig."""
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    """The robust impedance controller."""
     reference: ReferenceConfig = field(default_factory=Lissajous)
+    """The task reference x_d(t), by ``type``."""
     environment: List[EnvironmentObject] = field(default_factory=list)
-    disturbance: Annotated[Optional[List[DisturbanceConfig]], BeforeValidator(_one_term)] = None
-    #                              terms that add up (a mapping in YAML is one term)
-    # A planted fault: joint-torque terms (step, pulse, sinusoid, noise) [N m] added to the
-    # torque the controller sends, ahead of the robot's command path. Unlike ``disturbance``
-    # (the plant's, which no real robot receives) it reaches every robot: the station's,
-    # and a Franka through libfranka, whose reflexes then answer it.
-    command_fault: Annotated[Optional[List[DisturbanceConfig]],
-                             BeforeValidator(_one_term)] = None
+    """Static objects welded to the world, by ``shape``."""
+    disturbance: Terms = None
+    """Joint-torque and wrench terms at the plant that add up (a mapping is one term); the
+    controller never sees them."""
+    command_fault: Terms = None
+    """A planted fault: joint-torque terms (step, pulse, sinusoid, noise) [N m] added to the
+    torque the controller sends, ahead of the robot's command path. Unlike ``disturbance``
+    (the plant's, which no real robot receives) it reaches every robot: the station's, and a
+    Franka through libfranka, whose reflexes then answer it."""
 
 
 # --------------------------------------------------------------------------- introspection

@@ -180,13 +180,15 @@ def load_study(path: "str | Path") -> Study:
     if not isinstance(raw.get("scenario"), str):
         err("scenario", "needs the path of a scenario file (relative to this file)")
     scenario_path = (path.parent / raw["scenario"]).resolve()
+    duration = raw.get("duration")
+    if duration is not None and not (isinstance(duration, (int, float))
+                                     and not isinstance(duration, bool) and duration > 0
+                                     and math.isfinite(duration)):
+        err("duration", f"must be a positive number of seconds, got {duration!r}")
     try:
-        exp = load_experiment(scenario_path, duration=raw.get("duration"))
+        exp = load_experiment(scenario_path, duration=duration)
     except ScenarioError as e:
         err("scenario", str(e))
-    duration = raw.get("duration")
-    if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
-        err("duration", f"must be a positive number of seconds, got {duration!r}")
     cases = raw.get("cases") or list(exp.cases)
     if not isinstance(cases, list) or not all(isinstance(c, str) for c in cases):
         err("cases", "expected a list of case names")

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../drake_imp/schemas/scenario.schema.json
 # The corpus base (tests/test_corpus.py): the Panda of example-robot-data with the keys of
 # published arms, actuators and contact.
 name: every_key_panda

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../drake_imp/schemas/scenario.schema.json
 # The corpus base (tests/test_corpus.py): the paper's arm with every key that needs no
 # contact geometry. Each leaf of it is mutated in turn; every mutation must be refused at
 # load with one line, except the ones the test lists as meaningful.
