@@ -56,7 +56,7 @@ reference: $(STAMP)
 
 # The docs site into site/ (mkdocs, strict: a broken link or a missing page fails).
 docs: $(STAMP)
-	$(BIN)/python -m mkdocs build --strict --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check drake_imp tests examples benchmarks tools

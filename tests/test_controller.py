@@ -252,15 +252,15 @@ def first_python_block(path, heading: str) -> str:
     return section[section.index("```python") + len("```python"):section.index("```\n\n")]
 
 
-def test_readme_snippet_builds_a_scenarios_parts(monkeypatch):
-    """The README's snippet, as written: the Panda scenario's robot, controller, reference."""
+def test_docs_home_snippet_builds_a_scenarios_parts(monkeypatch):
+    """The docs home's snippet, as written: the Panda scenario's robot, controller, reference."""
     from drake_imp.sim.robot import example_robot_data_root
     if example_robot_data_root() is None:
         pytest.skip("needs example-robot-data")
     monkeypatch.chdir(REPO)
     scope = {}
-    exec(compile(first_python_block(REPO / "README.md", "## Python API"), "README.md",
-                 "exec"), scope)
+    exec(compile(first_python_block(REPO / "docs/index.md", "## Python API"),
+                 "docs/index.md", "exec"), scope)
     assert scope["plant"].num_velocities() == 7 and scope["controller"].m == 6
     assert scope["controller"].HasOutputPort("actuation")
     assert scope["reference"].get_output_port().size() == 18

@@ -6,10 +6,24 @@ fails when a shipped file is stale.
 """
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def tutorial_page() -> str:
+    """docs/tutorial.md: the notebook's cells as a page (markdown as it is, code fenced)."""
+    nb = json.loads((ROOT / "notebooks" / "tutorial.ipynb").read_text())
+    out = ["<!-- generated from notebooks/tutorial.ipynb by tools/generate_reference.py -->",
+           "", "!!! note \"Run it\"", "    This page is `notebooks/tutorial.ipynb` without its "
+           "outputs. Run it: `.venv/bin/pip install notebook`, then `make notebook` (the tests "
+           "run it top to bottom, about 30 s).", ""]
+    for cell in nb["cells"]:
+        text = "".join(cell["source"]).rstrip()
+        out += [text, ""] if cell["cell_type"] == "markdown" else ["```python", text, "```", ""]
+    return "\n".join(out).rstrip() + "\n"
 
 
 def generated() -> dict:
@@ -23,6 +37,7 @@ def generated() -> dict:
         "docs/reference/scenario.md": scenario_reference(),
         "docs/reference/study.md": study_reference(),
         "docs/reference/cli.md": cli_reference(),
+        "docs/tutorial.md": tutorial_page(),
     }
 
 
