@@ -17,7 +17,7 @@ plugins:
         python:
           paths: [.]
           options:
-            docstring_style: null
+            docstring_style: google
             show_source: false
             show_root_heading: true
             show_root_full_path: false
@@ -40,7 +40,7 @@ nav:
   - Home: index.md
   - Tutorial: tutorial.md
   - How-to:
-      - The paper's experiment: paper.md
+      - The paper's experiment: results.md
       - Scenario files: scenarios.md
       - Your own arm: own_arm.md
       - Behind a driver: driver.md
@@ -63,8 +63,8 @@ nav:
       - Study keys: reference/study.md
       - Command line: reference/cli.md
       - Python API: reference/python.md
-      - Result files: results.md
   - Explanations:
+      - The method: paper.md
       - Architecture: architecture.md
       - Performance: performance.md
       - Tests: tests.md

@@ -21,8 +21,13 @@ XDG_CACHE_HOME="$tmp/cache" "$tmp/venv/bin/drake-imp" run paper_fig2_3.yaml --ca
     --duration 0.3 --out "$tmp/elsewhere/out" --quiet
 test -f "$tmp/elsewhere/out/metrics.json"
 test -f "$tmp/cache/drake_imp/planar_8link.urdf"
-"$tmp/venv/bin/python" - <<'PY'
-import drake_imp, pathlib
+"$tmp/venv/bin/drake-imp" schema > "$tmp/scenario.schema.json"
+"$tmp/venv/bin/python" - "$tmp/scenario.schema.json" <<'PY'
+import drake_imp, json, pathlib, sys
 assert "site-packages" in str(pathlib.Path(drake_imp.__file__)), drake_imp.__file__
+# the package carries its JSON Schemas, and the CLI prints the same (descriptions included:
+# the attribute docstrings are read from the installed sources)
+shipped = pathlib.Path(drake_imp.__file__).parent / "schemas" / "scenario.schema.json"
+assert json.loads(shipped.read_text()) == json.loads(pathlib.Path(sys.argv[1]).read_text())
 print("installed package OK:", drake_imp.__file__)
 PY

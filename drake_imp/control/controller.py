@@ -237,7 +237,7 @@ class RobustImpedanceController(Diagram):
                  end_effector_frame: str = "ee",
                  initial_positions: Optional[Sequence[float]] = None,
                  initial_velocities: Optional[Sequence[float]] = None,
-                 orientation_base=None,
+                 orientation_base: Optional[object] = None,
                  implementation: Optional[str] = None, live: bool = False):
         Diagram.__init__(self)
         implementation = implementation or config.implementation or "fast"
