@@ -250,3 +250,48 @@ def test_run_jobs_equals_serial_and_an_interrupted_run_says_so(tmp_path):
     assert (out / "INCOMPLETE").exists() and not (out / "metrics.json").exists()
     assert "nominal" in (out / "INCOMPLETE").read_text()
     assert not list(out.glob(".*tmp*"))
+
+
+@pytest.mark.slow
+def test_refused_points_are_reported_quietly_and_the_study_finishes(tmp_path):
+    """A study with points the loader refuses (a posture loop unstable behind the driver's
+    3-period delay; a DOB time constant drawn negative) runs the rest on Dask, says how many
+    were refused and why in one line, writes each reason into points.csv, prints no line of
+    Dask's log and no traceback, and leaves no INCOMPLETE marker."""
+    study = tmp_path / "quiet.yaml"
+    study.write_text(f"name: quiet\nscenario: {REPO / 'scenarios/paper_driver.yaml'}\n"
+                     "cases: [dob]\nduration: 0.05\n"
+                     "grid: {robot.driver.command_delay: [0, 3]}\n"
+                     "random: {samples: 3, seed: 3, parameters: "
+                     "{controller.dob.time_constant: {normal: [0.002, 0.004]}}}\n")
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "sweep", str(study),
+                        "--workers", "2", "--out", str(out)], capture_output=True, text=True,
+                       cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr
+    for noise in ("Traceback", "distributed.", "ERROR", "Compute Failed"):
+        assert noise not in r.stderr + r.stdout, r.stderr
+    # draws 0.0102, -0.0082, 0.0037 s at delays 0 (points 0-2) and 3 (points 3-5, unstable)
+    assert "5 feasible, 5 refused at load: unstable behind the driver, 2 refused at load: " \
+        "controller.dob.time_constant" in r.stdout
+    assert not (out / "INCOMPLETE").exists()
+    rows = {(row["point"], row["case"]): row for row in read_rows(out)}
+    assert rows[("1", "dob")]["status"] == "refused" and "must be positive" in \
+        rows[("1", "dob")]["message"]
+    assert rows[("3", "nominal")]["why"] == "refused at load: unstable behind the driver"
+    assert rows[("0", "dob")]["status"] == "ok" and rows[("0", "dob")]["why"] == "" and \
+        float(rows[("0", "dob")]["max_dev_m"]) >= 0.0
+    # resumed: nothing runs again, the same summary
+    again = subprocess.run([sys.executable, "-m", "drake_imp.apps.cli", "sweep", str(study),
+                            "--workers", "1", "--out", str(out), "--resume"],
+                           capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert again.returncode == 0 and "ran 0," in again.stdout and "5 feasible" in again.stdout
+
+
+def test_a_grid_value_refused_wherever_it_applies_is_a_bad_study(tmp_path, capsys):
+    f = study_file(tmp_path, "cases: [proposed]\ngrid:\n  controller.dob.time_constant: "
+                   "[0.005, -0.001]\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "grid.controller.dob.time_constant: -0.001 is refused wherever it applies: " \
+        "controller.dob.time_constant: must be positive" in err and err.count("\n") == 1

@@ -75,7 +75,8 @@ def test_tune_refuses_the_baseline_and_a_case_with_nothing_to_tune(tmp_path):
 @pytest.mark.slow
 @pytest.mark.skipif(example_robot_data_root() is None, reason="needs example-robot-data")
 def test_tune_on_panda_circle_franka_with_the_full_driver_holds_within_a_fifth_of_a_mm(tmp_path):
-    """The default grid on panda_circle_franka behind libfranka's path with its sensors
+    """The default search (TPE, 40 trials) on panda_circle_franka behind libfranka's path with
+    its sensors
     (1.2e-5 rad encoders, a velocity differentiated through 100 Hz): the chosen case is
     within 0.2 mm of the same-driver nominal, its command never above 1000 N m/s, and run
     as tuned.yaml the robot's limiter never acts. Candidates of 1 s: the largest deviation
@@ -95,10 +96,76 @@ def test_tune_on_panda_circle_franka_with_the_full_driver_holds_within_a_fifth_o
     chosen = next(r for r in rows if r["chosen"] == "1")
     assert float(chosen["peak_torque_rate_Nm_per_s"]) <= 1000.0 * (1 + 1e-9)
     assert float(chosen["max_dev_m"]) <= 0.2e-3
-    assert all(r["feasible"] == "0" for r in rows if r["controller.driver_model"] == "null")
+    assert all(float(r["peak_torque_rate_Nm_per_s"]) <= 1000.0 * (1 + 1e-9)
+               for r in rows if r["feasible"] == "1")
+    # without a driver model a fast DOB (<= 5 ms) is refused at load (unstable behind the
+    # driver) or leaves the rate limit (stopped early); a slow one may pass, less accurate
+    naive = [r for r in rows if r["controller.driver_model"] == "null"
+             and float(r["controller.dob.time_constant"]) <= 0.005]
+    assert naive and all(r["feasible"] == "0" for r in naive)
     run = cli("run", tmp_path / "t" / "tuned.yaml", "--case", "proposed_tuned", "--out",
               tmp_path / "r", "--quiet", cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     m = json.loads((tmp_path / "r" / "metrics.json").read_text())["proposed_tuned"]
     assert sum(m["rate_limited_ticks"]) == 0 and m["max_dev_m"] <= 0.2e-3
     assert max(m["max_torque_rate"]) <= 1000.0 * (1 + 1e-9)
+
+
+def _limited_scenario(tmp_path, rate: float = 2000.0):
+    """The paper's arm behind a 1-period delay, the 100 Hz filter and a rate limit that binds
+    on the nominal itself (its command peaks at 5,442 N m/s in the first 0.3 s)."""
+    text = (REPO / "scenarios" / "paper_fig2_3.yaml").read_text().replace(
+        "robot:\n", "robot:\n  driver: {command_delay: 1, torque_filter_hz: 100.0, "
+        f"torque_rate_limit: {rate}}}\n", 1)
+    scenario = tmp_path / "paper_limited.yaml"
+    scenario.write_text(text)
+    return scenario
+
+
+def test_tune_measures_against_the_limited_nominal_and_resumes_after_ctrl_c(tmp_path):
+    """TPE on two Dask workers, interrupted (SIGINT) once some trials have finished: exit 130,
+    one line, no traceback and no line of Dask's log; resumed, the finished trials are kept
+    as they were and none runs again. The limit binds on the nominal, so the candidates are
+    measured against the nominal under the controller's own limit, which tuned.yaml keeps as
+    its baseline."""
+    import signal
+    import time
+
+    scenario, out = _limited_scenario(tmp_path), tmp_path / "t"
+    args = [sys.executable, "-m", "drake_imp.apps.cli", "tune", str(scenario), "--case",
+            "proposed_bl", "--duration", "0.3", "--trials", "16", "--out", str(out)]
+    p = subprocess.Popen(args + ["--workers", "2"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    journal = out / "trials.jsonl"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and p.poll() is None and (
+            not journal.is_file() or len(journal.read_text().splitlines()) < 4):
+        time.sleep(0.05)
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=300)
+    for noise in ("Traceback", "distributed.", "ERROR"):
+        assert noise not in stderr, stderr
+    assert "the driver's rate limit binds on 'nominal'" in stderr or p.returncode == 130
+    first = journal.read_text().splitlines()
+    if p.returncode == 130:                       # interrupted: said in one line
+        assert "interrupted; finished trials are kept" in stderr
+    else:                                         # it finished before the signal
+        assert p.returncode == 0 and len(first) == 16
+    again = subprocess.run(args + ["--workers", "1", "--resume"], capture_output=True,
+                           text=True, cwd=tmp_path, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert "note: the driver's rate limit binds on 'nominal'" in again.stderr
+    lines = journal.read_text().splitlines()
+    assert len(lines) == 16 and lines[:len(first)] == first
+    ran = int(again.stdout.split(" candidates (")[1].split(" run")[0])
+    assert ran <= 16 - len(first)
+    rows = list(csv.DictReader((out / "candidates.csv").open()))
+    assert len(rows) == 16
+    assert all(float(r["peak_torque_rate_Nm_per_s"]) <= 2000.0 * (1 + 1e-9)
+               for r in rows if r["feasible"] == "1")
+    exp = load_experiment(out / "tuned.yaml")
+    assert exp.baseline == "nominal_limited"
+    assert exp.cases["nominal_limited"].controller.driver_model.limit_command
+    assert "proposed_bl_tuned" in exp.cases
+    assert json.loads((out / "importance.json").read_text())

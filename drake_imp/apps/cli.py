@@ -363,6 +363,7 @@ def cmd_sweep(args) -> int:
             return 130
     print(f"{study.name}: ran {result.ran}, reused {result.reused}, failed {result.failed} "
           f"in {result.wall_s:.1f} s -> {out}/points.csv")
+    print(f"  {result.summary()}")
     if result.failed:
         from drake_imp.studies.sweep import FINISHED
         lost = [r for r in result.rows if r["status"] not in FINISHED]
@@ -389,22 +390,45 @@ def cmd_tune(args) -> int:
             except yaml.YAMLError as e:
                 raise CliError(f"--param {item!r}: {' '.join(str(e).split())}") from None
             grid[key] = parsed if isinstance(parsed, list) else [parsed]
+    if args.trials is not None and args.trials < 1:
+        raise CliError(f"--trials must be >= 1, got {args.trials}")
+    if args.grid and grid is None:
+        from drake_imp.sim.scenario import load_experiment
+        from drake_imp.studies.tune import default_search
+        exp = load_experiment(args.scenario, duration=args.duration)
+        if args.case in exp.cases:
+            grid = default_search(exp.cases[args.case])
     with _study_engine(args) as engine:
         if not args.quiet:
-            print(f"tune: {args.scenario} case {args.case} -> {out}/ ({engine.description})",
-                  file=sys.stderr)
-        result = tune(Path(args.scenario), args.case, out, engine, grid=grid,
-                      duration=args.duration, resume=args.resume,
-                      progress=TaskProgress("tune", args.quiet))
-    feasible = sum(c.feasible for c in result.candidates)
+            how = "an exhaustive grid" if grid is not None else \
+                f"Optuna's TPE, {args.trials or 40} trials"
+            print(f"tune: {args.scenario} case {args.case}, {how} -> {out}/ "
+                  f"({engine.description})", file=sys.stderr)
+        try:
+            result = tune(Path(args.scenario), args.case, out, engine, grid=grid,
+                          duration=args.duration, resume=args.resume,
+                          progress=TaskProgress("tune", args.quiet),
+                          trials=args.trials or 40, seed=args.seed)
+        except KeyboardInterrupt:
+            print(f"drake-imp: interrupted; finished trials are kept in {out}/ (go on with "
+                  f"--resume)", file=sys.stderr)
+            return 130
+    if result.note and not args.quiet:
+        print(f"note: {result.note}", file=sys.stderr)
     print(f"tune: {len(result.candidates)} candidates ({result.ran} run, {result.reused} "
-          f"reused), {feasible} feasible")
+          f"reused): {result.summary()}")
     if result.chosen is None:
         print("drake-imp: error: no candidate meets the constraints (see candidates.csv)",
               file=sys.stderr)
         return EXIT_FAILED
     c = result.chosen
     print(f"  chosen: point {c.point}: {json.dumps(c.params)}")
+    importance = out / "importance.json"
+    if grid is None and importance.is_file():
+        ranked = json.loads(importance.read_text())
+        if ranked and all(isinstance(v, float) for v in ranked.values()):
+            print("  importance: " + ", ".join(f"{k} {v:.2f}" for k, v in list(
+                ranked.items())[:3]))
     print(f"  max deviation {c.max_dev_m * 1e3:.4g} mm, max torque rate {c.peak_rate:.4g} "
           f"N m/s -> {out}/tuned.yaml (case {result.tuned_case})")
     return 0
@@ -981,8 +1005,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("scenario")
     t.add_argument("--case", required=True, help="the case to tune (not the baseline)")
     t.add_argument("--out", help="folder (default results/<scenario>_tune/)")
-    t.add_argument("--param", action="append", help="KEY=[V1, V2, ...] (YAML): search these "
-                   "values of this key path instead of the default space (repeatable)")
+    t.add_argument("--param", action="append", help="KEY=[V1, V2, ...] (YAML): an exhaustive "
+                   "grid over these values of this key path instead of the default search "
+                   "(repeatable)")
+    t.add_argument("--grid", action="store_true", help="the exhaustive grid over the default "
+                   "space instead of Optuna's TPE")
+    t.add_argument("--trials", type=int, help="TPE's budget: how many candidates (default 40)")
+    t.add_argument("--seed", type=int, default=0, help="TPE's seed (default 0)")
     t.add_argument("--duration", type=float, help="override the duration [s]")
     t.add_argument("--workers", type=int, help="local Dask workers (default: one per core); "
                    "1 = serial, in-process")

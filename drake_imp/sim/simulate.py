@@ -28,7 +28,38 @@ class SimulationDiverged(SimulationFailed):
     status = "diverged"
 
 
+class SimulationStopped(SimulationFailed):
+    """The run was stopped early: it had already left a constraint (``stop`` of run_case)."""
+    status = "stopped"
+
+
 ProgressFn = Callable[[float, float, float], None]   # (t, duration, wall seconds)
+#: Asked after every chunk of a run: a reason to stop it there, or None to go on.
+StopFn = Callable[[ClosedLoop, object], Optional[str]]
+
+
+def rate_limit_stop(limit: Sequence[float]) -> StopFn:
+    """Stop a run once its command's rate |tau_k - tau_k-1| / T passed ``limit`` [N m/s, per
+    joint] on some joint at some tick (the tuner's constraint, read from the torque log)."""
+    limit = np.asarray(limit, dtype=float)
+    seen = {"k": 0}
+
+    def stop(loop: ClosedLoop, context) -> Optional[str]:
+        sig = loop.signals["tau"]
+        data = sig.logger.FindLog(context).data()[sig.start:sig.stop, :]
+        k0 = max(seen["k"] - 1, 0)
+        seen["k"] = data.shape[1]
+        if data.shape[1] - k0 < 2:
+            return None
+        t = sig.logger.FindLog(context).sample_times()
+        rate = np.abs(np.diff(data[:, k0:], axis=1)) / np.diff(t[k0:])
+        over = rate > (np.broadcast_to(limit, (rate.shape[0],))[:, None] * (1 + 1e-9))
+        if not over.any():
+            return None
+        j, k = np.argwhere(over)[0]
+        return (f"the command's rate passed the driver's limit: {rate[j, k]:.4g} N m/s on "
+                f"joint {j + 1} at t = {t[k0 + k + 1]:.3f} s")
+    return stop
 
 
 def _check_state(loop: ClosedLoop, context, case: str) -> None:
@@ -43,9 +74,10 @@ def _check_state(loop: ClosedLoop, context, case: str) -> None:
 
 def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = None,
              chunks: int = 100, add_ons: Sequence[AddOn] = (),
-             implementation: Optional[str] = None) -> Result:
+             implementation: Optional[str] = None, stop: Optional[StopFn] = None) -> Result:
     """Simulate ``s`` for ``s.duration`` seconds; raise SimulationDiverged on blow-up.
-    ``add_ons``: see build_diagram (a system named ``meshcat_visualizer`` is recorded)."""
+    ``add_ons``: see build_diagram (a system named ``meshcat_visualizer`` is recorded).
+    ``stop``: asked after every chunk; a reason raises SimulationStopped there."""
     loop = build_diagram(s, add_ons=add_ons, implementation=implementation)
     simulator = Simulator(loop.diagram)
     ApplySimulatorConfig(s.simulator_config, simulator)
@@ -66,7 +98,13 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
             _check_state(loop, context, case)
             if progress is not None:
                 progress(context.get_time(), s.duration, time.perf_counter() - wall0)
+            why = stop(loop, context) if stop is not None else None
+            if why:
+                raise SimulationStopped(f"case {case!r} stopped at t = "
+                                        f"{context.get_time():.3f} s: {why}")
     except SimulationDiverged:
+        raise
+    except SimulationStopped:
         raise
     except (RuntimeError, ValueError, ArithmeticError) as e:
         _check_state(loop, context, case)       # a blow-up between two checks: diverged
@@ -79,13 +117,13 @@ def run_case(s: Scenario, case: str = "main", progress: Optional[ProgressFn] = N
     return collect_result(loop, context, s, case, wall)
 
 
-def run_study_case(s: Scenario, case: str = "main") -> Result:
+def run_study_case(s: Scenario, case: str = "main", stop: Optional[StopFn] = None) -> Result:
     """run_case as the studies and the tuner run a case (many closed loops, no picture):
     the fused controller by default (the scenario's ``controller.implementation`` when it
     names one), and the blocks where the fused form does not cover the case."""
     from drake_imp.control.fused import choose_implementation
-    return run_case(s, case, implementation=choose_implementation(s.controller,
-                                                                  default="fused"))
+    return run_case(s, case, stop=stop,
+                    implementation=choose_implementation(s.controller, default="fused"))
 
 
 def collect_result(loop: ClosedLoop, context, s: Scenario, case: str, wall: float) -> Result:

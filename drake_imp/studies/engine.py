@@ -7,7 +7,7 @@ futures as arguments (the baseline run a case is compared against), like Dask it
 from __future__ import annotations
 
 import os
-from typing import Any, Callable, Iterable, Iterator, Optional
+from typing import Any, Callable, Iterable, Iterator, List, Optional
 
 
 class _Done:
@@ -46,6 +46,10 @@ class SerialEngine:
     def as_completed(self, futures: Iterable[_Done]) -> Iterator[_Done]:
         yield from futures
 
+    def wait_first(self, futures: List[_Done]) -> List[_Done]:
+        """The futures that are done (all of them: they ran at submit)."""
+        return list(futures)
+
     def close(self) -> None:
         pass
 
@@ -72,8 +76,10 @@ class DaskEngine:
             self.description = f"Dask cluster at {scheduler}"
         else:
             n = workers or os.cpu_count() or 1
+            # Dask's own log stays off the terminal (CRITICAL only): a task that raises is
+            # recorded in the study's CSV with its reason and said once by the command.
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=40)
+                                         dashboard_address=None, silence_logs=50)
             self.client = Client(self._cluster)
             self.description = f"Dask LocalCluster, {n} worker processes"
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or 1)
@@ -87,6 +93,11 @@ class DaskEngine:
     def as_completed(self, futures):
         from distributed import as_completed
         yield from as_completed(list(futures))
+
+    def wait_first(self, futures):
+        """Block until at least one of ``futures`` is done; the done ones."""
+        from distributed import wait
+        return list(wait(list(futures), return_when="FIRST_COMPLETED").done)
 
     def close(self) -> None:
         self.client.close()

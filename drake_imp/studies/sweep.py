@@ -26,7 +26,13 @@ import numpy as np
 import yaml
 
 from drake_imp.results.files import atomic_write_bytes
-from drake_imp.sim.scenario import ScenarioError, _merge, driver_loop_verdict, load_experiment
+from drake_imp.sim.scenario import (
+    ScenarioError,
+    _merge,
+    driver_loop_message,
+    driver_loop_verdict,
+    load_experiment,
+)
 from drake_imp.sim.schema import Scenario, schema_fields, takes_mapping
 
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "loguniform": 2, "choice": None}
@@ -44,6 +50,7 @@ class Task:
     text: str                        # the resolved single-case scenario, YAML
     key: str                         # its hash
     baseline_key: Optional[str]      # the task this one is compared with (None: is a baseline)
+    refused: str = ""                # why the loader refuses it (one line; "": it runs)
 
 
 @dataclass
@@ -151,6 +158,24 @@ def _check_distribution(path: str, spec: Any, err) -> None:
 
 
 # --------------------------------------------------------------------------- loading
+def _refuse_bad_grid_values(tasks: List[Task], grid: Dict[str, List[Any]], label: str,
+                            first_refusal: str) -> None:
+    """A grid value that the loader refuses wherever it applies is a mistake in the study,
+    not a point to report (a typo, a negative time constant): raise StudyError naming it.
+    So is a study that would run nothing. A value refused only in some points (a random
+    draw out of range, a combination) leaves those points refused."""
+    schema_refused = [t for t in tasks if t.refused and not t.refused.startswith(UNSTABLE)]
+    for key, values in grid.items():
+        for value in values:
+            where = [t for t in tasks if key in t.params and t.params[key] == value]
+            if where and all(t in schema_refused for t in where):
+                raise StudyError(f"{label}: grid.{key}: {value!r} is refused wherever it "
+                                 f"applies: {where[0].refused}")
+    if all(t.refused for t in tasks):
+        raise StudyError(first_refusal if first_refusal else
+                         f"{label}: every run is refused at load: {tasks[0].refused}")
+
+
 def scenario_hash(text: str) -> str:
     from drake_imp import __version__
     return hashlib.sha256((__version__ + "\n" + text).encode()).hexdigest()[:16]
@@ -247,6 +272,7 @@ def load_study(path: "str | Path") -> Study:
     tasks: List[Task] = []
     notices: List[str] = []
     unstable: List[str] = []
+    first_refusal = ""
     disabled_noted = set()
     for i, point in enumerate(points):
         keys: Dict[str, str] = {}
@@ -267,23 +293,29 @@ def load_study(path: "str | Path") -> Study:
                 applied[key] = value
             merged["name"] = f"{raw.get('name', path.stem)}_{case}"
             text = yaml.safe_dump(merged, sort_keys=True)
+            where = f"{label}: point {i} {point}, case {case!r}"
+            refused = ""
             try:
                 loaded = load_experiment(text=text, base_dir=scenario_path.parent,
-                                         label=f"{label}: point {i} {point}, case {case!r}",
-                                         check_loop=False)
-            except ScenarioError as e:
-                raise StudyError(str(e)) from None
-            verdict = driver_loop_verdict(next(iter(loaded.cases.values())))
-            if verdict is not None and not verdict.stable:
-                unstable.append(f"{i} ({case})")
+                                         label=where, check_loop=False)
+            except ScenarioError as e:              # a value the schema refuses
+                refused = str(e)[len(where) + 2:] if str(e).startswith(where) else str(e)
+                first_refusal = first_refusal or " ".join(str(e).split())
+            else:
+                s = next(iter(loaded.cases.values()))
+                verdict = driver_loop_verdict(s)
+                if verdict is not None and not verdict.stable:
+                    unstable.append(f"{i} ({case})")
+                    refused = f"{UNSTABLE}: {driver_loop_message(s, verdict)}"
             key = scenario_hash(text + f"\ncase: {case}")
             keys[case] = key
             tasks.append(Task(point=i, case=case, params=applied, text=text, key=key,
-                              baseline_key=None))
+                              baseline_key=None, refused=refused))
+    _refuse_bad_grid_values(tasks, grid, label, first_refusal)
     if unstable:
-        notices.append(f"{len(unstable)} run(s) have a linear loop predicted unstable behind "
-                       f"the driver (run would refuse them): point " + ", ".join(unstable[:12])
-                       + (", ..." if len(unstable) > 12 else ""))
+        notices.append(f"{len(unstable)} run(s) refused at load: their linear loop is "
+                       f"predicted unstable behind the driver (point " + ", ".join(unstable[:12])
+                       + (", ..." if len(unstable) > 12 else "") + ")")
     for t in tasks:                                 # compare with the same point's baseline
         if t.case != exp.baseline:
             t.baseline_key = next(b.key for b in tasks
@@ -296,23 +328,33 @@ def load_study(path: "str | Path") -> Study:
 # --------------------------------------------------------------------------- one task
 #: The signals a case's comparison with its baseline needs (metrics.baseline_metrics).
 COMPARE_SIGNALS = ("t", "x", "ft_wrench", "saturated")
-#: Statuses of a run that finished (with numbers, or with the reason it has none).
-FINISHED = ("ok", "diverged", "failed")
+#: Statuses of a run that finished (with numbers, or with the reason it has none; refused:
+#: the loader refuses the point, which is not run).
+FINISHED = ("ok", "diverged", "failed", "refused", "stopped")
+#: The reason of a point whose linear loop is predicted unstable behind the driver.
+UNSTABLE = "unstable behind the driver"
 
 
-def run_task(text: str, base_dir: str, case: str, save_signals: bool = False
-             ) -> Dict[str, Any]:
+def run_task(text: str, base_dir: str, case: str, save_signals: bool = False,
+             stop_rate: Optional[List[float]] = None) -> Dict[str, Any]:
     """Worker side: build and run one resolved scenario; plain data in and out. Returns
     {status, message, metrics (its own), wall_s, compare (COMPARE_SIGNALS + meta),
-    signals?}. Runs are independent; the comparison with the baseline is made afterwards."""
+    signals?}. Runs are independent; the comparison with the baseline is made afterwards.
+    ``stop_rate`` [N m/s per joint]: stop the run (status ``stopped``) once its command's
+    rate passes it (the tuner's constraint: such a run is infeasible however it ends)."""
     from drake_imp.results.metrics import case_metrics
-    from drake_imp.sim.simulate import SimulationFailed, run_study_case
+    from drake_imp.sim.simulate import SimulationFailed, rate_limit_stop, run_study_case
 
-    exp = load_experiment(text=text, base_dir=base_dir)
+    try:
+        exp = load_experiment(text=text, base_dir=base_dir)
+    except ScenarioError as e:          # refused at load: a point, not an error of the engine
+        message = " ".join(str(e).split())
+        message = message[len("<scenario>: "):] if message.startswith("<scenario>: ") else message
+        return {"status": "refused", "message": message, "metrics": {}, "wall_s": 0.0}
     s = next(iter(exp.cases.values()))
     t0 = time.perf_counter()
     try:
-        r = run_study_case(s, case)
+        r = run_study_case(s, case, stop=rate_limit_stop(stop_rate) if stop_rate else None)
     except SimulationFailed as e:
         return {"status": e.status, "message": str(e), "metrics": {},
                 "wall_s": time.perf_counter() - t0}
@@ -398,6 +440,48 @@ class StudyRun:
     wall_s: float
     complete: bool
 
+    def summary(self) -> str:
+        """What the study's runs came to, one line: ``24 feasible, 16 refused at load:
+        unstable behind the driver`` (feasible: finished with no reflex)."""
+        return outcome_summary(self.rows)
+
+
+def infeasible_reason(row: Dict[str, Any]) -> str:
+    """Why a points.csv row has no usable result ("" when it has one): the loader's refusal,
+    a divergence or failure, the robot's reflex."""
+    status = row.get("status", "")
+    if status == "refused":
+        return "refused at load: " + short_reason(row.get("message", ""))
+    if status != "ok":
+        return status or "not run"
+    if row.get("reflex") not in ("", None):
+        reflex = row["reflex"]
+        reflex = json.loads(reflex) if isinstance(reflex, str) else reflex
+        return f"stopped by the robot: {reflex['name']}"
+    return ""
+
+
+def short_reason(message: str) -> str:
+    """A refusal's reason in a few words, for a summary: the instability, or the key path
+    the loader names."""
+    if UNSTABLE in message or "unstable behind the driver" in message:
+        return UNSTABLE
+    key = message.split(": ", 1)[0]
+    return key if key and " " not in key else message[:60]
+
+
+def outcome_summary(rows: List[Dict[str, Any]]) -> str:
+    counts: Dict[str, int] = {}
+    feasible = 0
+    for row in rows:
+        why = infeasible_reason(row)
+        if why:
+            counts[why] = counts.get(why, 0) + 1
+        else:
+            feasible += 1
+    return ", ".join([f"{feasible} feasible"] + [f"{n} {why}" for why, n in
+                                                 sorted(counts.items(), key=lambda kv: -kv[1])])
+
 
 def run_study(study: Study, out: Path, engine, resume: bool = False,
               save_signals: bool = False,
@@ -421,7 +505,11 @@ def run_study(study: Study, out: Path, engine, resume: bool = False,
             rec = _load_done(out, key)
             if rec is not None and rec.get("status") in FINISHED:
                 done[key] = rec
-    reused = len(done)
+    for key, t in unique.items():
+        if t.refused:
+            done[key] = {"status": "refused", "message": t.refused, "metrics": {},
+                         "wall_s": 0.0}
+    reused = sum(1 for t in unique.values() if t.key in done and not t.refused)
     todo = [t for k, t in unique.items() if k not in done]
     total = len(todo)
     t0 = time.perf_counter()
@@ -497,6 +585,7 @@ def _rows(study: Study, done: Dict[str, Dict[str, Any]]) -> List[Dict[str, Any]]
         for k, v in metrics.items():
             # A mapping (the robot's reflex: name, time, joint, ...) as one JSON cell.
             row[k] = "" if v is None else (json.dumps(v) if isinstance(v, dict) else v)
+        row["why"] = infeasible_reason(row)          # "" for a usable result
         rows.append(row)
     return rows
 
