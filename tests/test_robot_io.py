@@ -251,13 +251,13 @@ STALLS = [(1.0, 25), (1.043, 16), (1.08, 10), (1.1, 6), (1.13, 3)]
 @pytest.mark.parametrize("implementation", ["fused", "fast"])
 def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
     """fr3_circle's proposed case through the robot loop, with the stalls of a franky-sim run
-    that was lost. Without re-seating, and with the driver replica stepped on the commands
-    computed over the gaps and never sent, the case is lost (9.6 mm off, still oscillating).
-    Re-seated after each gap of 10 periods or more (the first three: s2 = 0 at the first
-    status after each, to round-off) and the replica stepped on the held command, the hand
-    stays within 0.15 mm (measured 0.076) and is back at the undisturbed run's 0.03 mm
-    within 0.5 s; the replica's hold alone keeps it within 0.5 mm (0.22; the re-seat alone,
-    0.29). Shorter gaps re-seat nothing."""
+    that was lost. The replica stepped on the held command is what keeps the hand: with it
+    the hand stays within 0.15 mm (measured 0.083 with the ISMC re-seated after each gap of
+    10 periods or more, 0.078 without), and is back at the undisturbed run's 0.03 mm within
+    0.5 s; stepped on the commands computed over the gaps and never sent, 0.21 mm. (Before
+    the ISMC re-seated where the controller's own rate limit clips, that case was lost: 9.6
+    mm, still oscillating.) The re-seats: the first status after each long gap has s2 = 0,
+    to round-off; shorter gaps re-seat nothing."""
     s = scenario(REPO / "scenarios/fr3_circle.yaml", "proposed", 2.0)
 
     def error(r, after):
@@ -265,14 +265,13 @@ def test_after_a_gap_the_ismc_is_reseated_and_the_loop_holds(implementation):
         return float(e[r.t >= after].max())
     clean = _loop_with_stalls(s, [], implementation)
     kept = _loop_with_stalls(s, STALLS, implementation)
-    lost = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6,
-                             gap_driver="computed")
+    computed = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6,
+                                 gap_driver="computed")
     held_only = _loop_with_stalls(s, STALLS, implementation, reseat_gap=10 ** 6)
     long_ones = [(t0, n) for t0, n in STALLS if n + 1 >= 10]
     assert clean.meta["ismc_reseats"] == 0 and kept.meta["ismc_reseats"] == len(long_ones) == 3
-    assert error(lost, 1.0) > 3e-3, error(lost, 1.0)
-    assert error(kept, 1.0) < 0.15e-3, error(kept, 1.0)
-    assert error(kept, 1.0) < error(held_only, 1.0) < 0.5e-3, error(held_only, 1.0)
+    assert error(kept, 1.0) < 0.15e-3 and error(held_only, 1.0) < 0.15e-3
+    assert 2 * error(kept, 1.0) < error(computed, 1.0) < 0.5e-3, error(computed, 1.0)
     assert error(kept, 1.7) < 1.5 * error(clean, 1.0)
     for t0, n in long_ones:          # the first answered status after each long stall
         k = int(np.argmin(np.abs(kept.t - (t0 + n * 1e-3))))

@@ -863,7 +863,7 @@ class RobustImpedanceController(Diagram):
             return command, applied, tau
         rate = None if dm.torque_rate_limit is None else per_item(dm.torque_rate_limit, n)
         franky = dm.franky_step_limit
-        raw = command
+        raw, own = command, None
         if dm.limit_command and rate is not None and not franky:
             own = self._add("command_rate_limit", DriverTorque(n, self.config.period, 0, None,
                                                                rate))
@@ -897,9 +897,18 @@ class RobustImpedanceController(Diagram):
             b.Connect(acting_port, applied.GetInputPort("joint_torque"))
         if ismc is not None and rate is not None and ismc.HasInputPort("saturated") \
                 and self.config.torque_limits is None:
+            # The ISMC re-seats where a rate limit changed the command: the replica's (the
+            # robot's limiter), and the controller's own (limit_command: else its integral
+            # winds against the limit, and the proposed case ends further from the
+            # rate-limited nominal than the DOB alone; franky's own limit is flagged by the
+            # replica itself).
             any_limited = self._add("driver_limited", MatrixGain(np.ones((1, n))))
             b.Connect(replica.GetOutputPort("rate_limited"), any_limited.get_input_port())
             self._ismc_flags.append(any_limited.get_output_port())
+            if own is not None:
+                own_limited = self._add("own_limited", MatrixGain(np.ones((1, n))))
+                b.Connect(own.GetOutputPort("rate_limited"), own_limited.get_input_port())
+                self._ismc_flags.append(own_limited.get_output_port())
         return command, applied, acting_port
 
     def _connect_ismc_flags(self, ismc) -> None:

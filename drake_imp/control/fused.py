@@ -30,7 +30,12 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from drake_imp.control.blocks.dob import observer_system
-from drake_imp.control.blocks.driver_model import driver_step, hold_steps, own_step_limit
+from drake_imp.control.blocks.driver_model import (
+    driver_step,
+    hold_steps,
+    own_limited,
+    own_step_limit,
+)
 from drake_imp.control.blocks.ismc import sliding_output
 from drake_imp.control.blocks.tank import storage, tank_step
 from drake_imp.control.blocks.task_state import TaskDynamics
@@ -446,17 +451,20 @@ class FusedController(LeafSystem):
         reseat = reseat or yields
         if self._driver is not None:
             own, (delay, a, step, franky), _ = self._driver
-            raw = command
+            raw, own_clip = command, None
             if own is not None and franky:      # within L T of the replica's filtered torque
                 command = own_step_limit(raw, x[self._replica][:n], x[self._own][:n], own)
+                own_clip = own_limited(raw, command, own)
                 nxt[self._own] = np.concatenate((command, np.zeros(n)))
             elif own is not None:
-                command, _, nxt[self._own] = driver_step(x[self._own], raw, n, 0, 1.0, own)
+                command, own_clip, nxt[self._own] = driver_step(x[self._own], raw, n, 0, 1.0,
+                                                                own)
             applied, limited, nxt[self._replica] = driver_step(x[self._replica], command, n,
                                                                delay, a, step, franky)
             acting = (applied + tau) + -raw
-            if self._rate_flags:
-                reseat = reseat or bool(limited.any())
+            if self._rate_flags:                # the robot's limiter, or the own one
+                reseat = reseat or bool(limited.any()) or (
+                    own_clip is not None and bool(own_clip.any()))
         if self._applied:                       # what the acting (clipped) torque commands
             qdd = d.solve_mass(acting - d.bias)
             u_dob = d.J.dot(qdd) + d.Jdot_v

@@ -44,6 +44,11 @@ def own_step_limit(command: np.ndarray, y_prev: np.ndarray, u_prev: np.ndarray,
     return np.minimum(np.maximum(command, lo), np.maximum(lo, hi))
 
 
+def own_limited(command: np.ndarray, clipped: np.ndarray, max_step: np.ndarray) -> np.ndarray:
+    """1.0 where the controller's own limit changed the command (beyond round-off)."""
+    return (np.abs(clipped - command) > max_step * 1e-9).astype(float)
+
+
 def filter_and_limit(command: np.ndarray, y_prev: np.ndarray, r_prev: np.ndarray, a: float,
                      max_step: Optional[np.ndarray], franky: bool = False
                      ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -98,7 +103,8 @@ class DriverTorque(LeafSystem):
     (with it, in the controller: limit_command) adds the output ``clipped``, the command
     within L T of the last filtered torque and of the previous clipped command
     (own_step_limit; a state of its own), which the robot's step limit then passes as it
-    is; ``rate_limited`` is then zero (the robot's limiter idle)."""
+    is; ``rate_limited`` is then where that own limit changed the command (the robot's
+    limiter idle)."""
 
     def __init__(self, n: int, period: float, delay: int = 0,
                  cutoff_hz: Optional[float] = None,
@@ -178,7 +184,9 @@ class DriverTorque(LeafSystem):
             output.SetFromVector(x[(1 + self.d) * self.n:])            # r_{k-d}
 
     def _calc_limited(self, context: Context, output: BasicVector) -> None:
-        if self.own_limit:
-            output.SetFromVector(np.zeros(self.n))
+        if self.own_limit:          # the robot's limiter idle: where the own limit clipped
+            c = self._cmd.Eval(context)
+            x = context.get_discrete_state(self._state).get_value()
+            output.SetFromVector(own_limited(c, self._clipped(context, x, c), self.max_step))
         else:
             output.SetFromVector(self._step(context)[2])
