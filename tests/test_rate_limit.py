@@ -52,8 +52,9 @@ def test_behind_its_own_rate_limit_the_proposed_case_is_no_worse_than_the_dob(
     exp = load_experiment(REPO / "scenarios" / f"{name}.yaml", duration=duration)
     s_base = exp.cases[exp.baseline]
     if s_base.controller.driver_model is None:          # the nominal under the same limit
-        from drake_imp.sim.scenario import _merge
         import yaml
+
+        from drake_imp.sim.scenario import _merge
         raw = _merge(exp.raw, {"cases": {exp.baseline: _merge(
             exp.raw["cases"][exp.baseline], LIMITED)}})
         raw.pop("baseline", None)
