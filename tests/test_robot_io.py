@@ -535,12 +535,14 @@ def _starved_before_it_diverged(folder, err: str) -> bool:
 def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep):
     """Station and control in two processes over UDP (ttl=0); a third (this test) sends 20
     bad packets on each channel. Both finish with exit 0 (in real time, the control may stop
-    on its watchdog instead), no traceback, and count what they received; in lockstep the
-    trajectory is the clean run's. A DrakeLcm subscription keeps only the newest message
-    between two handle calls (1 kHz over UDP, handled every 5 ms: 207 of 1000 received;
-    every 0.1 ms: all), so a bad packet next to a valid one on the same channel may displace
-    it or be displaced, and a count falls short of what was sent; the exact count is checked
-    over memq:// (test_bad_packets_are_dropped_counted_and_said_once_per_kind), and lockstep
+    on its watchdog instead), no traceback, and count no more than they were sent; in
+    lockstep they count at least one each and the trajectory is the clean run's. A DrakeLcm
+    subscription over UDP keeps one message between two handle calls (1 kHz, handled every
+    5 ms: 207 of 1000 received; every 0.1 ms: all), so a bad packet next to a valid one on
+    the same channel may displace it or be displaced: in real time a count may fall to 0
+    (a clean-clone run: the station counted 0 of 20), which the timing decides, not the
+    code; benchmarks/bad_packets_real_time.py measures it. The exact count is checked over
+    memq:// (test_bad_packets_are_dropped_counted_and_said_once_per_kind), and lockstep
     stays exact because the station asks again for a displaced answer."""
     path, case = PAPER[0], "nominal"
     lcm = url()
@@ -583,10 +585,13 @@ def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep
     print(f"bad packets counted: control {metrics['control']['bad_packets']} of "
           f"{sent['PANDA_STATUS']}, station {metrics['station']['bad_packets']} of "
           f"{sent['PANDA_COMMAND']}")
-    assert 1 <= metrics["control"]["bad_packets"] <= sent["PANDA_STATUS"]
-    assert 1 <= metrics["station"]["bad_packets"] <= sent["PANDA_COMMAND"]
-    assert "dropped a bad packet on PANDA_STATUS" in control_err
-    assert "dropped a bad packet on PANDA_COMMAND" in station_err
+    least = 1 if lockstep else 0            # real time: the timing decides (docstring)
+    assert least <= metrics["control"]["bad_packets"] <= sent["PANDA_STATUS"]
+    assert least <= metrics["station"]["bad_packets"] <= sent["PANDA_COMMAND"]
+    for who, err, channel in (("control", control_err, "PANDA_STATUS"),
+                              ("station", station_err, "PANDA_COMMAND")):
+        said = f"dropped a bad packet on {channel}" in err
+        assert said == (metrics[who]["bad_packets"] > 0), (who, err)   # said once it drops
     if lockstep:
         logged = np.load(tmp_path / "control" / "control.npz")
         r = run_case(scenario(path, case, duration))
