@@ -141,6 +141,11 @@ def plot_tradeoff(candidates, chosen, rate_limit: Optional[float], out_dir: Path
         ax.axvline(rate_limit, color="k", ls=":", lw=0.9, label=f"rate limit {rate_limit:g}")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    for values, setlim in (([c.peak_rate for c in done], ax.set_xlim),
+                           ([c.max_dev_m * 1e3 for c in done], ax.set_ylim)):
+        lo, hi = min(values), max(values)
+        if lo > 0 and hi <= lo * 1.01:      # one value (every command at the limit): a decade
+            setlim(lo / 3.0, hi * 3.0)
     ax.set_xlabel("max torque rate of the command [N m/s]")
     ax.set_ylabel("max deviation from the baseline [mm]")
     ax.set_title("tune: accuracy against torque rate, every candidate")

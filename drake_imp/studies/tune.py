@@ -511,8 +511,10 @@ def tune(scenario: Path, case: str, out: Path, engine, grid: Optional[Dict[str, 
         candidates = tpe_search(exp, case, baseline, base_rec, runs, dims, rate, limits,
                                 trials, seed, progress)
     else:
+        counts = [0, 0]                                 # the grid's runs: ran, reused
         candidates = _grid_search(exp, case, baseline, grid, out, engine, resume, progress,
-                                  rate, limits, run_study, load_study)
+                                  rate, limits, run_study, load_study, counts)
+        runs.ran, runs.reused = runs.ran + counts[0], runs.reused + counts[1]
     feasible = [c for c in candidates if c.feasible and c.max_dev_m is not None]
     chosen = min(feasible, key=lambda c: c.max_dev_m) if feasible else None
     result = TuneResult(chosen, candidates, f"{case}_tuned", runs.ran, runs.reused,
@@ -540,7 +542,7 @@ def tune(scenario: Path, case: str, out: Path, engine, grid: Optional[Dict[str, 
 
 
 def _grid_search(exp, case, baseline: Baseline, grid, out, engine, resume, progress, rate,
-                 limits, run_study, load_study) -> List[Candidate]:
+                 limits, run_study, load_study, counts: List[int]) -> List[Candidate]:
     """The exhaustive form (``--grid``, ``--param``): every combination, as a study against
     the baseline (the limited one where the limit binds: the study's scenario says so)."""
     raw = copy.deepcopy(exp.raw)
@@ -555,6 +557,8 @@ def _grid_search(exp, case, baseline: Baseline, grid, out, engine, resume, progr
          "cases": [case], "fixed_baseline": True, "grid": grid}, sort_keys=False))
     study = load_study(study_file)
     run = run_study(study, out, engine, resume=resume, progress=progress)
+    counts[0] += run.ran
+    counts[1] += run.reused
     s = exp.cases[case]
     candidates = []
     for row in run.rows:
