@@ -201,17 +201,76 @@ def test_the_fr3_nominal_circle_obeys_the_impedance():
     assert e[r.t >= 1.0].max() < 5e-5
 
 
-def test_a_case_without_the_command_path_is_refused_before_it_reaches_the_robot(tmp_path):
-    """What a user writes first (the robust case with the perfect-robot settings) is refused
-    with the key that fixes it, before any connection (no robot at the host is needed)."""
-    text = FR3.read_text().replace("  driver_model: {mirror: true, limit_command: true}\n", "")
-    path = tmp_path / "fr3_no_model.yaml"
+def _fr3_without(tmp_path, *lines: str, name: str = "fr3.yaml"):
+    """fr3_circle.yaml without the given lines (its URDF made absolute)."""
+    text = FR3.read_text()
+    for line in lines:
+        assert line in text
+        text = text.replace(line, "")
+    path = tmp_path / name
     path.write_text(text.replace("urdf: models/fr3/fr3.urdf", f"urdf: {REPO}/models/fr3/fr3.urdf"))
+    return path
+
+
+DRIVER_LINE = ("  driver: {command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, "
+               "rate_limiter: franky, reflexes: franka}\n")
+MODEL_LINE = "  driver_model: {mirror: true, limit_command: true}\n"
+
+
+def test_a_case_without_the_command_path_gets_the_frankas_said_in_one_line(tmp_path):
+    """What a user writes first (no robot.driver, no controller.driver_model) gets a Franka's
+    command path and the mirror of it, said in one line naming every key, before any
+    connection (no robot at the host: it then stops there, in one line)."""
+    path = _fr3_without(tmp_path, DRIVER_LINE, MODEL_LINE)
     p = subprocess.run(cli("control", path, "--driver", "franka", "--host", "127.3.2.1",
                            "--case", "proposed"), capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert "controller.driver_model: {mirror: true, limit_command: true}" in p.stderr
-    assert "cannot reach" not in p.stderr
+    said = [line for line in p.stderr.splitlines() if "a Franka's command path" in line]
+    assert said == ["control: a Franka's command path, as the case gives none: robot.driver: "
+                    "{command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, "
+                    "rate_limiter: franky}; controller.driver_model: {mirror: true, "
+                    "limit_command: true}"], p.stderr
+    assert "cannot reach" in p.stderr
+
+
+def test_the_frankas_defaults_are_the_shipped_fr3_circles_path():
+    """franka_defaults on fr3_circle without its driver and driver model loads the command
+    path the shipped scenario gives (the one measured on franky-sim, docs/franka.md), and a
+    case's own keys stay."""
+    import copy
+
+    import yaml
+
+    from drake_imp.apps import franka_io as fio
+    from drake_imp.apps.cli import _with_override
+    from drake_imp.sim.scenario import load_experiment
+    shipped = load_experiment(FR3)
+    raw = copy.deepcopy(shipped.raw)
+    del raw["robot"]["driver"], raw["controller"]["driver_model"]
+    raw["robot"]["urdf"] = str(REPO / "models/fr3/fr3.urdf")
+    bare = load_experiment(text=yaml.safe_dump(raw), base_dir=REPO / "scenarios")
+    override, said = fio.franka_defaults(bare.cases["proposed"])
+    assert len(said) == 2
+    bare.path = FR3
+    _, s = _with_override(bare, "proposed", override)
+    want = shipped.cases["proposed"]
+    for key in ("command_delay", "torque_filter_hz", "torque_rate_limit", "rate_limiter"):
+        assert getattr(s.robot.driver, key) == getattr(want.robot.driver, key), key
+    assert s.controller.driver_model == want.controller.driver_model
+    assert fio.refuse_for_franka(s) is None
+    # the scenario's own keys take precedence: a driver model it gives is kept
+    assert fio.franka_defaults(want)[0] == {}
+
+
+def test_a_driver_that_contradicts_the_frankas_is_refused_naming_the_whole_fix(tmp_path):
+    """A rate limit in libfranka's form (through franky it is the step limit before the
+    low-pass): refused before any connection, the message naming every key of the path."""
+    path = _fr3_without(tmp_path, "rate_limiter: franky, ")
+    p = subprocess.run(cli("control", path, "--driver", "franka", "--host", "127.3.2.1",
+                           "--case", "proposed"), capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert "robot.driver: {command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: " \
+        "1000.0, rate_limiter: franky}" in p.stderr and "cannot reach" not in p.stderr
 
 
 def test_a_franka_gets_the_joint_limit_guard_unless_told_otherwise(tmp_path):

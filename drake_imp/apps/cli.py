@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 from contextlib import contextmanager
@@ -508,6 +509,22 @@ def cmd_dmax_study(args) -> int:
     return 0
 
 
+def _with_override(exp, case: str, override: dict):
+    """(the experiment, its case) loaded again with ``override`` merged into the case (every
+    check of a load runs again: the driver's stability check among them)."""
+    from drake_imp.sim.scenario import _merge
+    raw = copy.deepcopy(exp.raw)
+    if raw.get("cases"):
+        raw["cases"][case] = _merge(raw["cases"].get(case) or {}, override)
+    else:
+        raw = _merge(raw, override)
+    base = Path(exp.path).parent if exp.path else Path.cwd()
+    again = load_experiment(text=yaml.safe_dump(raw, sort_keys=False), base_dir=base,
+                            label=str(exp.path))
+    again.path = exp.path
+    return again, again.cases[case if raw.get("cases") else next(iter(again.cases))]
+
+
 def _robot_case(args):
     """The case for a robot interface command, with the robot's own gravity compensation
     (on for the Panda and IIWA drivers unless --no-robot-gravity)."""
@@ -643,6 +660,14 @@ def cmd_control_franka(args) -> int:
     if args.no_robot_gravity:
         raise CliError("--no-robot-gravity: a Franka in torque mode always adds its own "
                        "gravity compensation")
+    override, said = fio.franka_defaults(s)
+    if override:                    # the Franka's command path, where the case has none
+        exp, s = _with_override(exp, case, override)
+        if args.duration is not None:
+            s.duration = args.duration
+        s.controller.robot_compensates_gravity = True
+        print(f"control: a Franka's command path, as the case gives none: {'; '.join(said)}",
+              file=sys.stderr)
     refused = fio.refuse_for_franka(s)
     if refused:
         raise CliError(f"{exp.path}: case {case!r}: {refused}")
@@ -652,10 +677,6 @@ def cmd_control_franka(args) -> int:
         print("control: the joint-limit guard is on (controller.limits, a Franka's default: "
               "the robot stops a motion at its limits; --no-limit-guard leaves it off)",
               file=sys.stderr)
-    if s.robot.driver.torque_rate_limit is not None and s.robot.driver.rate_limiter != "franky":
-        print("control: robot.driver.torque_rate_limit is modelled as libfranka's limitRate; "
-              "through franky it is SimpleTorqueMotion's step limit before the low-pass "
-              "(robot.driver.rate_limiter: franky models that)", file=sys.stderr)
     try:
         fio.import_franky()
         robot = fio.connect(args.host)

@@ -22,7 +22,7 @@ import re
 import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -93,20 +93,57 @@ class CommandPath:
                    else float(driver.torque_filter_hz), max_delta_tau=step)
 
 
-def refuse_for_franka(s) -> Optional[str]:
-    """Why a case must not reach a Franka (None: it may), naming the key that fixes it. A
-    controller that does not model the robot's command path (libfranka's low-pass, the step
-    limit, the delay: ``robot.driver``) is lost there: measured on franky-sim, the proposed
-    case with the perfect-robot settings leaves the joint speed limits within 0.5 s."""
-    d = s.robot.driver
+#: A Franka's command path through franky, as ``robot.driver`` models it: libfranka's
+#: low-pass at its default cutoff, franky's step limit (SimpleTorqueMotion's max_delta_tau,
+#: before the low-pass) at kMaxTorqueRate, one cycle between the callback and the joints.
+FRANKA_DRIVER = {"command_delay": 1, "torque_filter_hz": 100.0, "torque_rate_limit": 1000.0,
+                 "rate_limiter": "franky"}
+#: What a robust controller needs to know of it: the replica, and its own command kept within
+#: the step limit at every cycle.
+FRANKA_DRIVER_MODEL = {"mirror": True, "limit_command": True}
+
+
+def _flow(d: Dict) -> str:
+    return "{" + ", ".join(f"{k}: {str(v).lower() if isinstance(v, bool) else v}"
+                           for k, v in d.items()) + "}"
+
+
+def franka_defaults(s) -> Tuple[Dict, List[str]]:
+    """What ``--driver franka`` adds to a case that leaves it out: (a scenario override,
+    the keys it sets as one phrase each). A robot.driver that is a perfect robot gets the
+    Franka's command path (FRANKA_DRIVER; its sensor keys stay); a DOB or ISMC with no
+    controller.driver_model gets the mirror with limit_command. The scenario's own keys take
+    precedence; ``refuse_for_franka`` refuses one that contradicts the Franka's."""
+    d, c = s.robot.driver, s.controller
+    override: Dict = {}
+    said: List[str] = []
     if d.torque_filter_hz is None and d.torque_rate_limit is None and d.command_delay == 0:
-        return ("robot.driver is a perfect robot; a Franka's command path is libfranka's "
-                "low-pass and franky's step limit behind one cycle: robot.driver: "
-                "{command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0}")
+        override["robot"] = {"driver": dict(FRANKA_DRIVER)}
+        said.append(f"robot.driver: {_flow(FRANKA_DRIVER)}")
+    if (c.dob is not None or c.ismc is not None) and c.driver_model is None:
+        override["controller"] = {"driver_model": dict(FRANKA_DRIVER_MODEL)}
+        said.append(f"controller.driver_model: {_flow(FRANKA_DRIVER_MODEL)}")
+    return override, said
+
+
+def refuse_for_franka(s) -> Optional[str]:
+    """Why a case must not reach a Franka (None: it may), naming every key of the fix. What
+    ``franka_defaults`` adds is not refused: a robot.driver that contradicts the Franka's
+    (a perfect robot, or a rate limit in libfranka's form: through franky it is the step
+    limit before the low-pass; measured on franky-sim, a proposed case that models it as
+    libfranka's was lost within 0.2 s), or a DOB / ISMC that does not model it."""
+    d = s.robot.driver
+    fix = f"robot.driver: {_flow(FRANKA_DRIVER)}"
+    if d.torque_filter_hz is None and d.torque_rate_limit is None and d.command_delay == 0:
+        return f"robot.driver is a perfect robot; a Franka's command path is {fix}"
+    if d.torque_rate_limit is not None and d.rate_limiter != "franky":
+        return ("robot.driver.rate_limiter is libfranka's limitRate, but through franky the "
+                "rate limit is SimpleTorqueMotion's step limit before the low-pass; a "
+                f"Franka's command path is {fix}")
     robust = s.controller.dob is not None or s.controller.ismc is not None
     if robust and s.controller.driver_model is None:
         return ("its DOB / ISMC do not model the robot's command path; give "
-                "controller.driver_model: {mirror: true, limit_command: true}")
+                f"controller.driver_model: {_flow(FRANKA_DRIVER_MODEL)}")
     return None
 
 
