@@ -598,3 +598,21 @@ def test_bad_packets_from_a_third_process_never_stop_the_loop(tmp_path, lockstep
         k = len(logged["t"])
         assert k >= 2900
         assert np.abs(logged["x"] - r["x"][:k]).max() <= 1e-9
+
+
+def test_the_loop_counts_its_late_answers_and_the_statuses_the_robot_held_over():
+    """metrics.json's ``late``: the answers that took longer than the period (sent after
+    their cycle); ``held``: the periods whose status never came (the robot held a command)."""
+    from drake_imp.apps.robot_io import latency_metrics
+    from drake_imp.results.result import Result
+    latency = np.array([0.0005, 0.0012, 0.002, 0.0009, 0.001])[:, None]
+    missed = np.array([0, 0, 3, 0, 1])[:, None]
+    r = Result(case="control", t=np.arange(5) * 1e-3,
+               signals={"latency": latency, "missed": missed}, meta={"period": 1e-3})
+    m = latency_metrics(r)
+    assert m["late"] == 2 and m["held"] == 4 == m["missed_periods"] and m["ticks"] == 5
+    # through the loop: lockstep in one process answers every status, none late by design
+    s = scenario(PAPER[0], "nominal", 0.05)
+    control, _ = lockstep_in_process(s)
+    m = latency_metrics(control)
+    assert m["held"] == 0 and m["ticks"] == 50 and 0 <= m["late"] <= 50

@@ -739,6 +739,7 @@ class RobotControl:
         t = signals.pop("t")[:, 0]
         return Result(case="control", t=t, signals=signals,
                       meta={"n": self.n, "m": self.m, "driver": self.driver.name,
+                            "period": self.s.controller.period,
                             "task_axes": list(self.s.controller.task_axes),
                             "bad_packets": self.bad.count, "collisions": self.collisions,
                             "implementation": self.implementation,
@@ -746,10 +747,17 @@ class RobotControl:
 
 
 def latency_metrics(result) -> Dict[str, float]:
+    """The loop's timing: latency percentiles (status in to command out) [s], ``late`` (the
+    answers that took longer than the period: sent after their cycle), ``held`` (the periods
+    whose status never came or was passed over, over which the robot held a command; also
+    ``missed_periods``), ticks and ISMC re-seats."""
     lat = result["latency"][:, 0] if len(result.t) else np.zeros(1)
+    period = float(result.meta["period"])
+    missed = int(result["missed"].sum()) if len(result.t) else 0
     return {"latency_p50_s": float(np.percentile(lat, 50)),
             "latency_p99_s": float(np.percentile(lat, 99)), "latency_max_s": float(lat.max()),
-            "missed_periods": int(result["missed"].sum()) if len(result.t) else 0,
+            "missed_periods": missed, "held": missed,
+            "late": int((lat > period).sum()) if len(result.t) else 0,
             "ticks": int(len(result.t)), "ismc_reseats": int(result.meta.get("ismc_reseats", 0))}
 
 
