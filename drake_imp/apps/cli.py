@@ -46,8 +46,8 @@ def optional_output(what: str):
 class Progress:
     """Simulated time of total and speed, on one refreshed line (a TTY) or a few lines."""
 
-    def __init__(self, label: str, quiet: bool = False, stream=None):
-        self.label, self.quiet = label, quiet
+    def __init__(self, label: str, quiet: bool = False, stream=None, unit: str = "runs"):
+        self.label, self.quiet, self.unit = label, quiet, unit
         self.stream = stream or sys.stderr
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self._next_report = 0.25
@@ -305,8 +305,8 @@ def cmd_run(args) -> int:
 class TaskProgress:
     """done/total, rate and ETA of a study, on one refreshed line (TTY) or every ~10 %."""
 
-    def __init__(self, label: str, quiet: bool = False, stream=None):
-        self.label, self.quiet = label, quiet
+    def __init__(self, label: str, quiet: bool = False, stream=None, unit: str = "runs"):
+        self.label, self.quiet, self.unit = label, quiet, unit
         self.stream = stream or sys.stderr
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self._next = 0.0
@@ -316,8 +316,8 @@ class TaskProgress:
             return
         rate = done / wall if wall > 0 else 0.0
         eta = (total - done) / rate if rate > 0 else float("inf")
-        line = (f"  {self.label}: {done}/{total} runs, {rate * 60:5.1f} runs/min, "
-                f"ETA {eta:6.0f} s")
+        line = (f"  {self.label}: {done}/{total} {self.unit}, {rate * 60:5.1f} "
+                f"{self.unit}/min, ETA {eta:6.0f} s")
         if self.tty:
             self.stream.write("\r" + line + ("\n" if done == total else ""))
             self.stream.flush()
@@ -408,7 +408,8 @@ def cmd_tune(args) -> int:
         try:
             result = tune(Path(args.scenario), args.case, out, engine, grid=grid,
                           duration=args.duration, resume=args.resume,
-                          progress=TaskProgress("tune", args.quiet),
+                          progress=TaskProgress("tune", args.quiet,
+                                                unit="runs" if grid is not None else "trials"),
                           trials=args.trials or 40, seed=args.seed)
         except KeyboardInterrupt:
             print(f"drake-imp: interrupted; finished trials are kept in {out}/ (go on with "

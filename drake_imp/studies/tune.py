@@ -391,13 +391,15 @@ def tpe_search(exp, case: str, baseline: Baseline, base_rec, runs: _Runs, dims, 
 
     import optuna
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     s = exp.cases[case]
     override = (exp.raw.get("cases") or {}).get(case) or {}
     journal = runs.out / "trials.jsonl"
-    study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(
-        seed=seed, n_startup_trials=min(10, max(trials // 4, 4)), multivariate=True,
-        group=True, constant_liar=True))
+    with warnings.catch_warnings():      # multivariate / group: "experimental" since 2.x
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        sampler = optuna.samplers.TPESampler(
+            seed=seed, n_startup_trials=min(10, max(trials // 4, 4)), multivariate=True,
+            group=True, constant_liar=True)
+    study = optuna.create_study(direction="minimize", sampler=sampler)
     candidates: List[Candidate] = []
     if runs.resume and journal.is_file():
         for line in journal.read_text().splitlines():
