@@ -616,3 +616,37 @@ def test_the_loop_counts_its_late_answers_and_the_statuses_the_robot_held_over()
     control, _ = lockstep_in_process(s)
     m = latency_metrics(control)
     assert m["held"] == 0 and m["ticks"] == 50 and 0 <= m["late"] <= 50
+
+
+def test_over_udp_no_status_is_lost_to_a_packet_beside_it():
+    """A burst on the status channel between two handle calls: a bad packet, then three
+    statuses. The robot loop's LCM (open_lcm: lcm's queue, QUEUE deep) hands all four to
+    the control in the order they came: the bad one dropped and counted, the three statuses
+    kept (a DrakeLcm subscription over UDP keeps one message of such a burst, here the bad
+    packet, and the statuses are lost)."""
+    from drake_imp.apps.lcm_transport import QueuedLcm, open_lcm
+    u = url()
+    lcm = open_lcm(u)
+    assert isinstance(lcm, QueuedLcm) and lcm.get_lcm_url() == u
+    s = scenario(PAPER[0], "nominal", 0.05)
+    control = RobotControl(s, "panda", lcm)
+    publisher = DrakeLcm(u)
+    q0 = np.asarray(s.robot.initial_positions)
+    publisher.Publish("PANDA_STATUS", b"not a status")
+    for k in (1, 2, 3):
+        publisher.Publish("PANDA_STATUS", encode_status("panda", k * 1000, q0, np.zeros(8),
+                                                        np.zeros(8)))
+    deadline = time.monotonic() + 30.0
+    while len(control.statuses) + control.bad.count < 4 and time.monotonic() < deadline:
+        lcm.HandleSubscriptions(100)
+    assert [utime for _, (utime, _, _) in control.statuses] == [1000, 2000, 3000]
+    assert control.bad.count == 1
+    # and publishing: a status through it reaches a DrakeLcm subscriber
+    seen = []
+    listener = DrakeLcm(u)
+    listener.Subscribe("PANDA_COMMAND", seen.append)
+    lcm.Publish("PANDA_COMMAND", b"x")
+    deadline = time.monotonic() + 30.0
+    while not seen and time.monotonic() < deadline:
+        listener.HandleSubscriptions(100)
+    assert seen == [b"x"]

@@ -556,13 +556,12 @@ def _write_session(out: Path, result, metrics: dict) -> None:
 
 
 def cmd_station(args) -> int:
-    from pydrake.lcm import DrakeLcm
-
+    from drake_imp.apps.lcm_transport import open_lcm
     from drake_imp.apps.robot_io import ProtocolError, RobotStation, RobotStopped
     exp, case, s, url = _robot_case(args)
     say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
     try:
-        station = RobotStation(s, args.driver, DrakeLcm(url), say=say,
+        station = RobotStation(s, args.driver, open_lcm(url, warn), say=say,
                                status_channel=args.status_channel,
                                command_channel=args.command_channel)
     except ProtocolError as e:
@@ -596,8 +595,7 @@ def cmd_station(args) -> int:
 def cmd_control(args) -> int:
     if args.driver == "franka":
         return cmd_control_franka(args)
-    from pydrake.lcm import DrakeLcm
-
+    from drake_imp.apps.lcm_transport import open_lcm
     from drake_imp.apps.robot_io import ProtocolError, RobotControl, RobotStopped, latency_metrics
     franka_only = [flag for flag, on in (("--served-model", args.served_model),
                                          ("--identify", args.identify),
@@ -609,7 +607,7 @@ def cmd_control(args) -> int:
         raise CliError(f"--stop-on-collision: case {case!r} has no collision monitor (give "
                        f"controller.collision)")
     try:
-        control = RobotControl(s, args.driver, DrakeLcm(url),
+        control = RobotControl(s, args.driver, open_lcm(url, warn),
                                max_start_error=args.max_start_error,
                                status_channel=args.status_channel,
                                command_channel=args.command_channel,
