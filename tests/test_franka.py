@@ -434,3 +434,30 @@ def test_error_names_keep_libfrankas_spelling():
             '["tau_J_range_violation", "joint_velocity_violation"] control_command_success')
     assert error_names(text) == ["tau_J_range_violation", "joint_velocity_violation"]
     assert error_names("no reflex_named_so here") == []
+
+
+def test_late_answers_on_purpose_follow_their_pattern():
+    """--late: stretches (MS:STRETCH/EVERY, from EVERY on) or a seeded fraction (MS@FRACTION);
+    a bad spec is one line naming the form; only with --driver franka."""
+    from drake_imp.apps.franka_io import LateAnswers
+    rng = np.random.default_rng(0)
+    s = LateAnswers.parse("1.2:0.2/2")
+    assert (s.delay, s.stretch, s.every) == (1.2e-3, 0.2, 2.0)
+    t = np.arange(0.0, 10.0, 1e-3)
+    late = np.array([s.late_at(x, rng) for x in t])
+    assert late.sum() == 4 * 200                       # 2.0-2.2, 4.0-4.2, 6.0-6.2, 8.0-8.2 s
+    assert late[(t >= 2.0) & (t < 2.2 - 1e-9)].all() and not late[t < 2.0].any()
+    f = LateAnswers.parse("1.5@0.05")
+    drawn = np.array([f.late_at(x, rng) for x in t])
+    assert abs(drawn.mean() - 0.05) < 0.01 and f.delay == 1.5e-3
+    for bad in ("1.2", "x@0.1", "1.2@1.5", "200@0.1", "1:3/2"):
+        with pytest.raises(ValueError, match="--late"):
+            LateAnswers.parse(bad)
+    p = subprocess.run(cli("control", FR3, "--driver", "franka", "--host", "127.3.2.1",
+                           "--case", "proposed", "--late", "soon"), capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 2 and "expected MS:STRETCH/EVERY" in p.stderr
+    assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
+    p = subprocess.run(cli("control", FR3, "--lcm", "memq://", "--case", "proposed", "--late",
+                           "1@0.1"), capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "--late: only with --driver franka" in p.stderr

@@ -599,6 +599,7 @@ def cmd_control(args) -> int:
     from drake_imp.apps.robot_io import ProtocolError, RobotControl, RobotStopped, latency_metrics
     franka_only = [flag for flag, on in (("--served-model", args.served_model),
                                          ("--identify", args.identify),
+                                         ("--late", args.late),
                                          ("--no-limit-guard", args.no_limit_guard)) if on]
     if franka_only:
         raise CliError(f"{', '.join(franka_only)}: only with --driver franka")
@@ -670,6 +671,10 @@ def cmd_control_franka(args) -> int:
     refused = fio.refuse_for_franka(s)
     if refused:
         raise CliError(f"{exp.path}: case {case!r}: {refused}")
+    try:
+        late = fio.LateAnswers.parse(args.late) if args.late else None
+    except ValueError as e:
+        raise CliError(str(e)) from None
     if s.controller.limits is None and not args.no_limit_guard:
         from drake_imp.control.config import LimitsConfig
         s.controller.limits = LimitsConfig()
@@ -701,7 +706,7 @@ def cmd_control_franka(args) -> int:
         control = fio.FrankaControl.for_robot(
             s, robot, stop_on_collision=args.stop_on_collision,
             implementation=args.implementation,
-            excitation=IDENTIFY_EXCITATION if args.identify else 0.0)
+            excitation=IDENTIFY_EXCITATION if args.identify else 0.0, late=late)
     except (ProtocolError, ValueError) as e:
         raise CliError(str(e)) from None
     code, how, stop = 0, None, None
@@ -1000,6 +1005,11 @@ def build_parser() -> argparse.ArgumentParser:
                             f"small dither (+-{IDENTIFY_EXCITATION:g} N m) to the command and "
                             "say which delay and low-pass explain the robot's tau_J_d, as "
                             "robot.driver keys (default --duration 1)")
+            rb.add_argument("--late", help="--driver franka, for tests: hand answers to the "
+                            "robot late on purpose, MS:STRETCH/EVERY (each answer MS ms after "
+                            "its state for STRETCH s of every EVERY s, e.g. 1.2:0.2/2) or "
+                            "MS@FRACTION (that fraction of the cycles at random, e.g. "
+                            "1.5@0.05)")
             rb.add_argument("--stop-on-collision", action="store_true", help="a detection "
                             "of the case's collision monitor is a watchdog stop (zero torque "
                             "sent, exit status 1) instead of its reaction")

@@ -189,6 +189,51 @@ def connect(host: str):
                                 f"{' '.join(str(e).split())}") from None
 
 
+@dataclass(frozen=True)
+class LateAnswers:
+    """Answers handed to the robot late on purpose (tests, benchmarks: what a loaded machine
+    does): each answer ``delay`` [s] after its state arrived, in stretches (``every`` > 0:
+    for ``stretch`` s of every ``every`` s of robot time, from ``every`` on) or at random
+    (``fraction`` of the cycles, drawn from ``seed``)."""
+    delay: float
+    stretch: float = 0.0
+    every: float = 0.0
+    fraction: float = 0.0
+    seed: int = 0
+
+    SPEC = re.compile(r"^(?P<ms>[0-9.]+)(?::(?P<stretch>[0-9.]+)/(?P<every>[0-9.]+)|"
+                      r"@(?P<fraction>[0-9.]+))$")
+
+    @classmethod
+    def parse(cls, spec: str) -> "LateAnswers":
+        """``MS:STRETCH/EVERY`` (stretches: ``1.2:0.2/2``) or ``MS@FRACTION`` (scattered:
+        ``1.5@0.05``), MS in milliseconds, STRETCH and EVERY in seconds."""
+        m = cls.SPEC.match(spec.strip())
+        if m is None:
+            raise ValueError(f"--late {spec!r}: expected MS:STRETCH/EVERY (e.g. 1.2:0.2/2) or "
+                             f"MS@FRACTION (e.g. 1.5@0.05)")
+        try:
+            delay = float(m["ms"]) * 1e-3
+            if m["fraction"] is not None:
+                late = cls(delay, fraction=float(m["fraction"]))
+            else:
+                late = cls(delay, stretch=float(m["stretch"]), every=float(m["every"]))
+        except ValueError:
+            raise ValueError(f"--late {spec!r}: not a number") from None
+        if not (0.0 < late.delay <= 0.1 and 0.0 <= late.fraction <= 1.0
+                and 0.0 <= late.stretch <= late.every):
+            raise ValueError(f"--late {spec!r}: needs 0 < MS <= 100, 0 <= FRACTION <= 1 and "
+                             f"STRETCH <= EVERY")
+        return late
+
+    def late_at(self, t: float, rng: np.random.Generator) -> bool:
+        """Whether the answer to the state at robot time ``t`` [s] is late."""
+        if self.every > 0.0:            # in whole microseconds (robot time's resolution)
+            us, every = round(t * 1e6), round(self.every * 1e6)
+            return us >= every and us % every < round(self.stretch * 1e6)
+        return bool(rng.random() < self.fraction)
+
+
 class FrankaControl(RobotControl):
     """The scenario's controller on a Franka through libfranka (module docstring). Build it
     with the robot's first state as q0 (``for_robot``)."""
@@ -199,12 +244,15 @@ class FrankaControl(RobotControl):
     GAP_DRIVER = "torque"
 
     def __init__(self, s, robot, path: Optional[CommandPath] = None, warn=_say_stderr,
-                 excitation: float = 0.0, **options):
+                 excitation: float = 0.0, late: Optional[LateAnswers] = None, **options):
         """``excitation`` [N m] > 0: a small dither added to every command (each joint's sign
         drawn every 10 cycles), so that the command path can be identified from tau_J_d
         (identify_command_path needs a command that changes; a smooth one leaves the delay
-        and the cutoff unresolved)."""
+        and the cutoff unresolved). ``late``: answers handed back late on purpose."""
         super().__init__(s, "franka", None, warn=warn, **options)
+        self.late = late
+        self._late_rng = np.random.default_rng(late.seed if late is not None else 0)
+        self.late_answers = 0
         self.excitation = float(excitation)
         self._rng = np.random.default_rng(0)
         self._dither = np.zeros(self.n)
@@ -257,6 +305,11 @@ class FrankaControl(RobotControl):
             if self.duration is not None and \
                     (utime - self.t0) * 1e-6 >= self.duration - 1e-9:
                 self.done = True
+            if self.late is not None and self.late.late_at((utime - self.t0) * 1e-6,
+                                                           self._late_rng):
+                self.late_answers += 1
+                while time.perf_counter() - received < self.late.delay:
+                    pass                                # the answer leaves late
         except BaseException as e:  # noqa: BLE001 - RobotStopped, ProtocolError, bugs
             self.failure = e
             try:
@@ -317,7 +370,7 @@ class FrankaControl(RobotControl):
             r.signals["tau_J"] = rows[:, n:2 * n]
             r.signals["success_rate"] = rows[:, 2 * n:2 * n + 1]
             r.signals["tau_sent"] = rows[:, 2 * n + 1:]      # tau plus the excitation
-        r.meta.update({"excitation": self.excitation,
+        r.meta.update({"excitation": self.excitation, "late_answers": self.late_answers,
                        "cutoff_frequency": self.path.cutoff_frequency,
                        "max_delta_tau": self.path.max_delta_tau,
                        "limit_rate": self.path.limit_rate})
@@ -378,7 +431,7 @@ def session_metrics(result, period: float) -> dict:
     from tau_J_d."""
     t = result.t
     out = {"max_error_after_1s_m": None, "max_command_rate": 0.0, "min_success_rate": None,
-           "identified_path": None}
+           "identified_path": None, "late_answers": int(result.meta.get("late_answers", 0))}
     if len(t) == 0:
         return out
     axes = [i for i, a in enumerate(result.meta.get("task_axes", [])) if a in ("x", "y", "z")]
