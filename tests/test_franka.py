@@ -225,11 +225,11 @@ def test_a_case_without_the_command_path_gets_the_frankas_said_in_one_line(tmp_p
     p = subprocess.run(cli("control", path, "--driver", "franka", "--host", "127.3.2.1",
                            "--case", "proposed"), capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    said = [line for line in p.stderr.splitlines() if "a Franka's command path" in line]
-    assert said == ["control: a Franka's command path, as the case gives none: robot.driver: "
+    said = [line for line in p.stderr.splitlines() if "a Franka's defaults" in line]
+    assert said == ["control: a Franka's defaults, where the case gives none: robot.driver: "
                     "{command_delay: 1, torque_filter_hz: 100.0, torque_rate_limit: 1000.0, "
                     "rate_limiter: franky}; controller.driver_model: {mirror: true, "
-                    "limit_command: true}"], p.stderr
+                    "limit_command: true, measured: true}"], p.stderr
     assert "cannot reach" in p.stderr
 
 
@@ -256,10 +256,15 @@ def test_the_frankas_defaults_are_the_shipped_fr3_circles_path():
     want = shipped.cases["proposed"]
     for key in ("command_delay", "torque_filter_hz", "torque_rate_limit", "rate_limiter"):
         assert getattr(s.robot.driver, key) == getattr(want.robot.driver, key), key
-    assert s.controller.driver_model == want.controller.driver_model
+    assert s.controller.driver_model.mirror and s.controller.driver_model.limit_command
+    assert s.controller.driver_model.measured and not want.controller.driver_model.measured
     assert fio.refuse_for_franka(s) is None
-    # the scenario's own keys take precedence: a driver model it gives is kept
-    assert fio.franka_defaults(want)[0] == {}
+    # the scenario's own keys take precedence: a driver model it gives is kept, told to use
+    # tau_J_d unless it says measured itself
+    assert fio.franka_defaults(want) == ({"controller": {"driver_model": {"measured": True}}},
+                                         ["controller.driver_model.measured: true (the "
+                                          "robot's tau_J_d)"])
+    assert fio.franka_defaults(want, measured_given=True)[0] == {}
 
 
 def test_a_driver_that_contradicts_the_frankas_is_refused_naming_the_whole_fix(tmp_path):

@@ -650,3 +650,43 @@ def test_over_udp_no_status_is_lost_to_a_packet_beside_it():
     while not seen and time.monotonic() < deadline:
         listener.HandleSubscriptions(100)
     assert seen == [b"x"]
+
+
+@pytest.mark.parametrize("implementation", ["fused", "fast"])
+def test_the_replica_is_corrected_by_the_torque_the_robot_reports(implementation):
+    """controller.driver_model.measured (fr3_circle: franky's step limit, one cycle): at a
+    tick k, sync_driver_model recomputes the replica's filtered torque after the command of
+    tick k - 1 from the one the robot reports after tick k - 2 (a Franka's tau_J_d). Told
+    what the replica itself predicted, it changes nothing; told otherwise, the replica is
+    that value stepped through franky's step limit and libfranka's low-pass (by hand)."""
+    s = scenario(REPO / "scenarios/fr3_circle.yaml", "proposed", 0.1)
+    s.controller.driver_model.measured = True
+    lcm = DrakeLcm("memq://")
+    station = RobotStation(s, "panda", lcm, say=lambda *_: None)
+    control = RobotControl(s, "panda", lcm, implementation=implementation,
+                           warn=lambda *_: None)
+    ctl, ctx, n = control.controller, control.context, control.n
+    assert ctl.measured_driver_model()
+    before = []
+    for _ in range(40):
+        station.publish_status()
+        lcm.HandleSubscriptions(0)
+        received, (utime, q, v) = control.statuses.pop()
+        before.append(ctl.driver_replica_state(ctx).copy())     # after the command of k - 1
+        control.handle(received, utime, q, v)
+        lcm.HandleSubscriptions(0)
+        station.step()
+    x = ctl.driver_replica_state(ctx).copy()                      # after the last command
+    sent = control.last_sent()
+    assert np.abs(x[:n]).max() > 0.1
+    ctl.sync_driver_model(ctx, before[-1][:n], sent)              # what it predicted
+    np.testing.assert_allclose(ctl.driver_replica_state(ctx), x, rtol=0, atol=1e-12)
+    measured = before[-1][:n] + np.linspace(-2.0, 2.0, n)         # the robot did otherwise
+    ctl.sync_driver_model(ctx, measured, sent)
+    a = 1e-3 / (1e-3 + 1.0 / (2 * np.pi * 100.0))                 # libfranka's 100 Hz at 1 kHz
+    step = np.minimum(np.maximum(sent, measured - 1.0), measured + 1.0)   # L T = 1 N m
+    y = a * step + (1 - a) * measured
+    np.testing.assert_allclose(ctl.driver_replica_state(ctx), np.concatenate((y, y, y)),
+                               rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="finite"):
+        ctl.sync_driver_model(ctx, np.full(n, np.nan), sent)

@@ -510,6 +510,19 @@ def cmd_dmax_study(args) -> int:
     return 0
 
 
+def _given(exp, case: str, *path: str) -> bool:
+    """Whether the file gives the key ``path`` for ``case`` (its base or the case)."""
+    from drake_imp.sim.scenario import _merge
+    raw = exp.raw
+    node = _merge({k: v for k, v in raw.items() if k not in ("cases", "baseline")},
+                  (raw.get("cases") or {}).get(case) or {})
+    for key in path:
+        if not isinstance(node, dict) or key not in node:
+            return False
+        node = node[key]
+    return True
+
+
 def _with_override(exp, case: str, override: dict):
     """(the experiment, its case) loaded again with ``override`` merged into the case (every
     check of a load runs again: the driver's stability check among them)."""
@@ -656,25 +669,26 @@ def cmd_control_franka(args) -> int:
     if args.lcm or args.status_channel or args.command_channel or args.lockstep:
         raise CliError("--driver franka talks to the robot through libfranka: --lcm, "
                        "--status-channel, --command-channel and --lockstep do not apply")
+    try:
+        late = fio.LateAnswers.parse(args.late) if args.late else None
+    except ValueError as e:
+        raise CliError(str(e)) from None
     exp, case, s, _ = _robot_case(args)
     if args.no_robot_gravity:
         raise CliError("--no-robot-gravity: a Franka in torque mode always adds its own "
                        "gravity compensation")
-    override, said = fio.franka_defaults(s)
+    override, said = fio.franka_defaults(s, _given(exp, case, "controller", "driver_model",
+                                                   "measured"))
     if override:                    # the Franka's command path, where the case has none
         exp, s = _with_override(exp, case, override)
         if args.duration is not None:
             s.duration = args.duration
         s.controller.robot_compensates_gravity = True
-        print(f"control: a Franka's command path, as the case gives none: {'; '.join(said)}",
+        print(f"control: a Franka's defaults, where the case gives none: {'; '.join(said)}",
               file=sys.stderr)
     refused = fio.refuse_for_franka(s)
     if refused:
         raise CliError(f"{exp.path}: case {case!r}: {refused}")
-    try:
-        late = fio.LateAnswers.parse(args.late) if args.late else None
-    except ValueError as e:
-        raise CliError(str(e)) from None
     if s.controller.limits is None and not args.no_limit_guard:
         from drake_imp.control.config import LimitsConfig
         s.controller.limits = LimitsConfig()

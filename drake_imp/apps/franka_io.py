@@ -100,7 +100,7 @@ FRANKA_DRIVER = {"command_delay": 1, "torque_filter_hz": 100.0, "torque_rate_lim
                  "rate_limiter": "franky"}
 #: What a robust controller needs to know of it: the replica, and its own command kept within
 #: the step limit at every cycle.
-FRANKA_DRIVER_MODEL = {"mirror": True, "limit_command": True}
+FRANKA_DRIVER_MODEL = {"mirror": True, "limit_command": True, "measured": True}
 
 
 def _flow(d: Dict) -> str:
@@ -108,12 +108,14 @@ def _flow(d: Dict) -> str:
                            for k, v in d.items()) + "}"
 
 
-def franka_defaults(s) -> Tuple[Dict, List[str]]:
+def franka_defaults(s, measured_given: bool = False) -> Tuple[Dict, List[str]]:
     """What ``--driver franka`` adds to a case that leaves it out: (a scenario override,
     the keys it sets as one phrase each). A robot.driver that is a perfect robot gets the
     Franka's command path (FRANKA_DRIVER; its sensor keys stay); a DOB or ISMC with no
-    controller.driver_model gets the mirror with limit_command. The scenario's own keys take
-    precedence; ``refuse_for_franka`` refuses one that contradicts the Franka's."""
+    controller.driver_model gets the mirror with limit_command, corrected by the robot's
+    tau_J_d (FRANKA_DRIVER_MODEL); a driver model that does not say ``measured``
+    (``measured_given``) gets ``measured: true``. The scenario's own keys take precedence;
+    ``refuse_for_franka`` refuses one that contradicts the Franka's."""
     d, c = s.robot.driver, s.controller
     override: Dict = {}
     said: List[str] = []
@@ -123,6 +125,9 @@ def franka_defaults(s) -> Tuple[Dict, List[str]]:
     if (c.dob is not None or c.ismc is not None) and c.driver_model is None:
         override["controller"] = {"driver_model": dict(FRANKA_DRIVER_MODEL)}
         said.append(f"controller.driver_model: {_flow(FRANKA_DRIVER_MODEL)}")
+    elif c.driver_model is not None and not measured_given and not c.driver_model.measured:
+        override["controller"] = {"driver_model": {"measured": True}}
+        said.append("controller.driver_model.measured: true (the robot's tau_J_d)")
     return override, said
 
 
@@ -242,6 +247,8 @@ class FrankaControl(RobotControl):
     #: per callback, against the robot's last commanded torque tau_J_d: over a gap of late
     #: callbacks nothing steps and the robot holds the filtered torque it last got.
     GAP_DRIVER = "torque"
+    #: The robot reports tau_J_d (controller.driver_model.measured).
+    REPORTS_TORQUE = True
 
     def __init__(self, s, robot, path: Optional[CommandPath] = None, warn=_say_stderr,
                  excitation: float = 0.0, late: Optional[LateAnswers] = None, **options):
@@ -250,6 +257,8 @@ class FrankaControl(RobotControl):
         (identify_command_path needs a command that changes; a smooth one leaves the delay
         and the cutoff unresolved). ``late``: answers handed back late on purpose."""
         super().__init__(s, "franka", None, warn=warn, **options)
+        #: controller.driver_model.measured: the replica corrected by tau_J_d every tick
+        self._measured = self.controller.measured_driver_model()
         self.late = late
         self._late_rng = np.random.default_rng(late.seed if late is not None else 0)
         self.late_answers = 0
@@ -279,6 +288,10 @@ class FrankaControl(RobotControl):
         s.robot.initial_velocities = None
         return cls(s, robot, max_start_error=np.inf, **kw)
 
+    def last_sent(self) -> np.ndarray:
+        """What the robot got last: the command with the excitation's dither."""
+        return self._sent
+
     def send(self, utime: int, tau) -> None:
         tau = np.asarray(tau, dtype=float)
         if self.excitation > 0.0 and self.failure is None and not self.done:
@@ -298,7 +311,8 @@ class FrankaControl(RobotControl):
             return
         try:
             utime = int(round(state.time.to_sec() * 1e6))
-            self.handle(received, utime, np.array(state.q), np.array(state.dq))
+            self.handle(received, utime, np.array(state.q), np.array(state.dq),
+                        measured=np.array(state.tau_J_d) if self._measured else None)
             self.robot_rows.append(np.concatenate((
                 state.tau_J_d, state.tau_J, (state.control_command_success_rate,),
                 self._sent)))

@@ -477,6 +477,9 @@ class RobotControl:
     #: the client, once per callback: FrankaControl); "computed", the commands never sent
     #: (the old behaviour, only to measure what the hold does).
     GAP_DRIVER = "command"
+    #: Whether the transport reports the torque the robot was commanded after its driver
+    #: (controller.driver_model.measured): the LCM statuses do not.
+    REPORTS_TORQUE = False
 
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
@@ -499,6 +502,15 @@ class RobotControl:
         # controller.implementation or ``implementation`` choose otherwise).
         self.implementation = choose_implementation(s.controller, implementation, "fused")
         self.controller = b.AddSystem(make_controller(s, self.implementation))
+        dm = s.controller.driver_model
+        if dm is not None and dm.measured:
+            if not self.REPORTS_TORQUE:
+                warn(f"controller.driver_model.measured: the {driver} driver's status reports "
+                     "no torque the robot was commanded; the replica alone predicts it")
+            elif not self.controller.measured_driver_model():
+                warn("controller.driver_model.measured: tau_J_d fits franky's form with one "
+                     "cycle of delay (rate_limiter: franky, command_delay: 1, no measurement "
+                     "delay); the replica alone predicts the torque here")
         m = self.controller.m
         self.anchor = bool(s.reference.anchor)
         reference = b.AddSystem(make_reference(s))
@@ -580,6 +592,10 @@ class RobotControl:
         except ProtocolError as e:
             self.error = str(e)
 
+    def last_sent(self) -> np.ndarray:
+        """The last command sent to the robot [N m]."""
+        return self._last_tau
+
     def send(self, utime: int, tau) -> None:
         self._last_command = encode_command(self.driver.name, utime, tau)
         self.lcm.Publish(self.command_channel, self._last_command)
@@ -588,9 +604,12 @@ class RobotControl:
         self.send(utime, np.zeros(self.n))
         raise RobotStopped(why)
 
-    def handle(self, received: float, utime: int, q, v, missed: int = 0) -> None:
+    def handle(self, received: float, utime: int, q, v, missed: int = 0,
+               measured=None) -> None:
         """One status (``missed``: the periods skipped before it): check it, compute and
-        publish the command, log."""
+        publish the command, log. ``measured``: the torque the robot reports it was
+        commanded after its driver (a Franka's tau_J_d), for controller.driver_model.measured
+        (RobustImpedanceController.sync_driver_model)."""
         if self.t0 is None:
             self.t0 = utime
             if self.anchor:
@@ -623,6 +642,9 @@ class RobotControl:
                 self.controller.hold_driver_model(
                     self.context, before,
                     self._last_tau if self.GAP_DRIVER == "command" else None, periods - 1)
+        if measured is not None and periods == 1 and self.k > 0 and \
+                self._last_tau is not None:         # the replica from what the robot did
+            self.controller.sync_driver_model(self.context, measured, self.last_sent())
         if self._fixed_state is None:
             self._fixed_state = self._state_in.FixValue(self.context, state)
         else:           # in place (GetMutableData notifies the dependents): no new value

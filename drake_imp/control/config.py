@@ -385,6 +385,11 @@ class DriverModelConfig:
     compare it with the torque that acted as long before."""
     rate_limiter: Literal["libfranka", "franky"] = "libfranka"
     """The form of the rate limit (as ``robot.driver.rate_limiter``)."""
+    measured: StrictBool = False
+    """Where the robot reports the torque it was commanded after its driver's filter and
+    limits (a Franka's tau_J_d, through --driver franka), the replica is corrected by it at
+    every tick and predicts only the cycle not yet reported (franky's form, one cycle of
+    delay); elsewhere the replica alone, said at the start."""
 
     @property
     def franky_step_limit(self) -> bool:

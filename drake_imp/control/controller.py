@@ -546,6 +546,42 @@ class RobustImpedanceController(Diagram):
             return None
         return before["driver_model"][0] if isinstance(before, dict) else before[1]
 
+    def measured_driver_model(self) -> bool:
+        """Whether ``sync_driver_model`` applies: driver_model.measured, in the form a
+        Franka's tau_J_d fits (franky's step limit, one cycle: tau_J_d at state k is the
+        filtered torque after the command of tick k - 2)."""
+        dm = self.config.driver_model
+        return dm is not None and dm.measured and dm.franky_step_limit and \
+            dm.replica_delay == 1
+
+    def sync_driver_model(self, root_context, measured, sent) -> None:
+        """controller.driver_model.measured, at the start of a tick k that follows k - 1
+        without a gap: the replica's filtered torque after ``sent`` (the command of tick
+        k - 1) recomputed from ``measured`` (what the robot reports it was commanded, after
+        the command of tick k - 2) instead of from its own prediction, so that a cycle the
+        robot handled otherwise (a late answer) does not stay in the replica. Both forms."""
+        if not self.measured_driver_model():
+            return
+        from drake_imp.control.blocks.driver_model import filter_and_limit
+        dm, n, T = self.config.driver_model, self.n, self.config.period
+        measured = np.asarray(measured, dtype=float)
+        sent = np.asarray(sent, dtype=float)
+        if measured.shape != (n,) or sent.shape != (n,) or not (
+                np.isfinite(measured).all() and np.isfinite(sent).all()):
+            raise ValueError(f"sync_driver_model: needs {n} finite torques measured and sent")
+        y, r, _ = filter_and_limit(sent, measured, measured,
+                                   lowpass_coefficient(T, dm.torque_filter_hz),
+                                   per_item(dm.torque_rate_limit, n) * T, True)
+        x = self.driver_replica_state(root_context).copy()
+        x[:n], x[n:2 * n], x[2 * n:3 * n] = y, r, r
+        fused = self.blocks.get("fused_controller")
+        if fused is not None:
+            self._driver_memory(root_context)[fused._replica] = x
+        else:
+            block = self.blocks["driver_model"]
+            block.GetMyMutableContextFromRoot(root_context).get_mutable_discrete_state(
+                block._state).SetFromVector(x)
+
     def hold_driver_model(self, root_context, before, command, ticks: int) -> None:
         """After a gap (a robot loop that missed statuses, so sent no command): the driver
         model as the robot's driver went through it, ``ticks`` periods from ``before``
