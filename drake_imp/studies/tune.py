@@ -381,8 +381,8 @@ def _row(rec: Dict[str, Any], base: Dict[str, Any]) -> Dict[str, Any]:
     return row
 
 
-def tpe_search(exp, case: str, baseline: Baseline, base_rec, runs: _Runs, dims, rate,
-               limits, trials: int, seed: int, progress=None) -> List[Candidate]:
+def tpe_search(exp, case: str, base_rec, runs: _Runs, dims, rate, limits, trials: int,
+               seed: int, progress=None) -> List[Candidate]:
     """Optuna's TPE with constraints (no divergence, the rate limit, the torque limits, no
     reflex): ``trials`` candidates, as many in flight as the engine has workers. Each
     finished trial is appended to ``trials.jsonl``; a resumed search adds them back and asks
@@ -485,7 +485,7 @@ def tune(scenario: Path, case: str, out: Path, engine, grid: Optional[Dict[str, 
     """Search (Optuna's TPE, or the exhaustive ``grid``), judge, choose, write (see the
     module docstring). Raises ScenarioError."""
     from drake_imp.studies.figures import plot_tradeoff
-    from drake_imp.studies.sweep import _set_path, load_study, run_study
+    from drake_imp.studies.sweep import _set_path
 
     exp = load_experiment(scenario, duration=duration)
     if case not in exp.cases:
@@ -510,13 +510,12 @@ def tune(scenario: Path, case: str, out: Path, engine, grid: Optional[Dict[str, 
     runs = _Runs(out, engine, str(Path(exp.path).resolve().parent), resume)
     baseline, base_rec = limited_baseline(exp, runs, rate)
     if grid is None:
-        candidates = tpe_search(exp, case, baseline, base_rec, runs, dims, rate, limits,
-                                trials, seed, progress)
+        candidates = tpe_search(exp, case, base_rec, runs, dims, rate, limits, trials, seed,
+                                progress)
     else:
-        counts = [0, 0]                                 # the grid's runs: ran, reused
-        candidates = _grid_search(exp, case, baseline, grid, out, engine, resume, progress,
-                                  rate, limits, run_study, load_study, counts)
-        runs.ran, runs.reused = runs.ran + counts[0], runs.reused + counts[1]
+        candidates, ran, reused = _grid_search(exp, case, baseline, grid, out, engine,
+                                               resume, progress, rate, limits)
+        runs.ran, runs.reused = runs.ran + ran, runs.reused + reused
     feasible = [c for c in candidates if c.feasible and c.max_dev_m is not None]
     chosen = min(feasible, key=lambda c: c.max_dev_m) if feasible else None
     result = TuneResult(chosen, candidates, f"{case}_tuned", runs.ran, runs.reused,
@@ -544,9 +543,11 @@ def tune(scenario: Path, case: str, out: Path, engine, grid: Optional[Dict[str, 
 
 
 def _grid_search(exp, case, baseline: Baseline, grid, out, engine, resume, progress, rate,
-                 limits, run_study, load_study, counts: List[int]) -> List[Candidate]:
+                 limits) -> Tuple[List[Candidate], int, int]:
     """The exhaustive form (``--grid``, ``--param``): every combination, as a study against
-    the baseline (the limited one where the limit binds: the study's scenario says so)."""
+    the baseline (the limited one where the limit binds: the study's scenario says so).
+    Returns (the candidates, runs run, runs reused)."""
+    from drake_imp.studies.sweep import load_study, run_study
     raw = copy.deepcopy(exp.raw)
     if baseline.case != exp.baseline:
         raw.setdefault("cases", {})[baseline.case] = baseline.override
@@ -559,8 +560,6 @@ def _grid_search(exp, case, baseline: Baseline, grid, out, engine, resume, progr
          "cases": [case], "fixed_baseline": True, "grid": grid}, sort_keys=False))
     study = load_study(study_file)
     run = run_study(study, out, engine, resume=resume, progress=progress)
-    counts[0] += run.ran
-    counts[1] += run.reused
     s = exp.cases[case]
     candidates = []
     for row in run.rows:
@@ -570,7 +569,7 @@ def _grid_search(exp, case, baseline: Baseline, grid, out, engine, resume, progr
         cand.params = {k: study.points[cand.point][k] for k in grid}
         _judge_for_franka(s, cand)
         candidates.append(cand)
-    return candidates
+    return candidates, run.ran, run.reused
 
 
 
