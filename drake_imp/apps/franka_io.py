@@ -119,7 +119,7 @@ def franka_defaults(s, measured_given: bool = False) -> Tuple[Dict, List[str]]:
     d, c = s.robot.driver, s.controller
     override: Dict = {}
     said: List[str] = []
-    if d.torque_filter_hz is None and d.torque_rate_limit is None and d.command_delay == 0:
+    if not d.torque_path():         # a perfect robot
         override["robot"] = {"driver": dict(FRANKA_DRIVER)}
         said.append(f"robot.driver: {_flow(FRANKA_DRIVER)}")
     if (c.dob is not None or c.ismc is not None) and c.driver_model is None:
@@ -139,7 +139,7 @@ def refuse_for_franka(s) -> Optional[str]:
     libfranka's was lost within 0.2 s), or a DOB / ISMC that does not model it."""
     d = s.robot.driver
     fix = f"robot.driver: {_flow(FRANKA_DRIVER)}"
-    if d.torque_filter_hz is None and d.torque_rate_limit is None and d.command_delay == 0:
+    if not d.torque_path():         # a perfect robot
         return f"robot.driver is a perfect robot; a Franka's command path is {fix}"
     if d.torque_rate_limit is not None and d.rate_limiter != "franky":
         return ("robot.driver.rate_limiter is libfranka's limitRate, but through franky the "

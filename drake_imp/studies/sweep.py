@@ -464,21 +464,24 @@ def infeasible_reason(row: Dict[str, Any]) -> str:
 def short_reason(message: str) -> str:
     """A refusal's reason in a few words, for a summary: the instability, or the key path
     the loader names."""
-    if UNSTABLE in message or "unstable behind the driver" in message:
+    if UNSTABLE in message:
         return UNSTABLE
     key = message.split(": ", 1)[0]
     return key if key and " " not in key else message[:60]
 
 
 def outcome_summary(rows: List[Dict[str, Any]]) -> str:
+    return count_reasons([infeasible_reason(row) for row in rows])
+
+
+def count_reasons(reasons: List[str]) -> str:
+    """``24 feasible, 16 refused at load: ...`` from one reason per run ("": feasible), the
+    commonest first."""
     counts: Dict[str, int] = {}
-    feasible = 0
-    for row in rows:
-        why = infeasible_reason(row)
+    for why in reasons:
         if why:
             counts[why] = counts.get(why, 0) + 1
-        else:
-            feasible += 1
+    feasible = sum(1 for why in reasons if not why)
     return ", ".join([f"{feasible} feasible"] + [f"{n} {why}" for why, n in
                                                  sorted(counts.items(), key=lambda kv: -kv[1])])
 

@@ -66,20 +66,14 @@ class TuneResult:
 
     def summary(self) -> str:
         """``24 feasible, 16 refused at load: unstable behind the driver, ...``."""
-        from drake_imp.studies.sweep import short_reason
-        counts: Dict[str, int] = {}
-        for c in self.candidates:
-            if c.feasible:
-                continue
-            why = c.why
-            if why.startswith("refused at load: "):
-                why = "refused at load: " + short_reason(why[len("refused at load: "):])
-            else:
-                why = why.split(" on joint")[0].split(": ")[0]
-            counts[why] = counts.get(why, 0) + 1
-        feasible = sum(c.feasible for c in self.candidates)
-        return ", ".join([f"{feasible} feasible"] + [
-            f"{n} {why}" for why, n in sorted(counts.items(), key=lambda kv: -kv[1])])
+        from drake_imp.studies.sweep import count_reasons, short_reason
+        prefix = "refused at load: "
+
+        def short(why: str) -> str:
+            if why.startswith(prefix):
+                return prefix + short_reason(why[len(prefix):])
+            return why.split(" on joint")[0].split(": ")[0]
+        return count_reasons(["" if c.feasible else short(c.why) for c in self.candidates])
 
 
 def default_search(s: Scenario) -> Dict[str, List[Any]]:
