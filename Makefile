@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m drake_imp.apps.warm
 	touch $(STAMP)
 
 # franka-sim (an FR3 emulator with the robot's reflexes) pins numpy 1.26 and mujoco < 3.3:

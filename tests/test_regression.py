@@ -1,11 +1,12 @@
 """Regression that holds on any x86-64 machine: tolerances across CPU kernels, bit identity
 only within one machine and one session.
 
-Bit identity does not survive a change of BLAS kernel (OpenBLAS picks one per CPU; the
-Python blocks' small matrix products and solves go through it): the same run of the paper's
-nominal case moves by ~1e-15 m. Round-off stays round-off in the cases below, except under
-the pure unit-vector ISMC, which amplifies it (measured: 14 mm for ``ismc``, 0.13 mm for
-``proposed`` after 1 s between the SkylakeX and Sandybridge kernels); those are held to
+The controller's products are the compiled stages' (drake_imp/control/stages.py), summed in
+one order whatever the BLAS: a change of OpenBLAS kernel no longer moves the run (before the
+stages, the Python blocks' small products went through it and the paper's nominal case moved
+by ~1e-15 m). Another CPU or libm may still round differently; round-off stays round-off in
+the cases below, except under the pure unit-vector ISMC, which amplifies it (measured: 14 mm
+for ``ismc``, 0.13 mm for ``proposed`` after 1 s between two BLAS kernels); those are held to
 physical bounds instead.
 """
 import hashlib
@@ -101,14 +102,12 @@ def run_under_kernel(kernel):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_regression_spans_blas_kernels(paper_runs):
-    """Under OPENBLAS_CORETYPE=Sandybridge the tolerance check passes, while a bitwise
-    comparison with this machine's own kernel fails: the check really spans kernels."""
-    sandy = run_under_kernel("Sandybridge")
-    assert max(sandy["worst"].values()) < TOLERANCE_M
+def test_the_blas_kernel_does_not_move_the_run(paper_runs):
+    """Under OPENBLAS_CORETYPE=Sandybridge (and Prescott) the tolerance check passes and the
+    paper's nominal run gives this session's bytes: no product of the controller goes
+    through BLAS any more (one machine: a bit-identity check across BLAS kernels only)."""
     here = hashlib.sha256(paper_runs["nominal"]["x"].tobytes()).hexdigest()
-    others = [here]
-    if sandy["sha"] == here:        # this CPU's own kernel may be Sandybridge: try another
-        others.append(run_under_kernel("Prescott")["sha"])
-    assert any(sha != sandy["sha"] for sha in others), \
-        "every kernel gave the same bytes: the bitwise difference was not shown"
+    for kernel in ("Sandybridge", "Prescott"):
+        other = run_under_kernel(kernel)
+        assert max(other["worst"].values()) < TOLERANCE_M
+        assert other["sha"] == here, kernel

@@ -5,12 +5,13 @@ accelerations (u, u_nom, u_ismc, d_hat, d_max) in m/s^2, torques in N m.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from math import factorial
 from typing import Optional
 
 import numpy as np
+
+from drake_imp.control import stages as st
 
 
 @dataclass
@@ -151,19 +152,18 @@ def limit_guard_acceleration(q: np.ndarray, v: np.ndarray, lower: np.ndarray,
 
     zero elsewhere (and for infinite limits): a spring that starts a margin away from each
     position limit, damped only on the way in, and a damper above a fraction of the speed
-    limit."""
-    a = np.zeros(len(q))
-    k, c = natural_frequency ** 2, 2.0 * natural_frequency
-    hi = q - (upper - margin)
-    lo = (lower + margin) - q
-    up = np.isfinite(upper) & (hi > 0.0)
-    down = np.isfinite(lower) & (lo > 0.0)
-    a[up] -= k * hi[up] + c * np.maximum(v[up], 0.0)
-    a[down] += k * lo[down] - c * np.minimum(v[down], 0.0)
-    over = np.abs(v) - velocity_fraction * velocity
-    fast = np.isfinite(velocity) & (over > 0.0)
-    a[fast] -= velocity_damping * np.sign(v[fast]) * over[fast]
-    return a
+    limit. (stages.limit_guard_acceleration.)"""
+    return st.limit_guard_acceleration(_floats(q), _floats(v), _floats(lower), _floats(upper),
+                                       _floats(velocity), float(margin),
+                                       float(natural_frequency), float(velocity_fraction),
+                                       float(velocity_damping))
+
+
+_EYE0 = np.zeros((0, 0))
+
+
+def _floats(x) -> np.ndarray:
+    return np.asarray(x, dtype=float)
 
 
 def hold_joints(J: np.ndarray, M: np.ndarray, qdd: np.ndarray, target: np.ndarray,
@@ -178,26 +178,18 @@ def hold_joints(J: np.ndarray, M: np.ndarray, qdd: np.ndarray, target: np.ndarra
 
     returns (q''_new, residual = J (q''_new - qdd), m). The residual is 0 where the free
     joints can move the hand as the held ones did (J_F of full row rank); where they cannot,
-    the task yields along it."""
-    out = np.array(qdd, dtype=float)
-    free = ~held
-    delta_s = target[held] - qdd[held]
-    if weight is not None:
-        delta_s = weight[held] * delta_s
-    out[held] += delta_s
-    b = -J[:, held].dot(delta_s)
-    if free.any():
-        Jf = J[:, free]
-        W = np.linalg.inv(M[np.ix_(free, free)])
-        WJt = W.dot(Jf.T)
-        out[free] += WJt.dot(np.linalg.pinv(Jf.dot(WJt), rcond=1e-9, hermitian=True).dot(b))
-    return out, J.dot(out - qdd)
+    the task yields along it. (stages.hold_joints.)"""
+    n = len(qdd)
+    return st.hold_joints(_floats(J), _floats(M), _floats(qdd), _floats(target),
+                          np.asarray(held, dtype=float),
+                          np.ones(n) if weight is None else _floats(weight))
 
 
 @dataclass(frozen=True)
 class LimitGuard:
-    """limit_guard_acceleration with its thresholds computed once, and a quick test for the
-    common case of every joint outside its zones (``acceleration`` then returns None)."""
+    """The joint-limit guard's settings (controller.limits), with its tests and acceleration
+    as the stages compute them (``acceleration`` None where every joint is outside its
+    zones, the common case)."""
     lower: np.ndarray
     upper: np.ndarray
     velocity: np.ndarray
@@ -207,39 +199,28 @@ class LimitGuard:
     velocity_damping: float
 
     def __post_init__(self):
-        # (lower + margin, upper - margin, fraction v_max) per joint, as Python floats: the
-        # idle test on 2-7 joints is cheaper in scalar code than in numpy calls.
-        object.__setattr__(self, "_zones", list(zip(
-            (self.lower + self.margin).tolist(), (self.upper - self.margin).tolist(),
-            (self.velocity_fraction * self.velocity).tolist())))
+        for name in ("lower", "upper", "velocity"):
+            object.__setattr__(self, name, _floats(getattr(self, name)))
 
     def held(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray):
         """(mask, a_l, weight) of the joints to hold, or None: those inside their margin
         whose ``qdd`` (the command, through the null space) drives them into the limit
         harder than the guard's a_l(q, v) allows, each with the weight min(1, 2 d / margin)
         (d how far into the margin: 0 where the margin begins, so that the command stays
-        continuous, 1 from half the margin on)."""
-        if all(lo <= qi <= hi for (lo, hi, _), qi in zip(self._zones, q.tolist())):
-            return None                 # every joint outside its margin (the common case)
-        hi = q - (self.upper - self.margin)
-        lo = (self.lower + self.margin) - q
-        deep_hi = np.isfinite(self.upper) & (hi > 0.0)
-        deep_lo = np.isfinite(self.lower) & (lo > 0.0)
-        if not (deep_hi.any() or deep_lo.any()):
-            return None
-        a = limit_guard_acceleration(q, v, self.lower, self.upper, self.velocity,
-                                     self.margin, self.natural_frequency,
-                                     self.velocity_fraction, self.velocity_damping)
-        mask = (deep_hi & (qdd > a)) | (deep_lo & (qdd < a))
+        continuous, 1 from half the margin on). (stages.limit_guard_held.)"""
+        mask, a, weight = st.limit_guard_held(
+            _floats(q), _floats(v), _floats(qdd), self.lower, self.upper, self.velocity,
+            float(self.margin), float(self.natural_frequency), float(self.velocity_fraction),
+            float(self.velocity_damping))
         if not mask.any():
             return None
-        depth = np.where(deep_hi, hi, np.where(deep_lo, lo, 0.0))
-        return mask, a, np.minimum(1.0, depth / (0.5 * self.margin))
+        return mask > 0.5, a, weight
 
     def acceleration(self, q: np.ndarray, v: np.ndarray) -> Optional[np.ndarray]:
         """a_l [rad/s^2], or None where it is zero on every joint."""
-        if all(lo <= qi <= hi and -fast <= vi <= fast for (lo, hi, fast), qi, vi in
-               zip(self._zones, q.tolist(), v.tolist())):
+        q, v = _floats(q), _floats(v)
+        if st.limit_guard_idle(q, v, self.lower, self.upper, self.velocity,
+                               float(self.margin), float(self.velocity_fraction), True):
             return None
         return limit_guard_acceleration(q, v, self.lower, self.upper, self.velocity,
                                         self.margin, self.natural_frequency,
@@ -268,42 +249,36 @@ def impedance_command(x: np.ndarray, xdot: np.ndarray, xd: np.ndarray, xd_dot: n
                       frame: Optional[np.ndarray] = None) -> np.ndarray:
     """u_nom = x_d'' - B e' - K e with e = x - x_d (paper Eq. 6, B_K e' not e''); K and B
     per axis of ``frame`` V (None: the task axes): x_d'' - V (B * V^T e') - V (K * V^T e)."""
-    if frame is None:
-        return xd_ddot - B * (xdot - xd_dot) - K * (x - xd)
-    V = frame
-    return xd_ddot - V @ (B * (V.T @ (xdot - xd_dot)) + K * (V.T @ (x - xd)))
+    m = len(x)
+    return st.impedance_law(_floats(x), _floats(xdot),
+                            np.concatenate((xd, xd_dot, xd_ddot)).astype(float),
+                            np.broadcast_to(_floats(K), (m,)).copy(),
+                            np.broadcast_to(_floats(B), (m,)).copy(),
+                            _EYE0 if frame is None else _floats(frame), frame is not None)
 
 
 def clip_reference(x: np.ndarray, reference: np.ndarray, clip: np.ndarray) -> np.ndarray:
     """The reference [x_d; x_d'; x_d''] (3m) with x_d moved to within ``clip`` c (m, per
     task axis [m or rad]) of the task position x: x_d* = x - sat_c(x - x_d), so that
     e* = x - x_d* = sat_c(e) (controller.limits.task_error). x_d' and x_d'' are kept: the
-    clip bounds the spring's pull K c, not the damping."""
+    clip bounds the spring's pull K c, not the damping. (stages.clip_reference.)"""
     m = len(x)
-    out = np.array(reference, dtype=float)
-    e = x - out[:m]
-    c = np.broadcast_to(np.asarray(clip, dtype=float), (m,))
-    over = np.abs(e) > c            # only there (elsewhere x_d itself, to the bit)
-    out[:m][over] = x[over] - np.copysign(c[over], e[over])
-    return out
+    return st.clip_reference(_floats(x), _floats(reference),
+                             np.broadcast_to(_floats(clip), (m,)).copy())
 
 
 def ismc_control_floats(s2: list, d_max: float, boundary_layer: float = 0.0) -> list:
-    """ismc_control on plain Python floats (a list in, a list out): for the 2-6 task axes,
-    cheaper per tick than numpy calls, and the one place the law is written."""
-    denom = max(math.sqrt(sum(v * v for v in s2)), boundary_layer)
-    if denom == 0.0:
-        return [0.0] * len(s2)
-    return [-d_max * v / denom for v in s2]
+    """ismc_control on a list of floats (a list out)."""
+    return st.unit_vector_law(np.array(s2, dtype=float), float(d_max),
+                              float(boundary_layer)).tolist()
 
 
 def ismc_control(s2: np.ndarray, d_max: float, boundary_layer: float = 0.0) -> np.ndarray:
     """Unit-vector sliding-mode term u_ismc = -d_max s2 / max(|s2|, phi) (paper Eq. 21).
 
     |.| is the Euclidean norm; with phi = 0 the result is 0 when s2 = 0.
-    """
-    return np.array(ismc_control_floats(np.asarray(s2, dtype=float).tolist(), d_max,
-                                        boundary_layer))
+    (stages.unit_vector_law.)"""
+    return st.unit_vector_law(_floats(s2), float(d_max), float(boundary_layer))
 
 
 def error_state_matrix(K: np.ndarray, B: np.ndarray,
@@ -383,46 +358,20 @@ class DiscreteQFilter:
         return Bw, -KGam[(r - 1) * m:r * m]
 
 
-def _vee(S: np.ndarray) -> np.ndarray:
-    """[S21 - S12, S02 - S20, S10 - S01] (twice the axial vector of S's skew part)."""
-    return np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
-
-
 def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector w (angle * unit axis, |w| <= pi) with exp([w]x) = R [rad]."""
-    cos = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
-    angle = math.acos(cos)
-    if angle < 1e-6:                        # small: w = vee(R - R^T) / 2 (+ O(angle^3))
-        return 0.5 * _vee(R)
-    if math.pi - angle > 1e-3:
-        return angle / (2.0 * math.sin(angle)) * _vee(R)
-    # Near pi (sin -> 0): a a^T = (sym(R) - cos I) / (1 - cos) exactly; sign from vee(R).
-    B = (0.5 * (R + R.T) - cos * np.eye(3)) / (1.0 - cos)
-    k = int(np.argmax(np.diag(B)))
-    axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
-    v = _vee(R)
-    if v @ axis < 0:
-        axis = -axis
-    return angle * axis / np.linalg.norm(axis)
+    """Rotation vector w (angle * unit axis, |w| <= pi) with exp([w]x) = R [rad]
+    (stages.so3_log)."""
+    return st.so3_log(_floats(R))
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
     """Rodrigues: the rotation matrix of rotation vector w [rad], R = I + a K + b K^2 with
-    K = [w]x, a = sin|w| / |w|, b = (1 - cos|w|) / |w|^2 (scalar math: on the controller's
-    tick, ~5x cheaper than numpy's 3 x 3 products)."""
-    x, y, z = float(w[0]), float(w[1]), float(w[2])
-    angle = math.sqrt(x * x + y * y + z * z)
-    if angle < 1e-9:
-        a, b = 1.0, 0.0
-    else:
-        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
-    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
-    return np.array(((1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y),
-                     (b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x),
-                     (b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy))))
+    K = [w]x, a = sin|w| / |w|, b = (1 - cos|w|) / |w|^2 (stages.so3_exp)."""
+    return st.so3_exp(_floats(w))
 
 
 def orientation_error(R: np.ndarray, r_d: np.ndarray, R_base: np.ndarray) -> np.ndarray:
     """SO(3) error e = log(R R_d^T) in world axes [rad], R_d = exp(r_d) R_base: the rotation
-    that takes the desired hand orientation to the actual one (no Euler angles)."""
-    return so3_log(R @ (so3_exp(r_d) @ R_base).T)
+    that takes the desired hand orientation to the actual one (no Euler angles;
+    stages.orientation_error)."""
+    return st.orientation_error(_floats(R), _floats(r_d), _floats(R_base))

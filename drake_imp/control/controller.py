@@ -562,6 +562,18 @@ class RobustImpedanceController(Diagram):
         robot handled otherwise (a late answer) does not stay in the replica. Both forms."""
         if not self.measured_driver_model():
             return
+        x = self.synced_replica(self.driver_replica_state(root_context), measured, sent)
+        fused = self.blocks.get("fused_controller")
+        if fused is not None:
+            self._driver_memory(root_context)[fused._replica] = x
+        else:
+            block = self.blocks["driver_model"]
+            block.GetMyMutableContextFromRoot(root_context).get_mutable_discrete_state(
+                block._state).SetFromVector(x)
+
+    def synced_replica(self, x: np.ndarray, measured, sent) -> np.ndarray:
+        """sync_driver_model's replica state from the replica's own ``x`` (a new array):
+        its filtered torque after ``sent`` recomputed from ``measured``."""
         from drake_imp.control.blocks.driver_model import filter_and_limit
         dm, n, T = self.config.driver_model, self.n, self.config.period
         measured = np.asarray(measured, dtype=float)
@@ -572,15 +584,9 @@ class RobustImpedanceController(Diagram):
         y, r, _ = filter_and_limit(sent, measured, measured,
                                    lowpass_coefficient(T, dm.torque_filter_hz),
                                    per_item(dm.torque_rate_limit, n) * T, True)
-        x = self.driver_replica_state(root_context).copy()
+        x = np.array(x, dtype=float)
         x[:n], x[n:2 * n], x[2 * n:3 * n] = y, r, r
-        fused = self.blocks.get("fused_controller")
-        if fused is not None:
-            self._driver_memory(root_context)[fused._replica] = x
-        else:
-            block = self.blocks["driver_model"]
-            block.GetMyMutableContextFromRoot(root_context).get_mutable_discrete_state(
-                block._state).SetFromVector(x)
+        return x
 
     def hold_driver_model(self, root_context, before, command, ticks: int) -> None:
         """After a gap (a robot loop that missed statuses, so sent no command): the driver

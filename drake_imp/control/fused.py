@@ -1,5 +1,6 @@
-"""The controller as one LeafSystem (``implementation="fused"``): the same math as the block
-diagram, called in one output computation per tick (one Python callback).
+"""The controller as one LeafSystem (``implementation="fused"``): its tick is the compiled
+composition of the controller's stages (``stages.controller_tick``), one output computation
+per tick (one Python callback).
 
     estimated_state, reference, memory ─► FusedController ─tick─► Demultiplexer ─► the ports
                   ▲                                                   │ next
@@ -10,10 +11,10 @@ d_hat (m); s2 (m); u_ismc (m); d_hat_q (n); tau_raw (n); saturation (n); the mon
 outputs; the next state] (``layout``) is computed once per tick, in the output (its cache is
 what the plant's step, the hold and the run's one logger read). The state (DOB, ISMC
 integral, driver replica, monitor, joint DOB) is the hold's: it samples ``next`` at each tick
-and returns it on ``memory`` at the next. Every term comes from the blocks' own functions and
-matrices: the task model's ``evaluate``, the impedance and tracking-error matrices, the
-DOB's ``observer_system``, the ISMC's ``sliding_output`` and integral matrix, the actuator's
-``torque``.
+and returns it on ``memory`` at the next. Per tick: pydrake's model quantities at the state
+(``model_quantities``), then ``controller_tick`` on them with the case's settings packed once
+(``stages.pack``). The blocks call the same stages, so the forms compute each stage alike;
+the robot loop calls ``compute`` without a Simulator (FusedLoop).
 
 It covers every option of the block form: any task axes, the impedance law, task DOB,
 ISMC (with torque-limit anti-windup, also force-aware), null-space posture and joint DOB,
@@ -24,28 +25,28 @@ uncovered option would be named (the component refuses it; the tools fall back).
 """
 from __future__ import annotations
 
+import math
 from typing import List, Optional
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from drake_imp.control import jit
+from drake_imp.control import stages as tick
 from drake_imp.control.blocks.dob import observer_system
 from drake_imp.control.blocks.driver_model import (
-    driver_step,
     hold_steps,
-    own_limited,
-    own_step_limit,
 )
-from drake_imp.control.blocks.ismc import sliding_output
-from drake_imp.control.blocks.tank import storage, tank_step
-from drake_imp.control.blocks.task_state import TaskDynamics
+from drake_imp.control.blocks.task_state import (
+    MAX_CONDITION,
+    TaskDynamics,
+    model_quantities,
+    row_index,
+)
 from drake_imp.control.blocks.tracking_error import tracking_error_matrix
 from drake_imp.control.control_math import (
-    clip_reference,
     error_state_matrix,
-    impedance_command,
     impedance_gain_matrix,
-    ismc_control,
 )
 
 
@@ -266,42 +267,187 @@ class FusedController(LeafSystem):
                                                         getattr(self, "_ft", None), self._sw,
                                                         self._gains_in, self._mem)
                                    if p is not None} | {self.xd_ticket()})
+        self._B = np.asarray(B, float)
+        self._pack()
+        _warm_up(self)
+
+    def _inputs(self, context: Context) -> dict:
+        """The optional inputs of ``compute`` read from ``context``'s ports."""
+        out = {}
+        for key, port in (("f", self._f), ("ft", getattr(self, "_ft", None)),
+                          ("sw", self._sw), ("kb", self._gains_in)):
+            if port is not None:
+                out[key] = port.Eval(context)
+        return out
+
+    def _pack(self) -> None:
+        """The tick's configuration packed for controller_tick (tick.pack)."""
+        n, m, act, tk = self.n, self.m, self._act, self._task
+        v = {"n": n, "m": m, "nx": self.nx, "T": self.T, "max_condition": MAX_CONDITION,
+             "spatial": tk.orientation is not None,
+             "rows": row_index(tk.rows, tk.orientation is not None),
+             "K": self._K, "B": self._B, "g0": self._gains[0], "g1": self._gains[1],
+             "g2": self._gains[2], "g3": self._gains[3], "variable": self._variable,
+             "live": self._live, "gated": self._reaction == "compliant",
+             "posture_scale": self._posture_scale, "jgate": self._jgate,
+             "yield_tolerance": act.YIELD_TOLERANCE,
+             "layout_size": int(sum(self.layout.values()))}
+        if tk.orientation is not None:
+            o = tk.orientation
+            v.update(rot_index=o.task_index, rot_component=o.component, R_base=o.R_base)
+        else:
+            v["R_base"] = np.eye(3)
+        if self._frame is not None:
+            v.update(frame=1, V=self._frame, D=self._D)
+        if self._clip is not None:
+            v.update(clip=1, c=np.broadcast_to(self._clip, (m,)))
+        if self._tank is not None:
+            (_, hi, lo, refill), sl = self._tank
+            v.update(tank=1, tank_hi=hi, tank_lo=lo, tank_refill=refill, s_tank=sl.start)
+        if self._dob is not None:
+            Ad, Bd, Cd, sl = self._dob
+            v.update(dob=1, Ad=Ad, Bd=Bd, Cd=Cd, s_dob=sl.start, n_dob=sl.stop - sl.start)
+        if self._force is not None:
+            v.update(force=1, known_dob=bool(self._force[0]), known_ismc=self._known_ismc)
+            if self._force[2] is not None:
+                v.update(target_inertia=1, md=np.broadcast_to(self._force[2], (m,)))
+        if self._ismc is not None:
+            M, d_max, phi, sl = self._ismc
+            v.update(ismc=1, zmode=self._zmode, TA=M, d_max=d_max, phi=phi, s_ismc=sl.start,
+                     n_ismc=sl.stop - sl.start,
+                     aw_ismc={"none": 0, "freeze": 1, "reset": 2}[self._aw_ismc])
+            if self._zmode:
+                z_sl, w_sl, last_sl = self._zsl
+                v.update(s_z=z_sl.start, s_w=w_sl.start, s_last=last_sl.start)
+        if self._mon is not None:
+            mon = self._mon
+            sl_m, sl_b, sl_r = self._mon_sl
+            pr = mon.params
+            v.update(monitor=1, s_mon=sl_m.start, n_mon=sl_m.stop - sl_m.start,
+                     s_blend=sl_b.start, s_react=sl_r.start, a_c=mon.a_c,
+                     mon_posture_scale=mon._scales[0], mon_stiffness_scale=mon._scales[1],
+                     thresholds_inv=pr.inverse_thresholds, mon_T=pr.period, a_o=pr.a_o,
+                     a_b=pr.a_b, release_hold=pr.release_hold,
+                     release_fraction=-1.0 if pr.release_fraction is None else
+                     pr.release_fraction, senses=mon.senses_wrench)
+        from drake_imp.control.blocks.collision import REACTIONS
+        v["reaction"] = REACTIONS.index(self._reaction or "none")
+        if act._posture is not None:
+            v.update(posture=1, G=act._G, offset=act._offset, lo=act._lo, hi=act._hi,
+                     kp=act._kp, posture_q=act._posture)
+        g = act._limits
+        if g is not None:
+            v.update(guard=1, lower=g.lower, upper=g.upper, velocity=g.velocity,
+                     margin=g.margin, guard_w=g.natural_frequency,
+                     guard_fraction=g.velocity_fraction, guard_damping=g.velocity_damping)
+        v["holds"] = bool(act.holds)
+        if self._jdob is not None:
+            Aj, Bj, Cj, sl = self._jdob
+            v.update(jdob=1, Aj=Aj, Bj=Bj, Cj=Cj, s_jdob=sl.start, n_jdob=sl.stop - sl.start)
+        if self._stop_D is not None:
+            v["stop_D"] = self._stop_D
+        if self._limits is not None:
+            v.update(limits=1, tau_limits=np.broadcast_to(self._limits, (n,)))
+        v.update(aw_ismc=v.get("aw_ismc", 0), applied=bool(self._applied),
+                 robot_gravity=self._robot_gravity, rate_flags=bool(self._rate_flags))
+        if self._driver is not None:
+            own, (delay, a, step, franky), _ = self._driver
+            v.update(driver=1, own=own is not None, franky=bool(franky), delay=int(delay),
+                     a=float(a), rate=step is not None, s_replica=self._replica.start,
+                     n_replica=self._replica.stop - self._replica.start)
+            if own is not None:
+                v.update(own_step=own, s_own=self._own.start)
+            if step is not None:
+                v["step"] = step
+        ints, scalars, floats = tick.pack(v)
+        self._config = (ints, scalars, floats)
+        self._size = int(sum(self.layout.values()))
+        self._none = np.zeros(0)
+        self._no_seat = np.zeros(3 * m)
+
+    def compute(self, x: np.ndarray, state: np.ndarray, ref: np.ndarray, t: float,
+                seat: Optional[np.ndarray] = None, f=None, ft=None, sw=None,
+                kb=None) -> np.ndarray:
+        """The tick (``layout``) at time ``t`` [s] from the held state ``x`` (nx), the
+        estimated ``state`` [q; v] (2n), the reference ``ref`` (3m) and, where the case has
+        them, the SlidingModeLaw's ``seat``, the external wrench ``f`` (m), the F/T wrench
+        ``ft`` (6), a live session's switches ``sw`` (3) and the gains ``kb`` [K; B] (2m):
+        pydrake's model quantities at the state, then the compiled tick
+        (tick.controller_tick). What the output port computes from its inputs, and what a
+        robot loop calls without a Simulator (FusedLoop)."""
+        state, x, ref = _own(state), _own(x), _own(ref)     # one compiled signature
+        if not math.isfinite(float(state.sum())):   # Drake would abort (DRAKE_DEMAND)
+            raise RuntimeError("the controller's estimated state is not finite")
+        tk, none = self._task, self._none
+        M, bias, tau_g, p, R, Jf, Jdvf = model_quantities(
+            tk._plant, tk._ctx, tk._frame, state, tk.orientation is not None, tk._scratch,
+            tk._damping, tk._gravity)
+        sensed, has = none, False
+        if self._mon is not None and ft is not None and x[self._mon_sl[0]][self._mon._k + 5]:
+            s = self._mon.sensed_torque(state[:self.n], np.asarray(ft, dtype=float))
+            if s is not None:
+                sensed, has = s, True
+        out = np.empty(self._size)
+        ints, scalars, floats = self._config
+        tick.controller_tick(ints, scalars, floats, x,
+                             self._no_seat if seat is None else _own(seat), float(t), state,
+                             ref, M, bias, tau_g, p, R, Jf, Jdvf,
+                             none if f is None else _own(f), _own(sensed), has,
+                             none if sw is None else _own(sw), none if kb is None else _own(kb),
+                             out)
+        return out
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
-        start = np.concatenate(([context.get_time()], self.x0))
+        start, seat = self.initial_state(context.get_time(), self._x.Eval(context),
+                                         self._r.Eval(context), **self._inputs(context))
+        discrete_state.set_value(self._start, np.concatenate(([context.get_time()], start)))
+        if seat is not None:
+            discrete_state.set_value(self._seat, seat)
+
+    def initial_state(self, t: float, state: np.ndarray, ref: np.ndarray, f=None, ft=None,
+                      sw=None, kb=None):
+        """(x0, seat) at the first tick: the held state with the ISMC's z(0) = -e_z(0)
+        seated (IntegralSlidingMode's form) and the energy tank's K_-1, and the
+        SlidingModeLaw's seat c = -e_z(0) (None in the other form, or without an ISMC).
+        ``state`` = [q; v], ``ref`` the reference (3m) at t, the optional inputs as
+        ``compute`` takes them."""
+        x = self.x0.copy()
         if self._tank is not None:                  # K_-1: the stiffness asked for at t0
-            start[1:][self._tank[1]][1:] = self._gains_in.Eval(context)[:self.m]
-        discrete_state.set_value(self._start, start)
+            x[self._tank[1]][1:] = kb[:self.m]
         if self._ismc is None:
-            return
-        d = self._task.evaluate(self._x.Eval(context), self._r.Eval(context), TaskDynamics(),
+            return x, None
+        d = self._task.evaluate(np.asarray(state, float), ref, TaskDynamics(),
                                 copy_state=True)
-        stack = np.concatenate((d.task_state, self._r.Eval(context)))
+        stack = np.concatenate((d.task_state, ref))
         w = None
         if self._known_ismc:
-            f = self._f.Eval(context)
-            w = self._switched(self._lambda_inv_f(d, f), context) if self._live else \
-                self._ismc_w(d, f)
+            lam = self._lambda_inv_f(d, f)
+            w = lam * (1.0 if sw[2] > 0.5 else 0.0) if self._live else self._ismc_w(d, f)
         if not self._zmode:
             seat = -self._E.dot(stack)
             if w is not None:                    # W(0) = 0: -T w(0)
                 seat = np.concatenate([seat, -self.T * w])
-            discrete_state.set_value(self._seat, seat)
-        else:                            # IntegralSlidingMode: z(0) = -e_z(0), W_prev = -T w(0)
-            x = start[1:]
-            z_sl, w_sl, _ = self._zsl
-            x[z_sl] = -self._E.dot(stack)
-            if w is not None:
-                x[w_sl] = -self.T * w
-            discrete_state.set_value(self._start, start)
+            return x, seat
+        z_sl, w_sl, _ = self._zsl            # IntegralSlidingMode: z(0) = -e_z(0),
+        x[z_sl] = -self._E.dot(stack)       # W_prev = -T w(0)
+        if w is not None:
+            x[w_sl] = -self.T * w
+        return x, None
 
     def reseat(self, context: Context, memory: Optional[np.ndarray], s2: np.ndarray) -> None:
         """s2 = 0 at this context's inputs (RobustImpedanceController.reseat_sliding_surface):
         the SlidingModeLaw's seat, or IntegralSlidingMode's z in ``memory`` (the hold's
         state, changed in place), less ``s2`` in the velocity rows."""
+        seat = None if self._zmode else \
+            context.get_mutable_discrete_state(self._seat).get_mutable_value()
+        self.reseat_arrays(seat, memory, s2)
+
+    def reseat_arrays(self, seat: Optional[np.ndarray], memory: Optional[np.ndarray],
+                      s2: np.ndarray) -> None:
+        """``reseat`` on the arrays themselves (in place): the seat (SlidingModeLaw's form)
+        or the held state ``memory`` (IntegralSlidingMode's)."""
         m, s2 = self.m, np.asarray(s2, dtype=float)
         if not self._zmode:
-            seat = context.get_mutable_discrete_state(self._seat).get_mutable_value()
             seat[m:2 * m] -= s2
         else:
             z = self._zsl[0]
@@ -326,10 +472,6 @@ class FusedController(LeafSystem):
             memory[self._own] = own if franky else hold_steps(own, command, ticks, self.n, 0,
                                                                1.0, own_max)
 
-    def _switched(self, value: np.ndarray, context: Context, k: int = 2) -> np.ndarray:
-        """SwitchGate: ``value`` while switch ``k`` (default force awareness) is on, else 0."""
-        return value * (1.0 if self._sw.Eval(context)[k] > 0.5 else 0.0)
-
     def _lambda_inv_f(self, d: TaskDynamics, f: np.ndarray) -> np.ndarray:
         return d.J.dot(d.solve_mass(d.J.T.dot(f)))
 
@@ -342,182 +484,86 @@ class FusedController(LeafSystem):
         return self._lambda_inv_f(d, f) if lam is None else lam
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        m, n = self.m, self.n
         x = self.x0
         if self._mem is not None:          # the held state, or x0 before the first sample
             start = context.get_discrete_state(self._start).get_value()
             x = start[1:] if context.get_time() == start[0] else self._mem.Eval(context)
-        ref = self._r.Eval(context)
-        d = self._task.evaluate(self._x.Eval(context), ref, self._d)
-        ref_in = ref                            # logged as it came (the run's x_d)
-        if self._clip is not None:
-            ref = clip_reference(d.task_state[:m], ref, self._clip)
-        stack = np.concatenate((d.task_state, ref))
-        tank_out = None
-        if self._variable:                      # ImpedanceLaw with the gains of the tick
-            kb = self._gains_in.Eval(context)
-            if self._tank is not None:          # EnergyTank: what the law may use
-                (_, hi, lo, refill), sl_t = self._tank
-                ez = self._E.dot(stack)
-                if self._frame is not None:     # the tank's energies in the frame's axes
-                    ez = np.concatenate([self._frame.T @ ez[:m], self._frame.T @ ez[m:]])
-                K, added, level = tank_step(x[sl_t][0], x[sl_t][1:], kb[:m], kb[m:], ez[:m],
-                                            ez[m:], self.T, lo, hi, refill)
-                tank_out = (x[sl_t][0], added, storage(K, ez[:m], ez[m:]), level, K)
-                kb = np.concatenate([K, kb[m:]])
-            u_nom = impedance_command(d.x, d.xdot, ref[:m], ref[m:2 * m], ref[2 * m:],
-                                      kb[:m], kb[m:], self._frame)
-        elif self._D is not None:
-            u_nom = self._D.dot(stack)
-        else:
-            g = self._gains
-            u_nom = g[0] * stack[:m]
-            u_nom += g[1] * stack[m:2 * m]
-            u_nom += g[2] * stack[2 * m:3 * m]
-            u_nom += g[3] * stack[3 * m:4 * m]
-            u_nom += stack[4 * m:]
-        u = u_nom.copy()
-        nxt = np.empty(self.nx)
-        if tank_out is not None:
-            nxt[self._tank[1]] = np.concatenate([[tank_out[3]], tank_out[4]])
-        reaction = None if self._mon is None else x[self._mon_sl[2]]
-        gated = self._reaction == "compliant"
-        s2 = u_ismc = d_hat = dhat_q = None
-        e_z = w_ismc = w_dob = None
-        if self._f is not None:
-            f = self._f.Eval(context)
-            lam = self._lambda_inv_f(d, f)
-            if self._live:                      # one switched Lambda^-1 F to both
-                lam_on = self._switched(lam, context)
-                w_dob = lam_on if self._force[0] else None
-                w_ismc = lam_on if self._known_ismc else None
-            else:
-                w_dob = lam if self._force[0] else None
-                if self._known_ismc:
-                    w_ismc = self._ismc_w(d, f, lam)
-        if self._ismc is not None:
-            M, d_max, phi, sl = self._ismc
-            e_z = self._E.dot(stack)
-            if not self._zmode:                 # SlidingModeLaw: s2 = e' + z_int + c
-                out = sliding_output(
-                    e_z.tolist(), x[sl].tolist(),
-                    context.get_discrete_state(self._seat).get_value().tolist(), m, d_max,
-                    phi, None if w_ismc is None else w_ismc.tolist(), self.T)
-                s2, u_ismc = np.array(out[:m]), np.array(out[m:])
-            else:                               # IntegralSlidingMode: s = e_z + z - [0; W]
-                z_sl, w_sl, last_sl = self._zsl
-                s_full = e_z + x[z_sl]
-                if w_ismc is not None:          # W = W_prev + T w
-                    W = x[w_sl] + self.T * w_ismc
-                    s_full[m:] -= W
-                s2 = s_full[m:]
-                u_ismc = np.zeros(m) if self._live and self._sw.Eval(context)[1] < 0.5 \
-                    else ismc_control(s2, d_max, phi)
-            u += u_ismc if not gated or reaction[0] == 1.0 else reaction[0] * u_ismc
-        if self._dob is not None:
-            Ad, Bd, Cd, sl_d = self._dob
-            d_hat = Cd.dot(np.concatenate((x[sl_d], d.task_state) if w_dob is None else
-                                          (x[sl_d], d.task_state, w_dob)))
-            if self._live:                      # behind its switch (no reaction gate)
-                u += self._switched(-d_hat, context, 0)
-            else:
-                u += -d_hat if not gated or reaction[0] == 1.0 else reaction[0] * -d_hat
-        if self._f is not None and self._force[2] is not None:     # u_force
-            u += f / self._force[2] - lam
-        if gated:                               # ImpedanceSoftening
-            scale = reaction[1]
-            if scale != 1.0:
-                e = d.task_state[:m] - ref[:m]
-                u += (1.0 - scale) * (self._K * e if self._frame is None else
-                                      self._frame @ (self._K * (self._frame.T @ e)))
-        if self._jdob is not None:
-            Aj, Bj, Cj, sl_j = self._jdob
-            dhat_q = Cj.dot(np.concatenate((x[sl_j], d.state)))
-        tau_raw, qdd, u_applied, hold = self._act.torque(
-            d, u, dhat_q, reaction[4 + n:] if self._posture_scale else None,
-            reaction[4:4 + n] if self._jgate else None)
-        yields = hold is not None and hold[-1] > 0.5    # the task yields: re-seat the ISMC
-        if self._reaction == "stop" and reaction[2] >= 0.5:       # StopOverride
-            tau_raw = -d.tau_g - self._stop_D * d.v
-        tau, flags, u_dob = tau_raw, self._zn, u_applied
-        if self._limits is not None:
-            tau = np.clip(tau_raw, -self._limits, self._limits)
-            flags = (np.abs(tau_raw) > self._limits).astype(float)
-        command = tau + d.tau_g if self._robot_gravity else tau
-        acting = tau
-        reseat = self._limits is not None and bool(flags.any())
-        if self._reaction in ("compliant", "stop") and reaction[3] > 0.5:
-            reseat = True
-        reseat = reseat or yields
-        if self._driver is not None:
-            own, (delay, a, step, franky), _ = self._driver
-            raw, own_clip = command, None
-            if own is not None and franky:      # within L T of the replica's filtered torque
-                command = own_step_limit(raw, x[self._replica][:n], x[self._own][:n], own)
-                own_clip = own_limited(raw, command, own)
-                nxt[self._own] = np.concatenate((command, np.zeros(n)))
-            elif own is not None:
-                command, own_clip, nxt[self._own] = driver_step(x[self._own], raw, n, 0, 1.0,
-                                                                own)
-            applied, limited, nxt[self._replica] = driver_step(x[self._replica], command, n,
-                                                               delay, a, step, franky)
-            acting = (applied + tau) + -raw
-            if self._rate_flags:                # the robot's limiter, or the own one
-                reseat = reseat or bool(limited.any()) or (
-                    own_clip is not None and bool(own_clip.any()))
-        if self._applied:                       # what the acting (clipped) torque commands
-            qdd = d.solve_mass(acting - d.bias)
-            u_dob = d.J.dot(qdd) + d.Jdot_v
-        if self._ismc is not None:
-            if not self._zmode:
-                nxt[sl] = x[sl] + M.dot(e_z if w_ismc is None else
-                                        np.concatenate((e_z, w_ismc)))
-            else:                               # IntegralSlidingMode's update
-                nxt[sl] = x[sl]
-                z = x[z_sl]
-                if w_ismc is not None:
-                    nxt[w_sl] = W
-                reseat = reseat and self._aw_ismc != "none"
-                if reseat and self._aw_ismc == "freeze":
-                    nxt[z_sl] = z
-                else:
-                    TA = M
-                    if self._live:              # any change of the switches re-seats;
-                        now = np.concatenate([self._sw.Eval(context), kb])   # gains: followed
-                        if now[1] < 0.5 or not np.array_equal(now[:3], x[last_sl][:3]):
-                            reseat = True
-                        nxt[last_sl] = now
-                    if self._variable:
-                        TA = self.T * error_state_matrix(kb[:m], kb[m:], self._frame)
-                    if reseat:
-                        z = -e_z
-                        if w_ismc is not None:
-                            z = z.copy()
-                            z[m:] += W
-                    nxt[z_sl] = z - TA.dot(e_z)
-        if self._dob is not None:
-            nxt[sl_d] = Ad.dot(x[sl_d]) + Bd.dot(np.concatenate(
-                (d.task_state, u_dob) if w_dob is None else (d.task_state, u_dob, w_dob)))
-        if self._jdob is not None:
-            nxt[sl_j] = Aj.dot(x[sl_j]) + Bj.dot(np.concatenate((d.state, qdd)))
-        extra = ()
-        if self._mon is not None:
-            mon = self._mon
-            sl_m, sl_b, sl_r = self._mon_sl
-            xm, k = x[sl_m], mon._k
-            sensed = None
-            if self._ft is not None and xm[k + 5]:
-                sensed = mon.sensed_torque(d.q, self._ft.Eval(context))
-            nm, nb, nr = mon.tick(xm, x[sl_b], reaction, d, acting, sensed,
-                                  context.get_time())
-            nxt[sl_m], nxt[sl_b], nxt[sl_r] = nm, nb, nr
-            extra = (xm[k:k + 4], xm[2 * n:3 * n], xm[:n], xm[5 * n:6 * n], reaction)
-        zm, zn = self._zm, self._zn            # an absent part's diagnostics (read only)
-        output.SetFromVector(np.concatenate((
-            tau, command, d.task_state, ref_in, u_nom, u, zm if d_hat is None else d_hat,
-            zm if s2 is None else s2, zm if u_ismc is None else u_ismc,
-            zn if dhat_q is None else dhat_q, tau_raw, flags)
-            + ((kb,) if self._variable and not self._live else ())
-            + ((np.array(tank_out[:3]),) if tank_out is not None else ())
-            + ((hold,) if hold is not None else ()) + extra + (nxt,)))
+        output.SetFromVector(self.compute(
+            x, self._x.Eval(context), self._r.Eval(context), context.get_time(),
+            context.get_discrete_state(self._seat).get_value(), **self._inputs(context)))
 
+
+_WARM: List[bool] = []
+
+
+def _warm_up(fused: "FusedController") -> None:
+    """Compile (or load from the cache) the tick once per process, before a first tick
+    (jit.warm_up: a first compile is said in one line, a failure turns to Python): a tick
+    at q = 0 with the inputs zero."""
+    if _WARM:
+        return
+    _WARM.append(True)
+    n, m = fused.n, fused.m
+    kb = np.concatenate([fused._K, fused._B]) if fused._variable else None
+
+    def calls() -> None:
+        fused.compute(fused.x0, np.zeros(2 * n), np.zeros(3 * m), 0.0,
+                      f=np.zeros(m) if fused._f is not None else None,
+                      ft=np.zeros(6) if getattr(fused, "_ft", None) is not None else None,
+                      sw=np.ones(3) if fused._live else None, kb=kb)
+    jit.warm_up(calls)
+
+
+def _own(a) -> np.ndarray:
+    """``a`` as a writable float array (a port's value is read-only; the compiled tick takes
+    one type of array)."""
+    a = np.asarray(a, dtype=float)
+    return a if a.flags.writeable else a.copy()
+
+
+class FusedLoop:
+    """The fused controller ticked without a Simulator (the robot loop's form): the held
+    state and the ISMC's seat are this object's arrays, each tick one ``compute``, each
+    update ``commit``. The same arithmetic as the diagram (FusedController's output, the
+    C++ hold sampling ``next``), without the Simulator's step, the port Evals and their
+    caches around it.
+
+    ``controller``: a RobustImpedanceController built with implementation="fused" (its
+    FusedController is called, never simulated)."""
+
+    def __init__(self, controller):
+        self.fused: FusedController = controller.blocks["fused_controller"]
+        f = self.fused
+        self.memory = f.x0.copy()                   # the held state (nx)
+        self.seat = np.zeros(3 * f.m if f._known_ismc else 2 * f.m)
+        offsets = np.cumsum([0] + list(f.layout.values()))
+        #: {segment: slice} of a tick (FusedController.layout).
+        self.slices = {k: slice(int(offsets[i]), int(offsets[i + 1]))
+                       for i, k in enumerate(f.layout)}
+        self._next = self.slices.get("next")
+        self.out: Optional[np.ndarray] = None        # the last tick computed
+        self.inputs: dict = {}                      # the optional inputs (compute's)
+
+    def start(self, t: float, state: np.ndarray, ref: np.ndarray) -> None:
+        """The initialization event at the first tick: z(0) or the seat, s(0) = 0."""
+        self.memory, seat = self.fused.initial_state(t, state, ref, **self.inputs)
+        if seat is not None:
+            self.seat = seat
+
+    def tick(self, t: float, state: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """The tick at t (``slices`` name its segments); kept as ``out``."""
+        self.out = self.fused.compute(self.memory, state, ref, t, self.seat, **self.inputs)
+        return self.out
+
+    def commit(self) -> None:
+        """The update of the last tick: the held state becomes its ``next``."""
+        if self._next is not None:
+            self.memory = self.out[self._next].copy()
+
+    def segment(self, name: str) -> np.ndarray:
+        """A segment of the last tick (a view)."""
+        return self.out[self.slices[name]]
+
+    def reseat(self) -> None:
+        """s2 = 0 at the last tick's inputs (then tick again)."""
+        self.fused.reseat_arrays(self.seat, self.memory, self.segment("sliding_variable"))

@@ -6,6 +6,8 @@ from typing import Tuple
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, System
 
+from drake_imp.control import stages as st
+
 
 def lissajous(t: float, amplitude: np.ndarray, omega: np.ndarray, phase: np.ndarray,
               center: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -44,15 +46,14 @@ class ReferenceTrajectory(LeafSystem):
         self.DeclareVectorOutputPort("reference", 3 * self.m, self._calc,
                                      prerequisites_of_calc={self.time_ticket()})
 
+    def at(self, t: float) -> np.ndarray:
+        """[x_d; x_d'; x_d''] at time t [s] (stages.lissajous_reference: what the output
+        port gives at that time)."""
+        return st.lissajous_reference(float(t), self._A, self._w, self._phi, self._c,
+                                      self._ramp)
+
     def _calc(self, context: Context, output: BasicVector) -> None:
-        t = context.get_time()
-        if self._ramp > 0.0:
-            tau, dtau, ddtau = start_from_rest(t, self._ramp)
-            xd, vd, ad = lissajous(tau, self._A, self._w, self._phi, self._c)
-            xd, vd, ad = xd, vd * dtau, ad * dtau ** 2 + vd * ddtau
-        else:
-            xd, vd, ad = lissajous(t, self._A, self._w, self._phi, self._c)
-        output.SetFromVector(np.concatenate([xd, vd, ad]))
+        output.SetFromVector(self.at(context.get_time()))
 
 
 def make_reference_source(amplitude, angular_frequency, phase, center, name: str = "reference"):

@@ -46,7 +46,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from drake_imp.control import stages as st
 from drake_imp.control.blocks.task_state import TaskDynamics
+
+_NONE = np.zeros(0)
 
 #: collision_state entries: latched collision (0/1), detections so far, time of the first [s]
 #: (-1 before any), and the worst joint's |e_i| / threshold_i at this tick.
@@ -73,23 +76,10 @@ def momentum_residual(r_prev: np.ndarray, A_prev: np.ndarray, v_prev: np.ndarray
                       h_minus_tau_prev: np.ndarray, v: np.ndarray, period: float,
                       a_o: float, sensed: Optional[np.ndarray] = None) -> np.ndarray:
     """r_k of the discrete momentum observer (module docstring) [N m]: ``h_minus_tau_prev`` =
-    h_(k-1) - tau_(k-1), ``sensed`` = J_s^T F_k (None: no sensor)."""
-    w = A_prev.dot(v - v_prev)
-    w /= period
-    w += h_minus_tau_prev
-    if sensed is not None:
-        w -= sensed
-    w -= r_prev
-    w *= a_o
-    w += r_prev
-    return w
-
-
-def detect(e: np.ndarray, inverse_thresholds: np.ndarray):
-    """(|e_i| / threshold_i per joint, their max): a collision where the max exceeds 1."""
-    ratios = np.abs(e)
-    ratios *= inverse_thresholds
-    return ratios, float(ratios.max())
+    h_(k-1) - tau_(k-1), ``sensed`` = J_s^T F_k (None: no sensor). (stages.momentum_residual.)"""
+    return st.momentum_residual(r_prev, np.asarray(A_prev, dtype=float), v_prev,
+                                h_minus_tau_prev, v, float(period), float(a_o),
+                                _NONE if sensed is None else sensed, sensed is not None)
 
 
 @dataclass(frozen=True)
@@ -111,44 +101,12 @@ def monitor_step(x: np.ndarray, p: MonitorParams, v: np.ndarray, M: np.ndarray,
     """One tick of the monitor (CollisionMonitor's state layout) at time ``t`` from the
     sampled q' = ``v``, the model's A(q) = ``M`` and bias h, the torque ``tau`` that acts over
     the coming period and J_s^T F (``sensed``): the residual, the baseline, detection, the
-    involved joints and the release rule (module docstring). Returns the new state."""
-    n = len(v)
-    k = 6 * n + n * n
-    new = x.copy()
-    new[3 * n:4 * n] = v
-    np.subtract(bias, tau, out=new[4 * n:5 * n])
-    new[6 * n:k] = M.ravel()
-    active, count, first, _, hold, started = x[k:k + 6].tolist()
-    new[k + 5] = min(started + 1.0, 2.0)
-    if not started:
-        return new
-    r = momentum_residual(x[:n], x[6 * n:k].reshape(n, n), x[3 * n:4 * n], x[4 * n:5 * n], v,
-                          p.period, 1.0 if started == 1 else p.a_o, sensed)
-    b = r.copy() if started == 1 else x[n:2 * n]   # seated: what acts at the start is a
-    e = r - b                                     # disturbance (e starts at 0)
-    ratios, ratio = detect(e, p.inverse_thresholds)
-    hit = ratio > 1.0
-    joints = x[5 * n:6 * n]
-    if active:
-        if p.release_fraction is not None and ratio < p.release_fraction:
-            hold += p.period
-            if hold >= p.release_hold - 1e-12:
-                active, hold, b = 0.0, 0.0, r.copy()
-                joints = np.zeros(n)
-        else:
-            hold = 0.0
-    elif hit:
-        active, hold, count = 1.0, 0.0, count + 1.0
-        if first < 0:
-            first = t
-    if active:
-        joints = np.maximum(joints, ratios >= INVOLVED)
-    else:
-        b = b + p.a_b * (r - b)
-    new[:n], new[n:2 * n], new[2 * n:3 * n] = r, b, e
-    new[5 * n:6 * n] = joints
-    new[k:k + 5] = (active, count, first, ratio, hold)
-    return new
+    involved joints and the release rule (module docstring). Returns the new state.
+    (stages.monitor_step.)"""
+    return st.monitor_step(x, p.inverse_thresholds, p.period, p.a_o, p.a_b,
+                           -1.0 if p.release_fraction is None else p.release_fraction,
+                           p.release_hold, v, M, bias, tau, _NONE if sensed is None else sensed,
+                           sensed is not None, float(t))
 
 
 # --------------------------------------------------------------------------- the systems
@@ -165,12 +123,12 @@ class CollisionMonitor(LeafSystem):
     that carry the contact (|e_i| >= INVOLVED threshold_i at some tick of the collision; a
     contact on link j loads joints 1..j only), and ``reaction`` (REACTION_FIELDS, n joint
     gates, n posture scales): what ``reaction`` makes of it, the blend c following the
-    latched collision with ``reaction_time_constant`` (reaction_blend; stop acts at once).
+    latched collision with ``reaction_time_constant`` (stop acts at once).
 
-    One Python callback per tick: the periodic update (monitor_step, reaction_blend,
-    reaction_values). The first update only records; the second seats r and b on the first
-    step's external torque (what acts at the start, a wrong model's gravity error say, is a
-    disturbance: e starts at 0, as the ISMC's s does).
+    One Python callback per tick: the periodic update (stages.monitor_tick). The first
+    update only records; the second seats r and b on the first step's external torque
+    (what acts at the start, a wrong model's gravity error say, is a disturbance: e starts
+    at 0, as the ISMC's s does).
     """
 
     def __init__(self, n: int, period: float, thresholds: Sequence[float],
@@ -245,15 +203,17 @@ class CollisionMonitor(LeafSystem):
              tau: np.ndarray, sensed, t: float):
         """One update as values: (monitor state, blend state, reaction vector) next, from
         the current ones (the fused controller calls it; _update is the same)."""
-        n, k = self.n, self._k
-        new = monitor_step(x, self.params, d.v, d.M, d.bias, tau, sensed, t)
-        active = new[k] > 0.5
-        if not active and not x[k] and blend[0] == 0.0 and not blend[1]:
+        k = self._k
+        p = self.params
+        new, new_blend, new_reaction = st.monitor_tick(
+            x, blend, reaction, REACTIONS.index(self.reaction), self.a_c, self._scales[0],
+            self._scales[1], p.inverse_thresholds, p.period, p.a_o, p.a_b,
+            -1.0 if p.release_fraction is None else p.release_fraction, p.release_hold,
+            d.v, d.M, d.bias, np.asarray(tau, dtype=float),
+            _NONE if sensed is None else sensed, sensed is not None, float(t))
+        if not new[k] > 0.5 and not x[k] and blend[0] == 0.0 and not blend[1]:
             return new, blend, reaction       # normal and staying so
-        c, stopped, used, held = reaction_blend(self.reaction, self.a_c, blend[0], blend[1],
-                                                blend[2:], active, new[5 * n:6 * n])
-        return new, np.concatenate([[c, stopped], held]), reaction_values(
-            self.reaction, c, active or bool(stopped), used, *self._scales)
+        return new, new_blend, new_reaction
 
     def _update(self, context: Context, out: DiscreteValues) -> None:
         n, k = self.n, self._k
@@ -277,22 +237,6 @@ class CollisionMonitor(LeafSystem):
         out.set_value(o["reaction"], new_reaction)
 
 
-def reaction_blend(reaction: str, a: float, c: float, stopped: float, held: np.ndarray,
-                   active: bool, joints: np.ndarray):
-    """One tick of the reaction's blend c in [0, 1]: it follows the latched collision (1)
-    or its release (0) as c_k = c_(k-1) + a (target - c_(k-1)); stop acts at once and
-    latches. Returns (c, stopped, the joints it acts on, the joints to hold): while c fades
-    back after a release it keeps acting on the joints of the collision."""
-    used = joints if active else held
-    if reaction == "stop":
-        stopped = 1.0 if (active or stopped) else 0.0
-        return float(stopped), stopped, used, used if stopped else np.zeros_like(used)
-    c = c + a * ((1.0 if active else 0.0) - c)
-    if not active and c < 1e-6:
-        c = 0.0
-    return float(c), stopped, used, used if c > 0 else np.zeros_like(used)
-
-
 def reaction_values(reaction: str, c: float, active: bool, joints: np.ndarray,
                     posture_stiffness_scale: float, stiffness_scale: float) -> np.ndarray:
     """REACTION_FIELDS, joint gates, posture scales for blend c in [0, 1] (0 normal, 1 fully
@@ -300,21 +244,10 @@ def reaction_values(reaction: str, c: float, active: bool, joints: np.ndarray,
     fades out the joint DOB and scales the posture stiffness on those joints only (the
     others keep rejecting their disturbances); compliant fades out every observer and the
     ISMC (re-seated while reacting) and scales the impedance stiffness; stop replaces the
-    torque (damping and gravity only)."""
-    n = len(joints)
-    ones = np.ones(n)
-    if reaction == "yield_nullspace":
-        head = [1.0, 1.0, 0.0, 0.0]
-        return np.concatenate([head, 1.0 - c * joints,
-                               1.0 - c * joints * (1.0 - posture_stiffness_scale)])
-    if reaction == "compliant":
-        head = [1.0 - c, 1.0 - c * (1.0 - stiffness_scale), 0.0,
-                1.0 if active or c > 0.0 else 0.0]
-        return np.concatenate([head, (1.0 - c) * ones, ones])
-    if reaction == "stop":
-        head = [0.0 if active else 1.0, 1.0, 1.0 if active else 0.0, 1.0 if active else 0.0]
-        return np.concatenate([head, ones, ones])
-    return normal_reaction(n)
+    torque (damping and gravity only). (stages.reaction_values.)"""
+    return st.reaction_values(REACTIONS.index(reaction), float(c), bool(active),
+                              np.asarray(joints, dtype=float), float(posture_stiffness_scale),
+                              float(stiffness_scale))
 
 
 def normal_reaction(n: int) -> np.ndarray:

@@ -20,6 +20,8 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from drake_imp.control import stages as st
+
 
 # --------------------------------------------------------------------------- the math
 def lowpass_coefficient(period: float, cutoff_hz: Optional[float]) -> float:
@@ -38,10 +40,9 @@ def own_step_limit(command: np.ndarray, y_prev: np.ndarray, u_prev: np.ndarray,
                    max_step: np.ndarray) -> np.ndarray:
     """The controller's own limit on franky's path (limit_command): the command within
     max_step of the last filtered torque (franky's step limit then passes it) and of the
-    previous command (its rate within L). Never empty: |u_prev - y_prev| <= (1 - a) L T."""
-    lo = np.maximum(y_prev - max_step, u_prev - max_step)
-    hi = np.minimum(y_prev + max_step, u_prev + max_step)
-    return np.minimum(np.maximum(command, lo), np.maximum(lo, hi))
+    previous command (its rate within L). Never empty: |u_prev - y_prev| <= (1 - a) L T.
+    (stages.own_step_limit, which also flags where it acted.)"""
+    return st.own_step_limit(command, y_prev, u_prev, max_step)[0]
 
 
 def own_limited(command: np.ndarray, clipped: np.ndarray, max_step: np.ndarray) -> np.ndarray:
@@ -54,33 +55,21 @@ def filter_and_limit(command: np.ndarray, y_prev: np.ndarray, r_prev: np.ndarray
                      ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(y_k, r_k, limited) of one tick: the filtered command, the rate-limited one, and where
     the rate limit acted (1.0) [N m]. ``max_step`` = L T per joint, None = no limit;
-    ``franky``: franky's step limit before the filter (module docstring), r_k = y_k."""
-    if franky and max_step is not None:
-        clipped = step_clip(command, y_prev, max_step)
-        limited = (np.abs(command - y_prev) > max_step * (1.0 + 1e-9)).astype(float)
-        y = clipped if a == 1.0 else a * clipped + (1.0 - a) * y_prev
-        return y, y, limited
-    y = command if a == 1.0 else a * command + (1.0 - a) * y_prev
-    if max_step is None:
-        return y, y, np.zeros_like(y)
-    step = np.clip(y - r_prev, -max_step, max_step)
-    # Flagged where the limit changed the command beyond round-off (a low-pass of a signal
-    # already within the limit can exceed L T by an ulp).
-    limited = (np.abs(y - r_prev) > max_step * (1.0 + 1e-9)).astype(float)
-    return y, r_prev + step, limited
+    ``franky``: franky's step limit before the filter (module docstring), r_k = y_k.
+    (stages.filter_and_limit.)"""
+    limit = max_step is not None
+    return st.filter_and_limit(np.asarray(command, dtype=float), y_prev, r_prev, float(a),
+                               max_step if limit else y_prev, limit, bool(franky))
 
 
 def driver_step(x: np.ndarray, command: np.ndarray, n: int, delay: int, a: float,
                 max_step: Optional[np.ndarray], franky: bool = False):
     """One tick of the torque path on DriverTorque's state x = [y; r; r_(k-1) ... r_(k-d)]:
-    (the torque that acts now, where the rate limit acted, the next state)."""
-    y, r, limited = filter_and_limit(command, x[:n], x[n:2 * n], a, max_step, franky)
-    new = np.empty_like(x)
-    new[:n], new[n:2 * n] = y, r
-    if delay:                                            # shift: newest first
-        new[2 * n:3 * n] = r
-        new[3 * n:] = x[2 * n:(1 + delay) * n]
-    return (r if delay == 0 else x[(1 + delay) * n:]), limited, new
+    (the torque that acts now, where the rate limit acted, the next state).
+    (stages.driver_step.)"""
+    limit = max_step is not None
+    return st.driver_step(x, np.asarray(command, dtype=float), int(n), int(delay), float(a),
+                          max_step if limit else x[:n], limit, bool(franky))
 
 
 def hold_steps(x: np.ndarray, command: Optional[np.ndarray], ticks: int, n: int, delay: int,

@@ -13,6 +13,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
+from drake_imp.control import stages as st
 from drake_imp.control.blocks.task_state import TaskDynamics
 
 
@@ -35,7 +36,7 @@ class ExternalForceAcceleration(LeafSystem):
     def _calc_lambda(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
         f = self._f.Eval(context)
-        output.SetFromVector(d.J.dot(d.solve_mass(d.J.T.dot(f))))
+        output.SetFromVector(st.mat_vec(d.J, d.solve_mass(st.mat_t_vec(d.J, f))))
 
     def _calc_target(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._f.Eval(context) / self._md)

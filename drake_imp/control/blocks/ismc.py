@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from drake_imp.control import stages as st
 from drake_imp.control.control_math import error_state_matrix, ismc_control, ismc_control_floats
 
 
@@ -158,7 +159,7 @@ class IntegralSlidingMode(LeafSystem):
             if W is not None:
                 z = z.copy()
                 z[self.m:] += W
-        discrete_state.set_value(0, z - TA.dot(e))
+        discrete_state.set_value(0, z - st.mat_vec(TA, e))
 
 
 class SlidingModeLaw(LeafSystem):

@@ -18,25 +18,21 @@ from typing import Tuple
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from drake_imp.control import stages as st
+
 
 def tank_step(level: float, K_prev: np.ndarray, K_req: np.ndarray, B: np.ndarray,
               e: np.ndarray, edot: np.ndarray, period: float, lo: float, hi: float,
               refill: float = 1.0) -> Tuple[np.ndarray, float, float]:
-    """(K_k, the energy the change added a dE [J/kg], the next level) of one tick (above)."""
-    dK = K_req - K_prev
-    dE = 0.5 * float(e.dot(dK * e))
-    scale = 1.0
-    if dE > 0.0 and level - dE < lo:
-        scale = max(level - lo, 0.0) / dE
-    K = K_req if scale == 1.0 else K_prev + scale * dK
-    added = scale * dE
-    nxt = min(hi, level - added + refill * period * float(edot.dot(B * edot)))
-    return K, added, nxt
+    """(K_k, the energy the change added a dE [J/kg], the next level) of one tick (above;
+    stages.tank_step)."""
+    return st.tank_step(float(level), K_prev, K_req, B, e, edot, float(period), float(lo),
+                        float(hi), float(refill))
 
 
 def storage(K: np.ndarray, e: np.ndarray, edot: np.ndarray) -> float:
-    """V = 1/2 e'^T e' + 1/2 e^T K e [J/kg]."""
-    return 0.5 * float(edot.dot(edot)) + 0.5 * float(e.dot(K * e))
+    """V = 1/2 e'^T e' + 1/2 e^T K e [J/kg] (stages.storage)."""
+    return st.storage(K, e, edot)
 
 
 class EnergyTank(LeafSystem):
@@ -71,7 +67,8 @@ class EnergyTank(LeafSystem):
         req = self._req.Eval(context)
         ez = self._e.Eval(context)
         if self.frame is not None:
-            ez = np.concatenate([self.frame.T @ ez[:m], self.frame.T @ ez[m:]])
+            ez = np.concatenate([st.mat_t_vec(self.frame, ez[:m]),
+                                 st.mat_t_vec(self.frame, ez[m:])])
         K_prev = x[1:] if context.get_discrete_state(self._started).get_value()[0] > 0.5 \
             else req[:m]
         K, added, nxt = tank_step(x[0], K_prev, req[:m], req[m:], ez[:m], ez[m:], self.T,

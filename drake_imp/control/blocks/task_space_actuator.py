@@ -22,10 +22,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
+from drake_imp.control import stages as st
 from drake_imp.control.blocks.task_state import TaskDynamics
 from drake_imp.control.control_math import (
     LimitGuard,
-    hold_joints,
     operational_space_acceleration,
 )
 
@@ -136,18 +136,22 @@ class TaskSpaceActuator(LeafSystem):
         (per joint: A^-1 (G (A d_hat_q))) when given."""
         if gate is not None and dhat is not None and not np.all(gate == 1.0):
             dhat = gate * dhat if np.all(gate == gate[0]) else d.solve_mass(
-                gate * d.M.dot(dhat))
+                gate * st.mat_vec(d.M, dhat))
         a0 = None
         if self._posture is not None:
-            if fast:
-                tau0 = self._G.dot(np.minimum(np.maximum(d.state - self._offset, self._lo),
-                                              self._hi))
+            if fast and d.M_inv is not None and (scale is None or not np.any(scale != 1.0)):
+                a0 = st.posture_acceleration(d.M_inv, self._G, d.state, self._offset,
+                                             self._lo, self._hi)
+            elif fast:
+                tau0 = st.mat_vec(self._G, np.minimum(np.maximum(d.state - self._offset,
+                                                                 self._lo), self._hi))
             else:
                 tau0 = -self._kp * posture_error(d.q, self._posture) - self._kd * d.v
-            if scale is not None and np.any(scale != 1.0):
-                # -s Kp sat = -Kp sat + (1 - s) Kp sat
-                tau0 = tau0 + (1.0 - scale) * self._kp * posture_error(d.q, self._posture)
-            a0 = d.solve_mass(tau0)
+            if a0 is None:
+                if scale is not None and np.any(scale != 1.0):
+                    # -s Kp sat = -Kp sat + (1 - s) Kp sat
+                    tau0 = tau0 + (1.0 - scale) * self._kp * posture_error(d.q, self._posture)
+                a0 = d.solve_mass(tau0)
         if dhat is not None:
             if a0 is None:
                 a0 = -dhat
@@ -166,31 +170,33 @@ class TaskSpaceActuator(LeafSystem):
     def hold(self, d: TaskDynamics, u: np.ndarray, qdd: np.ndarray):
         """(q''_cmd, the task acceleration it applies, [weights (n); residual (m); yields])
         after the guard's hold: q''_cmd and u as given, and zeros, when no joint is held."""
-        h = self._limits.held(d.q, d.v, qdd) if self.holds else None
-        if h is None:
+        if not self.holds:
             return qdd, u, self._no_hold
-        mask, a_l, weight = h
-        qdd, residual = hold_joints(d.J, d.M, qdd, a_l, mask, weight)
+        g = self._limits
+        mask, a_l, weight = st.limit_guard_held(
+            d.q, d.v, qdd, g.lower, g.upper, g.velocity, g.margin, g.natural_frequency,
+            g.velocity_fraction, g.velocity_damping)
+        if not mask.any():
+            return qdd, u, self._no_hold
+        qdd, residual = st.hold_joints(d.J, d.M, qdd, a_l, mask, weight)
         yields = float(np.abs(residual).max() > self.YIELD_TOLERANCE)
-        return qdd, u + residual, np.concatenate((np.where(mask, weight, 0.0), residual,
+        return qdd, u + residual, np.concatenate((np.where(mask > 0.5, weight, 0.0), residual,
                                                   [yields]))
 
     def torque(self, d: TaskDynamics, u: np.ndarray, dhat=None, scale=None, gate=None):
         """(tau [N m], q''_cmd [rad/s^2], the task acceleration applied, [held; residual]) of
         the fast form: q''_cmd = Jbar (u - J'q' - J a_0) + a_0 (then the guard's hold),
         tau = A q''_cmd + C q' + g."""
-        r = u - d.Jdot_v
         a0 = self.null_acceleration(d, dhat, scale, gate, fast=True)
-        if a0 is None:
-            qdd = d.Jbar.dot(r)
-        else:
-            r -= d.J.dot(a0)
-            qdd = d.Jbar.dot(r)
-            qdd += a0
-        qdd, applied, held = self.hold(d, u, qdd) if self.holds else (qdd, u, None)
-        tau = d.M.dot(qdd)
-        tau += d.bias
-        return tau, qdd, applied, held
+        null = a0 is not None
+        tau, qdd = st.operational_space(d.M, d.bias, d.J, d.Jbar, d.Jdot_v, u,
+                                        a0 if null else d.bias, null)
+        if self.holds:
+            qdd2, applied, held = self.hold(d, u, qdd)
+            if qdd2 is not qdd:                 # a joint held: tau = A q''_cmd + C q' + g
+                tau = st.mat_vec(d.M, qdd2) + d.bias
+            return tau, qdd2, applied, held
+        return tau, qdd, u, None
 
     def _calc_actuation(self, context: Context, output: BasicVector) -> None:
         tau, qdd, applied, held = self.torque(self._dyn.Eval(context), self._u.Eval(context),

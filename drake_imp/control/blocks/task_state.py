@@ -14,14 +14,13 @@ from typing import Sequence
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import inv
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces_
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
+from drake_imp.control import stages as st
 from drake_imp.control.control_math import (
     TaskSpaceTerms,
-    lambda_and_jbar,
     orientation_error,
     task_space_terms_reference,
 )
@@ -33,6 +32,22 @@ ROTATION_AXES = ("rx", "ry", "rz")
 _ZEROS3 = np.zeros(3)
 _ORIGIN = np.zeros(3)
 _KV = JacobianWrtVariable.kV
+_EYE3 = np.eye(3)
+_NONE = np.zeros(0, dtype=np.int64)
+_ZEROS0 = np.zeros(0)
+#: The bound on tr(G) tr(G^-1) of G = J A^-1 J^T beyond which Lambda is floored
+#: (control_math.spd_inverse's max_condition).
+MAX_CONDITION = 1e4
+_ROWS = {}
+
+
+def row_index(rows, spatial: bool) -> np.ndarray:
+    """The task axes' rows (axis_rows: a slice or a list) as an index array."""
+    key = (("slice", rows.start, rows.stop) if isinstance(rows, slice) else
+           ("list",) + tuple(rows)) + (spatial,)
+    if key not in _ROWS:
+        _ROWS[key] = np.arange(6 if spatial else 3, dtype=np.int64)[rows]
+    return _ROWS[key]
 
 
 def axis_rows(task_axes: Sequence[str]):
@@ -75,7 +90,7 @@ class TaskDynamics:
 
     def solve_mass(self, b: np.ndarray) -> np.ndarray:
         """A^-1 b (with the shared inverse; an LU solve in the reference math)."""
-        return np.linalg.solve(self.M, b) if self.M_inv is None else self.M_inv.dot(b)
+        return np.linalg.solve(self.M, b) if self.M_inv is None else st.mat_vec(self.M_inv, b)
 
 
 class ModelScratch:
@@ -132,46 +147,86 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
     q, v = state[:n], state[n:]
     if not math.isfinite(float(state.sum())):   # Drake would abort the process (DRAKE_DEMAND)
         raise RuntimeError("the controller's estimated state is not finite")
+    if reference_math:
+        plant.SetPositionsAndVelocities(context, state)
+        world, origin = plant.world_frame(), _ORIGIN
+        M = plant.CalcMassMatrix(context)
+        bias = plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)
+        if damping is not None:
+            bias += damping * v
+        if orientation is None:
+            x = plant.CalcPointsPositions(context, frame, origin, world)[rows, 0]
+            J = plant.CalcJacobianTranslationalVelocity(context, _KV, frame, origin, world,
+                                                        world)[rows]
+            Jdv = plant.CalcBiasTranslationalAcceleration(context, _KV, frame, origin, world,
+                                                          world)[rows, 0]
+        else:
+            X = plant.CalcRelativeTransform(context, world, frame).GetAsMatrix34()   # [R p]
+            J = plant.CalcJacobianSpatialVelocity(context, _KV, frame, origin, world,
+                                                  world)[rows]
+            Jdv = plant.CalcBiasSpatialAcceleration(context, _KV, frame, origin, world,
+                                                    world).get_coeffs()[rows]     # [w; v]
+            x = np.concatenate((_ZEROS3, X[:, 3]))[rows]
+            full = np.zeros(3)
+            full[orientation.component] = r_d
+            e = orientation_error(X[:, :3], full, orientation.R_base)
+            x[orientation.task_index] = r_d + e[orientation.component]
+        xdot = J.dot(v)
+        t = task_space_terms_reference(M, J)
+        d.M_inv, d.Lambda, d.Jbar = None, t.Lambda, t.Jbar
+        tau_g = plant.CalcGravityGeneralizedForces(context) if gravity else _ZEROS0
+    else:       # pydrake's quantities, then the compiled model stage
+        M, bias, tau_g, p, R, Jf, Jdvf = model_quantities(
+            plant, context, frame, state, orientation is not None, scratch, damping, gravity)
+        o = orientation
+        x, xdot, J, Jdv, d.M_inv, d.Lambda, d.Jbar = st.task_model(
+            M, p, R, Jf, Jdvf, v, o is not None, row_index(rows, o is not None),
+            _NONE if o is None else o.task_index, _NONE if o is None else o.component,
+            _ZEROS0 if o is None else np.asarray(r_d, dtype=float),
+            _EYE3 if o is None else o.R_base, MAX_CONDITION)
+    d.state, d.q, d.v, d.x, d.xdot = state, q, v, x, xdot
+    d.task_state = np.concatenate((x, xdot))
+    d.M, d.bias, d.J, d.Jdot_v = M, bias, J, Jdv
+    d.tau_g = tau_g
+    return d
+
+
+def model_quantities(plant: MultibodyPlant, context: Context, frame, state: np.ndarray,
+                     spatial: bool, scratch: "ModelScratch | None" = None,
+                     damping: "np.ndarray | None" = None, gravity: bool = False):
+    """pydrake's model quantities at ``state`` (written into ``context``), as few calls as
+    give them: (A(q), C q' - g + D q', tau_g (empty unless ``gravity``), the hand's position
+    p and orientation R (identity unless ``spatial``), its Jacobian and J'q', all rows:
+    translational (3), or ``spatial`` [w; v] (6)). With ``scratch`` and no ``gravity`` the
+    bias is one inverse dynamics with the context's force elements (gravity, the joint
+    damping set in it); else C q' - tau_g + D q' with ``damping`` D."""
+    n = len(state) // 2
     plant.SetPositionsAndVelocities(context, state)
     world = plant.world_frame() if scratch is None else scratch.world
     origin = _ORIGIN
     M = plant.CalcMassMatrix(context)
-    if scratch is not None:
+    tau_g = _ZEROS0
+    if scratch is not None and not gravity:
         plant.CalcForceElementsContribution(context, scratch.forces)  # gravity, joint damping
         bias = plant.CalcInverseDynamics(context, scratch.zero, scratch.forces)
-    else:
-        bias = plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)
+    else:               # C q' - tau_g + D q' (tau_g is wanted too: two calls, not three)
+        tau_g = plant.CalcGravityGeneralizedForces(context)
+        bias = plant.CalcBiasTerm(context) - tau_g
         if damping is not None:
-            bias += damping * v
-    if orientation is None:
-        x = plant.CalcPointsPositions(context, frame, origin, world)[rows, 0]
-        J = plant.CalcJacobianTranslationalVelocity(context, _KV, frame, origin, world,
-                                                    world)[rows]
-        Jdv = plant.CalcBiasTranslationalAcceleration(context, _KV, frame, origin, world,
-                                                      world)[rows, 0]
+            bias += damping * state[n:]
+    if not spatial:
+        p = plant.CalcPointsPositions(context, frame, origin, world)[:, 0]
+        R = _EYE3
+        Jf = plant.CalcJacobianTranslationalVelocity(context, _KV, frame, origin, world, world)
+        Jdvf = plant.CalcBiasTranslationalAcceleration(context, _KV, frame, origin, world,
+                                                       world)[:, 0]
     else:
         X = plant.CalcRelativeTransform(context, world, frame).GetAsMatrix34()   # [R p]
-        J = plant.CalcJacobianSpatialVelocity(context, _KV, frame, origin, world, world)[rows]
-        Jdv = plant.CalcBiasSpatialAcceleration(context, _KV, frame, origin, world,
-                                                world).get_coeffs()[rows]         # [w; v]
-        x = np.concatenate((_ZEROS3, X[:, 3]))[rows]
-        full = np.zeros(3)
-        full[orientation.component] = r_d
-        e = orientation_error(X[:, :3], full, orientation.R_base)
-        x[orientation.task_index] = r_d + e[orientation.component]
-    xdot = J.dot(v)
-    if reference_math:
-        t = task_space_terms_reference(M, J)
-        d.M_inv, d.Lambda, d.Jbar = None, t.Lambda, t.Jbar
-    else:
-        d.M_inv = inv(M)
-        d.Lambda, d.Jbar = lambda_and_jbar(d.M_inv, J, inverse=inv)
-    d.state, d.q, d.v, d.x, d.xdot = state, q, v, x, xdot
-    d.task_state = np.concatenate((x, xdot))
-    d.M, d.bias, d.J, d.Jdot_v = M, bias, J, Jdv
-    if gravity:
-        d.tau_g = plant.CalcGravityGeneralizedForces(context)
-    return d
+        p, R = X[:, 3].copy(), X[:, :3].copy()
+        Jf = plant.CalcJacobianSpatialVelocity(context, _KV, frame, origin, world, world)
+        Jdvf = plant.CalcBiasSpatialAcceleration(context, _KV, frame, origin, world,
+                                                 world).get_coeffs()          # [w; v]
+    return M, bias, tau_g, p, R, Jf, Jdvf
 
 
 class TaskSpaceModel(LeafSystem):

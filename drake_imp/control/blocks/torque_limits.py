@@ -11,6 +11,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
+from drake_imp.control import stages as st
 from drake_imp.control.blocks.task_state import TaskDynamics
 
 
@@ -62,4 +63,4 @@ class AppliedAcceleration(LeafSystem):
 
     def _calc_u(self, context: Context, output: BasicVector) -> None:
         d: TaskDynamics = self._dyn.Eval(context)
-        output.SetFromVector(d.J.dot(self._qdd.Eval(context)) + d.Jdot_v)
+        output.SetFromVector(st.mat_vec(d.J, self._qdd.Eval(context)) + d.Jdot_v)

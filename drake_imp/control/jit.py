@@ -1,0 +1,92 @@
+"""The controller's compiled stages: numba's ``njit`` (nopython, its cache on disk) where it
+works, the same source run as Python where it does not.
+
+    DRAKE_IMP_JIT=0        the stages as Python (debugging, coverage); so does
+    NUMBA_DISABLE_JIT=1    numba's own switch
+
+Without numba (no wheel for the machine), or where a stage fails to compile, one line says
+so and the run goes on in the Python form; never a traceback. The first compile on a machine
+says so in one line (``warm_up``); later processes load the compiled code from the cache.
+Every stage is a function of arrays and scalars only (no None: absent parts are flags and
+empty arrays), so that it is the same function compiled and as Python.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import Callable, Dict, List
+
+_STAGES: Dict[str, Dict[str, Callable]] = {}    # module -> {name: python function}
+_said: List[str] = []
+
+try:                                            # the package's dependency; still optional
+    import numba as _numba  # at run time (a machine without a wheel)
+except Exception as e:  # noqa: BLE001 - ImportError, or a broken llvmlite
+    _numba = None
+    _IMPORT_ERROR = f"{type(e).__name__}: {e}"
+else:
+    _IMPORT_ERROR = ""
+
+#: Whether the stages are compiled (False: run as Python, by choice or by necessity).
+ENABLED = (_numba is not None and os.environ.get("DRAKE_IMP_JIT", "1").strip().lower()
+           not in ("0", "off", "false", "no")
+           and os.environ.get("NUMBA_DISABLE_JIT", "0").strip() in ("", "0"))
+
+
+def say(message: str) -> None:
+    """One line on stderr, once per message."""
+    if message not in _said:
+        _said.append(message)
+        print(f"drake-imp: {message}", file=sys.stderr, flush=True)
+
+
+def stage(fn: Callable) -> Callable:
+    """The decorator of a stage: ``njit(cache=True)`` when ENABLED, else ``fn`` itself. The
+    Python function stays registered, so that ``fall_back`` can put it back."""
+    _STAGES.setdefault(fn.__module__, {})[fn.__name__] = fn
+    if not ENABLED:
+        return fn
+    return _numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+def fall_back(why: str) -> None:
+    """Every stage back to its Python form (in the modules' namespaces, where the stages
+    call each other and the callers look them up), with one line naming ``why``."""
+    global ENABLED
+    if ENABLED:
+        say(f"the controller's compiled stages are off ({why}); they run as Python")
+    ENABLED = False
+    for module, fns in _STAGES.items():
+        ns = vars(sys.modules[module])
+        for name, fn in fns.items():
+            ns[name] = fn
+
+
+def warm_up(calls: Callable[[], None]) -> None:
+    """Run ``calls`` (each stage once, at the shapes of a case) before the first tick: a
+    first compile is said in one line with its time, a failure to compile turns the stages
+    to Python (``fall_back``)."""
+    if not ENABLED:
+        if _numba is None and os.environ.get("DRAKE_IMP_JIT", "1") != "0":
+            say(f"numba is not importable ({_IMPORT_ERROR}); the controller's stages run as "
+                f"Python")
+        return
+    t0 = time.perf_counter()
+    try:
+        calls()
+    except Exception as e:  # noqa: BLE001 - numba's TypingError, LoweringError, ...
+        fall_back(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+        calls()
+        return
+    compiled = [f"{m}.{n}" for m, fns in _STAGES.items() for n in fns
+                if _compiled_now(vars(sys.modules[m]).get(n))]
+    if compiled:
+        say(f"compiled {len(compiled)} controller stages in {time.perf_counter() - t0:.1f} s "
+            f"(cached: the next run loads them)")
+
+
+def _compiled_now(dispatcher) -> bool:
+    """Whether ``dispatcher`` compiled in this process (a cache miss)."""
+    stats = getattr(dispatcher, "stats", None)
+    return bool(stats is not None and stats.cache_misses)

@@ -1,0 +1,209 @@
+"""The controller's compiled stages (drake_imp/control/stages.py) against independent
+references (numpy's linear algebra, the textbook formulas), compiled and as Python (the same
+source: ``test_the_stages_pass_as_python`` runs this file again with DRAKE_IMP_JIT=0), and
+the compiling itself: one line for a first compile, one line and the Python form where it
+cannot compile."""
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from drake_imp.control import jit
+from drake_imp.control import stages as st
+
+RNG = np.random.default_rng(7)
+
+
+def spd(n: int, cond: float = 10.0) -> np.ndarray:
+    Q, _ = np.linalg.qr(RNG.normal(size=(n, n)))
+    return (Q * np.geomspace(1.0, cond, n)) @ Q.T
+
+
+def test_products_equal_numpys_to_round_off():
+    A, x, B = RNG.normal(size=(6, 7)), RNG.normal(size=7), RNG.normal(size=(7, 5))
+    np.testing.assert_allclose(st.mat_vec(A, x), A @ x, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(st.mat_t_vec(A, x[:6]), A.T @ x[:6], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(st.mat_mul(A, B, False), A @ B, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(st.mat_mul(A, A, True), A @ A.T, rtol=1e-13, atol=1e-13)
+    F = np.asfortranarray(A)                        # pydrake's matrices are column-major
+    assert np.array_equal(st.mat_vec(F, x), st.mat_vec(A, x))
+
+
+def test_cholesky_inverse_and_its_refusal():
+    G = spd(7, 1e3)
+    inv, ok = st.spd_inverse_cholesky(G)
+    assert ok and np.array_equal(inv, inv.T)
+    np.testing.assert_allclose(inv @ G, np.eye(7), atol=1e-10)
+    bad = G.copy()
+    bad[3, 3] = -1.0                                # not positive definite
+    assert not st.spd_inverse_cholesky(bad)[1]
+    assert not st.spd_inverse_cholesky(np.full((2, 2), np.nan))[1]
+
+
+def test_task_inertia_is_khatibs_and_floors_near_a_singularity():
+    from drake_imp.control.control_math import task_space_terms_reference
+    M, J = spd(7, 50.0), RNG.normal(size=(6, 7))
+    Minv, Lam, Jbar, exact = st.task_inertia(M, J, 1e4)
+    ref = task_space_terms_reference(M, J)
+    assert exact
+    np.testing.assert_allclose(Minv, np.linalg.inv(M), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(Lam, np.linalg.inv(J @ np.linalg.inv(M) @ J.T), rtol=1e-9)
+    np.testing.assert_allclose(Jbar, ref.Jbar, rtol=1e-9, atol=1e-12)
+    # Two rows of J nearly equal: J A^-1 J^T loses rank; exact is refused, the model stage
+    # floors the scaled eigenvalues as the reference math does.
+    Js = J.copy()
+    Js[1] = Js[0] * (1 + 1e-9)
+    assert not st.task_inertia(M, Js, 1e4)[3]
+    floored = st.floored_inverse(Js @ np.linalg.inv(M) @ Js.T, 1e4)
+    np.testing.assert_allclose(floored, task_space_terms_reference(M, Js).Lambda, rtol=1e-6)
+
+
+def test_symmetric_eigen_against_numpy():
+    S = spd(6, 1e5) - 2.0 * np.eye(6)
+    w, V = st.symmetric_eigen(S)
+    np.testing.assert_allclose(w, np.linalg.eigvalsh(S), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(V @ np.diag(w) @ V.T, S, atol=1e-9)
+    np.testing.assert_allclose(V.T @ V, np.eye(6), atol=1e-12)
+
+
+@pytest.mark.parametrize("w", [[0.3, -0.2, 0.5], [1e-8, 0.0, 0.0], [math.pi - 1e-4, 0.0, 0.0],
+                               [0.0, 2.0, -2.0]])
+def test_so3_log_inverts_rodrigues(w):
+    w = np.array(w)
+    angle = np.linalg.norm(w)
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    R = np.eye(3) + (math.sin(angle) / angle) * K + ((1 - math.cos(angle)) / angle ** 2) * K @ K
+    np.testing.assert_allclose(st.so3_exp(w), R, atol=1e-14)
+    back = st.so3_log(R)
+    if angle > math.pi - 1e-3:                      # the axis' sign is free at pi
+        back = back * np.sign(back @ w)
+    np.testing.assert_allclose(back, w, atol=1e-9)
+
+
+def test_the_reference_starts_from_rest_on_the_time_warp():
+    """x_d(t) = c + A sin(w tau(t) + phi), tau' = 3 s^2 - 2 s^3 (s = t / ramp): at rest at
+    0, on the curve ramp / 2 behind from the ramp on; x_d', x_d'' by central differences."""
+    A, w, phi, c, ramp = (np.array([0.05, 0.02]), np.array([1.5, 3.0]), np.array([0.0, 1.0]),
+                          np.array([0.5, 0.1]), 0.5)
+    at = lambda t: st.lissajous_reference(t, A, w, phi, c, ramp)  # noqa: E731
+    np.testing.assert_allclose(at(0.0), np.concatenate([c + A * np.sin(phi), [0] * 4]),
+                               atol=1e-15)
+    np.testing.assert_allclose(at(2.0)[:2], c + A * np.sin(w * 1.75 + phi), atol=1e-15)
+    h = 1e-5
+    for t in (0.1, 0.3, 0.7):
+        np.testing.assert_allclose(at(t)[2:4], (at(t + h)[:2] - at(t - h)[:2]) / (2 * h),
+                                   atol=1e-8)
+        np.testing.assert_allclose(at(t)[4:], (at(t + h)[2:4] - at(t - h)[2:4]) / (2 * h),
+                                   atol=1e-5)
+
+
+def test_the_driver_stages_by_hand():
+    """libfranka's low-pass then rate limit, and franky's step limit before it (1 N m a
+    cycle), worked by hand."""
+    a, L = 0.4, np.array([1.0, 1.0])
+    c, y, r = np.array([5.0, 0.2]), np.array([1.0, 0.0]), np.array([1.0, 0.0])
+    yk, rk, lim = st.filter_and_limit(c, y, r, a, L, True, False)
+    np.testing.assert_allclose(yk, a * c + (1 - a) * y)
+    np.testing.assert_allclose(rk, [2.0, a * 0.2])          # +1 N m, and within the limit
+    assert list(lim) == [1.0, 0.0]
+    yk, rk, lim = st.filter_and_limit(c, y, r, a, L, True, True)
+    np.testing.assert_allclose(yk, a * np.array([2.0, 0.2]) + (1 - a) * y)
+    assert np.array_equal(yk, rk) and list(lim) == [1.0, 0.0]
+    out, flags = st.own_step_limit(c, y, np.array([1.5, 0.0]), L)
+    np.testing.assert_allclose(out, [2.0, 0.2])
+    assert list(flags) == [1.0, 0.0]
+
+
+def test_pack_keeps_each_setting_under_one_name():
+    """A setting's name is in one table only (an int flag and a scalar of one name wrote
+    over each other once: the monitor's posture scale hid the reaction's flag)."""
+    a, b, c = set(st.INTS), set(st.SCALARS), set(st.ARRAYS)
+    assert not (a & b or a & c or b & c)
+    with pytest.raises(KeyError, match="unknown"):
+        st.pack({"no_such_setting": 1})
+    ints, scalars, floats = st.pack({"n": 3, "T": 0.001, "K": [1.0, 2.0]})
+    assert ints[st.I.n] == 3 and scalars[st.S.T] == 0.001
+    assert list(st.vec(ints, floats, st.A.K)) == [1.0, 2.0]
+    assert st.mat(ints, floats, st.A.G).shape == (0, 0)
+
+
+def _python(code: str, **env) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=REPO, timeout=900, env=dict(os.environ, **env))
+
+
+@pytest.mark.skipif(not jit.ENABLED, reason="already the Python form")
+def test_the_stages_pass_as_python():
+    """This file's tests again, the stages run as Python (DRAKE_IMP_JIT=0)."""
+    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                          str(REPO / "tests/test_stages.py"),
+                          "-k", "not as_python and not compile and not numba"],
+                         capture_output=True, text=True, cwd=REPO, timeout=900,
+                         env=dict(os.environ, DRAKE_IMP_JIT="0"))
+    assert out.returncode == 0, out.stdout[-3000:]
+    assert " passed" in out.stdout and "skipped" not in out.stdout
+
+
+CASE = """
+import numpy as np
+from drake_imp.sim.scenario import load_experiment
+from drake_imp.sim.simulate import run_case
+r = run_case(load_experiment("scenarios/panda_circle.yaml", duration=0.2).cases["proposed"],
+             "proposed", implementation="fused")
+print(repr(float(np.abs(r["x"]).max())), repr(float(r["x"][-1, 0])))
+"""
+
+
+def test_without_numba_one_line_and_the_python_form():
+    """numba not importable (no wheel for the machine): one line, and the run goes on in the
+    Python form with the same result (to round-off: libm may round sin/cos otherwise)."""
+    gone = _python("import sys; sys.modules['numba'] = None\n" + CASE)
+    assert gone.returncode == 0, gone.stderr[-2000:]
+    said = [line for line in gone.stderr.splitlines() if line.startswith("drake-imp:")]
+    assert len(said) == 1 and "numba is not importable" in said[0], gone.stderr
+    assert "Traceback" not in gone.stderr
+    here = _python(CASE)
+    assert here.returncode == 0, here.stderr[-2000:]
+    a, b = (np.array([float(v) for v in out.stdout.split()]) for out in (gone, here))
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_a_stage_that_fails_to_compile_turns_every_stage_to_python():
+    """A compile error (here: warm_up's calls raise once, as numba's TypingError would) is
+    one line; every stage is then its Python function, and the calls run."""
+    code = """
+from drake_imp.control import jit, stages as st
+calls = []
+def work():
+    calls.append(jit.ENABLED)
+    if len(calls) == 1:
+        raise TypeError("a kernel numba cannot type")
+    st.mat_vec(__import__("numpy").eye(2), __import__("numpy").ones(2))
+jit.warm_up(work)
+print(calls, type(st.mat_vec).__name__, type(st.controller_tick).__name__)
+"""
+    out = _python(code)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split("]")[1].split() == ["function", "function"], out.stdout
+    said = [line for line in out.stderr.splitlines() if line.startswith("drake-imp:")]
+    assert len(said) == 1 and "a kernel numba cannot type" in said[0], out.stderr
+    assert "Traceback" not in out.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not jit.ENABLED, reason="the stages are not compiled here")
+def test_a_first_compile_is_said_once_and_the_next_run_loads_it(tmp_path):
+    """With an empty numba cache the first run compiles and says so in one line (with its
+    time); the next process loads the cache and says nothing."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    first, second = _python(CASE, **env), _python(CASE, **env)
+    for out in (first, second):
+        assert out.returncode == 0, out.stderr[-2000:]
+    said = [line for line in first.stderr.splitlines() if line.startswith("drake-imp:")]
+    assert len(said) == 1 and "compiled" in said[0] and " s (cached" in said[0], first.stderr
+    assert "drake-imp:" not in second.stderr, second.stderr
+    assert first.stdout == second.stdout
