@@ -76,8 +76,9 @@ def instructions(implementation: str, states: Path, tmp: Path, ticks=(100, 1100)
     for k in ticks:
         out = tmp / f"cg.{implementation}.{k}"
         subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
-                        sys.executable, str(TICK), "--states", str(states), "--implementation",
-                        implementation, "--ticks", str(k)], check=True, capture_output=True)
+                        sys.executable, str(TICK), "--states", str(states), "--forms",
+                        implementation, "--ticks", str(k), "--rounds", "1"], check=True,
+                       capture_output=True)
         summary = next(line for line in out.read_text().splitlines()
                        if line.startswith("summary:"))
         counts.append(int(summary.split()[1]))

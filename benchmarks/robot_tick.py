@@ -1,15 +1,22 @@
 """The robot loop's controller tick in one process: ``RobotControl.handle`` (status in,
-command out, then the DOB / ISMC update and the log) fed a recorded status stream, for either
-form of the controller. What ``bench_robot_io.py`` reports per form.
+command out, then the DOB / ISMC update and the log) fed a recorded status stream, against
+the model quantities alone through pydrake, measured interleaved in one run.
 
-    python benchmarks/robot_tick.py [--implementation fast|fused] [--ticks 1000]
+    python benchmarks/robot_tick.py [--scenario scenarios/fr3_circle.yaml] [--case proposed]
+                                    [--ticks 2000] [--rounds 3] [--collision]
+                                    [--forms direct,simulator,fast]
                                     [--states FILE.npz] [--record FILE.npz]
 
-``--record`` writes the statuses (utime, q, v) of a lockstep run of panda_circle (proposed)
-over memq://; ``--states`` replays them: every form then sees the same robot. Without
-``--states`` it records them first, in the same process. Prints the latency (status receipt
-to command publish) and the whole handle per tick, p50 / p99. Under callgrind the difference
-between two tick counts is the controller's instructions per tick (bench_robot_io.py).
+Forms: ``direct`` (the fused form called on arrays, the robot loop's default), ``simulator``
+(the fused form in a Simulator of its diagram), ``fast`` (the block diagram). ``model``: the
+model quantities the controller needs at a state, alone (SetPositionsAndVelocities,
+CalcMassMatrix, CalcBiasTerm, CalcGravityGeneralizedForces, the hand's transform, its
+spatial Jacobian and bias acceleration): the floor a tick cannot go below in pydrake.
+``--collision`` adds ``controller.collision: {thresholds: 30}``.
+
+The statuses come from a lockstep run of the case over memq:// (``--record`` writes them,
+``--states`` replays them: every form then sees the same robot). Prints p50 / p99 of each,
+per round and over all rounds, and each form's ratio to the model's in the same run.
 """
 from __future__ import annotations
 
@@ -25,29 +32,41 @@ sys.path.insert(0, str(REPO))
 
 from drake_imp.sim.scenario import load_experiment  # noqa: E402
 
-SCENARIO, CASE = REPO / "scenarios" / "panda_circle.yaml", "proposed"
+SCENARIO, CASE = REPO / "scenarios" / "fr3_circle.yaml", "proposed"
 
 
-def scenario():
-    return load_experiment(SCENARIO).cases[CASE]
+def scenario(path=SCENARIO, case=CASE, collision=False):
+    s = load_experiment(Path(path)).cases[case]
+    if collision:
+        from drake_imp.control.config import CollisionConfig
+        s.controller.collision = CollisionConfig(thresholds=30.0)
+    return s
 
 
-def record(ticks: int):
-    """(utime [us], q, v) of ``ticks`` statuses of a lockstep run over memq://."""
+def record(ticks: int, s=None):
+    """(utime [us], q, v) of ``ticks`` statuses of a lockstep run over memq:// (of ``s``,
+    default fr3_circle proposed)."""
     from drake_imp.apps.robot_io import lockstep_in_process
-    s = scenario()
+    s = scenario() if s is None else s
     _, station = lockstep_in_process(s, duration=ticks * s.controller.period)
     utime = np.round(station.t * 1e6).astype(np.int64)
     return utime, station["q"], station["v"]
 
 
-def replay(implementation: str, utime, q, v, ticks: int):
-    """Feed ``ticks`` statuses to a fresh RobotControl; (latency, handle) seconds per tick."""
+def make_control(s, form: str):
     from pydrake.lcm import DrakeLcm
 
     from drake_imp.apps.robot_io import RobotControl
-    control = RobotControl(scenario(), "panda", DrakeLcm("memq://"),
-                           implementation=implementation, warn=lambda *_: None)
+    return RobotControl(s, "panda", DrakeLcm("memq://"),
+                        implementation="fast" if form == "fast" else "fused",
+                        simulator=form == "simulator", warn=lambda *_: None)
+
+
+def replay(form: str, utime, q, v, ticks: int = None, s=None):
+    """Feed the statuses to a fresh RobotControl of ``form`` (of ``s``, default fr3_circle
+    proposed); (latency, whole handle) [s] per tick."""
+    control = make_control(scenario() if s is None else s, form)
+    ticks = len(utime) if ticks is None else ticks
     handle = np.zeros(ticks)
     for k in range(ticks):
         t0 = time.perf_counter()
@@ -56,27 +75,71 @@ def replay(implementation: str, utime, q, v, ticks: int):
     return control.result()["latency"][:, 0], handle
 
 
+def model_calls(s, q, v) -> np.ndarray:
+    """The model quantities alone at each state [s per state] (module docstring)."""
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    from drake_imp.sim.parts import make_model_plant
+    from drake_imp.sim.schema import robot_description
+    plant = make_model_plant(robot_description(s.robot))
+    ctx = plant.CreateDefaultContext()
+    frame, world = plant.GetFrameByName(s.robot.end_effector_frame), plant.world_frame()
+    origin, kv = np.zeros(3), JacobianWrtVariable.kV
+    out = np.zeros(len(q))
+    for k in range(len(q)):
+        t0 = time.perf_counter()
+        plant.SetPositionsAndVelocities(ctx, np.concatenate((q[k], v[k])))
+        plant.CalcMassMatrix(ctx)
+        plant.CalcBiasTerm(ctx)
+        plant.CalcGravityGeneralizedForces(ctx)
+        plant.CalcRelativeTransform(ctx, world, frame)
+        plant.CalcJacobianSpatialVelocity(ctx, kv, frame, origin, world, world)
+        plant.CalcBiasSpatialAcceleration(ctx, kv, frame, origin, world, world)
+        out[k] = time.perf_counter() - t0
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--implementation", choices=("fast", "fused"), default="fused")
-    p.add_argument("--ticks", type=int, default=1000)
+    p.add_argument("--scenario", default=str(SCENARIO))
+    p.add_argument("--case", default=CASE)
+    p.add_argument("--ticks", type=int, default=2000)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--collision", action="store_true")
+    p.add_argument("--forms", default="direct,simulator,fast")
     p.add_argument("--states", help="statuses to replay (from --record)")
     p.add_argument("--record", help="write the statuses of a lockstep run here and stop")
     a = p.parse_args(argv)
+    s = scenario(a.scenario, a.case, a.collision)
     if a.record:
-        utime, q, v = record(a.ticks)
+        utime, q, v = record(a.ticks, s)
         np.savez(a.record, utime=utime, q=q, v=v)
         return 0
     if a.states:
         with np.load(a.states) as z:
-            utime, q, v = z["utime"], z["q"], z["v"]
+            utime, q, v = z["utime"][:a.ticks], z["q"][:a.ticks], z["v"][:a.ticks]
     else:
-        utime, q, v = record(a.ticks)
-    latency, handle = replay(a.implementation, utime, q, v, min(a.ticks, len(utime)))
-    ms = lambda x, pct: np.percentile(x, pct) * 1e3  # noqa: E731
-    print(f"{a.implementation}: {len(handle)} ticks, latency p50 {ms(latency, 50):.3f} ms, "
-          f"p99 {ms(latency, 99):.3f} ms; whole handle p50 {ms(handle, 50):.3f} ms, p99 "
-          f"{ms(handle, 99):.3f} ms")
+        utime, q, v = record(a.ticks, s)
+    forms = [f for f in a.forms.split(",") if f]
+    times = {f: [] for f in forms + ["model"]}
+    us = lambda x, pct: np.percentile(x, pct) * 1e6  # noqa: E731
+    for r in range(a.rounds):                       # interleaved: each form every round
+        for form in forms:
+            case = scenario(a.scenario, a.case, a.collision)
+            times[form].append(replay(form, utime, q, v, s=case)[1][10:])   # past the start
+        times["model"].append(model_calls(s, q, v)[10:])
+        print(f"round {r + 1}: " + ", ".join(
+            f"{f} {us(times[f][-1], 50):.1f} / {us(times[f][-1], 99):.1f} us"
+            for f in times), flush=True)
+    floor = np.concatenate(times["model"])
+    f50, f99 = us(floor, 50), us(floor, 99)
+    print(f"{Path(a.scenario).stem} {a.case}{' + collision' if a.collision else ''}, "
+          f"{a.rounds} x {len(utime)} ticks (p50 / p99):")
+    print(f"  model quantities alone: {f50:.1f} / {f99:.1f} us")
+    for f in forms:
+        x = np.concatenate(times[f])
+        print(f"  {f:>9}: {us(x, 50):.1f} / {us(x, 99):.1f} us = {us(x, 50) / f50:.2f} x / "
+              f"{us(x, 99) / f99:.2f} x the model's")
     return 0
 
 

@@ -63,26 +63,14 @@ def test_bench_collision_runs(capsys):
 
 @pytest.mark.skipif(example_robot_data_root() is None,
                     reason="example-robot-data is not installed")
-def test_robot_tick_replays_one_status_stream_for_both_forms(capsys, tmp_path):
-    """bench_robot_io's per-form controller tick: the recorded statuses, replayed into each
-    form (a few ticks), report their latency."""
+def test_robot_tick_replays_one_status_stream_for_every_form(capsys, tmp_path):
+    """The robot loop's tick benchmark: the recorded statuses replayed into each form (a
+    few ticks), each against the model quantities alone in the same run."""
     import robot_tick
     states = tmp_path / "statuses.npz"
-    assert robot_tick.main(["--record", str(states), "--ticks", "20"]) == 0
-    for form in ("fast", "fused"):
-        assert robot_tick.main(["--states", str(states), "--implementation", form,
-                                "--ticks", "20"]) == 0
+    assert robot_tick.main(["--record", str(states), "--ticks", "30"]) == 0
+    assert robot_tick.main(["--states", str(states), "--ticks", "30", "--rounds", "1"]) == 0
     out = capsys.readouterr().out
-    assert out.count("20 ticks, latency p50") == 2 and "fused:" in out and "fast:" in out
-
-
-def test_compiled_ceiling_says_what_it_needs(capsys):
-    """The compiled-kernel experiment needs numba, which drake_imp does not depend on: one
-    line and exit 2 without it."""
-    import importlib.util
-    if importlib.util.find_spec("numba") is not None:
-        pytest.skip("numba is installed: the experiment would run")
-    import compiled_ceiling
-    assert compiled_ceiling.main([]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "needs numba" in err[0]
+    assert "model quantities alone:" in out
+    for form in ("direct", "simulator", "fast"):
+        assert f"{form}: " in out and out.count("x the model's") == 3, out

@@ -211,7 +211,8 @@ def test_every_skipped_status_is_a_missed_period():
 
 
 def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None, gap_driver="command",
-                      after_each=None, control_class=RobotControl, station_gap="command"):
+                      after_each=None, control_class=RobotControl, station_gap="command",
+                      **control_options):
     """Station and control in lockstep (memq://), the control answering no status over each
     (start [s], periods) in ``stalls``; the station holds the last torque meanwhile, as
     franky-sim does (hold 1 s). ``after_each(station, control)``: called after every station
@@ -219,7 +220,7 @@ def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None, gap_drive
     lcm = DrakeLcm("memq://")
     station = RobotStation(s, "panda", lcm, hold=1.0, say=lambda *_: None, gap=station_gap)
     control = control_class(s, "panda", lcm, warn=lambda *_: None,
-                            implementation=implementation)
+                            implementation=implementation, **control_options)
     if reseat_gap is not None:
         control.RESEAT_GAP = reseat_gap
     control.GAP_DRIVER = gap_driver
@@ -245,6 +246,27 @@ def _loop_with_stalls(s, stalls, implementation=None, reseat_gap=None, gap_drive
 
 #: A lost franky-sim run's stalls (docs/robot.md): 25, 16, 10, 6 and 3 ms in 0.15 s.
 STALLS = [(1.0, 25), (1.043, 16), (1.08, 10), (1.1, 6), (1.13, 3)]
+
+
+@pytest.mark.parametrize("path, case", [
+    ("fr3_circle", "proposed"),             # 6-D, driver replica and its limit, the guard
+    ("panda_circle", "proposed"),           # task and joint DOBs, posture
+    ("panda_elbow_box", "monitor_yield"),   # the collision monitor and its reaction
+])
+def test_the_robot_loop_ticks_the_fused_form_without_a_simulator(path, case):
+    """RobotControl's default: the fused form called on arrays (FusedLoop), no Simulator.
+    Against the same form in a Simulator of its diagram, with gaps (the catch-up over missed
+    periods, the driver replica held, the ISMC re-seated): the same commands and motion, bit
+    for bit (one machine, one session)."""
+    stalls = [(0.1, 12), (0.2, 3), (0.3, 1)]
+    runs = []
+    for simulator in (False, True):
+        s = scenario(REPO / f"scenarios/{path}.yaml", case, 0.4)
+        runs.append(_loop_with_stalls(s, stalls, "fused", simulator=simulator))
+    direct, simulated = runs
+    assert direct.meta["ismc_reseats"] == simulated.meta["ismc_reseats"] >= 1
+    for key in ("tau", "x", "d_hat", "s", "q"):
+        assert np.array_equal(direct[key], simulated[key]), key
 
 
 @pytest.mark.slow
@@ -296,7 +318,7 @@ def _replica_against_the_robots_driver(s, stalls, implementation, gap_driver="co
 
     def compare(station, control):
         robot = station.simulator.get_system().GetSubsystemByName("driver_torque")
-        mine = control.controller.driver_replica_state(control.context)
+        mine = control.driver_replica_state()
         theirs = robot.GetMyContextFromRoot(station.context).get_discrete_state(0).get_value()
         worst[0] = max(worst[0], float(np.abs(mine - theirs).max()))
         worst[1] = max(worst[1], float(np.abs(theirs).max()))
@@ -665,28 +687,28 @@ def test_the_replica_is_corrected_by_the_torque_the_robot_reports(implementation
     station = RobotStation(s, "panda", lcm, say=lambda *_: None)
     control = RobotControl(s, "panda", lcm, implementation=implementation,
                            warn=lambda *_: None)
-    ctl, ctx, n = control.controller, control.context, control.n
+    ctl, n = control.controller, control.n
     assert ctl.measured_driver_model()
     before = []
     for _ in range(40):
         station.publish_status()
         lcm.HandleSubscriptions(0)
         received, (utime, q, v) = control.statuses.pop()
-        before.append(ctl.driver_replica_state(ctx).copy())     # after the command of k - 1
+        before.append(control.driver_replica_state().copy())     # after the command of k - 1
         control.handle(received, utime, q, v)
         lcm.HandleSubscriptions(0)
         station.step()
-    x = ctl.driver_replica_state(ctx).copy()                      # after the last command
+    x = control.driver_replica_state().copy()                      # after the last command
     sent = control.last_sent()
     assert np.abs(x[:n]).max() > 0.1
-    ctl.sync_driver_model(ctx, before[-1][:n], sent)              # what it predicted
-    np.testing.assert_allclose(ctl.driver_replica_state(ctx), x, rtol=0, atol=1e-12)
+    control.sync_driver_model(before[-1][:n], sent)              # what it predicted
+    np.testing.assert_allclose(control.driver_replica_state(), x, rtol=0, atol=1e-12)
     measured = before[-1][:n] + np.linspace(-2.0, 2.0, n)         # the robot did otherwise
-    ctl.sync_driver_model(ctx, measured, sent)
+    control.sync_driver_model(measured, sent)
     a = 1e-3 / (1e-3 + 1.0 / (2 * np.pi * 100.0))                 # libfranka's 100 Hz at 1 kHz
     step = np.minimum(np.maximum(sent, measured - 1.0), measured + 1.0)   # L T = 1 N m
     y = a * step + (1 - a) * measured
-    np.testing.assert_allclose(ctl.driver_replica_state(ctx), np.concatenate((y, y, y)),
+    np.testing.assert_allclose(control.driver_replica_state(), np.concatenate((y, y, y)),
                                rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="finite"):
-        ctl.sync_driver_model(ctx, np.full(n, np.nan), sent)
+        control.sync_driver_model(np.full(n, np.nan), sent)

@@ -40,6 +40,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from drake_imp.control import stages as st
 from drake_imp.sim.systems.reflexes import brake_damping
 
 #: Drake's default LCM URL: UDP multicast with ttl=0 (packets never leave this host).
@@ -484,7 +485,10 @@ class RobotControl:
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
                  command_channel: Optional[str] = None, warn=_say_stderr,
-                 stop_on_collision: bool = False, implementation: Optional[str] = None):
+                 stop_on_collision: bool = False, implementation: Optional[str] = None,
+                 simulator: bool = False):
+        """``simulator``: tick the fused form through a Simulator of the controller's
+        diagram even where it can be called directly (FusedLoop): to compare the two."""
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
 
@@ -514,6 +518,10 @@ class RobotControl:
         m = self.controller.m
         self.anchor = bool(s.reference.anchor)
         reference = b.AddSystem(make_reference(s))
+        #: The reference's own system (its value at t without a Simulator where it has one).
+        self.reference_source = reference
+        #: The anchor's offset added to the reference (3m), set at the first status.
+        self.reference_offset = np.zeros(3 * self.controller.m)
         if self.anchor:         # x_d + [offset; 0; 0], the offset set at the first status
             self._offset = b.AddSystem(ConstantVectorSource(np.zeros(3 * m)))
             shifted = b.AddSystem(Adder(2, 3 * m))
@@ -553,12 +561,18 @@ class RobotControl:
         self._detections = 0
         self._out = {name: self.diagram.GetOutputPort(name) for name in names + ("reference",)}
         self.n, self.m = self.controller.n, self.controller.m
+        #: How the controller ticks: "direct" (the fused form called on arrays, FusedLoop:
+        #: no Simulator step, no port Eval), else "simulator" (the diagram in a Simulator:
+        #: the blocks, or a case with a command fault or a gain source in the loop).
+        direct = self.implementation == "fused" and not simulator and gains is None and \
+            not s.command_fault
+        self.ticks = _DirectTicks(self) if direct else _SimulatorTicks(self)
         from drake_imp.control.controller import joint_name
         self.joint_names = [joint_name(self.controller.model_plant, i) for i in range(self.n)]
         from drake_imp.sim.robot import load_model_info
         from drake_imp.sim.schema import robot_description
-        self.velocity_limits = load_model_info(robot_description(s.robot)
-                                               ).robot.velocity_limits
+        self.velocity_limits = np.array(load_model_info(robot_description(s.robot)
+                                                        ).robot.velocity_limits, dtype=float)
         self.statuses: List[tuple] = []
         self.error: Optional[str] = None
         self.bad = PacketCounter("control", warn)
@@ -579,7 +593,6 @@ class RobotControl:
         self.reseats = 0
         self.k = 0
         self.t0: Optional[int] = None
-        self._fixed_state = None
         if lcm is not None:         # None: another transport calls handle() and sends
             lcm.Subscribe(self.status_channel, self._on_status)
 
@@ -624,54 +637,62 @@ class RobotControl:
         tick = round((utime - self.t0) * 1e-6 / self.T)
         t = tick * self.T
         state = np.concatenate((q, v))
-        if not np.isfinite(state).all():
+        bad = st.status_check(state, self.velocity_limits)
+        if bad == -2:
             self.stop(utime, f"non-finite state at t = {t:.3f} s: zero torque sent")
-        fast = np.abs(v) > self.velocity_limits
-        if fast.any():
-            j = int(np.argmax(fast))
+        if bad >= 0:
+            j = bad
             self.stop(utime, f"joint {j} at {v[j]:.3g} rad/s exceeds its URDF velocity limit "
                       f"{self.velocity_limits[j]:g} at t = {t:.3f} s: zero torque sent")
         # Periods since the last answered status (after it the controller stands one period
         # on, at its next tick): more than 1 after a missed status.
-        periods = round((t - self.context.get_time()) / self.T) + 1 if self.k > 0 else 1
+        ticks = self.ticks
+        periods = round((t - ticks.now()) / self.T) + 1 if self.k > 0 else 1
         if periods > 1:                                     # catch up after a missed status:
-            before = self.controller.driver_model_snapshot(self.context)
-            self.simulator.AdvanceTo(t)
+            before = ticks.driver_snapshot()
+            ticks.advance_to(t)
             if before is not None and self.GAP_DRIVER != "computed" and \
                     self._last_tau is not None:                     # what the driver did
-                self.controller.hold_driver_model(
-                    self.context, before,
-                    self._last_tau if self.GAP_DRIVER == "command" else None, periods - 1)
+                ticks.hold_driver(before, self._last_tau if self.GAP_DRIVER == "command"
+                                  else None, periods - 1)
         if measured is not None and periods == 1 and self.k > 0 and \
                 self._last_tau is not None:         # the replica from what the robot did
-            self.controller.sync_driver_model(self.context, measured, self.last_sent())
-        if self._fixed_state is None:
-            self._fixed_state = self._state_in.FixValue(self.context, state)
-        else:           # in place (GetMutableData notifies the dependents): no new value
-            self._fixed_state.GetMutableData().get_mutable_value().SetFromVector(state)
+            ticks.sync_driver(measured, self.last_sent())
+        ticks.set_state(t, state)
         if self.k == 0:
-            self.simulator.Initialize()                     # the ISMC seats s(0) = 0
-        elif periods >= self.RESEAT_GAP and self.controller.reseat_sliding_surface(self.context):
+            ticks.initialize()                              # the ISMC seats s(0) = 0
+        elif periods >= self.RESEAT_GAP and ticks.reseat():
             self.reseats += 1               # and again after a gap: s = 0 at this state
-        tau = self._out["generalized_force"].Eval(self.context)
-        if not np.isfinite(tau).all():
+        tau = ticks.output("generalized_force")
+        if not math.isfinite(tau.sum()):
             self.stop(utime, f"non-finite torque at t = {t:.3f} s: zero torque sent")
-        collision = self._out["collision_state"].Eval(self.context)
+        collision = ticks.output("collision_state")
         if collision[1] > self._detections:
             self._on_collision(utime, t, collision)
         self.send(utime, tau)
         self._last_tau = np.array(tau)      # here, not in send: a transport overrides send
         latency = time.perf_counter() - received
-        m, out, ctx = self.m, self._out, self.context
+        m, out = self.m, ticks.output
         self.rows.append(np.concatenate((
-            (t,), q, v, tau, out["task_state"].Eval(ctx)[:m], out["reference"].Eval(ctx)[:m],
-            out["disturbance_estimate"].Eval(ctx), out["sliding_variable"].Eval(ctx),
+            (t,), q, v, tau, out("task_state")[:m], out("reference")[:m],
+            out("disturbance_estimate"), out("sliding_variable"),
             collision[:1], (latency, float(missed)))
-            + ((out["limit_hold"].Eval(ctx),) if "limit_hold" in out else ())))
+            + ((out("limit_hold"),) if "limit_hold" in self._out else ())))
         self.k += 1
         # The DOB / ISMC update of this tick (it needs this status only), done now, in the
         # idle time before the next status, instead of on its critical path.
-        self.simulator.AdvanceTo((tick + 1) * self.T)
+        ticks.advance_to((tick + 1) * self.T)
+
+    def driver_replica_state(self) -> Optional[np.ndarray]:
+        """The controller's driver replica state now [N m] (None without driver_model)."""
+        before = self.ticks.driver_snapshot()
+        if before is None:
+            return None
+        return before["driver_model"][0] if isinstance(before, dict) else before[1]
+
+    def sync_driver_model(self, measured, sent) -> None:
+        """RobustImpedanceController.sync_driver_model on this loop's controller state."""
+        self.ticks.sync_driver(measured, sent)
 
     def _on_collision(self, utime: int, t: float, collision) -> None:
         """A new detection: one line, logged; with stop_on_collision a watchdog stop."""
@@ -679,7 +700,7 @@ class RobotControl:
         from drake_imp.results.metrics import isolate
         self._detections = int(collision[1])
         cc = self.s.controller.collision
-        e = self._out["collision_residual"].Eval(self.context)
+        e = self.ticks.output("collision_residual")
         joints = [joint_name(self.controller.model_plant, i) for i in isolate(
             e, np.broadcast_to(np.asarray(cc.thresholds, dtype=float), (self.n,)))]
         self.collisions.append({"t": t, "joints": joints, "reaction": cc.reaction,
@@ -693,15 +714,14 @@ class RobotControl:
     def _anchor(self, q, v) -> None:
         """Shift the position reference so that x_d(0) is the hand's position at the first
         status (rotation axes keep the scenario's reference)."""
-        self._state_in.FixValue(self.context, np.concatenate([q, v]))
-        x = self._out["task_state"].Eval(self.context)[:self.m]
-        xd = self._out["reference"].Eval(self.context)[:self.m]
+        x, xd = self.ticks.first_task_position(np.concatenate([q, v]))
         offset = np.zeros(3 * self.m)
         for i, axis in enumerate(self.s.controller.task_axes):
             if axis in ("x", "y", "z"):
                 offset[i] = x[i] - xd[i]
         self._offset.get_mutable_source_value(
             self._offset.GetMyMutableContextFromRoot(self.context)).SetFromVector(offset)
+        self.reference_offset = offset
 
     def run(self, duration: Optional[float] = None, first_timeout: float = 30.0,
             lockstep: bool = False) -> None:
@@ -766,6 +786,156 @@ class RobotControl:
                             "bad_packets": self.bad.count, "collisions": self.collisions,
                             "implementation": self.implementation,
                             "ismc_reseats": self.reseats, "joint_names": self.joint_names})
+
+
+class _SimulatorTicks:
+    """RobotControl's controller in a Simulator of its diagram (the block form, or a fused
+    case with systems around it): the state a fixed input, each tick port Evals, each
+    update an AdvanceTo."""
+
+    def __init__(self, control: RobotControl):
+        self.c, self.ctl = control, control.controller
+        self.sim, self.ctx = control.simulator, control.context
+        self._fixed = None
+
+    def now(self) -> float:
+        return self.ctx.get_time()
+
+    def advance_to(self, t: float) -> None:
+        self.sim.AdvanceTo(t)
+
+    def set_state(self, t: float, state: np.ndarray) -> None:
+        if self._fixed is None:
+            self._fixed = self.c._state_in.FixValue(self.ctx, state)
+        else:           # in place (GetMutableData notifies the dependents): no new value
+            self._fixed.GetMutableData().get_mutable_value().SetFromVector(state)
+
+    def initialize(self) -> None:
+        self.sim.Initialize()
+
+    def reseat(self) -> bool:
+        return self.ctl.reseat_sliding_surface(self.ctx)
+
+    def output(self, name: str) -> np.ndarray:
+        return self.c._out[name].Eval(self.ctx)
+
+    def first_task_position(self, state: np.ndarray):
+        """(x, x_d) at the first status, before the ISMC is seated (the anchor)."""
+        self.set_state(0.0, state)
+        return self.output("task_state")[:self.c.m], self.output("reference")[:self.c.m]
+
+    def driver_snapshot(self):
+        return self.ctl.driver_model_snapshot(self.ctx)
+
+    def hold_driver(self, before, command, ticks: int) -> None:
+        self.ctl.hold_driver_model(self.ctx, before, command, ticks)
+
+    def sync_driver(self, measured, sent) -> None:
+        self.ctl.sync_driver_model(self.ctx, measured, sent)
+
+
+class _DirectTicks:
+    """RobotControl's fused controller called on arrays (FusedLoop): the reference from
+    its source at the tick's time, each tick one compute, each update the held state
+    replaced by the tick's next. The same arithmetic as _SimulatorTicks, without the
+    Simulator."""
+
+    def __init__(self, control: RobotControl):
+        from drake_imp.control.fused import FusedLoop
+        self.c, self.ctl = control, control.controller
+        self.loop = FusedLoop(control.controller)
+        if getattr(self.loop.fused, "_ft", None) is not None:
+            self.loop.inputs["ft"] = np.zeros(6)        # the driver's messages carry none
+        self.ctx = control.context                  # the reference's source is read here
+        self._ref = control._out["reference"]
+        self._at = getattr(control.reference_source, "at", None)
+        self._slices = dict(self.loop.slices, generalized_force=self.loop.slices["command"])
+        self.T = control.T
+        self._k = 0                                 # the controller's next tick, k T
+        self._state = None
+        self._fresh = False                         # whether out is of the state now
+
+    @property
+    def _t(self) -> float:
+        return self._k * self.T
+
+    def now(self) -> float:
+        return self._t
+
+    def _reference(self, t: float) -> np.ndarray:
+        """The reference at t: the source's own value (ReferenceTrajectory.at) plus the
+        anchor's offset, as the diagram's Adder sums them; else the diagram's port."""
+        if self._at is not None:
+            r = self._at(t)
+            return r + self.c.reference_offset if self.c.anchor else r
+        self.ctx.SetTime(t)
+        return np.array(self._ref.Eval(self.ctx))
+
+    def _tick(self) -> np.ndarray:
+        if not self._fresh:
+            self.loop.tick(self._t, self._state, self._reference(self._t))
+            self._fresh = True
+        return self.loop.out
+
+    def advance_to(self, t: float) -> None:
+        """The updates of the ticks from now to t (the state held over those after the
+        first, as the Simulator holds its fixed input)."""
+        last = round(t / self.T)
+        while self._k < last:
+            self._tick()
+            self.loop.commit()
+            self._k += 1
+            self._fresh = False
+
+    def set_state(self, t: float, state: np.ndarray) -> None:
+        self._state, self._k, self._fresh = state, round(t / self.T), False
+
+    def initialize(self) -> None:
+        self.loop.start(self._t, self._state, self._reference(self._t))
+        self._fresh = False
+
+    def reseat(self) -> bool:
+        if self.ctl.config.ismc is None:
+            return False
+        self._tick()
+        self.loop.reseat()
+        self._fresh = False
+        return True
+
+    def output(self, name: str) -> np.ndarray:
+        sl = self._slices.get(name)
+        if sl is None:                              # an absent part's (collision) zeros
+            sl = self._slices[name] = np.array(self.c._out[name].Eval(self.ctx))
+        if isinstance(sl, np.ndarray):
+            return sl
+        if not self._fresh:
+            self._tick()
+        return self.loop.out[sl]
+
+    def first_task_position(self, state: np.ndarray):
+        x = self.loop.fused.compute(self.loop.memory, state, self._reference(0.0), 0.0,
+                                    self.loop.seat, **self.loop.inputs)
+        sl = self.loop.slices
+        return x[sl["task_state"]][:self.c.m], x[sl["reference"]][:self.c.m]
+
+    def driver_snapshot(self):
+        if self.ctl.config.driver_model is None:
+            return None
+        return self.loop.fused.driver_snapshot(self.loop.memory)
+
+    def hold_driver(self, before, command, ticks: int) -> None:
+        if command is not None:
+            command = np.asarray(command, dtype=float)
+        self.loop.fused.hold_driver(self.loop.memory, before, command, ticks)
+        self._fresh = False
+
+    def sync_driver(self, measured, sent) -> None:
+        if not self.ctl.measured_driver_model():
+            return
+        f = self.loop.fused
+        self.loop.memory[f._replica] = self.ctl.synced_replica(
+            self.loop.memory[f._replica], measured, sent)
+        self._fresh = False
 
 
 def latency_metrics(result) -> Dict[str, float]:
