@@ -712,3 +712,35 @@ def test_the_replica_is_corrected_by_the_torque_the_robot_reports(implementation
                                rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="finite"):
         control.sync_driver_model(np.full(n, np.nan), sent)
+
+
+def _hand_error(r) -> float:
+    """Max |x - x_d| of the hand's position after the first second [m]."""
+    after = r.t >= 1.0
+    return float(np.linalg.norm((r["x"] - r["xd"])[after][:, :3], axis=1).max())
+
+
+@pytest.mark.slow
+def test_late_answers_cost_little_with_the_torque_the_station_reports():
+    """The station's lockstep loop with answers planted late (5 % of the cycles at random,
+    four seeds: the station holds the robot's filtered torque for that cycle, as a Franka
+    does, and applies the late command at the next). The station reports the torque that
+    acted (joint_torque_desired); with controller.driver_model.measured the observers and
+    the ISMC take it (stages.measured_correction). Median over the seeds: the proposed case
+    within 10 % of its error with every answer on time; the replica alone, not told, 1.2
+    times or more (measured: 1.04 and 1.48; one seed of four leaves measured at 1.8)."""
+    from drake_imp.apps.robot_io import LateAnswers
+
+    def run(measured, late=None):
+        s = scenario(REPO / "scenarios/fr3_circle.yaml", "proposed", 4.0)
+        s.controller.driver_model.measured = measured
+        r, _ = lockstep_in_process(s, late=late)
+        assert r.meta["late_answers"] == (0 if late is None else
+                                          pytest.approx(0.05 * 4000, rel=0.3))
+        return _hand_error(r)
+    on_time = run(False)
+    assert run(True) == on_time                     # on time the robot says what it predicted
+    seeds = [LateAnswers(1.5e-3, fraction=0.05, seed=k) for k in range(4)]
+    told = np.median([run(True, late) for late in seeds])
+    alone = np.median([run(False, late) for late in seeds])
+    assert told <= 1.1 * on_time and alone >= 1.2 * on_time, (on_time, told, alone)

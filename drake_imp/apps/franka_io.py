@@ -26,7 +26,13 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from drake_imp.apps.robot_io import ProtocolError, RobotControl, RobotStopped, _say_stderr
+from drake_imp.apps.robot_io import (  # noqa: F401 - LateAnswers: re-exported
+    LateAnswers,
+    ProtocolError,
+    RobotControl,
+    RobotStopped,
+    _say_stderr,
+)
 
 FRANKY_MISSING = ("the franka driver needs franky-control (libfranka's Python client): "
                   "pip install 'drake-imp[franka]'")
@@ -192,51 +198,6 @@ def connect(host: str):
     except Exception as e:  # noqa: BLE001 - NetworkException and libfranka's others
         raise FrankaUnavailable(f"cannot reach a Franka at {host}: "
                                 f"{' '.join(str(e).split())}") from None
-
-
-@dataclass(frozen=True)
-class LateAnswers:
-    """Answers handed to the robot late on purpose (tests, benchmarks: what a loaded machine
-    does): each answer ``delay`` [s] after its state arrived, in stretches (``every`` > 0:
-    for ``stretch`` s of every ``every`` s of robot time, from ``every`` on) or at random
-    (``fraction`` of the cycles, drawn from ``seed``)."""
-    delay: float
-    stretch: float = 0.0
-    every: float = 0.0
-    fraction: float = 0.0
-    seed: int = 0
-
-    SPEC = re.compile(r"^(?P<ms>[0-9.]+)(?::(?P<stretch>[0-9.]+)/(?P<every>[0-9.]+)|"
-                      r"@(?P<fraction>[0-9.]+))$")
-
-    @classmethod
-    def parse(cls, spec: str) -> "LateAnswers":
-        """``MS:STRETCH/EVERY`` (stretches: ``1.2:0.2/2``) or ``MS@FRACTION`` (scattered:
-        ``1.5@0.05``), MS in milliseconds, STRETCH and EVERY in seconds."""
-        m = cls.SPEC.match(spec.strip())
-        if m is None:
-            raise ValueError(f"--late {spec!r}: expected MS:STRETCH/EVERY (e.g. 1.2:0.2/2) or "
-                             f"MS@FRACTION (e.g. 1.5@0.05)")
-        try:
-            delay = float(m["ms"]) * 1e-3
-            if m["fraction"] is not None:
-                late = cls(delay, fraction=float(m["fraction"]))
-            else:
-                late = cls(delay, stretch=float(m["stretch"]), every=float(m["every"]))
-        except ValueError:
-            raise ValueError(f"--late {spec!r}: not a number") from None
-        if not (0.0 < late.delay <= 0.1 and 0.0 <= late.fraction <= 1.0
-                and 0.0 <= late.stretch <= late.every):
-            raise ValueError(f"--late {spec!r}: needs 0 < MS <= 100, 0 <= FRACTION <= 1 and "
-                             f"STRETCH <= EVERY")
-        return late
-
-    def late_at(self, t: float, rng: np.random.Generator) -> bool:
-        """Whether the answer to the state at robot time ``t`` [s] is late."""
-        if self.every > 0.0:            # in whole microseconds (robot time's resolution)
-            us, every = round(t * 1e6), round(self.every * 1e6)
-            return us >= every and us % every < round(self.stretch * 1e6)
-        return bool(rng.random() < self.fraction)
 
 
 class FrankaControl(RobotControl):

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import gc
 import math
+import re
 import struct
 import time
 from contextlib import contextmanager
@@ -140,9 +141,13 @@ def _floats(x) -> List[float]:
     return np.asarray(x, dtype=float).tolist()
 
 
-def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
+def encode_status(driver: str, utime: int, q, v, tau, tau_desired=None) -> bytes:
+    """A status message; ``tau_desired``: the torque the robot was commanded after its
+    driver over the last period (a Franka's tau_J_d; Panda: joint_torque_desired, IIWA:
+    joint_torque_commanded), zeros when None (not reported)."""
     from drake import lcmt_iiwa_status, lcmt_panda_status
     n = len(q)
+    desired = [0.0] * n if tau_desired is None else _floats(tau_desired)
     if driver == "panda":
         msg = lcmt_panda_status()
         msg.utime = msg.robot_utime = int(utime)
@@ -151,9 +156,9 @@ def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
         msg.joint_velocity = _floats(v)
         msg.joint_torque = _floats(tau)
         for name in ("joint_position_desired", "joint_velocity_desired",
-                     "joint_acceleration_desired", "joint_torque_desired",
-                     "joint_torque_external"):
+                     "joint_acceleration_desired", "joint_torque_external"):
             setattr(msg, name, [0.0] * n)
+        msg.joint_torque_desired = desired
         msg.control_mode = lcmt_panda_status.CONTROL_MODE_TORQUE
         msg.robot_mode = lcmt_panda_status.kMove
         msg.control_command_success_rate = 1.0
@@ -164,20 +169,23 @@ def encode_status(driver: str, utime: int, q, v, tau) -> bytes:
     msg.joint_position_measured = _floats(q)
     msg.joint_velocity_estimated = _floats(v)
     msg.joint_torque_measured = _floats(tau)
-    for name in ("joint_position_commanded", "joint_position_ipo", "joint_torque_commanded",
-                 "joint_torque_external"):
+    for name in ("joint_position_commanded", "joint_position_ipo", "joint_torque_external"):
         setattr(msg, name, [0.0] * n)
+    msg.joint_torque_commanded = desired
     return msg.encode()
 
 
-_PANDA_STATUS_ARRAYS = ("joint_position", "joint_velocity", "joint_torque")
+_PANDA_STATUS_ARRAYS = ("joint_position", "joint_velocity", "joint_torque",
+                        "joint_torque_desired")
 _IIWA_STATUS_ARRAYS = ("joint_position_measured", "joint_velocity_estimated",
-                       "joint_torque_measured")
+                       "joint_torque_measured", "joint_torque_commanded")
 
 
-def decode_status(driver: str, data: bytes, n: int):
-    """(utime, q, v) of a status message for an n-joint robot; BadPacket when the bytes are
-    not such a message, ProtocolError when it is one that does not fit the robot."""
+def decode_status(driver: str, data: bytes, n: int, desired: bool = False):
+    """(utime, q, v) of a status message for an n-joint robot (with ``desired`` also the
+    torque commanded after the driver, encode_status's ``tau_desired``); BadPacket when the
+    bytes are not such a message, ProtocolError when it is one that does not fit the
+    robot."""
     from drake import lcmt_iiwa_status, lcmt_panda_status
     if driver == "panda":
         msg = _decode(lcmt_panda_status, data, {a: "num_joints" for a in _PANDA_STATUS_ARRAYS})
@@ -188,12 +196,14 @@ def decode_status(driver: str, data: bytes, n: int):
             raise ProtocolError(f"lcmt_panda_status.control_mode: expected torque mode "
                                 f"({lcmt_panda_status.CONTROL_MODE_TORQUE}), got "
                                 f"{msg.control_mode}")
-        return msg.utime, np.array(msg.joint_position), np.array(msg.joint_velocity)
+        out = msg.utime, np.array(msg.joint_position), np.array(msg.joint_velocity)
+        return out + (np.array(msg.joint_torque_desired),) if desired else out
     msg = _decode(lcmt_iiwa_status, data, {a: "num_joints" for a in _IIWA_STATUS_ARRAYS})
     if msg.num_joints != n:
         raise ProtocolError(f"lcmt_iiwa_status.num_joints: expected {n}, got {msg.num_joints}")
-    return (msg.utime, np.array(msg.joint_position_measured),
-            np.array(msg.joint_velocity_estimated))
+    out = (msg.utime, np.array(msg.joint_position_measured),
+           np.array(msg.joint_velocity_estimated))
+    return out + (np.array(msg.joint_torque_commanded),) if desired else out
 
 
 def encode_command(driver: str, utime: int, tau, q=None) -> bytes:
@@ -318,6 +328,7 @@ class RobotStation:
         self.last_command: Optional[np.ndarray] = None
         self.last_command_time = 0.0             # robot time of the last command's tick
         self.applied = np.zeros(self.n)
+        self.acted = np.zeros(self.n)        # the torque that acted over the last step
         self.mode = 0
         self.steps = 0
         self.slips, self.slipped = 0, 0.0        # station stalls: count, wall time [s]
@@ -344,11 +355,12 @@ class RobotStation:
 
     def publish_status(self) -> None:
         """What the robot's driver reports: its measured q and estimated v (the true state
-        without sensors), and the torque that acts."""
+        without sensors), the torque that acts, and the torque that acted over the last
+        period after the driver (as a Franka's tau_J_d; zeros before the first step)."""
         m = self._measured.Eval(self.context)
         self.lcm.Publish(self.status_channel, encode_status(
             self.driver.name, int(round(self.time * 1e6)), m[:self.n], m[self.n:],
-            self._applied.Eval(self.context)))
+            self._applied.Eval(self.context), self.acted))
 
     def step(self) -> None:
         """Apply the newest command (or the watchdog's torque) over one period. Raises
@@ -377,6 +389,7 @@ class RobotStation:
         self.mode = mode
         self.applied = np.asarray(tau, dtype=float)
         self._input.FixValue(self.context, self.applied)
+        self.acted = np.array(self._applied.Eval(self.context))    # over this step
         self.log.t.append(self.time)
         self.log.q.append(q)
         self.log.v.append(v)
@@ -456,6 +469,55 @@ class RobotStation:
                             "bad_packets": self.bad.count, "reflex": self.reflex})
 
 
+@dataclass(frozen=True)
+class LateAnswers:
+    """Answers handed to the robot late on purpose (tests, benchmarks: what a loaded machine
+    does): each answer ``delay`` [s] after its state arrived (FrankaControl; in the station's
+    lockstep loop, lockstep_in_process, a late answer reaches the robot after its cycle: the
+    robot holds its torque for that cycle and applies the late command from the next), in
+    stretches (``every`` > 0:
+    for ``stretch`` s of every ``every`` s of robot time, from ``every`` on) or at random
+    (``fraction`` of the cycles, drawn from ``seed``)."""
+    delay: float
+    stretch: float = 0.0
+    every: float = 0.0
+    fraction: float = 0.0
+    seed: int = 0
+
+    SPEC = re.compile(r"^(?P<ms>[0-9.]+)(?::(?P<stretch>[0-9.]+)/(?P<every>[0-9.]+)|"
+                      r"@(?P<fraction>[0-9.]+))$")
+
+    @classmethod
+    def parse(cls, spec: str) -> "LateAnswers":
+        """``MS:STRETCH/EVERY`` (stretches: ``1.2:0.2/2``) or ``MS@FRACTION`` (scattered:
+        ``1.5@0.05``), MS in milliseconds, STRETCH and EVERY in seconds."""
+        m = cls.SPEC.match(spec.strip())
+        if m is None:
+            raise ValueError(f"--late {spec!r}: expected MS:STRETCH/EVERY (e.g. 1.2:0.2/2) or "
+                             f"MS@FRACTION (e.g. 1.5@0.05)")
+        try:
+            delay = float(m["ms"]) * 1e-3
+            if m["fraction"] is not None:
+                late = cls(delay, fraction=float(m["fraction"]))
+            else:
+                late = cls(delay, stretch=float(m["stretch"]), every=float(m["every"]))
+        except ValueError:
+            raise ValueError(f"--late {spec!r}: not a number") from None
+        if not (0.0 < late.delay <= 0.1 and 0.0 <= late.fraction <= 1.0
+                and 0.0 <= late.stretch <= late.every):
+            raise ValueError(f"--late {spec!r}: needs 0 < MS <= 100, 0 <= FRACTION <= 1 and "
+                             f"STRETCH <= EVERY")
+        return late
+
+    def late_at(self, t: float, rng: np.random.Generator) -> bool:
+        """Whether the answer to the state at robot time ``t`` [s] is late."""
+        if self.every > 0.0:            # in whole microseconds (robot time's resolution)
+            us, every = round(t * 1e6), round(self.every * 1e6)
+            return us >= every and us % every < round(self.stretch * 1e6)
+        return bool(rng.random() < self.fraction)
+
+
+
 # --------------------------------------------------------------------------- the control
 class RobotControl:
     """The scenario's controller against a robot behind a driver's messages."""
@@ -479,8 +541,11 @@ class RobotControl:
     #: (the old behaviour, only to measure what the hold does).
     GAP_DRIVER = "command"
     #: Whether the transport reports the torque the robot was commanded after its driver
-    #: (controller.driver_model.measured): the LCM statuses do not.
-    REPORTS_TORQUE = False
+    #: (controller.driver_model.measured): the LCM statuses carry it in
+    #: joint_torque_desired (Panda) / joint_torque_commanded (IIWA), which RobotStation fills
+    #: with the torque that acted over the last period (a driver that leaves them zero
+    #: reports none: said once, the replica alone predicts it).
+    REPORTS_TORQUE = True
 
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
@@ -593,13 +658,20 @@ class RobotControl:
         self.reseats = 0
         self.k = 0
         self.t0: Optional[int] = None
+        #: controller.driver_model.measured over LCM: the statuses' torque after the driver
+        self._measured_lcm = lcm is not None and self.controller.measured_driver_model()
+        self._reported = None                       # (utime, torque) of the newest status
         if lcm is not None:         # None: another transport calls handle() and sends
             lcm.Subscribe(self.status_channel, self._on_status)
 
     def _on_status(self, data: bytes) -> None:
         received = time.perf_counter()
         try:
-            self.statuses.append((received, decode_status(self.driver.name, data, self.n)))
+            status = decode_status(self.driver.name, data, self.n, desired=self._measured_lcm)
+            if self._measured_lcm:          # the torque the robot reports, by its utime
+                self._reported = (status[0], status[3])
+                status = status[:3]
+            self.statuses.append((received, status))
         except BadPacket as e:
             self.bad.drop(self.status_channel, e)
         except ProtocolError as e:
@@ -655,6 +727,13 @@ class RobotControl:
                     self._last_tau is not None:                     # what the driver did
                 ticks.hold_driver(before, self._last_tau if self.GAP_DRIVER == "command"
                                   else None, periods - 1)
+        if measured is None and self._reported is not None and self._reported[0] == utime:
+            measured = self._reported[1]
+            if self.k >= 10 and not measured.any():     # a driver that does not fill it
+                #                                         (zero is right in the first cycles)
+                self._measured_lcm, measured = False, None
+                self.warn(f"control: the {self.driver.name} status's torque after the driver "
+                          f"is zero: it reports none; the replica alone predicts it")
         if measured is not None and periods == 1 and self.k > 0 and \
                 self._last_tau is not None:         # the replica from what the robot did
             ticks.sync_driver(measured, self.last_sent())
@@ -932,9 +1011,7 @@ class _DirectTicks:
     def sync_driver(self, measured, sent) -> None:
         if not self.ctl.measured_driver_model():
             return
-        f = self.loop.fused
-        self.loop.memory[f._replica] = self.ctl.synced_replica(
-            self.loop.memory[f._replica], measured, sent)
+        self.loop.measured(self.ctl, measured, sent)
         self._fresh = False
 
 
@@ -955,19 +1032,34 @@ def latency_metrics(result) -> Dict[str, float]:
 
 def lockstep_in_process(s, driver: str = "panda", duration: Optional[float] = None,
                         url: str = "memq://", station_say=lambda *_: None,
-                        **control_options):
+                        late: Optional[LateAnswers] = None, **control_options):
     """Station and control in one process over one LCM (``memq://``), in lockstep: each
-    status is answered before the plant steps. Returns (control Result, station Result)."""
+    status is answered before the plant steps. Returns (control Result, station Result).
+    ``late``: answers planted late (LateAnswers' times): a late answer reaches the station
+    after its step, which holds the robot's filtered torque as a Franka does (gap
+    "torque"), and is applied at the next step unless an answer on time replaces it; the
+    count is ``late_answers`` in the control's meta."""
     from pydrake.lcm import DrakeLcm
     lcm = DrakeLcm(url)
-    station = RobotStation(s, driver, lcm, say=station_say)
+    station = RobotStation(s, driver, lcm, say=station_say,
+                           gap="torque" if late is not None else "command")
     control = RobotControl(s, driver, lcm, **control_options)
+    rng = np.random.default_rng(late.seed if late is not None else 0)
     steps = int(round((s.duration if duration is None else duration) / station.T))
+    pending, count = [], 0
     for _ in range(steps):
         station.publish_status()
         lcm.HandleSubscriptions(0)
         received, (utime, q, v) = control.statuses.pop()
         control.handle(received, utime, q, v)
         lcm.HandleSubscriptions(0)
+        if pending:                             # the late answer of the last step arrives
+            station.commands[:0] = pending
+            pending = []
+        if late is not None and late.late_at((utime - control.t0) * 1e-6, rng):
+            pending, station.commands = station.commands[-1:], station.commands[:-1]
+            count += 1
         station.step()
-    return control.result(), station.result()
+    result = control.result()
+    result.meta["late_answers"] = count
+    return result, station.result()

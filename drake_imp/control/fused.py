@@ -290,8 +290,7 @@ class FusedController(LeafSystem):
              "g2": self._gains[2], "g3": self._gains[3], "variable": self._variable,
              "live": self._live, "gated": self._reaction == "compliant",
              "posture_scale": self._posture_scale, "jgate": self._jgate,
-             "yield_tolerance": act.YIELD_TOLERANCE,
-             "layout_size": int(sum(self.layout.values()))}
+             "yield_tolerance": act.YIELD_TOLERANCE}
         if tk.orientation is not None:
             o = tk.orientation
             v.update(rot_index=o.task_index, rot_component=o.component, R_base=o.R_base)
@@ -329,7 +328,7 @@ class FusedController(LeafSystem):
                      thresholds_inv=pr.inverse_thresholds, mon_T=pr.period, a_o=pr.a_o,
                      a_b=pr.a_b, release_hold=pr.release_hold,
                      release_fraction=-1.0 if pr.release_fraction is None else
-                     pr.release_fraction, senses=mon.senses_wrench)
+                     pr.release_fraction)
         from drake_imp.control.blocks.collision import REACTIONS
         v["reaction"] = REACTIONS.index(self._reaction or "none")
         if act._posture is not None:
@@ -367,11 +366,13 @@ class FusedController(LeafSystem):
 
     def compute(self, x: np.ndarray, state: np.ndarray, ref: np.ndarray, t: float,
                 seat: Optional[np.ndarray] = None, f=None, ft=None, sw=None,
-                kb=None) -> np.ndarray:
+                kb=None, dtau=None) -> np.ndarray:
         """The tick (``layout``) at time ``t`` [s] from the held state ``x`` (nx), the
         estimated ``state`` [q; v] (2n), the reference ``ref`` (3m) and, where the case has
         them, the SlidingModeLaw's ``seat``, the external wrench ``f`` (m), the F/T wrench
-        ``ft`` (6), a live session's switches ``sw`` (3) and the gains ``kb`` [K; B] (2m):
+        ``ft`` (6), a live session's switches ``sw`` (3) and the gains ``kb`` [K; B] (2m),
+        and ``dtau`` (n), the last period's torque as the robot reports it less the
+        replica's (stages.measured_correction):
         pydrake's model quantities at the state, then the compiled tick
         (tick.controller_tick). What the output port computes from its inputs, and what a
         robot loop calls without a Simulator (FusedLoop)."""
@@ -394,7 +395,7 @@ class FusedController(LeafSystem):
                              ref, M, bias, tau_g, p, R, Jf, Jdvf,
                              none if f is None else _own(f), _own(sensed), has,
                              none if sw is None else _own(sw), none if kb is None else _own(kb),
-                             out)
+                             none if dtau is None else _own(dtau), out)
         return out
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
@@ -542,6 +543,7 @@ class FusedLoop:
                        for i, k in enumerate(f.layout)}
         self._next = self.slices.get("next")
         self.out: Optional[np.ndarray] = None        # the last tick computed
+        self.previous = self.memory                 # the held state before the last update
         self.inputs: dict = {}                      # the optional inputs (compute's)
 
     def start(self, t: float, state: np.ndarray, ref: np.ndarray) -> None:
@@ -556,9 +558,26 @@ class FusedLoop:
         return self.out
 
     def commit(self) -> None:
-        """The update of the last tick: the held state becomes its ``next``."""
+        """The update of the last tick: the held state becomes its ``next`` (the one before
+        is kept as ``previous``)."""
+        self.inputs.pop("dtau", None)           # the robot's report of one period only
         if self._next is not None:
+            self.previous = self.memory
             self.memory = self.out[self._next].copy()
+
+    def measured(self, controller, measured, sent) -> None:
+        """controller.driver_model.measured at the start of a tick that follows the last
+        without a gap: the torque that acted over the last period, as the robot reports it
+        (``measured``, tau_J_d), against the replica's prediction of it gives the tick's
+        ``dtau`` (stages.measured_correction), and the replica is recomputed from it
+        (RobustImpedanceController.synced_replica)."""
+        f, n = self.fused, self.fused.n
+        delay = f._driver[1][0]
+        before = self.previous[f._replica]              # the held state of the last tick
+        predicted = before[(1 + delay) * n:(2 + delay) * n]
+        self.inputs["dtau"] = np.asarray(measured, dtype=float) - predicted
+        self.memory[f._replica] = controller.synced_replica(self.memory[f._replica],
+                                                            measured, sent)
 
     def segment(self, name: str) -> np.ndarray:
         """A segment of the last tick (a view)."""

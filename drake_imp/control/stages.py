@@ -754,11 +754,11 @@ INTS = ("n", "m", "nx", "spatial", "clip", "frame", "variable", "live", "tank", 
         "known_dob", "ismc", "zmode", "known_ismc", "force", "target_inertia", "monitor",
         "reaction", "gated", "posture_scale", "jgate", "posture", "jdob", "guard", "holds",
         "stop", "limits", "aw_ismc", "applied", "robot_gravity", "driver", "own", "franky",
-        "delay", "rate", "rate_flags", "own_limit", "senses", "gravity_needed",
+        "delay", "rate", "rate_flags",
         # state slices: start of each part of the held state
         "s_dob", "n_dob", "s_ismc", "n_ismc", "s_own", "s_replica", "n_replica", "s_mon",
         "n_mon", "s_blend", "s_react", "s_tank", "s_jdob", "n_jdob", "s_z", "s_w",
-        "s_last", "layout_size")
+        "s_last")
 I = namedtuple("IntIndex", INTS)(*range(len(INTS)))
 #: Float scalars, by position.
 SCALARS = ("T", "d_max", "phi", "max_condition", "a", "tank_hi", "tank_lo", "tank_refill",
@@ -909,6 +909,34 @@ def cat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+@stage
+def measured_correction(ints: np.ndarray, sc: np.ndarray, x: np.ndarray, dtau: np.ndarray,
+                        Minv: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """The held state (a new array) with the last period's torque corrected by ``dtau`` =
+    tau_acted - tau_predicted [N m] (the robot's report, e.g. a late answer the robot did
+    not apply in time): the joint DOB's q''_prev += A^-1 dtau, the task DOB's u_prev += J
+    A^-1 dtau (both observers then see the torque that acted), the monitor's h - tau -=
+    dtau, and the ISMC's integral z_2 -= T J A^-1 dtau, so that a known deficit of torque
+    is not a disturbance to reject: its motion is left to the impedance."""
+    n, m = ints[I.n], ints[I.m]
+    x = x.copy()
+    dqdd = mat_vec(Minv, dtau)
+    du = mat_vec(J, dqdd)
+    if ints[I.dob] and ints[I.applied]:
+        end = ints[I.s_dob] + ints[I.n_dob]
+        x[end - m:end] += du
+    if ints[I.jdob] and ints[I.applied]:
+        end = ints[I.s_jdob] + ints[I.n_jdob]
+        x[end - n:end] += dqdd
+    if ints[I.monitor]:
+        s = ints[I.s_mon]
+        x[s + 4 * n:s + 5 * n] -= dtau
+    if ints[I.ismc]:
+        s = ints[I.s_z] if ints[I.zmode] else ints[I.s_ismc]
+        x[s + m:s + 2 * m] -= sc[S.T] * du
+    return x
+
+
 # ------------------------------------------------------------------ the composed tick
 @stage
 def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndarray,
@@ -916,13 +944,16 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
                     M: np.ndarray, bias: np.ndarray, tau_g: np.ndarray, p: np.ndarray,
                     R: np.ndarray, J_full: np.ndarray, Jdv_full: np.ndarray, f: np.ndarray,
                     sensed: np.ndarray, has_sensed: bool, sw: np.ndarray, kb: np.ndarray,
-                    out: np.ndarray) -> None:
+                    dtau: np.ndarray, out: np.ndarray) -> None:
     """One tick of the controller (module docstring) into ``out`` (FusedController's
     layout) from the held state ``x``, the SlidingModeLaw's ``seat``, the time t [s], the
     estimated state [q; v], the reference [x_d; x_d'; x_d''] and pydrake's model quantities
     at the state (A, C q' - g + D q', tau_g, the hand's p, R, Jacobian and J'q' rows); the
     optional inputs (external wrench f, the F/T sensor's J_s^T F, a live session's switches
-    sw, the gains kb) are empty where the case has none."""
+    sw, the gains kb) are empty where the case has none. ``dtau`` (n, or empty): the torque
+    that acted over the last period less the one the driver replica predicted, as the robot
+    reports it (controller.driver_model.measured); the observers' and the ISMC's memories of
+    that period are corrected by it first (measured_correction)."""
     n, m = ints[I.n], ints[I.m]
     T = sc[S.T]
     q, v = state[:n], state[n:]
@@ -935,6 +966,8 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         index(ints, fl, A.rot_index), index(ints, fl, A.rot_component),
         ref_in[index(ints, fl, A.rot_index)], mat(ints, fl, A.R_base),
         sc[S.max_condition])
+    if len(dtau):
+        x = measured_correction(ints, sc, x, dtau, Minv, J)
     task_state = cat(xt, xdot)
     ref = ref_in
     if ints[I.clip]:
