@@ -40,7 +40,9 @@ def ours(host: str, case: str, duration: float, out: Path, scenario: Path = FR3)
     m = json.loads((out / "metrics.json").read_text())
     return {"error": m["max_error_after_1s_m"], "rate": m["max_command_rate"],
             "success": m["min_success_rate"],
-            "stopped": (m["stopped"] or {}).get("message"), "code": p.returncode}
+            "stopped": (m["stopped"] or {}).get("message"), "code": p.returncode,
+            "p50": m.get("latency_p50_s"), "p99": m.get("latency_p99_s"),
+            "held": m.get("held", m.get("missed_periods"))}
 
 
 def frankys(host: str, stiffness: float, duration: float) -> dict:
@@ -122,12 +124,16 @@ def main() -> int:
                 rows.append((which, f"franky Cartesian impedance {K:g} N/m", r))
                 print(which, K, r, file=sys.stderr, flush=True)
     print(f"| emulator | controller | max error after 1 s ({args.duration:g} s) | "
-          f"lowest success rate | stop |")
-    print("|---|---|---|---|---|")
+          f"lowest success rate | loop p50 / p99 | held | stop |")
+    print("|---|---|---|---|---|---|---|")
     for which, name, r in rows:
         err = "-" if r["error"] is None else f"{r['error'] * 1e3:.3g} mm"
         rate = "" if r.get("success") is None else f"{r['success']:.2f}"
-        print(f"| {which} | {name} | {err} | {rate} | {r.get('stopped') or ''} |")
+        loop = "" if r.get("p50") is None else \
+            f"{r['p50'] * 1e3:.3f} / {r['p99'] * 1e3:.3f} ms"
+        held = "" if r.get("held") is None else str(r["held"])
+        print(f"| {which} | {name} | {err} | {rate} | {loop} | {held} | "
+              f"{r.get('stopped') or ''} |")
     return 0
 
 

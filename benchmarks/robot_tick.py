@@ -15,8 +15,9 @@ spatial Jacobian and bias acceleration): the floor a tick cannot go below in pyd
 ``--collision`` adds ``controller.collision: {thresholds: 30}``.
 
 The statuses come from a lockstep run of the case over memq:// (``--record`` writes them,
-``--states`` replays them: every form then sees the same robot). Prints p50 / p99 of each,
-per round and over all rounds, and each form's ratio to the model's in the same run.
+``--states`` replays them: every form then sees the same robot), with the garbage collector
+off as ``RobotControl.run`` serves them. Prints p50 / p99 of each, per round and over all
+rounds, and each form's ratio to the model's in the same run.
 """
 from __future__ import annotations
 
@@ -65,13 +66,15 @@ def make_control(s, form: str):
 def replay(form: str, utime, q, v, ticks: int = None, s=None):
     """Feed the statuses to a fresh RobotControl of ``form`` (of ``s``, default fr3_circle
     proposed); (latency, whole handle) [s] per tick."""
+    from drake_imp.apps.robot_io import _no_gc
     control = make_control(scenario() if s is None else s, form)
     ticks = len(utime) if ticks is None else ticks
     handle = np.zeros(ticks)
-    for k in range(ticks):
-        t0 = time.perf_counter()
-        control.handle(t0, int(utime[k]), q[k], v[k])
-        handle[k] = time.perf_counter() - t0
+    with _no_gc():                      # as RobotControl.run serves statuses
+        for k in range(ticks):
+            t0 = time.perf_counter()
+            control.handle(t0, int(utime[k]), q[k], v[k])
+            handle[k] = time.perf_counter() - t0
     return control.result()["latency"][:, 0], handle
 
 

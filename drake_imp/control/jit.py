@@ -47,7 +47,7 @@ def stage(fn: Callable) -> Callable:
     _STAGES.setdefault(fn.__module__, {})[fn.__name__] = fn
     if not ENABLED:
         return fn
-    return _numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    return _numba.njit(cache=True, error_model="numpy")(fn)
 
 
 def fall_back(why: str) -> None:
