@@ -744,3 +744,26 @@ def test_late_answers_cost_little_with_the_torque_the_station_reports():
     told = np.median([run(True, late) for late in seeds])
     alone = np.median([run(False, late) for late in seeds])
     assert told <= 1.1 * on_time and alone >= 1.2 * on_time, (on_time, told, alone)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path, case", [
+    (p.stem, c) for p in sorted((REPO / "scenarios").glob("fr3_*.yaml"))
+    for c, s in load_experiment(p).cases.items() if s.controller.driver_model is not None])
+def test_with_every_answer_on_time_measured_is_the_mirror(path, case):
+    """controller.driver_model.measured on every Franka scenario in the station's lockstep
+    loop, every answer on time: the station's report is what the replica predicts, so the
+    run is the mirror's, bit for bit, until a reflex of the robot's stops it (then the robot
+    did otherwise, and says so: fr3_joint_limit's unguarded case at 1.24 s)."""
+    runs, stops = [], []
+    for measured in (False, True):
+        s = scenario(REPO / f"scenarios/{path}.yaml", case, 1.5)
+        s.controller.driver_model.measured = measured
+        control, station = lockstep_in_process(s)
+        runs.append(control)
+        stops.append((station.meta["reflex"] or {}).get("t", np.inf))
+    assert stops[0] == stops[1]
+    before = runs[0].t <= stops[0]
+    assert before.sum() >= 1000
+    for key in ("tau", "x", "d_hat", "s"):
+        assert np.array_equal(runs[0][key][before], runs[1][key][before]), key

@@ -35,34 +35,20 @@ class TaskSpaceTerms:
         return tau0 - self.J.T @ (self.Jbar.T @ tau0)
 
 
-def spd_inverse(G: np.ndarray, max_condition: float = 1e4, inverse=np.linalg.inv
-                ) -> np.ndarray:
-    """Inverse of a small SPD matrix G, singularity-robust. Exact when G is well conditioned
-    (closed form for 1 x 1 and 2 x 2; larger G inverted by ``inverse`` when tr(G) tr(G^-1) <=
-    max_condition, a bound on the condition number). Otherwise judged on the scaled
-    Gs = D G D, D = diag(G)^-1/2, which does not see the units of the task axes (m against rad)
-    nor the spread of the arm's inertia (an FR3's flange turns 1e5 times more easily about its
-    axis than it moves: cond(G) ~ 1e5 away from any singularity), only a loss of rank: exact
-    when Gs is well conditioned, else Gs = V diag(w) V^T has its eigenvalues below
-    w_max / max_condition raised to that floor, G^-1 ~ D V diag(w)^-1 V^T D."""
-    m = G.shape[0]
-    if m == 1:
-        return np.array([[1.0 / max(G[0, 0], 1e-300)]])
-    if m == 2:
-        a, b, c, d = G.ravel().tolist()         # plain floats: scalar math is cheapest here
-        b = 0.5 * (b + c)
-        half_tr = 0.5 * (a + d)
-        root = ((0.5 * (a - d)) ** 2 + b * b) ** 0.5
-        w_max, w_min = half_tr + root, half_tr - root
-        if w_min >= w_max / max_condition:
-            det = a * d - b * b
-            return np.array(((d / det, -b / det), (-b / det, a / det)))
-    else:
-        Gi = inverse(G)
-        step = slice(None, None, m + 1)                  # the diagonal of the flat array
-        if sum(G.ravel()[step].tolist()) * sum(Gi.ravel()[step].tolist()) <= max_condition:
-            return Gi                                    # (False for NaN: singular G)
-    return _scaled_floor_inverse(G, max_condition)
+def spd_inverse(G: np.ndarray, max_condition: float = 1e4) -> np.ndarray:
+    """Inverse of a small SPD matrix G, singularity-robust (the controller's own, the stages'):
+    exact by Cholesky when tr(G) tr(G^-1) <= max_condition, a bound on the condition number.
+    Otherwise judged on the scaled Gs = D G D, D = diag(G)^-1/2, which does not see the units
+    of the task axes (m against rad) nor the spread of the arm's inertia (an FR3's flange
+    turns 1e5 times more easily about its axis than it moves: cond(G) ~ 1e5 away from any
+    singularity), only a loss of rank: Gs = V diag(w) V^T has its eigenvalues below
+    w_max / max_condition raised to that floor, G^-1 ~ D V diag(w)^-1 V^T D
+    (stages.spd_inverse_cholesky, stages.floored_inverse)."""
+    G = _floats(G)
+    Gi, ok = st.spd_inverse_cholesky(G)
+    if ok and float(np.trace(G)) * float(np.trace(Gi)) <= max_condition:
+        return Gi
+    return st.floored_inverse(G, float(max_condition))
 
 
 def _scaled_floor_inverse(G: np.ndarray, max_condition: float) -> np.ndarray:
@@ -74,29 +60,26 @@ def _scaled_floor_inverse(G: np.ndarray, max_condition: float) -> np.ndarray:
     return ((V / w) @ V.T) * d[:, None] * d[None, :]
 
 
-def lambda_and_jbar(M_inv: np.ndarray, J: np.ndarray, max_condition: float = 1e4,
-                    inverse=np.linalg.inv):
+def lambda_and_jbar(M_inv: np.ndarray, J: np.ndarray, max_condition: float = 1e4):
     """(Lambda, Jbar) from A^-1 (n x n) and J (m x n): X = A^-1 J^T, Lambda = (J X)^-1 by
-    ``spd_inverse``, Jbar = X Lambda. Plain ndarray.dot products (cheaper than ``@`` on
-    small arrays), no allocation beyond the results."""
-    X = M_inv.dot(J.T)
-    Lambda = spd_inverse(J.dot(X), max_condition, inverse)
-    return Lambda, X.dot(Lambda)
+    ``spd_inverse``, Jbar = X Lambda."""
+    X = st.mat_mul(_floats(M_inv), _floats(J), True)
+    Lambda = spd_inverse(st.mat_mul(_floats(J), X, False), max_condition)
+    return Lambda, st.mat_mul(X, Lambda, False)
 
 
 def task_space_terms(M: np.ndarray, J: np.ndarray, max_condition: float = 1e4,
-                     M_inv: np.ndarray | None = None, inverse=np.linalg.inv) -> TaskSpaceTerms:
+                     M_inv: np.ndarray | None = None) -> TaskSpaceTerms:
     """Lambda and Jbar from the joint inertia M (n x n, SPD) and task Jacobian J (m x n).
 
-    One inverse A^-1 per state (``M_inv`` when the caller already has it), shared by Lambda,
-    Jbar and everything else that needs A^-1 (the posture term, the DOBs' applied
-    acceleration); Lambda = (J A^-1 J^T)^-1 by ``spd_inverse``: near a kinematic singularity,
-    where J A^-1 J^T loses rank and Lambda would blow up, the eigenvalues of its diagonally
-    scaled form below w_max / ``max_condition`` are raised to that floor. Away from
-    singularities the result is exact, whatever the units of the axes and the arm's inertia.
+    One inverse A^-1 per state (``M_inv`` when the caller already has it); Lambda =
+    (J A^-1 J^T)^-1 by ``spd_inverse``: near a kinematic singularity, where J A^-1 J^T loses
+    rank and Lambda would blow up, the eigenvalues of its diagonally scaled form below
+    w_max / ``max_condition`` are raised to that floor. Away from singularities the result is
+    exact, whatever the units of the axes and the arm's inertia.
     """
-    Lambda, Jbar = lambda_and_jbar(inverse(M) if M_inv is None else M_inv, J, max_condition,
-                                   inverse)
+    Lambda, Jbar = lambda_and_jbar(np.linalg.inv(M) if M_inv is None else M_inv, J,
+                                   max_condition)
     return TaskSpaceTerms(Lambda=Lambda, Jbar=Jbar, J=J)
 
 

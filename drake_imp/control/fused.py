@@ -140,9 +140,7 @@ class FusedController(LeafSystem):
         self._stop_D = None if stop_damping is None else np.asarray(stop_damping, float)
         self._K = np.asarray(K, float)
         n, m = self.n, self.m = task.n, task.m
-        self._zm, self._zn = np.zeros(m), np.zeros(n)
         self.T = float(period)
-        self._d = TaskDynamics()
         # The impedance law as the block's MatrixGain sums it (Eigen: column by column):
         # u_nom = (((-K x - B x') + K x_d) + B x_d') + x_d'', elementwise, exactly.
         D = impedance_gain_matrix(np.asarray(K, float), np.asarray(B, float), self._frame)

@@ -31,11 +31,6 @@ def lowpass_coefficient(period: float, cutoff_hz: Optional[float]) -> float:
     return period / (period + 1.0 / (2.0 * math.pi * cutoff_hz))
 
 
-def step_clip(command: np.ndarray, y_prev: np.ndarray, max_step: np.ndarray) -> np.ndarray:
-    """franky's step limit: the command within max_step (L T) of the last filtered torque."""
-    return np.minimum(np.maximum(command, y_prev - max_step), y_prev + max_step)
-
-
 def own_step_limit(command: np.ndarray, y_prev: np.ndarray, u_prev: np.ndarray,
                    max_step: np.ndarray) -> np.ndarray:
     """The controller's own limit on franky's path (limit_command): the command within
