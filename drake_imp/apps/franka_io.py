@@ -319,7 +319,8 @@ class FrankaControl(RobotControl):
             names = error_names(text)
             what = ("the robot stopped the motion: " + ", ".join(names)) if names else \
                 f"libfranka: {text[:300]}"
-            t = float(self.rows[-1][0]) if self.rows else 0.0     # robot time
+            last = self.log.last()
+            t = float(last[0]) if last is not None else 0.0     # robot time
             raise FrankaStopped(f"{what} at t = {t:.3f} s (libfranka: {text[:200]})",
                                 names, t) from None
         if self.failure is not None:

@@ -74,6 +74,30 @@ class BadPacket(ValueError):
         self.kind = kind
 
 
+class TickLog:
+    """The robot loop's log: one row of ``width`` floats per tick, written in place into a
+    preallocated array (grown by doubling: no new array on a tick but every so often)."""
+
+    def __init__(self, width: int, capacity: int = 4096):
+        self._data = np.zeros((capacity, width))
+        self.rows = 0
+
+    def next_row(self) -> np.ndarray:
+        """The next row (a view, to fill)."""
+        if self.rows == len(self._data):
+            self._data = np.concatenate((self._data, np.zeros_like(self._data)))
+        self.rows += 1
+        return self._data[self.rows - 1]
+
+    def array(self) -> np.ndarray:
+        """The rows written (a copy)."""
+        return self._data[:self.rows].copy()
+
+    def last(self) -> Optional[np.ndarray]:
+        """The newest row (None before the first)."""
+        return self._data[self.rows - 1] if self.rows else None
+
+
 class PacketCounter:
     """Counts the bad packets of one process and says each kind of error once, naming the
     channel (``say``: one line, stderr)."""
@@ -653,7 +677,13 @@ class RobotControl:
                                               ("missed", 1))}
         if "limit_hold" in self._out:       # the hold's joints and yield (metrics: limit_hold)
             self.log_layout.update({"held": n, "yielded": m, "yields": 1})
-        self.rows: List[np.ndarray] = []
+        self.log = TickLog(sum(self.log_layout.values()))
+        at = {}
+        k = 0
+        for key, w in self.log_layout.items():
+            at[key], k = slice(k, k + w), k + w
+        #: {column: slice} of a log row
+        self.log_at = at
         #: The ticks after a gap (statuses missed) at which the ISMC was re-seated (s = 0).
         self.reseats = 0
         self.k = 0
@@ -751,12 +781,13 @@ class RobotControl:
         self.send(utime, tau)
         self._last_tau = np.array(tau)      # here, not in send: a transport overrides send
         latency = time.perf_counter() - received
-        m, out = self.m, ticks.output
-        self.rows.append(np.concatenate((
-            (t,), q, v, tau, out("task_state")[:m], out("reference")[:m],
-            out("disturbance_estimate"), out("sliding_variable"),
-            collision[:1], (latency, float(missed)))
-            + ((out("limit_hold"),) if "limit_hold" in self._out else ())))
+        row, at = self.log.next_row(), self.log_at
+        row[0] = t
+        row[at["q"].start:at["v"].stop] = state
+        ticks.log_outputs(row, at)              # tau, x, x_d, d_hat, s (and the hold)
+        row[at["collision"].start] = collision[0]
+        row[at["latency"].start] = latency
+        row[at["missed"].start] = missed
         self.k += 1
         # The DOB / ISMC update of this tick (it needs this status only), done now, in the
         # idle time before the next status, instead of on its critical path.
@@ -852,8 +883,7 @@ class RobotControl:
 
     def result(self):
         from drake_imp.results.result import Result
-        width = sum(self.log_layout.values())
-        log = np.array(self.rows, dtype=float).reshape(-1, width)
+        log = self.log.array()
         signals, start = {}, 0
         for key, w in self.log_layout.items():
             signals[key], start = log[:, start:start + w].copy(), start + w
@@ -898,6 +928,18 @@ class _SimulatorTicks:
     def output(self, name: str) -> np.ndarray:
         return self.c._out[name].Eval(self.ctx)
 
+    def log_outputs(self, row: np.ndarray, at: Dict[str, slice]) -> None:
+        """The tick's outputs into a log row (RobotControl.log_layout's tau, x, x_d, d_hat,
+        s and the hold)."""
+        m = self.c.m
+        row[at["tau"]] = self.output("generalized_force")
+        row[at["x"]] = self.output("task_state")[:m]
+        row[at["xd"]] = self.output("reference")[:m]
+        row[at["d_hat"]] = self.output("disturbance_estimate")
+        row[at["s"]] = self.output("sliding_variable")
+        if "held" in at:
+            row[at["held"].start:at["yields"].stop] = self.output("limit_hold")
+
     def first_task_position(self, state: np.ndarray):
         """(x, x_d) at the first status, before the ISMC is seated (the anchor)."""
         self.set_state(0.0, state)
@@ -933,6 +975,7 @@ class _DirectTicks:
         self._k = 0                                 # the controller's next tick, k T
         self._state = None
         self._fresh = False                         # whether out is of the state now
+        self._gather = None                         # log_outputs' indices
 
     @property
     def _t(self) -> float:
@@ -990,6 +1033,22 @@ class _DirectTicks:
         if not self._fresh:
             self._tick()
         return self.loop.out[sl]
+
+    def log_outputs(self, row: np.ndarray, at: Dict[str, slice]) -> None:
+        """_SimulatorTicks.log_outputs from the tick's array: two gathers."""
+        if self._gather is None:
+            sl, m = self._slices, self.c.m
+            seg = lambda name, k=None: np.arange(sl[name].start, sl[name].stop)[:k]  # noqa
+            main = np.concatenate((seg("command"), seg("task_state", m), seg("reference", m),
+                                   seg("disturbance_estimate"), seg("sliding_variable")))
+            hold = seg("limit_hold") if "held" in at else None
+            self._gather = (main, at["tau"].start, hold,
+                            at["held"].start if hold is not None else 0)
+        main, k, hold, h = self._gather
+        out = self._tick()
+        row[k:k + len(main)] = out[main]
+        if hold is not None:
+            row[h:h + len(hold)] = out[hold]
 
     def first_task_position(self, state: np.ndarray):
         x = self.loop.fused.compute(self.loop.memory, state, self._reference(0.0), 0.0,

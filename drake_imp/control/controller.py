@@ -333,7 +333,7 @@ class RobustImpedanceController(Diagram):
             dob=None if c.dob is None else (c.dob.time_constant, c.dob.order),
             ismc=None if c.ismc is None else (c.ismc.d_max, c.ismc.boundary_layer),
             joint_dob=joint_dob, xdot0=xdot0, v0=self._v0,
-            robot_gravity=c.robot_compensates_gravity,
+            robot_gravity=c.robot_compensates_gravity, robot_space=self.robot_torque_space,
             torque_limits=None if c.torque_limits is None else per_item(c.torque_limits, n),
             anti_windup_ismc=c.anti_windup.ismc, anti_windup_dob=c.anti_windup.dob,
             force=self._fused_force(), driver=self._fused_driver(), monitor=monitor,
@@ -469,6 +469,15 @@ class RobustImpedanceController(Diagram):
         self.end_effector_frame = end_effector_frame
         self.implementation = implementation
         self._fast, self._live = implementation in ("fast", "fused"), live
+        c = config
+        #: Whether the controller computes in the torque the robot is commanded: with
+        #: robot_compensates_gravity the command A q'' + C q' + D q' is tau + tau_g, so where
+        #: no part needs tau_g apart (no torque limits, which clip tau with gravity, no stop
+        #: reaction, -tau_g - D q', no collision monitor, whose residual takes the whole
+        #: torque) the model's bias is C q' + D q' and tau_g is never computed: one inverse
+        #: dynamics less a tick, and no minus_gravity block. Every form does it alike.
+        self.robot_torque_space = bool(c.robot_compensates_gravity) and \
+            c.torque_limits is None and c.collision is None
 
     def _setup_model(self, model_plant, initial_positions, initial_velocities) -> None:
         """The controller's own model context (model errors applied), q0, v0 and A(q0)."""
@@ -634,7 +643,8 @@ class RobustImpedanceController(Diagram):
             plant, self._model_context, self.end_effector_frame, c.task_axes,
             reference_math=not self._fast, orientation_base=orientation_base,
             damping=np.where(compensate, D, 0.0),
-            gravity_output=c.robot_compensates_gravity or self._reaction_is("stop"))
+            gravity_output=(c.robot_compensates_gravity and not self.robot_torque_space) or
+            self._reaction_is("stop"), robot_gravity=self.robot_torque_space)
         #: Rotation-axis data of the task model (None for position-only tasks).
         self.task_model_orientation = task.orientation
         if self.implementation == "fused":
@@ -1055,7 +1065,7 @@ class RobustImpedanceController(Diagram):
         """With robot_compensates_gravity: the command is tau - g(q) (the robot adds g(q)
         itself), g from the controller's model (the task model's tau_g = -g, computed with
         its other terms). The DOBs still see the whole torque."""
-        if not self.config.robot_compensates_gravity:
+        if not self.config.robot_compensates_gravity or self.robot_torque_space:
             return tau
         command = self._add("minus_gravity", Adder(2, self.n))
         self._b.Connect(tau, command.get_input_port(0))

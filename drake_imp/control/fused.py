@@ -91,6 +91,7 @@ class FusedController(LeafSystem):
 
     def __init__(self, task, actuator, K, B, period: float, dob=None, ismc=None,
                  joint_dob=None, xdot0=None, v0=None, robot_gravity: bool = False,
+                 robot_space: bool = False,
                  torque_limits=None, anti_windup_ismc: str = "none",
                  anti_windup_dob: bool = True, force=None, driver=None, monitor=None,
                  posture: bool = False, stop_damping=None, live: bool = False,
@@ -138,6 +139,13 @@ class FusedController(LeafSystem):
         self._jgate = joint_dob is not None and self._reaction in ("yield_nullspace",
                                                                    "compliant")
         self._stop_D = None if stop_damping is None else np.asarray(stop_damping, float)
+        #: The tick in the torque the robot is commanded (RobustImpedanceController.
+        #: robot_torque_space): its model's bias C v + D v, tau_g not computed.
+        self.robot_torque_space = bool(robot_space)
+        if self.robot_torque_space and not (self._robot_gravity and self._limits is None
+                                            and self._stop_D is None and monitor is None):
+            raise ValueError("robot_space: only where the robot compensates gravity, with no "
+                             "torque limits, stop reaction or collision monitor")
         self._K = np.asarray(K, float)
         n, m = self.n, self.m = task.n, task.m
         self.T = float(period)
@@ -380,7 +388,7 @@ class FusedController(LeafSystem):
         tk, none = self._task, self._none
         M, bias, tau_g, p, R, Jf, Jdvf = model_quantities(
             tk._plant, tk._ctx, tk._frame, state, tk.orientation is not None, tk._scratch,
-            tk._damping, tk._gravity)
+            tk._damping, tk._gravity, self.robot_torque_space)
         sensed, has = none, False
         if self._mon is not None and ft is not None and x[self._mon_sl[0]][self._mon._k + 5]:
             s = self._mon.sensed_torque(state[:self.n], np.asarray(ft, dtype=float))

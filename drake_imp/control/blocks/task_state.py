@@ -120,7 +120,8 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
                           damping: "np.ndarray | None" = None,
                           out: "TaskDynamics | None" = None,
                           scratch: "ModelScratch | None" = None,
-                          copy_state: bool = True, gravity: bool = False) -> TaskDynamics:
+                          copy_state: bool = True, gravity: bool = False,
+                          robot_gravity: bool = False) -> TaskDynamics:
     """Evaluate the model at ``state`` = [q; v] (writes ``context``; fills ``out`` in place
     when given, else a new TaskDynamics).
 
@@ -134,7 +135,9 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
     (TaskSpaceModel sets it to the compensated D; ``damping`` is not read). ``copy_state``:
     False when ``state`` is a fresh array the result may keep (an input port's Eval).
     ``gravity``: also fill tau_g (Drake's gravity generalized force, from the kinematics
-    already computed at this state).
+    already computed at this state). ``robot_gravity``: the bias in the torque a robot that
+    adds its own gravity compensation is commanded, C v + D v, and tau_g zeros
+    (model_quantities).
 
     Lambda and Jbar: one inverse A^-1 per state (pydrake.math.inv, Eigen's LU), shared with
     the blocks downstream; ``reference_math``: the straightforward Cholesky/eigen computation
@@ -151,7 +154,9 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
         plant.SetPositionsAndVelocities(context, state)
         world, origin = plant.world_frame(), _ORIGIN
         M = plant.CalcMassMatrix(context)
-        bias = plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)
+        bias = plant.CalcBiasTerm(context)
+        if not robot_gravity:
+            bias = bias - plant.CalcGravityGeneralizedForces(context)
         if damping is not None:
             bias += damping * v
         if orientation is None:
@@ -174,10 +179,12 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
         xdot = J.dot(v)
         t = task_space_terms_reference(M, J)
         d.M_inv, d.Lambda, d.Jbar = None, t.Lambda, t.Jbar
-        tau_g = plant.CalcGravityGeneralizedForces(context) if gravity else _ZEROS0
+        tau_g = np.zeros(n) if robot_gravity else \
+            plant.CalcGravityGeneralizedForces(context) if gravity else _ZEROS0
     else:       # pydrake's quantities, then the compiled model stage
         M, bias, tau_g, p, R, Jf, Jdvf = model_quantities(
-            plant, context, frame, state, orientation is not None, scratch, damping, gravity)
+            plant, context, frame, state, orientation is not None, scratch, damping, gravity,
+            robot_gravity)
         o = orientation
         x, xdot, J, Jdv, d.M_inv, d.Lambda, d.Jbar = st.task_model(
             M, p, R, Jf, Jdvf, v, o is not None, row_index(rows, o is not None),
@@ -193,20 +200,28 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
 
 def model_quantities(plant: MultibodyPlant, context: Context, frame, state: np.ndarray,
                      spatial: bool, scratch: "ModelScratch | None" = None,
-                     damping: "np.ndarray | None" = None, gravity: bool = False):
+                     damping: "np.ndarray | None" = None, gravity: bool = False,
+                     robot_gravity: bool = False):
     """pydrake's model quantities at ``state`` (written into ``context``), as few calls as
     give them: (A(q), C q' - g + D q', tau_g (empty unless ``gravity``), the hand's position
     p and orientation R (identity unless ``spatial``), its Jacobian and J'q', all rows:
     translational (3), or ``spatial`` [w; v] (6)). With ``scratch`` and no ``gravity`` the
     bias is one inverse dynamics with the context's force elements (gravity, the joint
-    damping set in it); else C q' - tau_g + D q' with ``damping`` D."""
+    damping set in it); else C q' - tau_g + D q' with ``damping`` D. ``robot_gravity``: in
+    the torque a robot that adds its own gravity compensation is commanded (a Franka's): the
+    bias C q' + D q' (no -tau_g) and tau_g zeros, not computed (one inverse dynamics less)."""
     n = len(state) // 2
     plant.SetPositionsAndVelocities(context, state)
     world = plant.world_frame() if scratch is None else scratch.world
     origin = _ORIGIN
     M = plant.CalcMassMatrix(context)
     tau_g = _ZEROS0
-    if scratch is not None and not gravity:
+    if robot_gravity:                   # C q' + D q': the robot adds its own gravity
+        tau_g = np.zeros(n)
+        bias = plant.CalcBiasTerm(context)
+        if damping is not None:
+            bias += damping * state[n:]
+    elif scratch is not None and not gravity:
         plant.CalcForceElementsContribution(context, scratch.forces)  # gravity, joint damping
         bias = plant.CalcInverseDynamics(context, scratch.zero, scratch.forces)
     else:               # C q' - tau_g + D q' (tau_g is wanted too: two calls, not three)
@@ -244,6 +259,8 @@ class TaskSpaceModel(LeafSystem):
     Owns the controller's model plant and its context; never reads the simulated plant.
     ``reference_math``: use the straightforward Cholesky/eigen computation of Lambda and
     C v - g from CalcBiasTerm and the gravity forces.
+    ``robot_gravity``: the bias in the torque a robot that adds its own gravity compensation
+    is commanded, C v + D v (compute_task_dynamics), no gravity output.
     ``damping``: per-joint damping D that the model compensates (bias += D v), or None. The
     context's joint damping is set to it (0 where None), so that the fast path's single
     inverse dynamics with the force elements compensates exactly that.
@@ -252,7 +269,8 @@ class TaskSpaceModel(LeafSystem):
     def __init__(self, model: MultibodyPlant, model_context: Context, end_effector_frame: str,
                  task_axes: Sequence[str], reference_math: bool = False,
                  orientation_base: "np.ndarray | None" = None,
-                 damping: "np.ndarray | None" = None, gravity_output: bool = False):
+                 damping: "np.ndarray | None" = None, gravity_output: bool = False,
+                 robot_gravity: bool = False):
         super().__init__()
         self._plant = model
         self._ctx = model_context
@@ -260,6 +278,9 @@ class TaskSpaceModel(LeafSystem):
         self._rows = self.rows = axis_rows(task_axes)
         self.end_effector_frame = end_effector_frame
         self._reference_math = reference_math
+        #: The bias in the torque a robot that adds its own gravity compensation is
+        #: commanded (C v + D v; compute_task_dynamics' robot_gravity).
+        self.robot_gravity = bool(robot_gravity)
         n = self.n = model.num_velocities()
         m = self.m = len(task_axes)
         self._input = self.DeclareVectorInputPort("plant_state", 2 * n)
@@ -307,7 +328,8 @@ class TaskSpaceModel(LeafSystem):
         return compute_task_dynamics(self._plant, self._ctx, self._frame, self._rows, state,
                                      self._reference_math, self.orientation, r_d,
                                      self._damping, out=out, scratch=self._scratch,
-                                     copy_state=copy_state, gravity=self._gravity)
+                                     copy_state=copy_state, gravity=self._gravity,
+                                     robot_gravity=self.robot_gravity)
 
     def _calc_dynamics(self, context: Context, value: AbstractValue) -> None:
         self.evaluate(self._input.Eval(context),
