@@ -121,14 +121,18 @@ def test_the_driver_stages_by_hand():
 def test_pack_keeps_each_setting_under_one_name():
     """A setting's name is in one table only (an int flag and a scalar of one name wrote
     over each other once: the monitor's posture scale hid the reaction's flag)."""
-    a, b, c = set(st.INTS), set(st.SCALARS), set(st.ARRAYS)
-    assert not (a & b or a & c or b & c)
+    names = [st.INTS, st.SCALARS, st.ARRAYS, st.INT_ARRAYS]
+    assert sum(len(set(t)) for t in names) == len(set().union(*map(set, names)))
     with pytest.raises(KeyError, match="unknown"):
         st.pack({"no_such_setting": 1})
-    ints, scalars, floats = st.pack({"n": 3, "T": 0.001, "K": [1.0, 2.0]})
+    ints, scalars, floats = st.pack({"n": 3, "T": 0.001, "K": [1.0, 2.0],
+                                     "rows": [3, 5], "rot_component": [2]})
     assert ints[st.I.n] == 3 and scalars[st.S.T] == 0.001
     assert list(st.vec(ints, floats, st.A.K)) == [1.0, 2.0]
     assert st.mat(ints, floats, st.A.G).shape == (0, 0)
+    assert list(st.index(ints, st.IA.rows)) == [3, 5]       # integers, as packed
+    assert list(st.index(ints, st.IA.rot_component)) == [2]
+    assert len(st.index(ints, st.IA.rot_index)) == 0
 
 
 def _python(code: str, **env) -> subprocess.CompletedProcess:

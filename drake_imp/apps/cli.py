@@ -178,7 +178,6 @@ def _run_cases_parallel(exp: Experiment, cases: List[str], args, finished, faile
 
 
 def cmd_run(args) -> int:
-    from drake_imp.results.figures import make_figures
     from drake_imp.results.metrics import case_metrics
     from drake_imp.sim.simulate import SimulationFailed, run_case
 
@@ -281,6 +280,8 @@ def cmd_run(args) -> int:
     if not args.quiet:
         print(f"writing the figures (PNG) to {out}/ ...", file=sys.stderr, flush=True)
     with optional_output("the figures (PNG)"):
+        # matplotlib imported here, once the cases have run (0.5 s of the start otherwise)
+        from drake_imp.results.figures import make_figures
         figures = make_figures(results, first.controller.task_axes, exp.baseline, out)
     from drake_imp.apps.replay import write_diagram_files
     if not args.quiet:

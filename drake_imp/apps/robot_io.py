@@ -773,7 +773,7 @@ class RobotControl:
         elif periods >= self.RESEAT_GAP and ticks.reseat():
             self.reseats += 1               # and again after a gap: s = 0 at this state
         tau = ticks.output("generalized_force")
-        if not math.isfinite(tau.sum()):
+        if not st.all_finite(tau):
             self.stop(utime, f"non-finite torque at t = {t:.3f} s: zero torque sent")
         collision = ticks.output("collision_state")
         if collision[1] > self._detections:
@@ -995,7 +995,7 @@ class _DirectTicks:
 
     def _tick(self) -> np.ndarray:
         if not self._fresh:
-            self.loop.tick(self._t, self._state, self._reference(self._t))
+            self.loop.tick(self._t, self._state, self._reference(self._t), checked=True)
             self._fresh = True
         return self.loop.out
 

@@ -372,7 +372,7 @@ class FusedController(LeafSystem):
 
     def compute(self, x: np.ndarray, state: np.ndarray, ref: np.ndarray, t: float,
                 seat: Optional[np.ndarray] = None, f=None, ft=None, sw=None,
-                kb=None, dtau=None) -> np.ndarray:
+                kb=None, dtau=None, checked: bool = False) -> np.ndarray:
         """The tick (``layout``) at time ``t`` [s] from the held state ``x`` (nx), the
         estimated ``state`` [q; v] (2n), the reference ``ref`` (3m) and, where the case has
         them, the SlidingModeLaw's ``seat``, the external wrench ``f`` (m), the F/T wrench
@@ -381,10 +381,13 @@ class FusedController(LeafSystem):
         replica's (stages.measured_correction):
         pydrake's model quantities at the state, then the compiled tick
         (tick.controller_tick). What the output port computes from its inputs, and what a
-        robot loop calls without a Simulator (FusedLoop)."""
-        state, x, ref = _own(state), _own(x), _own(ref)     # one compiled signature
-        if not math.isfinite(float(state.sum())):   # Drake would abort (DRAKE_DEMAND)
-            raise RuntimeError("the controller's estimated state is not finite")
+        robot loop calls without a Simulator (FusedLoop). ``checked``: ``x``, ``state`` and
+        ``ref`` are writable float arrays and the state is finite (the robot loop's status
+        check): not checked again."""
+        if not checked:
+            state, x, ref = _own(state), _own(x), _own(ref)     # one compiled signature
+            if not math.isfinite(float(state.sum())):   # Drake would abort (DRAKE_DEMAND)
+                raise RuntimeError("the controller's estimated state is not finite")
         tk, none = self._task, self._none
         M, bias, tau_g, p, R, Jf, Jdvf = model_quantities(
             tk._plant, tk._ctx, tk._frame, state, tk.orientation is not None, tk._scratch,
@@ -558,9 +561,12 @@ class FusedLoop:
         if seat is not None:
             self.seat = seat
 
-    def tick(self, t: float, state: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """The tick at t (``slices`` name its segments); kept as ``out``."""
-        self.out = self.fused.compute(self.memory, state, ref, t, self.seat, **self.inputs)
+    def tick(self, t: float, state: np.ndarray, ref: np.ndarray,
+             checked: bool = False) -> np.ndarray:
+        """The tick at t (``slices`` name its segments); kept as ``out``. ``checked``: the
+        state is a finite float array of the caller's own (compute's)."""
+        self.out = self.fused.compute(self.memory, state, ref, t, self.seat, checked=checked,
+                                      **self.inputs)
         return self.out
 
     def commit(self) -> None:

@@ -748,6 +748,15 @@ def status_check(state: np.ndarray, velocity_limits: np.ndarray) -> int:
     return -1
 
 
+@stage
+def all_finite(x: np.ndarray) -> bool:
+    """Whether every entry of x is finite (a command checked before it is sent)."""
+    for v in x:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
 # ------------------------------------------------------------------ the packed configuration
 #: Integer settings, by position in the int array (flags are 0/1).
 INTS = ("n", "m", "nx", "spatial", "clip", "frame", "variable", "live", "tank", "dob",
@@ -769,19 +778,31 @@ S = namedtuple("ScalarIndex", SCALARS)(*range(len(SCALARS)))
 #: Arrays, each (start, rows, cols) in the int table after INTS.
 ARRAYS = ("K", "B", "g0", "g1", "g2", "g3", "D", "V", "c", "TA", "Ad", "Bd", "Cd", "Aj", "Bj",
           "Cj", "G", "offset", "lo", "hi", "kp", "posture_q", "lower", "upper", "velocity",
-          "tau_limits", "stop_D", "own_step", "step", "md", "rows", "rot_index", "rot_component",
-          "R_base", "thresholds_inv")
+          "tau_limits", "stop_D", "own_step", "step", "md", "R_base", "thresholds_inv")
 A = namedtuple("ArrayIndex", ARRAYS)(*range(len(ARRAYS)))
+#: Integer arrays (row indices), each (start, length) in the int table after ARRAYS', their
+#: values after the tables.
+INT_ARRAYS = ("rows", "rot_index", "rot_component")
+IA = namedtuple("IntArrayIndex", INT_ARRAYS)(*range(len(INT_ARRAYS)))
 
 
 def pack(values: Dict[str, object]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(ints, scalars, floats) of the settings ``values`` (names of INTS, SCALARS and
     ARRAYS, each name in one of them; missing ones 0 or empty): the kernel's
     configuration."""
-    unknown = set(values) - set(INTS) - set(SCALARS) - set(ARRAYS)
+    unknown = set(values) - set(INTS) - set(SCALARS) - set(ARRAYS) - set(INT_ARRAYS)
     if unknown:
         raise KeyError(f"stages.pack: unknown settings {sorted(unknown)}")
-    ints = np.zeros(len(INTS) + 3 * len(ARRAYS), dtype=np.int64)
+    index_arrays = [np.asarray(values.get(name, ()), dtype=np.int64).ravel()
+                    for name in INT_ARRAYS]
+    table = len(INTS) + 3 * len(ARRAYS)
+    ints = np.zeros(table + 2 * len(INT_ARRAYS) + sum(len(a) for a in index_arrays),
+                    dtype=np.int64)
+    at = table + 2 * len(INT_ARRAYS)
+    for k, a in enumerate(index_arrays):
+        ints[table + 2 * k:table + 2 * k + 2] = (at, len(a))
+        ints[at:at + len(a)] = a
+        at += len(a)
     for name in INTS:
         ints[getattr(I, name)] = int(values.get(name, 0))
     scalars = np.array([float(values.get(name, 0.0)) for name in SCALARS])
@@ -815,13 +836,11 @@ def mat(ints: np.ndarray, floats: np.ndarray, k: int) -> np.ndarray:
 
 
 @stage
-def index(ints: np.ndarray, floats: np.ndarray, k: int) -> np.ndarray:
-    """Array ``k`` of the packed configuration as integers (row indices)."""
-    v = vec(ints, floats, k)
-    out = np.empty(len(v), dtype=np.int64)
-    for i in range(len(v)):
-        out[i] = int(v[i])
-    return out
+def index(ints: np.ndarray, k: int) -> np.ndarray:
+    """Integer array ``k`` of the packed configuration (INT_ARRAYS: row indices; a view)."""
+    base = len(INTS) + 3 * len(ARRAYS) + 2 * k
+    start, length = ints[base], ints[base + 1]
+    return ints[start:start + length]
 
 
 # ------------------------------------------------------------------ the stages of the law
@@ -962,9 +981,9 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
     Kc = vec(ints, fl, A.K)
     # the model
     xt, xdot, J, Jdv, Minv, _, Jbar = task_model(
-        M, p, R, J_full, Jdv_full, v, ints[I.spatial] == 1, index(ints, fl, A.rows),
-        index(ints, fl, A.rot_index), index(ints, fl, A.rot_component),
-        ref_in[index(ints, fl, A.rot_index)], mat(ints, fl, A.R_base),
+        M, p, R, J_full, Jdv_full, v, ints[I.spatial] == 1, index(ints, IA.rows),
+        index(ints, IA.rot_index), index(ints, IA.rot_component),
+        ref_in[index(ints, IA.rot_index)], mat(ints, fl, A.R_base),
         sc[S.max_condition])
     if len(dtau):
         x = measured_correction(ints, sc, x, dtau, Minv, J)
@@ -974,10 +993,14 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         ref = clip_reference(xt, ref_in, vec(ints, fl, A.c))
     stack = cat(task_state, ref)
     e_z = cat(xt - ref[:m], xdot - ref[m:2 * m])
-    nxt = np.empty(ints[I.nx])
+    nxt = out[len(out) - ints[I.nx]:]        # the next held state: out's last segment
+    # The defaults of the parts a case does without (zeros), and the few vectors written
+    # in place, as slices of one array: one allocation, not a dozen.
+    zeros = np.zeros(3 + 6 * m + 5 * n + 1)
+    zo = 0
     # the impedance law (gains of the tick with a variable impedance, through the tank)
     Kt, Bt = Kc, vec(ints, fl, A.B)
-    tank_out = np.zeros(3)
+    tank_out, zo = zeros[zo:zo + 3], zo + 3
     if ints[I.variable]:
         Kt, Bt = kb[:m].copy(), kb[m:].copy()
         if ints[I.tank]:
@@ -1008,9 +1031,9 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
     gated = ints[I.gated] == 1
     live = ints[I.live] == 1
     # force awareness: Lambda^-1 F (to the DOB and the ISMC), M_d^-1 F with a target inertia
-    w_dob = np.zeros(0)
-    w_ismc = np.zeros(0)
-    lam = np.zeros(m)
+    w_dob = zeros[:0]
+    w_ismc = zeros[:0]
+    lam, zo = zeros[zo:zo + m], zo + m
     if ints[I.force]:
         lam = mat_vec(J, mat_vec(Minv, mat_t_vec(J, f)))
         if live:
@@ -1026,9 +1049,9 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
                 w_ismc = f / vec(ints, fl, A.md) if ints[I.target_inertia] else lam
     known = len(w_ismc) > 0
     # the ISMC
-    s2 = np.zeros(m)
-    u_ismc = np.zeros(m)
-    W = np.zeros(m)
+    s2, zo = zeros[zo:zo + m], zo + m
+    u_ismc, zo = zeros[zo:zo + m], zo + m
+    W, zo = zeros[zo:zo + m], zo + m
     zmode = ints[I.zmode] == 1
     s_i = ints[I.s_ismc]
     if ints[I.ismc]:
@@ -1054,7 +1077,7 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         else:
             u += react[0] * u_ismc
     # the task DOB
-    d_hat = np.zeros(m)
+    d_hat, zo = zeros[zo:zo + m], zo + m
     s_d = ints[I.s_dob]
     xd = x[s_d:s_d + ints[I.n_dob]]
     if ints[I.dob]:
@@ -1077,14 +1100,14 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         else:
             u += (1.0 - react[1]) * (Kc * e)
     # the joint DOB
-    dhat_q = np.zeros(n)
+    dhat_q, zo = zeros[zo:zo + n], zo + n
     s_j = ints[I.s_jdob]
     xj = x[s_j:s_j + ints[I.n_jdob]]
     if ints[I.jdob]:
         dhat_q = mat_vec(mat(ints, fl, A.Cj), cat(xj, state))
     # the actuator: a_0 = A^-1 tau_0 - d_hat_q (+ a_l), then the operational-space torque
     null = False
-    a0 = np.zeros(n)
+    a0, zo = zeros[zo:zo + n], zo + n
     scale = react[4 + n:]
     if ints[I.posture]:
         null = True
@@ -1125,7 +1148,7 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         null = True
     tau_raw, qdd = operational_space(M, bias, J, Jbar, Jdv, u, a0 if null else bias, null)
     u_applied = u
-    hold = np.zeros(n + m + 1)
+    hold, zo = zeros[zo:zo + n + m + 1], zo + n + m + 1
     yields = False
     if ints[I.holds]:
         mask, a_h, weight = limit_guard_held(q, v, qdd, lower, upper, velocity, margin, gw,
@@ -1147,7 +1170,7 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         tau_raw = -tau_g - vec(ints, fl, A.stop_D) * v
     # torque limits, the robot's gravity, the driver replica
     tau = tau_raw
-    flags = np.zeros(n)
+    flags, zo = zeros[zo:zo + n], zo + n
     reseat = False
     if ints[I.limits]:
         lim = vec(ints, fl, A.tau_limits)
@@ -1164,7 +1187,7 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
     if ints[I.driver]:
         raw = command
         s_o, s_r, nr = ints[I.s_own], ints[I.s_replica], ints[I.n_replica]
-        own_clip = np.zeros(n)
+        own_clip, zo = zeros[zo:zo + n], zo + n
         franky = ints[I.franky] == 1
         own_step = vec(ints, fl, A.own_step)
         if ints[I.own] and franky:   # within L T of the replica's filtered torque
@@ -1276,4 +1299,3 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         k = put(out, k, xm[:n])
         k = put(out, k, xm[5 * n:6 * n])
         k = put(out, k, react)
-    out[k:k + len(nxt)] = nxt
