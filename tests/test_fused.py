@@ -345,3 +345,48 @@ def test_a_live_session_is_the_same_in_both_forms():
     assert np.abs(blocks["x"] - fused["x"]).max() <= 1e-12
     assert np.abs(blocks["tau"] - fused["tau"]).max() <= 1e-9
     assert np.abs(blocks["u_ismc"] - fused["u_ismc"]).max() <= 1e-9
+
+
+def test_the_robots_torque_space_sends_the_same_command_without_the_models_gravity():
+    """With robot_compensates_gravity and nothing that needs g(q) apart, the controller
+    computes the command in the torque the robot is commanded (no gravity call, no
+    minus_gravity block): the model's bias is C v + D v, which is the whole bias (C v - g +
+    D v) plus pydrake's gravity forces; the command is the one computed with gravity and
+    less it, at any state. Torque limits (they clip tau with gravity) keep the subtraction."""
+    from pydrake.systems.framework import DiagramBuilder  # noqa: F401 (pydrake loaded)
+
+    from drake_imp.control.blocks.task_state import model_quantities
+    s = load_experiment(REPO / "scenarios/fr3_circle.yaml").cases["proposed"]
+    assert s.controller.robot_compensates_gravity and s.controller.torque_limits is None
+    blocks = make_controller(s, implementation="fast")
+    assert blocks.robot_torque_space and "minus_gravity" not in blocks.blocks
+    ctl = make_controller(s, implementation="fused")
+    fused = ctl.blocks["fused_controller"]
+    assert fused.robot_torque_space
+    tk = fused._task
+    rng = np.random.default_rng(3)
+    n, m = fused.n, fused.m
+    q0 = np.asarray(s.robot.initial_positions, dtype=float)
+    for _ in range(5):
+        state = np.concatenate((q0 + rng.uniform(-0.3, 0.3, n), rng.uniform(-1, 1, n)))
+        _, robot_bias, zeros, *_ = model_quantities(
+            tk._plant, tk._ctx, tk._frame, state, True, tk._scratch, tk._damping, True, True)
+        _, bias, tau_g, *_ = model_quantities(
+            tk._plant, tk._ctx, tk._frame, state, True, tk._scratch, tk._damping, True)
+        tk._plant.SetPositionsAndVelocities(tk._ctx, state)
+        g = tk._plant.CalcGravityGeneralizedForces(tk._ctx)        # pydrake's, independent
+        assert not zeros.any() and np.abs(tau_g - g).max() <= 1e-12 * np.abs(g).max()
+        assert np.abs(robot_bias - (bias + g)).max() <= 1e-12 * np.abs(g).max()
+        ref = np.concatenate((rng.uniform(-0.05, 0.05, m) + 0.4, np.zeros(2 * m)))
+        x = fused.x0.copy()
+        sl = np.cumsum([0] + list(fused.layout.values()))
+        at = dict(zip(fused.layout, zip(sl[:-1], sl[1:])))
+        a, b = at["command"]
+        command = fused.compute(x, state, ref, 0.0)[a:b]
+        fused.robot_torque_space, tk._gravity = False, True     # tau - g, as before
+        with_gravity = fused.compute(x, state, ref, 0.0)[a:b]
+        fused.robot_torque_space, tk._gravity = True, False
+        assert np.abs(command - with_gravity).max() <= 1e-9 * max(1.0, np.abs(g).max())
+    s.controller.torque_limits = [80.0] * n
+    limited = make_controller(s, implementation="fast")
+    assert not limited.robot_torque_space and "minus_gravity" in limited.blocks

@@ -778,3 +778,19 @@ def test_with_every_answer_on_time_measured_is_the_mirror(path, case):
     assert before.sum() >= 1000
     for key in ("tau", "x", "d_hat", "s"):
         assert np.array_equal(runs[0][key][before], runs[1][key][before]), key
+
+
+def test_the_loops_log_is_written_in_place_and_grows():
+    """TickLog: each row a view into one preallocated array, doubled when full; array()
+    is the rows written, in order, as a copy."""
+    from drake_imp.apps.robot_io import TickLog
+    log = TickLog(3, capacity=4)
+    assert log.last() is None and log.array().shape == (0, 3)
+    for k in range(10):
+        row = log.next_row()
+        row[:] = (k, 2 * k, -k)
+    a = log.array()
+    assert a.shape == (10, 3) and np.array_equal(a[:, 0], np.arange(10))
+    assert np.array_equal(a[:, 1], 2 * np.arange(10)) and list(log.last()) == [9, 18, -9]
+    a[0, 0] = 99.0
+    assert log.array()[0, 0] == 0.0                 # a copy

@@ -133,6 +133,33 @@ def test_pack_keeps_each_setting_under_one_name():
     assert list(st.index(ints, st.IA.rows)) == [3, 5]       # integers, as packed
     assert list(st.index(ints, st.IA.rot_component)) == [2]
     assert len(st.index(ints, st.IA.rot_index)) == 0
+    with pytest.raises(KeyError, match="unknown"):     # derived by pack, not given
+        st.pack({"Ad_nz": [1.0]})
+
+
+def test_a_sparse_product_sums_as_the_dense_one():
+    """The observers' matrices packed by their nonzeros: A x over them is numpy's row sums
+    in column order (mat_vec's), bit for bit with finite x, whatever the pattern (a
+    block-diagonal DOB matrix, an empty row, a dense one)."""
+    rng = np.random.default_rng(5)
+    dob = np.kron(np.eye(3), rng.normal(size=(4, 4)))            # 12 x 12, 3 blocks
+    cases = [dob, np.vstack([dob[:5], np.zeros((1, 12)), dob[6:]]), rng.normal(size=(3, 7))]
+    for M in cases:
+        ints, _, floats = st.pack({"Aj": M})
+        x = rng.normal(size=M.shape[1])
+        y = st.sparse(ints, floats, st.SP.Aj, x)
+        by_rows = np.array([sum_in_order(M[i], x) for i in range(M.shape[0])])
+        assert np.array_equal(y, by_rows) and np.array_equal(y, st.mat_vec(M, x))
+        nz = st.vec(ints, floats, st.A.Aj_nz)
+        assert len(nz) == np.count_nonzero(M)
+
+
+def sum_in_order(row, x) -> float:
+    """sum_j row_j x_j, left to right, from 0.0 (the order mat_vec sums a row in)."""
+    acc = 0.0
+    for a, b in zip(row, x):
+        acc += float(a) * float(b)
+    return acc
 
 
 def _python(code: str, **env) -> subprocess.CompletedProcess:

@@ -25,7 +25,6 @@ uncovered option would be named (the component refuses it; the tools fall back).
 """
 from __future__ import annotations
 
-import math
 from typing import List, Optional
 
 import numpy as np
@@ -386,7 +385,7 @@ class FusedController(LeafSystem):
         check): not checked again."""
         if not checked:
             state, x, ref = _own(state), _own(x), _own(ref)     # one compiled signature
-            if not math.isfinite(float(state.sum())):   # Drake would abort (DRAKE_DEMAND)
+            if not tick.all_finite(state):          # Drake would abort (DRAKE_DEMAND)
                 raise RuntimeError("the controller's estimated state is not finite")
         tk, none = self._task, self._none
         M, bias, tau_g, p, R, Jf, Jdvf = model_quantities(

@@ -35,7 +35,7 @@ from drake_imp.control.jit import stage
 
 
 # --------------------------------------------------------------------------- linear algebra
-@stage
+@stage(inline=True)
 def mat_vec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """A x, each row summed in column order (the columns in the outer loop: the rows'
     sums advance together, the same sums as one row at a time)."""
@@ -48,7 +48,7 @@ def mat_vec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     return y
 
 
-@stage
+@stage(inline=True)
 def mat_t_vec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """A^T x, each entry summed in row order."""
     rows, cols = A.shape
@@ -212,7 +212,7 @@ def task_coordinates(p: np.ndarray, R: np.ndarray, spatial: bool, rows: np.ndarr
     return x
 
 
-@stage
+@stage(inline=True)
 def select_rows(A: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """The rows ``rows`` of A (a new C-ordered array)."""
     out = np.empty((len(rows), A.shape[1]))
@@ -776,23 +776,44 @@ SCALARS = ("T", "d_max", "phi", "max_condition", "a", "tank_hi", "tank_lo", "tan
            "yield_tolerance")
 S = namedtuple("ScalarIndex", SCALARS)(*range(len(SCALARS)))
 #: Arrays, each (start, rows, cols) in the int table after INTS.
-ARRAYS = ("K", "B", "g0", "g1", "g2", "g3", "D", "V", "c", "TA", "Ad", "Bd", "Cd", "Aj", "Bj",
-          "Cj", "G", "offset", "lo", "hi", "kp", "posture_q", "lower", "upper", "velocity",
-          "tau_limits", "stop_D", "own_step", "step", "md", "R_base", "thresholds_inv")
+ARRAYS = ("K", "B", "g0", "g1", "g2", "g3", "D", "V", "c", "TA", "G", "offset", "lo", "hi",
+          "kp", "posture_q", "lower", "upper", "velocity", "tau_limits", "stop_D", "own_step",
+          "step", "md", "R_base", "thresholds_inv")
+#: The observers' matrices, block-diagonal per axis or joint (85-90 % zeros): pack keeps
+#: them by their nonzeros (``<name>_nz`` their values row by row, the int array
+#: ``<name>_csr`` = [rows; row starts (rows + 1); columns]), which the tick multiplies
+#: (csr_mat_vec: the same sums as the dense product).
+SPARSE = ("Ad", "Bd", "Cd", "Aj", "Bj", "Cj")
+SP = namedtuple("SparseIndex", SPARSE)(*range(len(SPARSE)))
+ARRAYS = ARRAYS + tuple(f"{name}_nz" for name in SPARSE)
 A = namedtuple("ArrayIndex", ARRAYS)(*range(len(ARRAYS)))
 #: Integer arrays (row indices), each (start, length) in the int table after ARRAYS', their
 #: values after the tables.
-INT_ARRAYS = ("rows", "rot_index", "rot_component")
+INT_ARRAYS = ("rows", "rot_index", "rot_component") + tuple(f"{name}_csr" for name in SPARSE)
 IA = namedtuple("IntArrayIndex", INT_ARRAYS)(*range(len(INT_ARRAYS)))
 
 
+def _nonzeros(a) -> Tuple[np.ndarray, np.ndarray]:
+    """(values, [rows; row starts; columns]) of a matrix's nonzeros, row by row."""
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    r, c = np.nonzero(a)                        # row-major: columns ascending in a row
+    starts = np.searchsorted(r, np.arange(a.shape[0] + 1))
+    return a[r, c], np.concatenate(([a.shape[0]], starts, c)).astype(np.int64)
+
+
 def pack(values: Dict[str, object]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(ints, scalars, floats) of the settings ``values`` (names of INTS, SCALARS and
-    ARRAYS, each name in one of them; missing ones 0 or empty): the kernel's
+    """(ints, scalars, floats) of the settings ``values`` (names of INTS, SCALARS, ARRAYS,
+    INT_ARRAYS and SPARSE, each name in one of them; missing ones 0 or empty): the kernel's
     configuration."""
-    unknown = set(values) - set(INTS) - set(SCALARS) - set(ARRAYS) - set(INT_ARRAYS)
+    derived = {f"{n}_nz" for n in SPARSE} | {f"{n}_csr" for n in SPARSE}
+    unknown = set(values) - set(INTS) - set(SCALARS) - set(ARRAYS) - set(INT_ARRAYS) - \
+        set(SPARSE) | (set(values) & derived)
     if unknown:
         raise KeyError(f"stages.pack: unknown settings {sorted(unknown)}")
+    values = dict(values)
+    for name in SPARSE:
+        if name in values:
+            values[f"{name}_nz"], values[f"{name}_csr"] = _nonzeros(values.pop(name))
     index_arrays = [np.asarray(values.get(name, ()), dtype=np.int64).ravel()
                     for name in INT_ARRAYS]
     table = len(INTS) + 3 * len(ARRAYS)
@@ -819,7 +840,7 @@ def pack(values: Dict[str, object]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]
     return ints, scalars, np.concatenate(chunks) if chunks else np.zeros(0)
 
 
-@stage
+@stage(inline=True)
 def vec(ints: np.ndarray, floats: np.ndarray, k: int) -> np.ndarray:
     """Array ``k`` of the packed configuration, flat (a view)."""
     base = len(INTS) + 3 * k
@@ -827,7 +848,7 @@ def vec(ints: np.ndarray, floats: np.ndarray, k: int) -> np.ndarray:
     return floats[start:start + rows * cols]
 
 
-@stage
+@stage(inline=True)
 def mat(ints: np.ndarray, floats: np.ndarray, k: int) -> np.ndarray:
     """Array ``k`` of the packed configuration as its matrix (a view)."""
     base = len(INTS) + 3 * k
@@ -835,7 +856,7 @@ def mat(ints: np.ndarray, floats: np.ndarray, k: int) -> np.ndarray:
     return floats[start:start + rows * cols].reshape((rows, cols))
 
 
-@stage
+@stage(inline=True)
 def index(ints: np.ndarray, k: int) -> np.ndarray:
     """Integer array ``k`` of the packed configuration (INT_ARRAYS: row indices; a view)."""
     base = len(INTS) + 3 * len(ARRAYS) + 2 * k
@@ -844,7 +865,7 @@ def index(ints: np.ndarray, k: int) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ the stages of the law
-@stage
+@stage(inline=True)
 def clip_reference(x: np.ndarray, ref: np.ndarray, c: np.ndarray) -> np.ndarray:
     """The reference with x_d moved to within c of x: x_d* = x - sat_c(x - x_d)."""
     out = ref.copy()
@@ -855,7 +876,7 @@ def clip_reference(x: np.ndarray, ref: np.ndarray, c: np.ndarray) -> np.ndarray:
     return out
 
 
-@stage
+@stage(inline=True)
 def impedance_fixed(stack, g0, g1, g2, g3, m: int) -> np.ndarray:
     """u_nom = ((((g0 x + g1 x') + g2 x_d) + g3 x_d') + x_d'') elementwise, as the block's
     MatrixGain sums its diagonal blocks."""
@@ -867,7 +888,7 @@ def impedance_fixed(stack, g0, g1, g2, g3, m: int) -> np.ndarray:
     return u
 
 
-@stage
+@stage(inline=True)
 def unit_vector_law(s2: np.ndarray, d_max: float, phi: float) -> np.ndarray:
     """u_ismc = -d_max s2 / max(|s2|, phi) (paper Eq. 21; 0 where s2 = 0 and phi = 0)."""
     acc = 0.0
@@ -882,10 +903,26 @@ def unit_vector_law(s2: np.ndarray, d_max: float, phi: float) -> np.ndarray:
     return out
 
 
-@stage
-def affine(A_: np.ndarray, x: np.ndarray, B_: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """(A x) + (B u), each product summed row by row."""
-    return mat_vec(A_, x) + mat_vec(B_, u)
+@stage(inline=True)
+def csr_mat_vec(values: np.ndarray, index: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A x of a matrix packed by its nonzeros (pack's SPARSE: ``values`` row by row,
+    ``index`` = [rows; row starts; columns]), each row summed in column order over its
+    nonzeros: mat_vec's sums, since a zero's product adds nothing to a finite sum."""
+    rows = index[0]
+    y = np.zeros(rows)
+    for i in range(rows):
+        acc = 0.0
+        for k in range(index[1 + i], index[2 + i]):
+            acc += values[k] * x[index[rows + 2 + k]]
+        y[i] = acc
+    return y
+
+
+@stage(inline=True)
+def sparse(ints: np.ndarray, floats: np.ndarray, k: int, x: np.ndarray) -> np.ndarray:
+    """A x of SPARSE[k] (SP) of the packed configuration (csr_mat_vec)."""
+    return csr_mat_vec(vec(ints, floats, len(ARRAYS) - len(SPARSE) + k),
+                       index(ints, len(INT_ARRAYS) - len(SPARSE) + k), x)
 
 
 @stage
@@ -913,14 +950,14 @@ def error_state_matrix(K: np.ndarray, B: np.ndarray, V: np.ndarray, has_frame: b
     return T * Az
 
 
-@stage
+@stage(inline=True)
 def put(out: np.ndarray, k: int, part: np.ndarray) -> int:
     """``part`` written into ``out`` from ``k``; the position after it."""
     out[k:k + len(part)] = part
     return k + len(part)
 
 
-@stage
+@stage(inline=True)
 def cat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = np.empty(len(a) + len(b))
     out[:len(a)] = a
@@ -1084,7 +1121,7 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         arg = cat(xd, task_state)
         if len(w_dob):
             arg = cat(arg, w_dob)
-        d_hat = mat_vec(mat(ints, fl, A.Cd), arg)
+        d_hat = sparse(ints, fl, SP.Cd, arg)                    # C_d [x_d; task state]
         if live:
             u += -d_hat * (1.0 if sw[0] > 0.5 else 0.0)
         elif not gated or react[0] == 1.0:
@@ -1104,7 +1141,7 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
     s_j = ints[I.s_jdob]
     xj = x[s_j:s_j + ints[I.n_jdob]]
     if ints[I.jdob]:
-        dhat_q = mat_vec(mat(ints, fl, A.Cj), cat(xj, state))
+        dhat_q = sparse(ints, fl, SP.Cj, cat(xj, state))       # C_j [x_j; q; v]
     # the actuator: a_0 = A^-1 tau_0 - d_hat_q (+ a_l), then the operational-space torque
     null = False
     a0, zo = zeros[zo:zo + n], zo + n
@@ -1251,11 +1288,11 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         arg = cat(task_state, u_dob)
         if len(w_dob):
             arg = cat(arg, w_dob)
-        nxt[s_d:s_d + ints[I.n_dob]] = affine(mat(ints, fl, A.Ad), xd,
-                                                 mat(ints, fl, A.Bd), arg)
+        nxt[s_d:s_d + ints[I.n_dob]] = sparse(ints, fl, SP.Ad, xd) + \
+            sparse(ints, fl, SP.Bd, arg)
     if ints[I.jdob]:
-        nxt[s_j:s_j + ints[I.n_jdob]] = affine(mat(ints, fl, A.Aj), xj,
-                                                  mat(ints, fl, A.Bj), cat(state, qdd))
+        nxt[s_j:s_j + ints[I.n_jdob]] = sparse(ints, fl, SP.Aj, xj) + \
+            sparse(ints, fl, SP.Bj, cat(state, qdd))
     # write the tick
     k = put(out, 0, tau)
     k = put(out, k, command)
