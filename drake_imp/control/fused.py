@@ -381,8 +381,8 @@ class FusedController(LeafSystem):
         pydrake's model quantities at the state, then the compiled tick
         (tick.controller_tick). What the output port computes from its inputs, and what a
         robot loop calls without a Simulator (FusedLoop). ``checked``: ``x``, ``state`` and
-        ``ref`` are writable float arrays and the state is finite (the robot loop's status
-        check): not checked again."""
+        ``ref`` (and ``seat``) are writable float arrays and the state is finite (the robot
+        loop's status check): not checked again."""
         if not checked:
             state, x, ref = _own(state), _own(x), _own(ref)     # one compiled signature
             if not tick.all_finite(state):          # Drake would abort (DRAKE_DEMAND)
@@ -395,13 +395,16 @@ class FusedController(LeafSystem):
         if self._mon is not None and ft is not None and x[self._mon_sl[0]][self._mon._k + 5]:
             s = self._mon.sensed_torque(state[:self.n], np.asarray(ft, dtype=float))
             if s is not None:
-                sensed, has = s, True
+                sensed, has = _own(s), True
         out = np.empty(self._size)
         ints, scalars, floats = self._config
-        tick.controller_tick(ints, scalars, floats, x,
-                             self._no_seat if seat is None else _own(seat), float(t), state,
+        if seat is None:
+            seat = self._no_seat
+        elif not checked:
+            seat = _own(seat)
+        tick.controller_tick(ints, scalars, floats, x, seat, float(t), state,
                              ref, M, bias, tau_g, p, R, Jf, Jdvf,
-                             none if f is None else _own(f), _own(sensed), has,
+                             none if f is None else _own(f), sensed, has,
                              none if sw is None else _own(sw), none if kb is None else _own(kb),
                              none if dtau is None else _own(dtau), out)
         return out
@@ -572,9 +575,9 @@ class FusedLoop:
         """The update of the last tick: the held state becomes its ``next`` (the one before
         is kept as ``previous``)."""
         self.inputs.pop("dtau", None)           # the robot's report of one period only
-        if self._next is not None:
+        if self._next is not None:      # a view: each tick's out is a new array
             self.previous = self.memory
-            self.memory = self.out[self._next].copy()
+            self.memory = self.out[self._next]
 
     def measured(self, controller, measured, sent) -> None:
         """controller.driver_model.measured at the start of a tick that follows the last

@@ -237,7 +237,7 @@ def model_quantities(plant: MultibodyPlant, context: Context, frame, state: np.n
                                                        world)[:, 0]
     else:
         X = plant.CalcRelativeTransform(context, world, frame).GetAsMatrix34()   # [R p]
-        p, R = X[:, 3].copy(), X[:, :3].copy()
+        p, R = X[:, 3], X[:, :3].copy()     # p: a contiguous column of the F-ordered X
         Jf = plant.CalcJacobianSpatialVelocity(context, _KV, frame, origin, world, world)
         Jdvf = plant.CalcBiasSpatialAcceleration(context, _KV, frame, origin, world,
                                                  world).get_coeffs()          # [w; v]
