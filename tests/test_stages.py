@@ -238,3 +238,28 @@ def test_a_first_compile_is_said_once_and_the_next_run_loads_it(tmp_path):
     assert len(said) == 1 and "compiled" in said[0] and " s (cached" in said[0], first.stderr
     assert "drake-imp:" not in second.stderr, second.stderr
     assert first.stdout == second.stdout
+
+
+def test_ctrl_c_in_a_stages_return_is_an_interrupt_not_a_system_error():
+    """SIGINT landing in numba's boxing of a returned array (its C code calls the Python
+    _numba_unpickle) came out as a SystemError with a traceback (an interrupted run, 2 of 8
+    times under load). The CLI's handler puts it off by 2 ms there, and raises it anywhere
+    else."""
+    import signal
+    import time
+    from types import SimpleNamespace
+
+    from drake_imp.control import jit
+    numba = pytest.importorskip("numba")
+    unpickle = numba.core.serialize._numba_unpickle.__code__
+    assert jit._in_numbas_boxing(SimpleNamespace(f_code=unpickle))   # numba's own name
+    with pytest.raises(KeyboardInterrupt):
+        jit.on_interrupt(signal.SIGINT, sys._getframe())
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        assert jit.install_interrupt_guard()
+        jit.on_interrupt(signal.SIGINT, SimpleNamespace(f_code=unpickle))     # put off
+        with pytest.raises(KeyboardInterrupt):                          # ... and then raised
+            time.sleep(5.0)
+    finally:
+        signal.signal(signal.SIGINT, before)

@@ -1093,6 +1093,8 @@ def cmd_schema(args) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    from drake_imp.control.jit import install_interrupt_guard
+    install_interrupt_guard()       # Ctrl-C in a compiled stage's return: an interrupt too
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "duration", None) is not None and not (

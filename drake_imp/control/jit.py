@@ -94,6 +94,46 @@ def warm_up(calls: Callable[[], None]) -> None:
             f"(cached: the next run loads them)")
 
 
+def _in_numbas_boxing(frame) -> bool:
+    """Whether ``frame`` is numba's ``_numba_unpickle``: the Python function its C code calls
+    while it boxes an array a compiled stage returns. An exception raised there (Ctrl-C's
+    KeyboardInterrupt) is lost by that C code and surfaces as a SystemError."""
+    code = getattr(frame, "f_code", None)
+    return code is not None and code.co_name == "_numba_unpickle" and \
+        code.co_filename.replace("\\", "/").endswith("numba/core/serialize.py")
+
+
+def on_interrupt(signum, frame) -> None:
+    """SIGINT's handler (install_interrupt_guard): KeyboardInterrupt, as Python's own, but
+    not inside numba's boxing of a returned array (_in_numbas_boxing): there the interrupt
+    is put off by 2 ms (a timer thread raises the signal again, ``_thread.interrupt_main``),
+    so that it lands in Python outside numba's C code."""
+    if _in_numbas_boxing(frame):
+        import _thread
+        import threading
+        timer = threading.Timer(0.002, _thread.interrupt_main)
+        timer.daemon = True
+        timer.start()
+        return
+    raise KeyboardInterrupt
+
+
+def install_interrupt_guard() -> bool:
+    """Ctrl-C during a compiled stage's return is a KeyboardInterrupt, not numba's
+    SystemError with a traceback (found in an interrupted ``run`` of the blocks: 2 of 8
+    interrupts at random times, under load). Installs on_interrupt as SIGINT's handler where
+    Python's own is (the main thread, SIGINT neither ignored nor taken by the caller);
+    whether it did."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return signal.getsignal(signal.SIGINT) is on_interrupt
+    signal.signal(signal.SIGINT, on_interrupt)
+    return True
+
+
 def _compiled_now(dispatcher) -> bool:
     """Whether ``dispatcher`` compiled in this process (a cache miss)."""
     stats = getattr(dispatcher, "stats", None)
