@@ -678,12 +678,10 @@ class RobotControl:
         if "limit_hold" in self._out:       # the hold's joints and yield (metrics: limit_hold)
             self.log_layout.update({"held": n, "yielded": m, "yields": 1})
         self.log = TickLog(sum(self.log_layout.values()))
-        at = {}
-        k = 0
-        for key, w in self.log_layout.items():
-            at[key], k = slice(k, k + w), k + w
+        ends = np.cumsum(list(self.log_layout.values()))
         #: {column: slice} of a log row
-        self.log_at = at
+        self.log_at = {key: slice(int(e - w), int(e))
+                       for (key, w), e in zip(self.log_layout.items(), ends)}
         #: The ticks after a gap (statuses missed) at which the ISMC was re-seated (s = 0).
         self.reseats = 0
         self.k = 0
@@ -884,9 +882,7 @@ class RobotControl:
     def result(self):
         from drake_imp.results.result import Result
         log = self.log.array()
-        signals, start = {}, 0
-        for key, w in self.log_layout.items():
-            signals[key], start = log[:, start:start + w].copy(), start + w
+        signals = {key: log[:, sl].copy() for key, sl in self.log_at.items()}
         t = signals.pop("t")[:, 0]
         return Result(case="control", t=t, signals=signals,
                       meta={"n": self.n, "m": self.m, "driver": self.driver.name,
@@ -895,6 +891,25 @@ class RobotControl:
                             "bad_packets": self.bad.count, "collisions": self.collisions,
                             "implementation": self.implementation,
                             "ismc_reseats": self.reseats, "joint_names": self.joint_names})
+
+
+#: The log's columns that are the tick's outputs, and their ports (the column's width of
+#: the port's first entries: x and x_d of the task state and the reference).
+LOGGED_OUTPUTS = (("tau", "generalized_force"), ("x", "task_state"), ("xd", "reference"),
+                  ("d_hat", "disturbance_estimate"), ("s", "sliding_variable"),
+                  ("held", "limit_hold"))
+
+
+def logged_outputs(at: Dict[str, slice]):
+    """[(row positions, port, positions in the port's value)] of LOGGED_OUTPUTS in a log row
+    of columns ``at`` (the hold's port fills its three columns, held, yielded and yields)."""
+    parts = []
+    for column, port in LOGGED_OUTPUTS:
+        if column in at:
+            stop = at["yields"].stop if column == "held" else at[column].stop
+            row = np.arange(at[column].start, stop)
+            parts.append((row, port, row - row[0]))
+    return parts
 
 
 class _SimulatorTicks:
@@ -929,16 +944,9 @@ class _SimulatorTicks:
         return self.c._out[name].Eval(self.ctx)
 
     def log_outputs(self, row: np.ndarray, at: Dict[str, slice]) -> None:
-        """The tick's outputs into a log row (RobotControl.log_layout's tau, x, x_d, d_hat,
-        s and the hold)."""
-        m = self.c.m
-        row[at["tau"]] = self.output("generalized_force")
-        row[at["x"]] = self.output("task_state")[:m]
-        row[at["xd"]] = self.output("reference")[:m]
-        row[at["d_hat"]] = self.output("disturbance_estimate")
-        row[at["s"]] = self.output("sliding_variable")
-        if "held" in at:
-            row[at["held"].start:at["yields"].stop] = self.output("limit_hold")
+        """The tick's outputs into a log row (LOGGED_OUTPUTS)."""
+        for positions, port, entries in logged_outputs(at):
+            row[positions] = self.output(port)[entries]
 
     def first_task_position(self, state: np.ndarray):
         """(x, x_d) at the first status, before the ISMC is seated (the anchor)."""
@@ -1035,20 +1043,13 @@ class _DirectTicks:
         return self.loop.out[sl]
 
     def log_outputs(self, row: np.ndarray, at: Dict[str, slice]) -> None:
-        """_SimulatorTicks.log_outputs from the tick's array: two gathers."""
+        """_SimulatorTicks.log_outputs from the tick's array: one gather."""
         if self._gather is None:
-            sl, m = self._slices, self.c.m
-            seg = lambda name, k=None: np.arange(sl[name].start, sl[name].stop)[:k]  # noqa
-            main = np.concatenate((seg("command"), seg("task_state", m), seg("reference", m),
-                                   seg("disturbance_estimate"), seg("sliding_variable")))
-            hold = seg("limit_hold") if "held" in at else None
-            self._gather = (main, at["tau"].start, hold,
-                            at["held"].start if hold is not None else 0)
-        main, k, hold, h = self._gather
-        out = self._tick()
-        row[k:k + len(main)] = out[main]
-        if hold is not None:
-            row[h:h + len(hold)] = out[hold]
+            parts = logged_outputs(at)
+            self._gather = (np.concatenate([p for p, _, _ in parts]), np.concatenate(
+                [self._slices[port].start + entries for _, port, entries in parts]))
+        positions, gather = self._gather
+        row[positions] = self._tick()[gather]
 
     def first_task_position(self, state: np.ndarray):
         x = self.loop.fused.compute(self.loop.memory, state, self._reference(0.0), 0.0,

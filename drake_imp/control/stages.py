@@ -738,9 +738,8 @@ def monitor_tick(x: np.ndarray, blend: np.ndarray, reaction_now: np.ndarray, rea
 def status_check(state: np.ndarray, velocity_limits: np.ndarray) -> int:
     """A robot status [q; v] checked: -2 if not finite, the first joint over its speed limit
     |v_i| > limit_i, else -1."""
-    for x in state:
-        if not math.isfinite(x):
-            return -2
+    if not all_finite(state):
+        return -2
     n = len(velocity_limits)
     for i in range(n):
         if abs(state[n + i]) > velocity_limits[i]:

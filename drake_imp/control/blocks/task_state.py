@@ -216,17 +216,16 @@ def model_quantities(plant: MultibodyPlant, context: Context, frame, state: np.n
     origin = _ORIGIN
     M = plant.CalcMassMatrix(context)
     tau_g = _ZEROS0
-    if robot_gravity:                   # C q' + D q': the robot adds its own gravity
-        tau_g = np.zeros(n)
-        bias = plant.CalcBiasTerm(context)
-        if damping is not None:
-            bias += damping * state[n:]
-    elif scratch is not None and not gravity:
+    if scratch is not None and not gravity and not robot_gravity:
         plant.CalcForceElementsContribution(context, scratch.forces)  # gravity, joint damping
         bias = plant.CalcInverseDynamics(context, scratch.zero, scratch.forces)
-    else:               # C q' - tau_g + D q' (tau_g is wanted too: two calls, not three)
-        tau_g = plant.CalcGravityGeneralizedForces(context)
-        bias = plant.CalcBiasTerm(context) - tau_g
+    else:       # C q' (+ D q'), less tau_g but where the robot adds its own gravity
+        if robot_gravity:
+            tau_g = np.zeros(n)
+            bias = plant.CalcBiasTerm(context)
+        else:           # tau_g is wanted too: two calls, not three
+            tau_g = plant.CalcGravityGeneralizedForces(context)
+            bias = plant.CalcBiasTerm(context) - tau_g
         if damping is not None:
             bias += damping * state[n:]
     if not spatial:
