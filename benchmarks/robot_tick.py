@@ -5,7 +5,7 @@ the model quantities alone through pydrake, measured interleaved in one run.
     python benchmarks/robot_tick.py [--scenario scenarios/fr3_circle.yaml] [--case proposed]
                                     [--ticks 2000] [--rounds 3] [--collision]
                                     [--forms direct,simulator,fast]
-                                    [--states FILE.npz] [--record FILE.npz]
+                                    [--states FILE.npz] [--record FILE.npz] [--by-tick]
 
 Forms: ``direct`` (the fused form called on arrays, the robot loop's default), ``simulator``
 (the fused form in a Simulator of its diagram), ``fast`` (the block diagram). ``model``: the
@@ -17,7 +17,9 @@ spatial Jacobian and bias acceleration): the floor a tick cannot go below in pyd
 The statuses come from a lockstep run of the case over memq:// (``--record`` writes them,
 ``--states`` replays them: every form then sees the same robot), with the garbage collector
 off as ``RobotControl.run`` serves them. Prints p50 / p99 of each, per round and over all
-rounds, and each form's ratio to the model's in the same run.
+rounds, and each form's ratio to the model's in the same run. ``--by-tick``: the model
+quantities timed after each tick of each form (one plant of their own), so that a burst of the
+machine's load falls on both: the ratios of p99 are then the code's, not the moment's.
 """
 from __future__ import annotations
 
@@ -78,8 +80,9 @@ def replay(form: str, utime, q, v, ticks: int = None, s=None):
     return control.result()["latency"][:, 0], handle
 
 
-def model_calls(s, q, v) -> np.ndarray:
-    """The model quantities alone at each state [s per state] (module docstring)."""
+def model_once(s):
+    """A function of (q, v) that computes the model quantities alone (module docstring) on
+    a plant and context of its own and returns the time it took [s]."""
     from pydrake.multibody.tree import JacobianWrtVariable
 
     from drake_imp.sim.parts import make_model_plant
@@ -88,18 +91,40 @@ def model_calls(s, q, v) -> np.ndarray:
     ctx = plant.CreateDefaultContext()
     frame, world = plant.GetFrameByName(s.robot.end_effector_frame), plant.world_frame()
     origin, kv = np.zeros(3), JacobianWrtVariable.kV
-    out = np.zeros(len(q))
-    for k in range(len(q)):
+
+    def once(q, v) -> float:
         t0 = time.perf_counter()
-        plant.SetPositionsAndVelocities(ctx, np.concatenate((q[k], v[k])))
+        plant.SetPositionsAndVelocities(ctx, np.concatenate((q, v)))
         plant.CalcMassMatrix(ctx)
         plant.CalcBiasTerm(ctx)
         plant.CalcGravityGeneralizedForces(ctx)
         plant.CalcRelativeTransform(ctx, world, frame)
         plant.CalcJacobianSpatialVelocity(ctx, kv, frame, origin, world, world)
         plant.CalcBiasSpatialAcceleration(ctx, kv, frame, origin, world, world)
-        out[k] = time.perf_counter() - t0
-    return out
+        return time.perf_counter() - t0
+    return once
+
+
+def model_calls(s, q, v) -> np.ndarray:
+    """The model quantities alone at each state [s per state] (module docstring)."""
+    once = model_once(s)
+    return np.array([once(q[k], v[k]) for k in range(len(q))])
+
+
+def replay_by_tick(form: str, utime, q, v, s=None):
+    """replay, the model quantities alone timed after each tick (model_once), so that both
+    see the machine as it is at that tick; (whole handle, model) [s] per tick."""
+    from drake_imp.apps.robot_io import _no_gc
+    s = scenario() if s is None else s
+    control, once = make_control(s, form), model_once(s)
+    handle, model = np.zeros(len(utime)), np.zeros(len(utime))
+    with _no_gc():
+        for k in range(len(utime)):
+            t0 = time.perf_counter()
+            control.handle(t0, int(utime[k]), q[k], v[k])
+            handle[k] = time.perf_counter() - t0
+            model[k] = once(q[k], v[k])
+    return handle, model
 
 
 def main(argv=None) -> int:
@@ -112,6 +137,9 @@ def main(argv=None) -> int:
     p.add_argument("--forms", default="direct,simulator,fast")
     p.add_argument("--states", help="statuses to replay (from --record)")
     p.add_argument("--record", help="write the statuses of a lockstep run here and stop")
+    p.add_argument("--by-tick", action="store_true",
+                   help="time the model quantities alone after each tick (both see the "
+                        "machine's load of that moment), not in rounds of their own")
     a = p.parse_args(argv)
     s = scenario(a.scenario, a.case, a.collision)
     if a.record:
@@ -129,8 +157,14 @@ def main(argv=None) -> int:
     for r in range(a.rounds):                       # interleaved: each form every round
         for form in forms:
             case = scenario(a.scenario, a.case, a.collision)
-            times[form].append(replay(form, utime, q, v, s=case)[1][10:])   # past the start
-        times["model"].append(model_calls(s, q, v)[10:])
+            if a.by_tick:
+                h, mo = replay_by_tick(form, utime, q, v, s=case)
+                times[form].append(h[10:])
+                times["model"].append(mo[10:])
+            else:
+                times[form].append(replay(form, utime, q, v, s=case)[1][10:])   # past the start
+        if not a.by_tick:
+            times["model"].append(model_calls(s, q, v)[10:])
         print(f"round {r + 1}: " + ", ".join(
             f"{f} {us(times[f][-1], 50):.1f} / {us(times[f][-1], 99):.1f} us"
             for f in times), flush=True)

@@ -74,3 +74,6 @@ def test_robot_tick_replays_one_status_stream_for_every_form(capsys, tmp_path):
     assert "model quantities alone:" in out
     for form in ("direct", "simulator", "fast"):
         assert f"{form}: " in out and out.count("x the model's") == 3, out
+    assert robot_tick.main(["--states", str(states), "--ticks", "30", "--rounds", "1",
+                            "--forms", "direct", "--by-tick"]) == 0
+    assert capsys.readouterr().out.count("x the model's") == 1

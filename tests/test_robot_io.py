@@ -93,6 +93,17 @@ def test_lockstep_in_two_processes_over_udp_reproduces_run(tmp_path, which):
     assert np.abs(logged["x"] - r["x"][:k]).max() <= 1e-9
 
 
+def _wait_for_commands(lcm: str, control: subprocess.Popen, count: int = 50) -> None:
+    """Until ``count`` commands are seen on ``lcm`` (the loop runs), or the control ends."""
+    commands = []
+    listener = DrakeLcm(lcm)
+    listener.Subscribe("PANDA_COMMAND", lambda data: commands.append(1))
+    deadline = time.time() + 120
+    while len(commands) < count and control.poll() is None and time.time() < deadline:
+        listener.HandleSubscriptions(100)
+    assert len(commands) >= count, "the control never ran"
+
+
 @pytest.mark.serial
 def test_killed_controller_gets_hold_then_damp_within_10_ms(tmp_path):
     """The station (real time) holds the last command for at most 10 ms of robot time after
@@ -105,7 +116,9 @@ def test_killed_controller_gets_hold_then_damp_within_10_ms(tmp_path):
                                cwd=REPO, stderr=subprocess.PIPE, text=True)
     control = subprocess.Popen(cli("control", path, "--case", case, "--lcm", lcm,
                                    "--quiet", "--out", tmp_path / "control"), cwd=REPO)
-    time.sleep(3.0)
+    # Kill the control once it runs (50 commands seen: not after a fixed sleep, which a
+    # loaded machine's start-up can outlast; it did once).
+    _wait_for_commands(lcm, control)
     control.kill()                                  # mid-run, no goodbye
     control.wait()
     _, err = station.communicate(timeout=120)
@@ -133,13 +146,7 @@ def test_killed_station_stops_the_control_with_one_line_and_a_log(tmp_path):
                                stderr=subprocess.PIPE, text=True)
     # Kill the station once the loop runs (50 commands seen: not after a fixed sleep, which
     # a loaded machine's start-up can outlast).
-    commands = []
-    listener = DrakeLcm(lcm)
-    listener.Subscribe("PANDA_COMMAND", lambda data: commands.append(1))
-    deadline = time.time() + 120
-    while len(commands) < 50 and control.poll() is None and time.time() < deadline:
-        listener.HandleSubscriptions(100)
-    assert len(commands) >= 50, "the control never ran"
+    _wait_for_commands(lcm, control)
     station.send_signal(signal.SIGKILL)
     killed = time.perf_counter()
     _, err = control.communicate(timeout=60)

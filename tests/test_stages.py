@@ -162,6 +162,54 @@ def sum_in_order(row, x) -> float:
     return acc
 
 
+@pytest.mark.parametrize("path, case, collision, mode", [
+    ("fr3_circle", "proposed", False, 2),       # 6-D, the robot's torque space, damping
+    ("fr3_circle", "proposed", True, 1),        # + the monitor: C q' - tau_g + D q'
+    ("paper_fig2_3", "proposed", False, 0),     # planar (p alone), the bias as given
+])
+def test_the_robot_loops_one_call_ticks_as_the_fused_form(path, case, collision, mode):
+    """FusedLoop.tick_row (the robot loop's tick: pydrake's values as it gives them, the
+    bias finished, a Lissajous reference and the anchor's offset computed, the log row
+    written, stages.loop_tick) against FusedController.compute at the same held state on
+    the reference computed apart (lissajous_reference + offset): the same tick bit for bit,
+    at random states and times; the row holds t, the state and the tick's entries asked
+    for; a non-finite command is refused."""
+    from drake_imp.control.blocks.task_state import bias_mode
+    from drake_imp.control.config import CollisionConfig
+    from drake_imp.control.fused import FusedLoop
+    from drake_imp.sim.parts import make_controller
+    from drake_imp.sim.scenario import load_experiment
+    s = load_experiment(REPO / f"scenarios/{path}.yaml").cases[case]
+    if collision:
+        s.controller.collision = CollisionConfig(thresholds=30.0)
+    loop = FusedLoop(make_controller(s, "fused"))
+    f = loop.fused
+    n, m = f.n, f.m
+    assert bias_mode(f._task._scratch, f._task._gravity, f.robot_torque_space) == mode
+    curve = (RNG.uniform(0.01, 0.1, m), RNG.uniform(1.0, 3.0, m), RNG.uniform(0, 1, m),
+             RNG.uniform(-0.2, 0.2, m), 0.3)
+    positions, gather = np.array([3 + 2 * n, 5 + 2 * n]), np.array([0, n + 1])
+    loop.direct(curve, (2, positions, gather))
+    offset = RNG.normal(scale=0.01, size=3 * m)
+    loop.set_offset(offset)
+    q0 = np.asarray(s.robot.initial_positions, dtype=float)
+    for k in range(5):
+        state = np.concatenate((q0 + RNG.normal(scale=0.05, size=n), RNG.normal(size=n)))
+        memory = f.x0 + RNG.normal(scale=1e-3, size=f.x0.shape)
+        loop.memory, t = memory.copy(), float(RNG.uniform(0.0, 0.5))
+        row = np.full(7 + 2 * n, -1.0)
+        assert loop.tick_row(t, state.copy(), row)
+        ref = st.lissajous_reference(t, *curve) + offset
+        expected = f.compute(memory, state, ref, t, loop.seat)
+        assert np.array_equal(loop.out, expected)
+        assert np.array_equal(loop.memory, memory)              # the held state is read
+        assert row[0] == t and np.array_equal(row[2:2 + 2 * n], state)
+        assert np.array_equal(row[positions], expected[gather]) and row[1] == -1.0
+    loop.memory = f.x0.copy()
+    loop.memory[:] = np.nan                                     # a broken held state
+    assert not loop.tick_row(0.1, state, np.zeros(7 + 2 * n))
+
+
 def _python(code: str, **env) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=REPO, timeout=900, env=dict(os.environ, **env))

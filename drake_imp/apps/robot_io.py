@@ -82,12 +82,21 @@ class TickLog:
         self._data = np.zeros((capacity, width))
         self.rows = 0
 
-    def next_row(self) -> np.ndarray:
-        """The next row (a view, to fill)."""
+    def pending(self) -> np.ndarray:
+        """The next row (a view, to fill), not yet the log's (``count``)."""
         if self.rows == len(self._data):
             self._data = np.concatenate((self._data, np.zeros_like(self._data)))
+        return self._data[self.rows]
+
+    def count(self) -> None:
+        """The pending row is the log's."""
         self.rows += 1
-        return self._data[self.rows - 1]
+
+    def next_row(self) -> np.ndarray:
+        """The next row (a view, to fill), the log's."""
+        row = self.pending()
+        self.rows += 1
+        return row
 
     def array(self) -> np.ndarray:
         """The rows written (a copy)."""
@@ -682,6 +691,8 @@ class RobotControl:
         #: {column: slice} of a log row
         self.log_at = {key: slice(int(e - w), int(e))
                        for (key, w), e in zip(self.log_layout.items(), ends)}
+        self._columns = tuple(self.log_at[k].start for k in ("collision", "latency", "missed"))
+        self._monitored = s.controller.collision is not None    # collision_state is zeros
         #: The ticks after a gap (statuses missed) at which the ISMC was re-seated (s = 0).
         self.reseats = 0
         self.k = 0
@@ -689,6 +700,7 @@ class RobotControl:
         #: controller.driver_model.measured over LCM: the statuses' torque after the driver
         self._measured_lcm = lcm is not None and self.controller.measured_driver_model()
         self._reported = None                       # (utime, torque) of the newest status
+        self.ticks.prepare()
         if lcm is not None:         # None: another transport calls handle() and sends
             lcm.Subscribe(self.status_channel, self._on_status)
 
@@ -770,22 +782,26 @@ class RobotControl:
             ticks.initialize()                              # the ISMC seats s(0) = 0
         elif periods >= self.RESEAT_GAP and ticks.reseat():
             self.reseats += 1               # and again after a gap: s = 0 at this state
-        tau = ticks.output("generalized_force")
-        if not st.all_finite(tau):
+        row = self.log.pending()
+        tau = ticks.command(row)      # the direct form logs t, the state and the tick in row
+        if tau is None:
             self.stop(utime, f"non-finite torque at t = {t:.3f} s: zero torque sent")
-        collision = ticks.output("collision_state")
-        if collision[1] > self._detections:
+        collision = ticks.output("collision_state") if self._monitored else None
+        if collision is not None and collision[1] > self._detections:
             self._on_collision(utime, t, collision)
         self.send(utime, tau)
         self._last_tau = np.array(tau)      # here, not in send: a transport overrides send
         latency = time.perf_counter() - received
-        row, at = self.log.next_row(), self.log_at
-        row[0] = t
-        row[at["q"].start:at["v"].stop] = state
-        ticks.log_outputs(row, at)              # tau, x, x_d, d_hat, s (and the hold)
-        row[at["collision"].start] = collision[0]
-        row[at["latency"].start] = latency
-        row[at["missed"].start] = missed
+        self.log.count()
+        if not ticks.LOGS_IN_TICK:
+            at = self.log_at
+            row[0] = t
+            row[at["q"].start:at["v"].stop] = state
+            ticks.log_outputs(row, at)          # tau, x, x_d, d_hat, s (and the hold)
+        c_collision, c_latency, c_missed = self._columns
+        row[c_collision] = 0.0 if collision is None else collision[0]
+        row[c_latency] = latency
+        row[c_missed] = missed
         self.k += 1
         # The DOB / ISMC update of this tick (it needs this status only), done now, in the
         # idle time before the next status, instead of on its critical path.
@@ -934,14 +950,25 @@ class _SimulatorTicks:
         else:           # in place (GetMutableData notifies the dependents): no new value
             self._fixed.GetMutableData().get_mutable_value().SetFromVector(state)
 
+    def prepare(self) -> None:
+        """Nothing before the first status."""
+
     def initialize(self) -> None:
         self.sim.Initialize()
 
     def reseat(self) -> bool:
         return self.ctl.reseat_sliding_surface(self.ctx)
 
+    #: Whether ``command`` writes the log row (else log_outputs does).
+    LOGS_IN_TICK = False
+
     def output(self, name: str) -> np.ndarray:
         return self.c._out[name].Eval(self.ctx)
+
+    def command(self, row: np.ndarray) -> Optional[np.ndarray]:
+        """The tick's command [N m], None where it is not finite."""
+        tau = self.output("generalized_force")
+        return tau if st.all_finite(tau) else None
 
     def log_outputs(self, row: np.ndarray, at: Dict[str, slice]) -> None:
         """The tick's outputs into a log row (LOGGED_OUTPUTS)."""
@@ -964,10 +991,12 @@ class _SimulatorTicks:
 
 
 class _DirectTicks:
-    """RobotControl's fused controller called on arrays (FusedLoop): the reference from
-    its source at the tick's time, each tick one compute, each update the held state
-    replaced by the tick's next. The same arithmetic as _SimulatorTicks, without the
-    Simulator."""
+    """RobotControl's fused controller called on arrays (FusedLoop): each tick one compiled
+    call from pydrake's model values (FusedLoop.tick_row: the reference of a Lissajous
+    source at the tick's time, the tick, its log row), each update the held state replaced
+    by the tick's next. The same arithmetic as _SimulatorTicks, without the Simulator."""
+
+    LOGS_IN_TICK = True
 
     def __init__(self, control: RobotControl):
         from drake_imp.control.fused import FusedLoop
@@ -983,7 +1012,9 @@ class _DirectTicks:
         self._k = 0                                 # the controller's next tick, k T
         self._state = None
         self._fresh = False                         # whether out is of the state now
-        self._gather = None                         # log_outputs' indices
+        self._scratch: Optional[np.ndarray] = None  # the row of a tick that is not logged
+        self._finite = True                         # whether the last tick's command is
+        self._offset = None                         # the anchor's offset in the loop's
 
     @property
     def _t(self) -> float:
@@ -1001,11 +1032,36 @@ class _DirectTicks:
         self.ctx.SetTime(t)
         return np.array(self._ref.Eval(self.ctx))
 
-    def _tick(self) -> np.ndarray:
+    def prepare(self) -> None:
+        """FusedLoop.direct (its compiled call loaded, or compiled and said, before the
+        first status): the loop's reference (a Lissajous source's curve, computed in the
+        tick) and the log's columns."""
+        c = self.c
+        at = c.log_at
+        self.loop.direct(getattr(c.reference_source, "curve", None) if self._at else None,
+                         (at["q"].start, *self._log_indices(at)))
+        self._scratch = np.zeros(c.log.pending().shape)
+
+    def _tick(self, row: Optional[np.ndarray] = None) -> np.ndarray:
         if not self._fresh:
-            self.loop.tick(self._t, self._state, self._reference(self._t), checked=True)
+            if self._scratch is None:
+                self.prepare()
+            c = self.c
+            if self._at and c.anchor and self._offset is not c.reference_offset:
+                self._offset = c.reference_offset
+                self.loop.set_offset(c.reference_offset)
+            self._finite = self.loop.tick_row(
+                self._t, self._state, self._scratch if row is None else row,
+                None if self._at else self._reference(self._t))
             self._fresh = True
         return self.loop.out
+
+    def command(self, row: np.ndarray) -> Optional[np.ndarray]:
+        """The tick (its log written into ``row``): its command [N m], None where it is not
+        finite."""
+        self._fresh = False
+        self._tick(row)
+        return self.loop.out[self._slices["command"]] if self._finite else None
 
     def advance_to(self, t: float) -> None:
         """The updates of the ticks from now to t (the state held over those after the
@@ -1042,14 +1098,11 @@ class _DirectTicks:
             self._tick()
         return self.loop.out[sl]
 
-    def log_outputs(self, row: np.ndarray, at: Dict[str, slice]) -> None:
-        """_SimulatorTicks.log_outputs from the tick's array: one gather."""
-        if self._gather is None:
-            parts = logged_outputs(at)
-            self._gather = (np.concatenate([p for p, _, _ in parts]), np.concatenate(
-                [self._slices[port].start + entries for _, port, entries in parts]))
-        positions, gather = self._gather
-        row[positions] = self._tick()[gather]
+    def _log_indices(self, at: Dict[str, slice]):
+        """(row positions, positions in the tick) of LOGGED_OUTPUTS."""
+        parts = logged_outputs(at)
+        return (np.concatenate([p for p, _, _ in parts]), np.concatenate(
+            [self._slices[port].start + entries for _, port, entries in parts]))
 
     def first_task_position(self, state: np.ndarray):
         x = self.loop.fused.compute(self.loop.memory, state, self._reference(0.0), 0.0,

@@ -1,7 +1,8 @@
 """Compile the controller's stages into numba's cache before a first run needs them:
 ``python -m drake_imp.apps.warm`` (``make`` runs it after installing).
 
-A few ticks of the paper's arm in both forms (the fused tick and the blocks), with every part
+A few ticks of the paper's arm in both forms (the fused tick and the blocks) and one of the
+robot loop's call (FusedLoop.direct), with every part
 that has a stage of its own switched on: the observers, the ISMC behind a driver model and
 its rate limit, the limit guard and its hold, torque limits, the collision monitor. The
 compiled code does not depend on the arm or on which parts a case has (those are values),
@@ -43,8 +44,12 @@ def main() -> int:
     from drake_imp.sim.simulate import run_case
     t0 = time.perf_counter()
     exp = load_experiment(text=SCENARIO)
+    case = exp.cases[next(iter(exp.cases))]
     for form in ("fused", "fast"):
-        run_case(exp.cases[next(iter(exp.cases))], "warm_up", implementation=form)
+        run_case(case, "warm_up", implementation=form)
+    from drake_imp.control.fused import FusedLoop
+    from drake_imp.sim.parts import make_controller
+    FusedLoop(make_controller(case, "fused")).direct()      # the robot loop's one call
     state = "compiled" if jit.ENABLED else "not compiled (Python form)"
     print(f"drake-imp: the controller's stages {state}, ready in "
           f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)

@@ -37,8 +37,11 @@ from drake_imp.control.blocks.driver_model import (
     hold_steps,
 )
 from drake_imp.control.blocks.task_state import (
+    BIAS_GIVEN,
     MAX_CONDITION,
     TaskDynamics,
+    bias_mode,
+    model_calls,
     model_quantities,
     row_index,
 )
@@ -365,6 +368,7 @@ class FusedController(LeafSystem):
                 v["step"] = step
         ints, scalars, floats = tick.pack(v)
         self._config = (ints, scalars, floats)
+        self._values = v                            # FusedLoop.direct packs them again
         self._size = int(sum(self.layout.values()))
         self._none = np.zeros(0)
         self._no_seat = np.zeros(3 * m)
@@ -391,11 +395,7 @@ class FusedController(LeafSystem):
         M, bias, tau_g, p, R, Jf, Jdvf = model_quantities(
             tk._plant, tk._ctx, tk._frame, state, tk.orientation is not None, tk._scratch,
             tk._damping, tk._gravity, self.robot_torque_space)
-        sensed, has = none, False
-        if self._mon is not None and ft is not None and x[self._mon_sl[0]][self._mon._k + 5]:
-            s = self._mon.sensed_torque(state[:self.n], np.asarray(ft, dtype=float))
-            if s is not None:
-                sensed, has = _own(s), True
+        sensed = self.sensed(x, state, ft)
         out = np.empty(self._size)
         ints, scalars, floats = self._config
         if seat is None:
@@ -404,10 +404,19 @@ class FusedController(LeafSystem):
             seat = _own(seat)
         tick.controller_tick(ints, scalars, floats, x, seat, float(t), state,
                              ref, M, bias, tau_g, p, R, Jf, Jdvf,
-                             none if f is None else _own(f), sensed, has,
+                             none if f is None else _own(f), sensed, len(sensed) > 0,
                              none if sw is None else _own(sw), none if kb is None else _own(kb),
                              none if dtau is None else _own(dtau), out)
         return out
+
+    def sensed(self, x: np.ndarray, state: np.ndarray, ft) -> np.ndarray:
+        """The F/T sensor's J_s^T F [N m] the monitor subtracts at this tick (its sensor's
+        wrench ``ft`` and the monitor's flag in the held state ``x``), else empty."""
+        if self._mon is not None and ft is not None and x[self._mon_sl[0]][self._mon._k + 5]:
+            s = self._mon.sensed_torque(state[:self.n], np.asarray(ft, dtype=float))
+            if s is not None:
+                return _own(s)
+        return self._none
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
         start, seat = self.initial_state(context.get_time(), self._x.Eval(context),
@@ -556,6 +565,7 @@ class FusedLoop:
         self.out: Optional[np.ndarray] = None        # the last tick computed
         self.previous = self.memory                 # the held state before the last update
         self.inputs: dict = {}                      # the optional inputs (compute's)
+        self._direct = None                         # tick_row's configuration (direct)
 
     def start(self, t: float, state: np.ndarray, ref: np.ndarray) -> None:
         """The initialization event at the first tick: z(0) or the seat, s(0) = 0."""
@@ -570,6 +580,64 @@ class FusedLoop:
         self.out = self.fused.compute(self.memory, state, ref, t, self.seat, checked=checked,
                                       **self.inputs)
         return self.out
+
+    def direct(self, reference=None, log=None) -> None:
+        """Ticks as one compiled call from pydrake's values (``tick_row``,
+        stages.loop_tick): ``reference`` (amplitude, angular frequency, phase, centre,
+        ramp [s]) of a Lissajous source computed in that call (else tick_row's ``ref`` is
+        the reference); ``log`` (the state's first column, row positions, positions in the
+        tick) of the row it fills."""
+        f = self.fused
+        tk = f._task
+        v = dict(f._values, bias_mode=bias_mode(tk._scratch, tk._gravity,
+                                                f.robot_torque_space))
+        if tk._damping is not None and v["bias_mode"] != BIAS_GIVEN:
+            v.update(damped=1, damping=tk._damping)
+        if reference is not None:
+            amplitude, omega, phase, center, ramp = reference
+            v.update(ref_source=1, ref_A=amplitude, ref_w=omega, ref_phase=phase,
+                     ref_c=center, ref_ramp=ramp, ref_offset=np.zeros(3 * f.m))
+        width = 1 + 2 * f.n
+        if log is not None:
+            v.update(log_state=log[0], log_positions=log[1], log_gather=log[2])
+            width = max(log[0] + 2 * f.n, 1 + int(np.max(log[1], initial=0)))
+        self._direct = tick.pack(v)
+        self._ref = np.zeros(3 * f.m)               # the reference the call computes
+        jit.warm_up(lambda: self._warm(width))
+
+    def _warm(self, width: int) -> None:
+        """One tick_row at q = 0 (compiles loop_tick, or loads it), forgotten."""
+        self.tick_row(0.0, np.zeros(2 * self.fused.n), np.zeros(width),
+                      np.zeros(3 * self.fused.m))
+        self.out = None
+
+    def set_offset(self, offset: np.ndarray) -> None:
+        """The anchor's offset added to a Lissajous source's reference (``direct``)."""
+        ints, _, fl = self._direct
+        start, rows, cols = ints[len(tick.INTS) + 3 * tick.A.ref_offset:][:3]
+        fl[start:start + rows * cols] = offset
+        ints[tick.I.anchored] = 1
+
+    def tick_row(self, t: float, state: np.ndarray, row: np.ndarray,
+                 ref: Optional[np.ndarray] = None) -> bool:
+        """The tick at t (as ``tick``: kept as ``out``) in one compiled call, its log
+        written into ``row`` (``direct``'s configuration); ``ref``: the reference where
+        ``direct`` computes none. ``state``: a finite float array of the caller's own.
+        Whether the command is finite."""
+        f = self.fused
+        tk = f._task
+        M, bias, tau_g, X, Jf, Jdvf = model_calls(
+            tk._plant, tk._ctx, tk._frame, state, tk.orientation is not None, tk._scratch,
+            tk._gravity, f.robot_torque_space)
+        inputs = self.inputs
+        sensed = f.sensed(self.memory, state, inputs.get("ft")) if f._mon is not None \
+            else f._none
+        dtau = inputs.get("dtau")
+        self.out = out = np.empty(f._size)
+        ints, sc, fl = self._direct
+        return tick.loop_tick(ints, sc, fl, self.memory, self.seat, float(t), state,
+                              self._ref if ref is None else ref, M, bias, tau_g, X.T, Jf,
+                              Jdvf, sensed, f._none if dtau is None else dtau, out, row)
 
     def commit(self) -> None:
         """The update of the last tick: the held state becomes its ``next`` (the one before

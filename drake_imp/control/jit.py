@@ -81,17 +81,18 @@ def warm_up(calls: Callable[[], None]) -> None:
                 f"Python")
         return
     t0 = time.perf_counter()
+    before = _misses()
     try:
         calls()
     except Exception as e:  # noqa: BLE001 - numba's TypingError, LoweringError, ...
         fall_back(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
         calls()
         return
-    compiled = [f"{m}.{n}" for m, fns in _STAGES.items() for n in fns
-                if _compiled_now(vars(sys.modules[m]).get(n))]
+    after = _misses()
+    compiled = [name for name, k in after.items() if k > before.get(name, 0)]
     if compiled:
-        say(f"compiled {len(compiled)} controller stages in {time.perf_counter() - t0:.1f} s "
-            f"(cached: the next run loads them)")
+        say(f"compiled {len(compiled)} controller stage{'s' if len(compiled) > 1 else ''} "
+            f"in {time.perf_counter() - t0:.1f} s (cached: the next run loads them)")
 
 
 def _in_numbas_boxing(frame) -> bool:
@@ -134,7 +135,12 @@ def install_interrupt_guard() -> bool:
     return True
 
 
-def _compiled_now(dispatcher) -> bool:
-    """Whether ``dispatcher`` compiled in this process (a cache miss)."""
-    stats = getattr(dispatcher, "stats", None)
-    return bool(stats is not None and stats.cache_misses)
+def _misses() -> Dict[str, int]:
+    """{stage: its compiles in this process (cache misses)}."""
+    out = {}
+    for module, fns in _STAGES.items():
+        for name in fns:
+            stats = getattr(vars(sys.modules[module]).get(name), "stats", None)
+            if stats is not None:
+                out[f"{module}.{name}"] = sum(stats.cache_misses.values())
+    return out

@@ -763,6 +763,9 @@ INTS = ("n", "m", "nx", "spatial", "clip", "frame", "variable", "live", "tank", 
         "reaction", "gated", "posture_scale", "jgate", "posture", "jdob", "guard", "holds",
         "stop", "limits", "aw_ismc", "applied", "robot_gravity", "driver", "own", "franky",
         "delay", "rate", "rate_flags",
+        # the robot loop's own call (loop_tick): how it finishes the bias, its reference
+        # source, its log row
+        "bias_mode", "damped", "ref_source", "anchored", "log_state",
         # state slices: start of each part of the held state
         "s_dob", "n_dob", "s_ismc", "n_ismc", "s_own", "s_replica", "n_replica", "s_mon",
         "n_mon", "s_blend", "s_react", "s_tank", "s_jdob", "n_jdob", "s_z", "s_w",
@@ -772,12 +775,13 @@ I = namedtuple("IntIndex", INTS)(*range(len(INTS)))
 SCALARS = ("T", "d_max", "phi", "max_condition", "a", "tank_hi", "tank_lo", "tank_refill",
            "margin", "guard_w", "guard_fraction", "guard_damping", "a_c", "mon_posture_scale",
            "mon_stiffness_scale", "mon_T", "a_o", "a_b", "release_fraction", "release_hold",
-           "yield_tolerance")
+           "yield_tolerance", "ref_ramp")
 S = namedtuple("ScalarIndex", SCALARS)(*range(len(SCALARS)))
 #: Arrays, each (start, rows, cols) in the int table after INTS.
 ARRAYS = ("K", "B", "g0", "g1", "g2", "g3", "D", "V", "c", "TA", "G", "offset", "lo", "hi",
           "kp", "posture_q", "lower", "upper", "velocity", "tau_limits", "stop_D", "own_step",
-          "step", "md", "R_base", "thresholds_inv")
+          "step", "md", "R_base", "thresholds_inv", "damping", "ref_A", "ref_w", "ref_phase",
+          "ref_c", "ref_offset")
 #: The observers' matrices, block-diagonal per axis or joint (85-90 % zeros): pack keeps
 #: them by their nonzeros (``<name>_nz`` their values row by row, the int array
 #: ``<name>_csr`` = [rows; row starts (rows + 1); columns]), which the tick multiplies
@@ -788,7 +792,8 @@ ARRAYS = ARRAYS + tuple(f"{name}_nz" for name in SPARSE)
 A = namedtuple("ArrayIndex", ARRAYS)(*range(len(ARRAYS)))
 #: Integer arrays (row indices), each (start, length) in the int table after ARRAYS', their
 #: values after the tables.
-INT_ARRAYS = ("rows", "rot_index", "rot_component") + tuple(f"{name}_csr" for name in SPARSE)
+INT_ARRAYS = ("rows", "rot_index", "rot_component", "log_positions", "log_gather") + \
+    tuple(f"{name}_csr" for name in SPARSE)
 IA = namedtuple("IntArrayIndex", INT_ARRAYS)(*range(len(INT_ARRAYS)))
 
 
@@ -1335,3 +1340,56 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
         k = put(out, k, xm[:n])
         k = put(out, k, xm[5 * n:6 * n])
         k = put(out, k, react)
+
+
+@stage
+def loop_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndarray,
+              seat: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, M: np.ndarray,
+              bias_in: np.ndarray, tau_g: np.ndarray, Xt: np.ndarray, J_full: np.ndarray,
+              Jdv_full: np.ndarray, sensed: np.ndarray, dtau: np.ndarray, out: np.ndarray,
+              row: np.ndarray) -> bool:
+    """The robot loop's tick as one compiled call, from pydrake's values as it gives them
+    (task_state.model_calls: A, the bias before it is finished, tau_g, the hand's pose
+    transposed, Xt = [R p]^T (4 x 3; 1 x 3: p alone; C-ordered either way, one compiled
+    signature), its Jacobian and J'q'): the bias finished as
+    model_quantities finishes it (``bias_mode``: C q' - tau_g, or C q' in the robot's torque
+    space, + D q' where ``damped``), the reference at t where the loop's source is a
+    Lissajous curve (``ref_source``: lissajous_reference, + the anchor's offset where
+    ``anchored``; written into ``ref``, else ``ref`` is the reference), controller_tick into
+    ``out``, and the log ``row``: t, the state from column ``log_state``, the tick's logged
+    outputs (``out[log_gather]`` at ``log_positions``). ``sensed`` (n, or empty): the F/T
+    sensor's J_s^T F; ``dtau``: controller_tick's. Whether the command is finite (else the
+    row is not the log's: the caller stops)."""
+    n, m = ints[I.n], ints[I.m]
+    bias = bias_in
+    mode = ints[I.bias_mode]
+    if mode != 0:
+        bias = np.empty(n)
+        damping = vec(ints, fl, A.damping)
+        for i in range(n):
+            b = bias_in[i] - tau_g[i] if mode == 1 else bias_in[i]
+            bias[i] = b + damping[i] * state[n + i] if ints[I.damped] else b
+    if ints[I.ref_source] == 1:
+        r = lissajous_reference(t, vec(ints, fl, A.ref_A), vec(ints, fl, A.ref_w),
+                                vec(ints, fl, A.ref_phase), vec(ints, fl, A.ref_c),
+                                sc[S.ref_ramp])
+        offset = vec(ints, fl, A.ref_offset)
+        for i in range(3 * m):
+            ref[i] = r[i] + offset[i] if ints[I.anchored] else r[i]
+    p = Xt[3].copy() if ints[I.spatial] else Xt[0].copy()
+    R = np.eye(3)
+    if ints[I.spatial]:
+        for i in range(3):
+            for j in range(3):
+                R[i, j] = Xt[j, i]
+    none = dtau[:0]                                 # no f, sw, kb in the robot loop
+    controller_tick(ints, sc, fl, x, seat, t, state, ref, M, bias, tau_g, p, R, J_full,
+                    Jdv_full, none, sensed, len(sensed) > 0, none, none, dtau, out)
+    row[0] = t
+    s0 = ints[I.log_state]
+    for i in range(2 * n):
+        row[s0 + i] = state[i]
+    positions, gather = index(ints, IA.log_positions), index(ints, IA.log_gather)
+    for i in range(len(positions)):
+        row[positions[i]] = out[gather[i]]
+    return all_finite(out[n:2 * n])

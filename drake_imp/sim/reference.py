@@ -43,14 +43,15 @@ class ReferenceTrajectory(LeafSystem):
         self._phi = np.asarray(phase, dtype=float)
         self._c = np.asarray(center, dtype=float)
         self.m = len(self._c)
+        #: (A, w, phi, c, T) of stages.lissajous_reference: what ``at`` computes.
+        self.curve = (self._A, self._w, self._phi, self._c, self._ramp)
         self.DeclareVectorOutputPort("reference", 3 * self.m, self._calc,
                                      prerequisites_of_calc={self.time_ticket()})
 
     def at(self, t: float) -> np.ndarray:
         """[x_d; x_d'; x_d''] at time t [s] (stages.lissajous_reference: what the output
         port gives at that time)."""
-        return st.lissajous_reference(float(t), self._A, self._w, self._phi, self._c,
-                                      self._ramp)
+        return st.lissajous_reference(float(t), *self.curve)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.at(context.get_time()))

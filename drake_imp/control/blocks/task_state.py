@@ -198,49 +198,76 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
     return d
 
 
-def model_quantities(plant: MultibodyPlant, context: Context, frame, state: np.ndarray,
-                     spatial: bool, scratch: "ModelScratch | None" = None,
-                     damping: "np.ndarray | None" = None, gravity: bool = False,
-                     robot_gravity: bool = False):
-    """pydrake's model quantities at ``state`` (written into ``context``), as few calls as
-    give them: (A(q), C q' - g + D q', tau_g (empty unless ``gravity``), the hand's position
-    p and orientation R (identity unless ``spatial``), its Jacobian and J'q', all rows:
-    translational (3), or ``spatial`` [w; v] (6)). With ``scratch`` and no ``gravity`` the
-    bias is one inverse dynamics with the context's force elements (gravity, the joint
-    damping set in it); else C q' - tau_g + D q' with ``damping`` D. ``robot_gravity``: in
-    the torque a robot that adds its own gravity compensation is commanded (a Franka's): the
-    bias C q' + D q' (no -tau_g) and tau_g zeros, not computed (one inverse dynamics less)."""
+#: How a tick finishes the bias from model_calls' C q' (bias_mode): as given (an inverse
+#: dynamics with the context's force elements), C q' - tau_g, or C q' (the robot's torque
+#: space); each + D q' where the model has joint damping.
+BIAS_GIVEN, BIAS_LESS_GRAVITY, BIAS_ROBOT_SPACE = 0, 1, 2
+
+
+def bias_mode(scratch: "ModelScratch | None", gravity: bool, robot_gravity: bool) -> int:
+    """model_calls' bias: BIAS_GIVEN, BIAS_LESS_GRAVITY or BIAS_ROBOT_SPACE."""
+    if scratch is not None and not gravity and not robot_gravity:
+        return BIAS_GIVEN
+    return BIAS_ROBOT_SPACE if robot_gravity else BIAS_LESS_GRAVITY
+
+
+def model_calls(plant: MultibodyPlant, context: Context, frame, state: np.ndarray,
+                spatial: bool, scratch: "ModelScratch | None" = None, gravity: bool = False,
+                robot_gravity: bool = False):
+    """The pydrake calls of model_quantities, their values as pydrake gives them: (A(q), the
+    bias before it is finished (bias_mode: C q' from CalcBiasTerm, or the inverse dynamics
+    that is the bias), tau_g (empty unless wanted; zeros in the robot's torque space), the
+    hand's pose [R p] (3 x 4; ``spatial``) or position (3 x 1), its Jacobian and J'q', all
+    rows). The robot loop finishes them in its compiled tick (stages.loop_tick)."""
     n = len(state) // 2
     plant.SetPositionsAndVelocities(context, state)
     world = plant.world_frame() if scratch is None else scratch.world
     origin = _ORIGIN
     M = plant.CalcMassMatrix(context)
-    tau_g = _ZEROS0
-    if scratch is not None and not gravity and not robot_gravity:
+    mode = bias_mode(scratch, gravity, robot_gravity)
+    if mode == BIAS_GIVEN:
         plant.CalcForceElementsContribution(context, scratch.forces)  # gravity, joint damping
-        bias = plant.CalcInverseDynamics(context, scratch.zero, scratch.forces)
-    else:       # C q' (+ D q'), less tau_g but where the robot adds its own gravity
-        if robot_gravity:
-            tau_g = np.zeros(n)
-            bias = plant.CalcBiasTerm(context)
-        else:           # tau_g is wanted too: two calls, not three
-            tau_g = plant.CalcGravityGeneralizedForces(context)
-            bias = plant.CalcBiasTerm(context) - tau_g
-        if damping is not None:
-            bias += damping * state[n:]
+        tau_g, bias = _ZEROS0, plant.CalcInverseDynamics(context, scratch.zero, scratch.forces)
+    elif mode == BIAS_ROBOT_SPACE:
+        tau_g, bias = np.zeros(n), plant.CalcBiasTerm(context)
+    else:               # tau_g is wanted too: two calls, not three
+        tau_g, bias = plant.CalcGravityGeneralizedForces(context), plant.CalcBiasTerm(context)
     if not spatial:
-        p = plant.CalcPointsPositions(context, frame, origin, world)[:, 0]
-        R = _EYE3
+        X = plant.CalcPointsPositions(context, frame, origin, world)
         Jf = plant.CalcJacobianTranslationalVelocity(context, _KV, frame, origin, world, world)
         Jdvf = plant.CalcBiasTranslationalAcceleration(context, _KV, frame, origin, world,
                                                        world)[:, 0]
     else:
         X = plant.CalcRelativeTransform(context, world, frame).GetAsMatrix34()   # [R p]
-        p, R = X[:, 3], X[:, :3].copy()     # p: a contiguous column of the F-ordered X
         Jf = plant.CalcJacobianSpatialVelocity(context, _KV, frame, origin, world, world)
         Jdvf = plant.CalcBiasSpatialAcceleration(context, _KV, frame, origin, world,
                                                  world).get_coeffs()          # [w; v]
-    return M, bias, tau_g, p, R, Jf, Jdvf
+    return M, bias, tau_g, X, Jf, Jdvf
+
+
+def model_quantities(plant: MultibodyPlant, context: Context, frame, state: np.ndarray,
+                     spatial: bool, scratch: "ModelScratch | None" = None,
+                     damping: "np.ndarray | None" = None, gravity: bool = False,
+                     robot_gravity: bool = False):
+    """pydrake's model quantities at ``state`` (written into ``context``), as few calls as
+    give them (model_calls): (A(q), C q' - g + D q', tau_g (empty unless ``gravity``), the
+    hand's position p and orientation R (identity unless ``spatial``), its Jacobian and
+    J'q', all rows: translational (3), or ``spatial`` [w; v] (6)). With ``scratch`` and no
+    ``gravity`` the bias is one inverse dynamics with the context's force elements (gravity,
+    the joint damping set in it); else C q' - tau_g + D q' with ``damping`` D.
+    ``robot_gravity``: in the torque a robot that adds its own gravity compensation is
+    commanded (a Franka's): the bias C q' + D q' (no -tau_g) and tau_g zeros, not computed
+    (one inverse dynamics less)."""
+    M, bias, tau_g, X, Jf, Jdvf = model_calls(plant, context, frame, state, spatial, scratch,
+                                              gravity, robot_gravity)
+    if bias_mode(scratch, gravity, robot_gravity) != BIAS_GIVEN:
+        if not robot_gravity:
+            bias = bias - tau_g
+        if damping is not None:
+            bias += damping * state[len(state) // 2:]
+    if not spatial:
+        return M, bias, tau_g, X[:, 0], _EYE3, Jf, Jdvf
+    return M, bias, tau_g, X[:, 3], X[:, :3].copy(), Jf, Jdvf   # p: a contiguous column
 
 
 class TaskSpaceModel(LeafSystem):
