@@ -93,6 +93,41 @@ def test_lockstep_in_two_processes_over_udp_reproduces_run(tmp_path, which):
     assert np.abs(logged["x"] - r["x"][:k]).max() <= 1e-9
 
 
+FIRST_STATUSES = """
+import numpy as np
+from pydrake.lcm import DrakeLcm
+from drake_imp.apps.robot_io import RobotControl
+from drake_imp.control import jit
+from drake_imp.sim.scenario import load_experiment
+s = load_experiment("scenarios/fr3_circle.yaml").cases["proposed"]
+s.controller.driver_model.measured = True
+c = RobotControl(s, "panda", DrakeLcm("memq://"), warn=lambda *a: None)
+before = jit.loads()
+q0 = np.asarray(s.robot.initial_positions, dtype=float)
+utime = 0
+for k in range(30):
+    utime += 13000 if k == 20 else 1000             # a gap of 12 periods at k = 20
+    c.handle(0.0, utime, q0 + 1e-4 * k, np.zeros(7), measured=np.full(7, 0.1 * k))
+after = jit.loads()
+print(jit.ENABLED, c.reseats, sorted(k for k in after if after[k] != before.get(k, 0)))
+"""
+
+
+def test_the_loops_first_statuses_load_no_compiled_stage():
+    """numba loads a compiled stage from its cache at its first call (5-7 ms each here: on
+    a robot, that many cycles unanswered; franka-sim stopped a run at t = 0.015 s for it).
+    RobotControl loads every stage its loop calls before the first status: in a fresh
+    process, the first statuses (the anchor, s(0) = 0, the replica synced to the measured
+    torque, a gap with the replica held and the ISMC re-seated) load none."""
+    out = subprocess.run([sys.executable, "-c", FIRST_STATUSES], capture_output=True,
+                         text=True, cwd=REPO, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    enabled, reseats, loaded = out.stdout.split(" ", 2)
+    if enabled != "True":
+        pytest.skip("the stages run as Python here")
+    assert int(reseats) == 1 and loaded.strip() == "[]", out.stdout
+
+
 def _wait_for_commands(lcm: str, control: subprocess.Popen, count: int = 50) -> None:
     """Until ``count`` commands are seen on ``lcm`` (the loop runs), or the control ends."""
     commands = []

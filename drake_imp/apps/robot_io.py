@@ -41,6 +41,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from drake_imp.control import jit
 from drake_imp.control import stages as st
 from drake_imp.sim.systems.reflexes import brake_damping
 
@@ -928,6 +929,13 @@ def logged_outputs(at: Dict[str, slice]):
     return parts
 
 
+def rehearse_checks(control: RobotControl) -> None:
+    """The status and command checks' compiled stages called once (loaded before the first
+    status, _DirectTicks._rehearse)."""
+    st.status_check(np.zeros(2 * control.n), control.velocity_limits)
+    st.all_finite(np.zeros(control.n))
+
+
 class _SimulatorTicks:
     """RobotControl's controller in a Simulator of its diagram (the block form, or a fused
     case with systems around it): the state a fixed input, each tick port Evals, each
@@ -951,7 +959,9 @@ class _SimulatorTicks:
             self._fixed.GetMutableData().get_mutable_value().SetFromVector(state)
 
     def prepare(self) -> None:
-        """Nothing before the first status."""
+        """The status checks' compiled stages loaded before the first status
+        (rehearse_checks)."""
+        jit.warm_up(lambda: rehearse_checks(self.c))
 
     def initialize(self) -> None:
         self.sim.Initialize()
@@ -1033,14 +1043,33 @@ class _DirectTicks:
         return np.array(self._ref.Eval(self.ctx))
 
     def prepare(self) -> None:
-        """FusedLoop.direct (its compiled call loaded, or compiled and said, before the
-        first status): the loop's reference (a Lissajous source's curve, computed in the
-        tick) and the log's columns."""
+        """Before the first status: FusedLoop.direct (the loop's reference, a Lissajous
+        source's curve computed in the tick, and the log's columns), and every compiled
+        stage the loop calls loaded (``_rehearse``), or compiled and said."""
         c = self.c
         at = c.log_at
         self.loop.direct(getattr(c.reference_source, "curve", None) if self._at else None,
                          (at["q"].start, *self._log_indices(at)))
         self._scratch = np.zeros(c.log.pending().shape)
+        jit.warm_up(self._rehearse)
+
+    def _rehearse(self) -> None:
+        """Each compiled stage the loop calls from Python, once, on throwaway arrays: numba
+        loads a stage from its cache at its first call, 5-7 ms each here, which at a
+        robot's first cycles is that many cycles unanswered (franka-sim stopped a run for
+        it). The status checks, the reference, the ISMC's seat, the driver replica's hold
+        over a gap and its sync to the measured torque."""
+        c, f, ctl = self.c, self.loop.fused, self.ctl
+        rehearse_checks(c)
+        state = np.concatenate((np.asarray(c.s.robot.initial_positions, dtype=float),
+                                np.zeros(c.n)))
+        f.initial_state(0.0, state, self._reference(0.0), **self.loop.inputs)
+        if ctl.config.driver_model is not None:
+            memory = f.x0.copy()
+            for command in (None, np.zeros(c.n)):
+                f.hold_driver(memory, f.driver_snapshot(memory), command, 2)
+            if ctl.measured_driver_model():
+                ctl.synced_replica(memory[f._replica], np.zeros(c.n), np.zeros(c.n))
 
     def _tick(self, row: Optional[np.ndarray] = None) -> np.ndarray:
         if not self._fresh:

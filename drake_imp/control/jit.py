@@ -135,6 +135,19 @@ def install_interrupt_guard() -> bool:
     return True
 
 
+def loads() -> Dict[str, int]:
+    """{stage: its compiles and loads from the cache in this process}: a compiled stage's
+    first call at a signature is one or the other."""
+    out = {}
+    for module, fns in _STAGES.items():
+        for name in fns:
+            stats = getattr(vars(sys.modules[module]).get(name), "stats", None)
+            if stats is not None:
+                out[f"{module}.{name}"] = sum(stats.cache_misses.values()) + \
+                    sum(stats.cache_hits.values())
+    return out
+
+
 def _misses() -> Dict[str, int]:
     """{stage: its compiles in this process (cache misses)}."""
     out = {}
