@@ -101,7 +101,8 @@ from drake_imp.control import jit
 from drake_imp.sim.scenario import load_experiment
 s = load_experiment("scenarios/fr3_circle.yaml").cases["proposed"]
 s.controller.driver_model.measured = True
-c = RobotControl(s, "panda", DrakeLcm("memq://"), warn=lambda *a: None)
+c = RobotControl(s, "panda", DrakeLcm("memq://"), warn=lambda *a: None,
+                 implementation=IMPLEMENTATION)
 before = jit.loads()
 q0 = np.asarray(s.robot.initial_positions, dtype=float)
 utime = 0
@@ -113,13 +114,16 @@ print(jit.ENABLED, c.reseats, sorted(k for k in after if after[k] != before.get(
 """
 
 
-def test_the_loops_first_statuses_load_no_compiled_stage():
+@pytest.mark.parametrize("implementation", ["fused", "fast"])
+def test_the_loops_first_statuses_load_no_compiled_stage(implementation):
     """numba loads a compiled stage from its cache at its first call (5-7 ms each here: on
-    a robot, that many cycles unanswered; franka-sim stopped a run at t = 0.015 s for it).
-    RobotControl loads every stage its loop calls before the first status: in a fresh
-    process, the first statuses (the anchor, s(0) = 0, the replica synced to the measured
-    torque, a gap with the replica held and the ISMC re-seated) load none."""
-    out = subprocess.run([sys.executable, "-c", FIRST_STATUSES], capture_output=True,
+    a robot, that many cycles unanswered; franka-sim stopped a run at t = 0.015 s for it;
+    the blocks' first status took 32 ms). RobotControl loads every stage its loop calls
+    before the first status: in a fresh process, the first statuses (the anchor, s(0) = 0,
+    the replica synced to the measured torque, a gap with the replica held and the ISMC
+    re-seated) load none, in the direct fused form and in the blocks' Simulator."""
+    code = FIRST_STATUSES.replace("IMPLEMENTATION", repr(implementation))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True,
                          text=True, cwd=REPO, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     enabled, reseats, loaded = out.stdout.split(" ", 2)

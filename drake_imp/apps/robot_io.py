@@ -959,9 +959,32 @@ class _SimulatorTicks:
             self._fixed.GetMutableData().get_mutable_value().SetFromVector(state)
 
     def prepare(self) -> None:
-        """The status checks' compiled stages loaded before the first status
-        (rehearse_checks)."""
-        jit.warm_up(lambda: rehearse_checks(self.c))
+        """Before the first status, every compiled stage the loop calls loaded
+        (``_rehearse``; _DirectTicks._rehearse says why), or compiled and said."""
+        jit.warm_up(self._rehearse)
+
+    def _rehearse(self) -> None:
+        """The status checks, and one tick and update of the diagram in a Simulator and a
+        context of their own (the blocks' stages: 32 ms of loads at the first status of
+        fr3_circle proposed before), the driver replica held and synced there."""
+        from pydrake.systems.analysis import Simulator
+        c, ctl = self.c, self.ctl
+        rehearse_checks(c)
+        sim = Simulator(c.diagram)
+        ctx = sim.get_mutable_context()
+        c._state_in.FixValue(ctx, np.concatenate((
+            np.asarray(c.s.robot.initial_positions, dtype=float), np.zeros(c.n))))
+        if c.diagram.HasInputPort("ft_wrench"):
+            c.diagram.GetInputPort("ft_wrench").FixValue(ctx, np.zeros(6))
+        sim.Initialize()
+        for port in c._out.values():
+            port.Eval(ctx)
+        sim.AdvanceTo(2 * c.T)
+        if ctl.config.driver_model is not None:
+            for command in (None, np.zeros(c.n)):
+                ctl.hold_driver_model(ctx, ctl.driver_model_snapshot(ctx), command, 2)
+            if ctl.measured_driver_model():
+                ctl.sync_driver_model(ctx, np.zeros(c.n), np.zeros(c.n))
 
     def initialize(self) -> None:
         self.sim.Initialize()
