@@ -591,6 +591,10 @@ class FusedLoop:
         tk = f._task
         v = dict(f._values, bias_mode=bias_mode(tk._scratch, tk._gravity,
                                                 f.robot_torque_space))
+        #: model_calls' arguments before the state, and after it
+        self._model = ((tk._plant, tk._ctx, tk._frame),
+                       (tk.orientation is not None, tk._scratch, tk._gravity,
+                        f.robot_torque_space, v["bias_mode"]))
         if tk._damping is not None and v["bias_mode"] != BIAS_GIVEN:
             v.update(damped=1, damping=tk._damping)
         if reference is not None:
@@ -625,10 +629,8 @@ class FusedLoop:
         ``direct`` computes none. ``state``: a finite float array of the caller's own.
         Whether the command is finite."""
         f = self.fused
-        tk = f._task
-        M, bias, tau_g, X, Jf, Jdvf = model_calls(
-            tk._plant, tk._ctx, tk._frame, state, tk.orientation is not None, tk._scratch,
-            tk._gravity, f.robot_torque_space)
+        before, after = self._model
+        M, bias, tau_g, X, Jf, Jdvf = model_calls(*before, state, *after)
         inputs = self.inputs
         sensed = f.sensed(self.memory, state, inputs.get("ft")) if f._mon is not None \
             else f._none

@@ -213,23 +213,24 @@ def bias_mode(scratch: "ModelScratch | None", gravity: bool, robot_gravity: bool
 
 def model_calls(plant: MultibodyPlant, context: Context, frame, state: np.ndarray,
                 spatial: bool, scratch: "ModelScratch | None" = None, gravity: bool = False,
-                robot_gravity: bool = False):
+                robot_gravity: bool = False, mode: "int | None" = None):
     """The pydrake calls of model_quantities, their values as pydrake gives them: (A(q), the
-    bias before it is finished (bias_mode: C q' from CalcBiasTerm, or the inverse dynamics
-    that is the bias), tau_g (empty unless wanted; zeros in the robot's torque space), the
-    hand's pose [R p] (3 x 4; ``spatial``) or position (3 x 1), its Jacobian and J'q', all
-    rows). The robot loop finishes them in its compiled tick (stages.loop_tick)."""
-    n = len(state) // 2
+    bias before it is finished (bias_mode, or ``mode`` where the caller has it: C q' from
+    CalcBiasTerm, or the inverse dynamics that is the bias), tau_g (empty unless wanted;
+    zeros in the robot's torque space), the hand's pose [R p] (3 x 4; ``spatial``) or
+    position (3 x 1), its Jacobian and J'q', all rows). The robot loop finishes them in its
+    compiled tick (stages.loop_tick)."""
     plant.SetPositionsAndVelocities(context, state)
     world = plant.world_frame() if scratch is None else scratch.world
     origin = _ORIGIN
     M = plant.CalcMassMatrix(context)
-    mode = bias_mode(scratch, gravity, robot_gravity)
+    if mode is None:
+        mode = bias_mode(scratch, gravity, robot_gravity)
     if mode == BIAS_GIVEN:
         plant.CalcForceElementsContribution(context, scratch.forces)  # gravity, joint damping
         tau_g, bias = _ZEROS0, plant.CalcInverseDynamics(context, scratch.zero, scratch.forces)
     elif mode == BIAS_ROBOT_SPACE:
-        tau_g, bias = np.zeros(n), plant.CalcBiasTerm(context)
+        tau_g, bias = np.zeros(len(state) // 2), plant.CalcBiasTerm(context)
     else:               # tau_g is wanted too: two calls, not three
         tau_g, bias = plant.CalcGravityGeneralizedForces(context), plant.CalcBiasTerm(context)
     if not spatial:
