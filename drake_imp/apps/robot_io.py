@@ -103,6 +103,10 @@ class TickLog:
         """The rows written (a copy)."""
         return self._data[:self.rows].copy()
 
+    def written(self) -> np.ndarray:
+        """The rows written (a view, until the next row grows the log)."""
+        return self._data[:self.rows]
+
     def last(self) -> Optional[np.ndarray]:
         """The newest row (None before the first)."""
         return self._data[self.rows - 1] if self.rows else None
@@ -898,8 +902,8 @@ class RobotControl:
 
     def result(self):
         from drake_imp.results.result import Result
-        log = self.log.array()
-        signals = {key: log[:, sl].copy() for key, sl in self.log_at.items()}
+        log = self.log.written()
+        signals = {key: log[:, sl].copy() for key, sl in self.log_at.items()}     # copies
         t = signals.pop("t")[:, 0]
         return Result(case="control", t=t, signals=signals,
                       meta={"n": self.n, "m": self.m, "driver": self.driver.name,

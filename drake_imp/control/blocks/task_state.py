@@ -155,8 +155,9 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
         world, origin = plant.world_frame(), _ORIGIN
         M = plant.CalcMassMatrix(context)
         bias = plant.CalcBiasTerm(context)
-        if not robot_gravity:
-            bias = bias - plant.CalcGravityGeneralizedForces(context)
+        g = None if robot_gravity else plant.CalcGravityGeneralizedForces(context)
+        if g is not None:
+            bias = bias - g
         if damping is not None:
             bias += damping * v
         if orientation is None:
@@ -179,8 +180,7 @@ def compute_task_dynamics(plant: MultibodyPlant, context: Context, frame, rows,
         xdot = J.dot(v)
         t = task_space_terms_reference(M, J)
         d.M_inv, d.Lambda, d.Jbar = None, t.Lambda, t.Jbar
-        tau_g = np.zeros(n) if robot_gravity else \
-            plant.CalcGravityGeneralizedForces(context) if gravity else _ZEROS0
+        tau_g = np.zeros(n) if robot_gravity else g if gravity else _ZEROS0
     else:       # pydrake's quantities, then the compiled model stage
         M, bias, tau_g, p, R, Jf, Jdvf = model_quantities(
             plant, context, frame, state, orientation is not None, scratch, damping, gravity,
