@@ -827,16 +827,26 @@ def test_with_every_answer_on_time_measured_is_the_mirror(path, case):
 
 
 def test_the_loops_log_is_written_in_place_and_grows():
-    """TickLog: each row a view into one preallocated array, doubled when full; array()
-    is the rows written, in order, as a copy."""
+    """TickLog: each row a view into a preallocated block, a new block when one is full and
+    the rows written never moved (a row handed out stays the log's row); array() is the
+    rows written, in order, as a copy; a pending row is not the log's until counted."""
     from drake_imp.apps.robot_io import TickLog
-    log = TickLog(3, capacity=4)
+    log = TickLog(3, block=4)
     assert log.last() is None and log.array().shape == (0, 3)
+    rows = []
     for k in range(10):
         row = log.next_row()
         row[:] = (k, 2 * k, -k)
+        rows.append(row)
     a = log.array()
     assert a.shape == (10, 3) and np.array_equal(a[:, 0], np.arange(10))
     assert np.array_equal(a[:, 1], 2 * np.arange(10)) and list(log.last()) == [9, 18, -9]
+    rows[1][2] = 7.0                                # the first rows are still the log's
+    assert log.array()[1, 2] == 7.0 and log.written()[1, 2] == 7.0
     a[0, 0] = 99.0
     assert log.array()[0, 0] == 0.0                 # a copy
+    log.pending()[:] = 5.0                          # the next row, not counted
+    assert log.rows == 10 and log.array().shape == (10, 3)
+    log.count()
+    assert log.rows == 11 and list(log.last()) == [5.0, 5.0, 5.0]
+    assert log.written().shape == (11, 3) and np.array_equal(log.written()[:10], log.array()[:10])
