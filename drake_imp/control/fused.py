@@ -611,14 +611,17 @@ class FusedLoop:
 
     def _warm(self, width: int) -> None:
         """One tick_row at q = 0 (compiles loop_tick, or loads it), forgotten."""
+        out = self.out
         self.tick_row(0.0, np.zeros(2 * self.fused.n), np.zeros(width),
                       np.zeros(3 * self.fused.m))
-        self.out = None
+        self.out = out
 
     def set_offset(self, offset: np.ndarray) -> None:
         """The anchor's offset added to a Lissajous source's reference (``direct``)."""
         ints, _, fl = self._direct
         start, rows, cols = ints[len(tick.INTS) + 3 * tick.A.ref_offset:][:3]
+        if rows * cols != len(offset):
+            raise ValueError("FusedLoop.set_offset: direct() was given no reference to offset")
         fl[start:start + rows * cols] = offset
         ints[tick.I.anchored] = 1
 
