@@ -288,6 +288,31 @@ def test_a_first_compile_is_said_once_and_the_next_run_loads_it(tmp_path):
     assert first.stdout == second.stdout
 
 
+@pytest.mark.skipif(not jit.ENABLED, reason="the stages run as Python here")
+def test_first_compiles_inside_one_line_are_said_in_one_line(monkeypatch, capsys):
+    """jit.one_line (RobotControl, apps.warm): the first compiles of several warm-ups (the
+    controller's, then the robot loop's own call) said once, counting each stage once; a
+    warm-up that compiles nothing says nothing; without it, each says its own."""
+    def misses(*steps):
+        it = iter(steps)
+        monkeypatch.setattr(jit, "_misses", lambda: next(it))
+    monkeypatch.setattr(jit, "_said", [])
+    misses({}, {"a": 1}, {"a": 1}, {"a": 2, "b": 1}, {"a": 2, "b": 1}, {"a": 2, "b": 1})
+    with jit.one_line():
+        jit.warm_up(lambda: None)
+        with jit.one_line():                            # nested: the outer one says it
+            jit.warm_up(lambda: None)
+        jit.warm_up(lambda: None)
+    said = [line for line in capsys.readouterr().err.splitlines() if "drake-imp" in line]
+    assert len(said) == 1 and "compiled 2 controller stages in" in said[0], said
+    misses({}, {"a": 1}, {"a": 1}, {"a": 2, "b": 1, "c": 1})
+    jit.warm_up(lambda: None)
+    jit.warm_up(lambda: None)
+    said = [line for line in capsys.readouterr().err.splitlines() if "drake-imp" in line]
+    assert len(said) == 2 and "compiled 1 controller stage in" in said[0] and \
+        "compiled 3 controller stages in" in said[1], said
+
+
 def test_ctrl_c_in_a_stages_return_is_an_interrupt_not_a_system_error():
     """SIGINT landing in numba's boxing of a returned array (its C code calls the Python
     _numba_unpickle) came out as a SystemError with a traceback (an interrupted run, 2 of 8

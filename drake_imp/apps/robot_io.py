@@ -596,6 +596,7 @@ class RobotControl:
     #: reports none: said once, the replica alone predicts it).
     REPORTS_TORQUE = True
 
+    @jit.one_line()                         # the controller's and the loop's compiles
     def __init__(self, s, driver: str, lcm, max_start_error: float = 0.1,
                  status_channel: Optional[str] = None,
                  command_channel: Optional[str] = None, warn=_say_stderr,

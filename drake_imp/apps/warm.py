@@ -40,16 +40,17 @@ reference: {type: lissajous, amplitude: [0.1, 0.1], angular_frequency: [1.0, 1.0
 
 def main() -> int:
     from drake_imp.control import jit
+    from drake_imp.control.fused import FusedLoop
+    from drake_imp.sim.parts import make_controller
     from drake_imp.sim.scenario import load_experiment
     from drake_imp.sim.simulate import run_case
     t0 = time.perf_counter()
     exp = load_experiment(text=SCENARIO)
     case = exp.cases[next(iter(exp.cases))]
-    for form in ("fused", "fast"):
-        run_case(case, "warm_up", implementation=form)
-    from drake_imp.control.fused import FusedLoop
-    from drake_imp.sim.parts import make_controller
-    FusedLoop(make_controller(case, "fused")).direct()      # the robot loop's one call
+    with jit.one_line():
+        for form in ("fused", "fast"):
+            run_case(case, "warm_up", implementation=form)
+        FusedLoop(make_controller(case, "fused")).direct()  # the robot loop's one call
     state = "compiled" if jit.ENABLED else "not compiled (Python form)"
     print(f"drake-imp: the controller's stages {state}, ready in "
           f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)

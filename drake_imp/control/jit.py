@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from contextlib import contextmanager
 from typing import Callable, Dict, List
 
 _STAGES: Dict[str, Dict[str, Callable]] = {}    # module -> {name: python function}
@@ -89,10 +90,38 @@ def warm_up(calls: Callable[[], None]) -> None:
         calls()
         return
     after = _misses()
-    compiled = [name for name, k in after.items() if k > before.get(name, 0)]
-    if compiled:
-        say(f"compiled {len(compiled)} controller stage{'s' if len(compiled) > 1 else ''} "
-            f"in {time.perf_counter() - t0:.1f} s (cached: the next run loads them)")
+    compiled = {name for name, k in after.items() if k > before.get(name, 0)}
+    if _report is not None:                     # inside one_line: said at its end
+        _report[0].update(compiled)
+        _report[1] += time.perf_counter() - t0 if compiled else 0.0
+    elif compiled:
+        _say_compiled(len(compiled), time.perf_counter() - t0)
+
+
+def _say_compiled(count: int, seconds: float) -> None:
+    say(f"compiled {count} controller stage{'s' if count > 1 else ''} in {seconds:.1f} s "
+        f"(cached: the next run loads them)")
+
+
+_report = None                                  # one_line's [stages compiled, seconds]
+
+
+@contextmanager
+def one_line():
+    """The first compiles of every warm_up inside said in one line at its end (a tool that
+    warms several forms, a robot loop that warms its controller and then its own call)."""
+    global _report
+    if _report is not None:                     # nested: the outer one says it
+        yield
+        return
+    _report = [set(), 0.0]
+    try:
+        yield
+    finally:
+        compiled, seconds = _report
+        _report = None
+        if compiled:
+            _say_compiled(len(compiled), seconds)
 
 
 def _in_numbas_boxing(frame) -> bool:
