@@ -179,6 +179,24 @@ def free_port() -> int:
 
 
 @pytest.mark.slow
+def test_two_local_clusters_at_once_listen_on_localhost_without_a_warning():
+    """A LocalCluster's scheduler always serves HTTP (its health routes); with no port of
+    its own it took 8787, and a second study at once warned that the port was in use. Now:
+    no dashboard, and the HTTP server on a free port of localhost, as the scheduler."""
+    import warnings
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with DaskEngine(1) as a, DaskEngine(1) as b:
+            for engine in (a, b):
+                scheduler = engine._cluster.scheduler
+                assert scheduler.address.startswith("tcp://127.0.0.1:")
+                for server in scheduler.services.values():
+                    hosts = {s.getsockname()[0] for s in server._sockets.values()}
+                    assert hosts == {"127.0.0.1"} and server.port != 8787, hosts
+    assert not [w for w in caught if "already in use" in str(w.message)], \
+        [str(w.message) for w in caught]
+
+
 def test_sweep_on_an_external_dask_cluster(tmp_path, capsys):
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"

@@ -77,9 +77,14 @@ class DaskEngine:
         else:
             n = workers or os.cpu_count() or 1
             # Dask's own log stays off the terminal (CRITICAL only): a task that raises is
-            # recorded in the study's CSV with its reason and said once by the command.
+            # recorded in the study's CSV with its reason and said once by the command. No
+            # dashboard; the scheduler's HTTP server (its health routes, always started) on
+            # a free port of localhost: dashboard_address=None had left it on 8787, and two
+            # studies at once warned that the port was taken.
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=50)
+                                         dashboard_address="127.0.0.1:0",
+                                         scheduler_kwargs={"dashboard": False},
+                                         silence_logs=50)
             self.client = Client(self._cluster)
             self.description = f"Dask LocalCluster, {n} worker processes"
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or 1)
