@@ -957,6 +957,9 @@ class _SimulatorTicks:
     case with systems around it): the state a fixed input, each tick port Evals, each
     update an AdvanceTo."""
 
+    #: Whether ``command`` writes the log row (else log_outputs does).
+    LOGS_IN_TICK = False
+
     def __init__(self, control: RobotControl):
         self.c, self.ctl = control, control.controller
         self.sim, self.ctx = control.simulator, control.context
@@ -1008,9 +1011,6 @@ class _SimulatorTicks:
     def reseat(self) -> bool:
         return self.ctl.reseat_sliding_surface(self.ctx)
 
-    #: Whether ``command`` writes the log row (else log_outputs does).
-    LOGS_IN_TICK = False
-
     def output(self, name: str) -> np.ndarray:
         return self.c._out[name].Eval(self.ctx)
 
@@ -1061,7 +1061,7 @@ class _DirectTicks:
         self._k = 0                                 # the controller's next tick, k T
         self._state = None
         self._fresh = False                         # whether out is of the state now
-        self._scratch: Optional[np.ndarray] = None  # the row of a tick that is not logged
+        self._scratch: Optional[np.ndarray] = None  # the row of a tick not logged (prepare)
         self._finite = True                         # whether the last tick's command is
         self._offset = None                         # the anchor's offset in the loop's
 
@@ -1112,8 +1112,6 @@ class _DirectTicks:
 
     def _tick(self, row: Optional[np.ndarray] = None) -> np.ndarray:
         if not self._fresh:
-            if self._scratch is None:
-                self.prepare()
             c = self.c
             if self._at and c.anchor and self._offset is not c.reference_offset:
                 self._offset = c.reference_offset

@@ -596,7 +596,7 @@ class FusedLoop:
                        (tk.orientation is not None, tk._scratch, tk._gravity,
                         f.robot_torque_space, v["bias_mode"]))
         if tk._damping is not None and v["bias_mode"] != BIAS_GIVEN:
-            v.update(damped=1, damping=tk._damping)
+            v["damping"] = tk._damping
         if reference is not None:
             amplitude, omega, phase, center, ramp = reference
             v.update(ref_source=1, ref_A=amplitude, ref_w=omega, ref_phase=phase,

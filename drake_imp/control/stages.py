@@ -765,7 +765,7 @@ INTS = ("n", "m", "nx", "spatial", "clip", "frame", "variable", "live", "tank", 
         "delay", "rate", "rate_flags",
         # the robot loop's own call (loop_tick): how it finishes the bias, its reference
         # source, its log row
-        "bias_mode", "damped", "ref_source", "anchored", "log_state",
+        "bias_mode", "ref_source", "anchored", "log_state",
         # state slices: start of each part of the held state
         "s_dob", "n_dob", "s_ismc", "n_ismc", "s_own", "s_replica", "n_replica", "s_mon",
         "n_mon", "s_blend", "s_react", "s_tank", "s_jdob", "n_jdob", "s_z", "s_w",
@@ -1343,6 +1343,22 @@ def controller_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndar
 
 
 @stage
+def finish_bias(bias_in: np.ndarray, tau_g: np.ndarray, damping: np.ndarray,
+                state: np.ndarray, mode: int) -> np.ndarray:
+    """The model's bias from the one pydrake gives (task_state.model_calls; ``mode``,
+    task_state.bias_mode): 0 as given (an inverse dynamics that is the bias), 1 C q' - tau_g,
+    2 C q' (the robot's torque space); each + D q' where ``damping`` D is not empty [N m]."""
+    if mode == 0:
+        return bias_in
+    n = len(bias_in)
+    bias = np.empty(n)
+    for i in range(n):
+        b = bias_in[i] - tau_g[i] if mode == 1 else bias_in[i]
+        bias[i] = b + damping[i] * state[n + i] if len(damping) else b
+    return bias
+
+
+@stage
 def loop_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndarray,
               seat: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, M: np.ndarray,
               bias_in: np.ndarray, tau_g: np.ndarray, Xt: np.ndarray, J_full: np.ndarray,
@@ -1352,8 +1368,7 @@ def loop_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndarray,
     (task_state.model_calls: A, the bias before it is finished, tau_g, the hand's pose
     transposed, Xt = [R p]^T (4 x 3; 1 x 3: p alone; C-ordered either way, one compiled
     signature), its Jacobian and J'q'): the bias finished as
-    model_quantities finishes it (``bias_mode``: C q' - tau_g, or C q' in the robot's torque
-    space, + D q' where ``damped``), the reference at t where the loop's source is a
+    model_quantities finishes it (finish_bias), the reference at t where the loop's source is a
     Lissajous curve (``ref_source``: lissajous_reference, + the anchor's offset where
     ``anchored``; written into ``ref``, else ``ref`` is the reference), controller_tick into
     ``out``, and the log ``row``: t, the state from column ``log_state``, the tick's logged
@@ -1361,14 +1376,7 @@ def loop_tick(ints: np.ndarray, sc: np.ndarray, fl: np.ndarray, x: np.ndarray,
     sensor's J_s^T F; ``dtau``: controller_tick's. Whether the command is finite (else the
     row is not the log's: the caller stops)."""
     n, m = ints[I.n], ints[I.m]
-    bias = bias_in
-    mode = ints[I.bias_mode]
-    if mode != 0:
-        bias = np.empty(n)
-        damping = vec(ints, fl, A.damping)
-        for i in range(n):
-            b = bias_in[i] - tau_g[i] if mode == 1 else bias_in[i]
-            bias[i] = b + damping[i] * state[n + i] if ints[I.damped] else b
+    bias = finish_bias(bias_in, tau_g, vec(ints, fl, A.damping), state, ints[I.bias_mode])
     if ints[I.ref_source] == 1:
         r = lissajous_reference(t, vec(ints, fl, A.ref_A), vec(ints, fl, A.ref_w),
                                 vec(ints, fl, A.ref_phase), vec(ints, fl, A.ref_c),

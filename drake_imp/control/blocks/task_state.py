@@ -259,13 +259,12 @@ def model_quantities(plant: MultibodyPlant, context: Context, frame, state: np.n
     ``robot_gravity``: in the torque a robot that adds its own gravity compensation is
     commanded (a Franka's): the bias C q' + D q' (no -tau_g) and tau_g zeros, not computed
     (one inverse dynamics less)."""
+    mode = bias_mode(scratch, gravity, robot_gravity)
     M, bias, tau_g, X, Jf, Jdvf = model_calls(plant, context, frame, state, spatial, scratch,
-                                              gravity, robot_gravity)
-    if bias_mode(scratch, gravity, robot_gravity) != BIAS_GIVEN:
-        if not robot_gravity:
-            bias = bias - tau_g
-        if damping is not None:
-            bias += damping * state[len(state) // 2:]
+                                              gravity, robot_gravity, mode)
+    if mode != BIAS_GIVEN:          # the robot loop's compiled call finishes it the same way
+        bias = st.finish_bias(bias, tau_g, _ZEROS0 if damping is None else damping, state,
+                              mode)
     if not spatial:
         return M, bias, tau_g, X[:, 0], _EYE3, Jf, Jdvf
     return M, bias, tau_g, X[:, 3], X[:, :3].copy(), Jf, Jdvf   # p: a contiguous column
